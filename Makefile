@@ -1,0 +1,40 @@
+# Two commands for a new user (see README.md):
+#   make run    set everything up, then run the main job
+#   make test   set everything up, then run every test (this is what CI runs)
+
+PYTHON ?= python3
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+CARGO  ?= cargo
+export MUJOCO_GL ?= egl
+export ENV_SERVER_PYTHON ?= $(abspath $(PY))
+
+.PHONY: setup run test test-python test-rust bench lock clean
+
+setup: $(VENV)/.installed
+	$(CARGO) build --release --workspace
+
+# The venv is rebuilt when the pinned versions change.
+$(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml
+	bash scripts/system-deps.sh
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -c env-server/requirements.lock -e 'env-server[test,bench]'
+	touch $@
+
+run: setup
+	$(CARGO) run --release -p protocol --example demo
+
+test: $(VENV)/.installed
+	$(PY) -m pytest -q env-server/tests
+	$(CARGO) test --workspace
+
+bench: setup
+	$(PY) scripts/bench.py
+
+# Re-pin after changing dependencies in env-server/pyproject.toml.
+lock:
+	$(PY) -m pip freeze --exclude-editable > env-server/requirements.lock
+
+clean:
+	rm -rf $(VENV) target
