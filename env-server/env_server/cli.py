@@ -1,0 +1,154 @@
+"""`python -m env_server serve ...`: parse flags, bind, print the readiness line, serve."""
+
+from __future__ import annotations
+
+import os
+
+# Before anything imports mujoco: headless rendering by default.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+import argparse  # noqa: E402
+import asyncio  # noqa: E402
+import logging  # noqa: E402
+import math  # noqa: E402
+import socket  # noqa: E402
+import sys  # noqa: E402
+
+import uvicorn  # noqa: E402
+import uvloop  # noqa: E402
+
+from .app import App  # noqa: E402
+from .config import ServerConfig, load_plugins, read_allowlist_file  # noqa: E402
+
+DESCRIPTION = """\
+Serve Gymnasium, dm_control and the project's environments over HTTP/JSON
+(protocol/PROTOCOL.md).
+
+Environment variables:
+  ENV_SERVER_TOKEN    bearer token, used when --token is not given
+  ENV_SERVER_PLUGINS  comma-separated Python modules imported at startup (and in
+                      vector worker processes), e.g. to register extra gymnasium
+                      ids; those ids still have to be allowed with --allow
+  MUJOCO_GL           MuJoCo's rendering backend (default here: egl)
+"""
+
+
+def _positive(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be at least 1, got {value}")
+    return value
+
+
+def _seconds(text: str) -> float:
+    value = float(text)
+    if not (value >= 0 and math.isfinite(value)):
+        raise argparse.ArgumentTypeError(f"must be a finite number of seconds >= 0, got {text}")
+    return value
+
+
+def parser() -> argparse.ArgumentParser:
+    d = ServerConfig(token=None, allowlist=[])  # the defaults, shown in --help
+    root = argparse.ArgumentParser(
+        prog="python -m env_server", description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    commands = root.add_subparsers(dest="command", required=True)
+    serve = commands.add_parser(
+        "serve", help="run the HTTP server", description=DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    serve.add_argument("--host", default=d.host,
+                       help="address to listen on (default: %(default)s)")
+    serve.add_argument("--port", type=int, default=d.port,
+                       help="TCP port; 0 picks a free one (default: %(default)s)")
+    serve.add_argument("--token", default=None,
+                       help="require 'Authorization: Bearer TOKEN' on every route but "
+                            "/v1/health (default: $ENV_SERVER_TOKEN, else no auth)")
+    serve.add_argument("--allow", action="append", default=[], metavar="ID_OR_PATTERN",
+                       help="also offer this env id or fnmatch pattern (e.g. 'dm_control/*'); "
+                            "repeatable; adds to the default allowlist")
+    serve.add_argument("--allowlist-file", metavar="FILE",
+                       help="also offer the ids/patterns in FILE, one a line, '#' comments")
+    serve.add_argument("--max-instances", type=_positive, default=d.max_instances,
+                       help="most instances open at once; more is 429 (default: %(default)s)")
+    serve.add_argument("--max-body-bytes", type=_positive, default=d.max_body_bytes,
+                       help="largest request body; more is 413 (default: %(default)s)")
+    serve.add_argument("--max-num-envs", type=_positive, default=d.max_num_envs,
+                       help="most copies in one vector instance (default: %(default)s)")
+    serve.add_argument("--idle-timeout", type=_seconds, default=d.idle_timeout_s, metavar="SECONDS",
+                       help="close instances unused this long; 0 never does "
+                            "(default: %(default)s)")
+    serve.add_argument("--debug", action="store_true",
+                       help="include tracebacks in env_error responses")
+    serve.add_argument("--exit-with-parent", action="store_true",
+                       help="exit when the process that started the server dies")
+    serve.add_argument("--log-level", default="info",
+                       choices=["critical", "error", "warning", "info", "debug"],
+                       help="log verbosity on stderr (default: %(default)s)")
+    return root
+
+
+def bind(host: str, port: int) -> socket.socket:
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    sock = socket.socket(family, socket.SOCK_STREAM)
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    sock.bind((host, port))
+    sock.listen(2048)
+    return sock
+
+
+async def _exit_with_parent(server, parent: int) -> None:
+    while os.getppid() == parent:
+        await asyncio.sleep(0.5)
+    logging.getLogger("env_server").info("parent process exited; shutting down")
+    server.should_exit = True
+
+
+async def _serve(server, sock: socket.socket, parent: int | None) -> None:
+    watcher = asyncio.create_task(_exit_with_parent(server, parent)) if parent else None
+    try:
+        await server.serve(sockets=[sock])
+    finally:
+        if watcher is not None:
+            watcher.cancel()
+
+
+def serve(args: argparse.Namespace) -> None:
+    # Read before the readiness line: a parent may exit as soon as it has seen it.
+    parent = os.getppid() if args.exit_with_parent else None
+    logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
+                        format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    load_plugins()
+    config = ServerConfig(
+        host=args.host, port=args.port, max_body_bytes=args.max_body_bytes,
+        max_instances=args.max_instances, max_num_envs=args.max_num_envs,
+        idle_timeout_s=args.idle_timeout, debug=args.debug,
+    )
+    if args.token:  # else ServerConfig read ENV_SERVER_TOKEN
+        config.token = args.token
+    config.allowlist += args.allow
+    if args.allowlist_file:
+        config.allowlist += read_allowlist_file(args.allowlist_file)
+    app = App(config)
+    sock = bind(config.host, config.port)
+    host, port = sock.getsockname()[:2]
+    shown = f"[{host}]" if ":" in host else host
+    uv_config = uvicorn.Config(
+        app, http="httptools", loop="uvloop", lifespan="on", access_log=False,
+        log_level=args.log_level,
+        # Learners pause between steps (updates, evaluation); keep their connections.
+        timeout_keep_alive=75,
+    )
+    server = uvicorn.Server(uv_config)
+    print(f"env-server listening on http://{shown}:{port}", flush=True)
+    uvloop.run(_serve(server, sock, parent))
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parser().parse_args(argv)
+    if args.command == "serve":
+        try:
+            serve(args)
+        except KeyboardInterrupt:  # uvicorn re-raises SIGINT after its clean shutdown
+            sys.exit(130)

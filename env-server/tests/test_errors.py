@@ -1,0 +1,243 @@
+"""The error table of protocol/PROTOCOL.md: each code, its status and its extra members."""
+
+import pytest
+
+from conftest import env_path
+from env_server import errors
+
+
+def _problem(r, code):
+    assert r.headers["content-type"] == "application/problem+json", r
+    body = r.json
+    cls = next(c for c in errors.ALL if c.code == code)
+    assert (r.status, body["status"], body["code"]) == (cls.status, cls.status, code), r
+    assert body["type"] == f"urn:env-server:problem:{code}"
+    assert body["title"] == cls.title and body["detail"]
+    return body
+
+
+@pytest.mark.parametrize("path", ["/", "/v1", "/v2/health", "/v1/instances/abc/step/x",
+                                  "/v1/instances//step", "/v1/envs/", "/v1/instances/abc/nope"])
+def test_not_found(client, path):
+    _problem(client.get(path), "not_found")
+
+
+@pytest.mark.parametrize(
+    "method, path, allowed",
+    [
+        ("POST", "/v1/health", ["GET"]),
+        ("DELETE", "/v1/instances", ["GET", "POST"]),
+        ("GET", "/v1/instances/abc/step", ["POST"]),
+        ("PUT", "/v1/instances/abc", ["DELETE", "GET"]),
+        ("POST", "/v1/envs/CartPole-v1", ["GET"]),
+    ],
+)
+def test_method_not_allowed(client, method, path, allowed):
+    r = client.request(method, path, {})
+    body = _problem(r, "method_not_allowed")
+    assert body["allowed"] == allowed
+    assert r.headers["allow"] == ", ".join(allowed)
+
+
+@pytest.mark.parametrize(
+    "raw, field",
+    [
+        (b"{not json", None),
+        (b"[1, 2]", None),
+        (b'"CartPole-v1"', None),
+        (b"", None),
+        (b'{"env_id": "CartPole-v1", "colour": "red"}', "colour"),
+        (b"{}", "env_id"),
+        (b'{"env_id": 7}', "env_id"),
+        (b'{"env_id": "CartPole-v1", "seed": "1"}', "seed"),
+        (b'{"env_id": "CartPole-v1", "seed": -1}', "seed"),
+        (b'{"env_id": "CartPole-v1", "seed": true}', "seed"),
+        (b'{"env_id": "CartPole-v1", "kwargs": []}', "kwargs"),
+        (b'{"env_id": "CartPole-v1", "num_envs": 0}', "num_envs"),
+        (b'{"env_id": "CartPole-v1", "num_envs": 257}', "num_envs"),
+        (b'{"env_id": "CartPole-v1", "num_envs": 2.0}', "num_envs"),
+        (b'{"env_id": "CartPole-v1", "vectorization": "gpu"}', "vectorization"),
+        (b'{"env_id": "CartPole-v1", "tensor_encoding": "hex"}', "tensor_encoding"),
+        (b'{"env_id": "CartPole-v1", "observation": "pixels"}', "observation"),
+        (b'{"env_id": "CartPole-v1", "observation": {"mode": "depth"}}', "observation.mode"),
+        (b'{"env_id": "CartPole-v1", "observation": {"width": 0}}', "observation.width"),
+        (b'{"env_id": "CartPole-v1", "observation": {"height": 5000}}', "observation.height"),
+        (b'{"env_id": "CartPole-v1", "observation": {"grayscale": 1}}', "observation.grayscale"),
+        (b'{"env_id": "CartPole-v1", "observation": {"zoom": 2}}', "observation.zoom"),
+    ],
+)
+def test_invalid_create_requests(client, raw, field):
+    before = len(client.ok("GET", "/v1/instances")["instances"])
+    body = _problem(client.post("/v1/instances", raw=raw), "invalid_request")
+    assert body.get("field") == field
+    assert len(client.ok("GET", "/v1/instances")["instances"]) == before
+
+
+@pytest.fixture
+def cartpole(client):
+    iid = client.create("CartPole-v1", seed=0)
+    client.reset(iid)
+    return iid
+
+
+@pytest.mark.parametrize(
+    "route, raw, field",
+    [
+        ("reset", b'{"seed": "7"}', "seed"),
+        ("reset", b'{"seed": [1, 2]}', "seed"),
+        ("reset", b'{"options": 3}', "options"),
+        ("reset", b'{"seeds": 3}', "seeds"),
+        ("step", b"{}", "action"),
+        ("step", b'{"action": 1, "extra": 2}', "extra"),
+        ("step", b"[1]", None),
+    ],
+)
+def test_invalid_instance_requests(client, cartpole, route, raw, field):
+    body = _problem(client.post(f"/v1/instances/{cartpole}/{route}", raw=raw), "invalid_request")
+    assert body.get("field") == field
+
+
+def test_malformed_tensor_action_is_an_invalid_request(client):
+    iid = client.create("Pendulum-v1")
+    client.reset(iid)
+    for action, field in [({"dtype": "float32", "shape": [1]}, "action"),
+                          ({"dtype": "float32", "shape": [1], "b64": "!!"}, "action.b64"),
+                          ({"dtype": "float32", "shape": [2], "data": [0.0]}, "action.data")]:
+        r = client.post(f"/v1/instances/{iid}/step", {"action": action})
+        assert _problem(r, "invalid_request")["field"] == field
+    assert client.ok("GET", f"/v1/instances/{iid}")["episode_steps"] == 0
+
+
+def test_a_deeply_nested_action_is_still_an_invalid_action(client):
+    iid = client.create("Pendulum-v1")
+    client.reset(iid)
+    r = client.post(f"/v1/instances/{iid}/step", raw=b'{"action": ' + b"[" * 300 + b"]" * 300 + b"}")
+    body = _problem(r, "invalid_action")
+    assert (body["reason"], body["value"]) == ("wrong_shape", None)
+
+
+@pytest.mark.parametrize("query, field", [("?index=1", "index"), ("?index=x", "index"),
+                                          ("?index=-1", "index"), ("?scale=2", "scale"),
+                                          ("?index=" + "9" * 5000, "index"),
+                                          ("?index=0&index=0", "index")])
+def test_bad_render_queries(client, cartpole, query, field):
+    body = _problem(client.get(f"/v1/instances/{cartpole}/render{query}"), "invalid_request")
+    assert body["field"] == field
+
+
+@pytest.mark.parametrize("query", ["", "?gamma=1", "?gamma=-0.1", "?gamma=nan", "?gamma=x",
+                                   "?gamma=0.9&index=0"])
+def test_bad_q_star_queries(client, query):
+    iid = client.create("RobotGridWorld-v0")
+    body = _problem(client.get(f"/v1/instances/{iid}/q_star{query}"), "invalid_request")
+    assert body["field"] in ("gamma", "index")
+
+
+def test_empty_reset_body_is_an_empty_reset(client, cartpole):
+    assert client.post(f"/v1/instances/{cartpole}/reset", raw=b"").status == 200
+
+
+@pytest.mark.parametrize("env_id", ["NoSuchEnv-v0", "test/Hidden-v0", "dm_control/cartpole/nope",
+                                    "Acrobot-v1"])
+def test_unknown_env(client, env_id):
+    assert _problem(client.get(env_path(env_id)), "unknown_env")["env_id"] == env_id
+    r = client.post("/v1/instances", {"env_id": env_id})
+    assert _problem(r, "unknown_env")["env_id"] == env_id
+
+
+@pytest.mark.parametrize("method, route", [("GET", ""), ("DELETE", ""), ("POST", "/reset"),
+                                           ("POST", "/step"), ("GET", "/render"),
+                                           ("GET", "/q_star?gamma=0.5")])
+def test_unknown_instance(client, method, route):
+    body = {"action": 0} if route == "/step" else {}
+    r = client.request(method, f"/v1/instances/0123456789abcdef{route}", body)
+    assert _problem(r, "unknown_instance")["instance_id"] == "0123456789abcdef"
+
+
+def test_not_reset(client):
+    iid = client.create("CartPole-v1")
+    body = _problem(client.post(f"/v1/instances/{iid}/step", {"action": 0}), "not_reset")
+    assert body["instance_id"] == iid
+    _problem(client.get(f"/v1/instances/{iid}/render"), "not_reset")
+    assert client.ok("GET", f"/v1/instances/{iid}")["status"] == "needs_reset"
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [({"gravity": 3.0}, "gravity"), ({"sutton_barto_reward": "yes"}, "sutton_barto_reward")],
+)
+def test_invalid_kwargs(client, kwargs, field):
+    r = client.post("/v1/instances", {"env_id": "CartPole-v1", "kwargs": kwargs})
+    assert _problem(r, "invalid_kwargs")["field"] == field
+
+
+def test_invalid_action_over_the_wire_changes_nothing(client, cartpole):
+    r = client.post(f"/v1/instances/{cartpole}/step", {"action": 1.0})
+    body = _problem(r, "invalid_action")
+    assert (body["field"], body["value"], body["reason"]) == ("action", 1.0, "wrong_type")
+    assert body["space"] == {"type": "discrete", "n": 2, "start": 0}
+    assert client.ok("GET", f"/v1/instances/{cartpole}")["episode_steps"] == 0
+    iid = client.create("test/Spaces-v0")
+    client.reset(iid)
+    action = [2, [0.5, 3.5], [1, 2], [1, 0], {"arm": [1.5], "grip": 1}]
+    body = _problem(client.post(f"/v1/instances/{iid}/step", {"action": action}), "invalid_action")
+    assert (body["field"], body["value"], body["reason"]) == ("action[1][1]", 3.5, "out_of_bounds")
+    action[1], action[4]["grip"] = [0.5, 0.5], False
+    body = _problem(client.post(f"/v1/instances/{iid}/step", {"action": action}), "invalid_action")
+    assert (body["field"], body["reason"]) == ("action[4].grip", "wrong_type")
+
+
+def test_pixels_unsupported(client):
+    body = {"env_id": "test/Spaces-v0", "observation": {"mode": "pixels"}}
+    r = client.post("/v1/instances", body)
+    assert _problem(r, "pixels_unsupported")["env_id"] == "test/Spaces-v0"
+    iid = client.create("test/Spaces-v0")
+    client.reset(iid)
+    _problem(client.get(f"/v1/instances/{iid}/render"), "pixels_unsupported")
+
+
+def test_no_q_star(client, cartpole):
+    r = client.get(f"/v1/instances/{cartpole}/q_star?gamma=0.9")
+    assert _problem(r, "no_q_star")["env_id"] == "CartPole-v1"
+
+
+def test_env_error_breaks_only_that_instance(client, cartpole):
+    iid = client.create("test/Raising-v0")
+    client.reset(iid)
+    body = _problem(client.post(f"/v1/instances/{iid}/step", {"action": 1}), "env_error")
+    assert body["instance_id"] == iid and "traceback" not in body
+    assert "step asked to raise" in body["detail"]
+    assert client.ok("GET", f"/v1/instances/{iid}")["status"] == "broken"
+    for method, route, payload in [("POST", "reset", {}), ("POST", "step", {"action": 0}),
+                                   ("GET", "render", None)]:
+        r = client.request(method, f"/v1/instances/{iid}/{route}", payload)
+        assert _problem(r, "instance_broken")["instance_id"] == iid
+    assert client.step(cartpole, 0)["reward"] == 1.0
+    assert client.request("DELETE", f"/v1/instances/{iid}").status == 204
+
+
+@pytest.mark.parametrize("method, route, payload", [
+    ("POST", "reset", {"options": {"raise": True}}),
+    ("GET", "render", None),
+])
+def test_env_error_in_reset_and_render(client, method, route, payload):
+    iid = client.create("test/Raising-v0")
+    if route == "render":
+        client.reset(iid)
+    _problem(client.request(method, f"/v1/instances/{iid}/{route}", payload), "env_error")
+    assert client.ok("GET", f"/v1/instances/{iid}")["status"] == "broken"
+
+
+def test_env_error_while_building(client):
+    for r in (client.post("/v1/instances", {"env_id": "test/BrokenBuild-v0"}),
+              client.get(env_path("test/BrokenBuild-v0"))):
+        body = _problem(r, "env_error")
+        assert body["env_id"] == "test/BrokenBuild-v0" and "cannot build" in body["detail"]
+    assert client.get("/v1/health").status == 200
+
+
+def test_internal_error_is_caught_and_the_server_stays_up(client):
+    iid = client.create("test/Raising-v0")
+    r = client.post(f"/v1/instances/{iid}/reset", {"options": {"bad_info": True}})
+    assert set(_problem(r, "internal_error")) == {"type", "title", "status", "code", "detail"}
+    assert client.get("/v1/health").status == 200

@@ -1,0 +1,159 @@
+"""Server options, each on its own short-lived server."""
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from conftest import Server, env_path
+
+
+def test_token_from_the_environment_and_small_limits(start_server):
+    server = start_server("--max-instances", "2", "--max-body-bytes", "300", "--debug",
+                          "--allow", "test/Raising-v0", env={"ENV_SERVER_TOKEN": "s3cret"})
+    anonymous, wrong, good = server.client(), server.client("nope"), server.client("s3cret")
+    assert anonymous.get("/v1/health").status == 200
+    for c in (anonymous, wrong):
+        r = c.get("/v1/info")
+        assert r.status == 401 and r.json["code"] == "unauthorized"
+        assert r.headers["www-authenticate"] == "Bearer"
+        assert c.get("/v1/nothing-here").status == 401
+    info = good.ok("GET", "/v1/info")
+    assert info["auth_required"] is True
+    assert info["limits"]["max_instances"] == 2 and info["limits"]["max_body_bytes"] == 300
+
+    a, b = good.create(), good.create()
+    r = good.post("/v1/instances", {"env_id": "CartPole-v1"})
+    assert r.status == 429 and (r.json["code"], r.json["limit"]) == ("too_many_instances", 2)
+    good.request("DELETE", f"/v1/instances/{a}")
+    good.create()
+
+    big = {"action": 0, "pad": "x" * 400}
+    r = good.post(f"/v1/instances/{b}/step", big)
+    assert r.status == 413 and (r.json["code"], r.json["limit"]) == ("body_too_large", 300)
+    # No Content-Length: the streamed bytes are counted.
+    good.conn.putrequest("POST", f"/v1/instances/{b}/reset")
+    good.conn.putheader("Authorization", "Bearer s3cret")
+    good.conn.putheader("Transfer-Encoding", "chunked")
+    good.conn.endheaders()
+    for _ in range(4):
+        good.conn.send(b"64\r\n" + b" " * 100 + b"\r\n")
+    good.conn.send(b"0\r\n\r\n")
+    response = good.conn.getresponse()
+    assert response.status == 413 and b"body_too_large" in response.read()
+
+    good.request("DELETE", f"/v1/instances/{b}")
+    c = server.client("s3cret")
+    iid = c.create("test/Raising-v0")
+    c.reset(iid)
+    r = c.post(f"/v1/instances/{iid}/step", {"action": 1})
+    assert r.status == 500 and "step asked to raise" in r.json["traceback"]
+
+
+def test_idle_instances_are_reaped_and_used_ones_kept(start_server, tmp_path):
+    allow = tmp_path / "allow.txt"
+    allow.write_text("# extra ids\ntest/Hid*   # a pattern\n\n")
+    server = start_server("--idle-timeout", "0.6", "--token", "flag-token",
+                          "--allowlist-file", str(allow), "--allow", "Acrobot-v1")
+    c = server.client("flag-token")
+    assert c.ok("GET", "/v1/info")["limits"]["idle_timeout_s"] == 0.6
+    ids = {e["id"] for e in c.ok("GET", "/v1/envs")["envs"]}
+    assert {"test/Hidden-v0", "Acrobot-v1", "CartPole-v1"} <= ids
+    assert c.get(env_path("test/Hidden-v0")).status == 200
+    idle, used = c.create("test/Hidden-v0"), c.create("Acrobot-v1")
+    deadline = time.monotonic() + 1.6
+    while time.monotonic() < deadline:
+        assert c.get(f"/v1/instances/{used}").status == 200
+        time.sleep(0.1)
+    r = c.post(f"/v1/instances/{idle}/reset", {})
+    assert r.status == 404 and r.json["code"] == "unknown_instance"
+    assert [i["instance_id"] for i in c.ok("GET", "/v1/instances")["instances"]] == [used]
+
+
+def test_default_allowlist_refuses_other_registered_ids(server):
+    r = server.client().get(env_path("Acrobot-v1"))
+    assert r.status == 404 and r.json["code"] == "unknown_env"
+
+
+def _children(pid: int) -> set[int]:
+    """pid's descendants, read from /proc."""
+    parents = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as f:
+                    parents[int(entry)] = int(f.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                pass
+    found, frontier = set(), {pid}
+    while frontier:
+        frontier = {p for p, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_signals_shut_down_cleanly_with_worker_processes(start_server, sig):
+    server = start_server()
+    c = server.client()
+    c.create("CartPole-v1", num_envs=2, vectorization="async")
+    workers = _children(server.proc.pid)
+    assert len(workers) >= 2
+    server.proc.send_signal(sig)
+    server.proc.wait(20)
+    deadline = time.monotonic() + 10
+    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(_alive(p) for p in workers)
+    assert "Traceback" not in "".join(server.stderr)
+
+
+def test_exit_with_parent_and_a_fixed_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    launcher = textwrap.dedent(f"""
+        import subprocess, sys
+        p = subprocess.Popen([sys.executable, "-m", "env_server", "serve", "--port", "{port}",
+                              "--exit-with-parent"], stdout=subprocess.PIPE, text=True)
+        print(p.pid, p.stdout.readline().strip(), flush=True)
+    """)
+    # The server's stderr must not hold a pipe of ours open: it outlives the launcher.
+    out = subprocess.run([sys.executable, "-c", launcher], stdout=subprocess.PIPE,
+                         stderr=subprocess.DEVNULL, text=True, timeout=60).stdout.split(maxsplit=1)
+    pid, line = int(out[0]), out[1].strip()
+    assert line == f"env-server listening on http://127.0.0.1:{port}"
+    deadline = time.monotonic() + 10
+    while _alive(pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not _alive(pid)
+
+
+def test_help_explains_the_flags():
+    out = subprocess.run([sys.executable, "-m", "env_server", "serve", "--help"],
+                         capture_output=True, text=True, timeout=60).stdout
+    for flag in ("--host", "--port", "--token", "--allow", "--allowlist-file", "--max-instances",
+                 "--max-body-bytes", "--max-num-envs", "--idle-timeout", "--debug",
+                 "--exit-with-parent", "--log-level", "ENV_SERVER_PLUGINS", "ENV_SERVER_TOKEN"):
+        assert flag in out
+
+
+def test_a_bad_port_fails_without_a_readiness_line():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        with pytest.raises(RuntimeError, match="no readiness line"):
+            Server("--port", str(s.getsockname()[1]))
