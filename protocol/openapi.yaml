@@ -717,14 +717,15 @@ components:
         - type: number
         - type: boolean
         - type: string
+        - type: "null"
         - type: array
           items: {$ref: "#/components/schemas/InfoValue"}
         - type: object
           additionalProperties: {$ref: "#/components/schemas/InfoValue"}
     Info:
       description: |
-        Gymnasium's info dict: numbers, booleans, strings, nested objects and
-        lists; numpy arrays become Tensors; anything else its `repr` string.
+        Gymnasium's info dict: numbers, booleans, strings, null, nested objects
+        and lists; numpy arrays become Tensors; anything else its `repr` string.
         Vector infos keep gymnasium's layout (`key` and its `_key` mask).
         dm_control envs add `discount`.
       type: object
