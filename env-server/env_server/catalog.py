@@ -51,15 +51,15 @@ class KwargSpec:
         """The value checked and normalised (ints become floats for float kinds); raises InvalidKwargs."""
         if self.type == "cells":
             if not _is_list(value) or not all(_is_list(cell) and len(cell) == 2 for cell in value):
-                raise errors.InvalidKwargs(f"kwargs.{name} must be a list of [row, col] pairs", field=name)
+                raise errors.InvalidKwargs(f"kwargs.{name} must be a list of [row, col] pairs", field=f"kwargs.{name}")
             return [[self._scalar(name, "int", x) for x in cell] for cell in value]
         if self.type in ("int_list", "float_list"):
             if not _is_list(value):
-                raise errors.InvalidKwargs(f"kwargs.{name} must be a list", field=name)
+                raise errors.InvalidKwargs(f"kwargs.{name} must be a list", field=f"kwargs.{name}")
             return [self._scalar(name, self.type[:-5], x) for x in value]
         value = self._scalar(name, self.type, value)
         if self.choices is not None and value not in self.choices:
-            raise errors.InvalidKwargs(f"kwargs.{name} = {value!r} is not one of {list(self.choices)}", field=name)
+            raise errors.InvalidKwargs(f"kwargs.{name} = {value!r} is not one of {list(self.choices)}", field=f"kwargs.{name}")
         return value
 
     def _scalar(self, name: str, kind: str, value: Any) -> Any:
@@ -67,18 +67,18 @@ class KwargSpec:
         ok = {"bool": isinstance(value, bool), "str": isinstance(value, str),
               "int": number and isinstance(value, int), "float": number}[kind]
         if not ok:
-            raise errors.InvalidKwargs(f"kwargs.{name}: {value!r} is not a {kind}", field=name)
+            raise errors.InvalidKwargs(f"kwargs.{name}: {value!r} is not a {kind}", field=f"kwargs.{name}")
         if kind == "float":
             value = float(value)
             if not math.isfinite(value):
-                raise errors.InvalidKwargs(f"kwargs.{name}: {value!r} is not finite", field=name)
+                raise errors.InvalidKwargs(f"kwargs.{name}: {value!r} is not finite", field=f"kwargs.{name}")
         if kind in ("int", "float"):
             if self.minimum is not None and value < self.minimum:
                 raise errors.InvalidKwargs(f"kwargs.{name}: {value!r} is below the minimum {self.minimum}",
-                                           field=name)
+                                           field=f"kwargs.{name}")
             if self.maximum is not None and value > self.maximum:
                 raise errors.InvalidKwargs(f"kwargs.{name}: {value!r} is above the maximum {self.maximum}",
-                                           field=name)
+                                           field=f"kwargs.{name}")
         return value
 
 
@@ -117,7 +117,7 @@ class EnvEntry:
             if name not in self.kwargs:
                 declared = ", ".join(self.kwargs) or "none"
                 raise errors.InvalidKwargs(f"{self.id} declares no kwarg {name!r} (declared: {declared})",
-                                           field=name)
+                                           field=f"kwargs.{name}")
         return {name: spec.resolve(name, kwargs[name]) if name in kwargs else copy.deepcopy(spec.default)
                 for name, spec in self.kwargs.items()}
 
@@ -127,7 +127,7 @@ class EnvEntry:
         try:
             env = self._construct(kwargs, observation)
         except (TypeError, ValueError, AssertionError) as e:
-            raise errors.InvalidKwargs(f"{self.id} rejected kwargs {kwargs}: {e}") from e
+            raise errors.InvalidKwargs(f"{self.id} rejected kwargs {kwargs}: {e}", field="kwargs") from e
         try:
             return pixels.wrap(env, observation)
         except BaseException:

@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import os
 
-# Before anything imports mujoco: headless rendering by default.
+# Before anything imports mujoco or pygame: headless rendering by default.
 os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import argparse  # noqa: E402
 import asyncio  # noqa: E402
@@ -30,6 +31,8 @@ Environment variables:
                       vector worker processes), e.g. to register extra gymnasium
                       ids; those ids still have to be allowed with --allow
   MUJOCO_GL           MuJoCo's rendering backend (default here: egl)
+  SDL_VIDEODRIVER     pygame's video driver for Box2D/classic-control frames
+                      (default here: dummy)
 """
 
 

@@ -94,7 +94,7 @@ def test_operator_registered_ids_take_no_kwargs():
     assert entry.validate_kwargs({}) == {}
     with pytest.raises(errors.InvalidKwargs) as e:
         entry.validate_kwargs({"goal_velocity": 0.1})
-    assert e.value.extra == {"field": "goal_velocity"}
+    assert e.value.extra == {"field": "kwargs.goal_velocity"}
     assert episode_limit(entry.make({}, ObservationConfig())) == 200
 
 
@@ -129,7 +129,7 @@ def test_validate_kwargs_fills_defaults_and_normalises(cat):
 def test_invalid_kwargs_name_their_field(cat, env_id, kwargs, field):
     with pytest.raises(errors.InvalidKwargs) as e:
         cat.get(env_id).validate_kwargs(kwargs)
-    assert e.value.extra == {"field": field}
+    assert e.value.extra == {"field": f"kwargs.{field}"}
 
 
 def test_choices_are_enforced():

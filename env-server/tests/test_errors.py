@@ -168,7 +168,7 @@ def test_not_reset(client):
 )
 def test_invalid_kwargs(client, kwargs, field):
     r = client.post("/v1/instances", {"env_id": "CartPole-v1", "kwargs": kwargs})
-    assert _problem(r, "invalid_kwargs")["field"] == field
+    assert _problem(r, "invalid_kwargs")["field"] == f"kwargs.{field}"
 
 
 def test_invalid_action_over_the_wire_changes_nothing(client, cartpole):
@@ -241,3 +241,8 @@ def test_internal_error_is_caught_and_the_server_stays_up(client):
     r = client.post(f"/v1/instances/{iid}/reset", {"options": {"bad_info": True}})
     assert set(_problem(r, "internal_error")) == {"type", "title", "status", "code", "detail"}
     assert client.get("/v1/health").status == 200
+
+
+def test_kwargs_the_env_rejects_name_the_kwargs(client):
+    r = client.post("/v1/instances", {"env_id": "RobotGridWorld-v0", "kwargs": {"goal": [0, 3]}})
+    assert _problem(r, "invalid_kwargs")["field"] == "kwargs"
