@@ -41,7 +41,7 @@ async fn main() -> protocol::Result<()> {
         }
         None => {
             println!("starting a local env-server ...");
-            let server = LocalServer::start()?;
+            let server = LocalServer::builder().arg("--log-level").arg("warning").start()?;
             let client = server.client()?;
             (Some(server), client)
         }
