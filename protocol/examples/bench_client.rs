@@ -1,0 +1,466 @@
+//! Benchmark client for `scripts/bench.py`: drives env-server through
+//! [`protocol::Client`], or the gym-http-api style Flask baseline
+//! (`scripts/bench_flask_server.py`) through plain reqwest + serde_json on the
+//! same tokio runtime, so both sides pay the same client costs.
+//!
+//! ```text
+//! bench_client single --url U --steps N [--warmup W] [--seed S]
+//! bench_client vector --url U --num-envs 64 --steps N
+//! bench_client pixels --url U --steps N [--env CartPole-v1|Pendulum-v1] [--size 84]
+//! bench_client flask  --url U --steps N
+//! ```
+//!
+//! Each mode prints one JSON line on stdout: `steps_per_s` (requests per second
+//! over the whole timed loop, resets included), `env_steps_per_s`, and the
+//! round-trip latency of the step requests alone (`p50_us`, `p99_us`, ...).
+//! Actions are random and valid; an episode that ends is reset.
+
+use std::time::{Duration, Instant};
+
+use protocol::{Client, CreateInstance, ObservationConfig, Reset, Tensor, Value};
+
+type Res<T> = Result<T, Box<dyn std::error::Error>>;
+
+struct Args {
+    mode: String,
+    url: String,
+    steps: usize,
+    warmup: Option<usize>,
+    num_envs: usize,
+    env: String,
+    size: u32,
+    seed: u64,
+}
+
+fn usage() -> ! {
+    eprintln!(
+        "usage: bench_client (single|vector|pixels|flask) --url URL --steps N \
+         [--warmup W] [--num-envs 64] [--env CartPole-v1|Pendulum-v1] [--size 84] [--seed 0]"
+    );
+    std::process::exit(2)
+}
+
+fn parse_args() -> Args {
+    let mut it = std::env::args().skip(1);
+    let mode = it.next().unwrap_or_else(|| usage());
+    if !matches!(mode.as_str(), "single" | "vector" | "pixels" | "flask") {
+        usage()
+    }
+    let mut a = Args {
+        mode,
+        url: String::new(),
+        steps: 10_000,
+        warmup: None,
+        num_envs: 64,
+        env: "CartPole-v1".into(),
+        size: 84,
+        seed: 0,
+    };
+    while let Some(flag) = it.next() {
+        let value = it.next().unwrap_or_else(|| usage());
+        let num = || value.parse::<u64>().unwrap_or_else(|_| usage());
+        match flag.as_str() {
+            "--url" => a.url = value.clone(),
+            "--steps" => a.steps = num() as usize,
+            "--warmup" => a.warmup = Some(num() as usize),
+            "--num-envs" => a.num_envs = num() as usize,
+            "--env" => a.env = value.clone(),
+            "--size" => a.size = num() as u32,
+            "--seed" => a.seed = num(),
+            _ => usage(),
+        }
+    }
+    if a.url.is_empty() || a.steps == 0 {
+        usage()
+    }
+    a
+}
+
+/// xorshift64*: random actions without a dependency.
+struct Rng(u64);
+
+impl Rng {
+    fn new(seed: u64) -> Rng {
+        Rng(seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1)
+    }
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        self.0.wrapping_mul(0x2545_F491_4F6C_DD1D)
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+    /// Uniform in [lo, hi).
+    fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
+        lo + (hi - lo) * ((self.next() >> 40) as f32 / (1u64 << 24) as f32)
+    }
+}
+
+/// Step latencies (ns) of the timed loop and its wall time.
+struct Timing {
+    lat_ns: Vec<u64>,
+    wall: Duration,
+    requests: usize,
+    resets: usize,
+}
+
+impl Timing {
+    fn report(
+        mut self,
+        mode: &str,
+        env_id: &str,
+        env_steps_per_request: usize,
+        extra: serde_json::Value,
+    ) -> serde_json::Value {
+        self.lat_ns.sort_unstable();
+        let n = self.lat_ns.len();
+        let q = |p: f64| self.lat_ns[((n as f64 * p) as usize).min(n - 1)] as f64 / 1000.0;
+        let mean = self.lat_ns.iter().sum::<u64>() as f64 / n as f64 / 1000.0;
+        let secs = self.wall.as_secs_f64();
+        let mut out = serde_json::json!({
+            "mode": mode,
+            "env_id": env_id,
+            "steps": n,
+            "requests": n,
+            "num_envs": env_steps_per_request,
+            "resets": self.resets,
+            "wall_s": secs,
+            "steps_per_s": n as f64 / secs,
+            "requests_per_s": self.requests as f64 / secs,
+            "env_steps_per_s": (n * env_steps_per_request) as f64 / secs,
+            "p50_us": q(0.50),
+            "p90_us": q(0.90),
+            "p99_us": q(0.99),
+            "max_us": self.lat_ns[n - 1] as f64 / 1000.0,
+            "mean_us": mean,
+        });
+        if let (Some(o), serde_json::Value::Object(e)) = (out.as_object_mut(), extra) {
+            o.extend(e);
+        }
+        out
+    }
+}
+
+fn warmup_of(a: &Args, default_div: usize) -> usize {
+    a.warmup.unwrap_or((a.steps / default_div).max(50))
+}
+
+fn client(url: &str) -> Res<Client> {
+    Ok(Client::new(url)?)
+}
+
+/// A single CartPole-v1 (or `--env`) instance, state observations.
+async fn single(a: &Args) -> Res<serde_json::Value> {
+    let c = client(&a.url)?;
+    let inst = c
+        .create_instance(&CreateInstance::new(a.env.clone()).seed(a.seed))
+        .await?;
+    let id = inst.instance_id.clone();
+    let n_actions = inst
+        .action_space
+        .n()
+        .ok_or("single mode needs a discrete action space")? as u64;
+    let mut rng = Rng::new(a.seed);
+    let mut checksum = 0f64;
+    c.reset(&id, &Reset::seeded(a.seed)).await?;
+    let mut timing = None;
+    for (count, timed) in [(warmup_of(a, 20), false), (a.steps, true)] {
+        let mut lat = Vec::with_capacity(if timed { count } else { 0 });
+        let mut resets = 0;
+        let t0 = Instant::now();
+        for _ in 0..count {
+            let action = Value::Int(rng.below(n_actions) as i64);
+            let s = Instant::now();
+            let r = c.step(&id, &action).await?;
+            let obs = r
+                .observation
+                .as_tensor()
+                .ok_or("observation is no tensor")?
+                .to_f32();
+            if timed {
+                lat.push(s.elapsed().as_nanos() as u64);
+            }
+            checksum += obs[0] as f64 + r.reward;
+            if r.done() {
+                c.reset(&id, &Reset::default()).await?;
+                resets += 1;
+            }
+        }
+        timing = Some(Timing {
+            lat_ns: lat,
+            wall: t0.elapsed(),
+            requests: count + resets,
+            resets,
+        });
+    }
+    let t = timing.unwrap();
+    c.close_instance(&id).await?;
+    Ok(t.report(
+        "single",
+        &a.env,
+        1,
+        serde_json::json!({"checksum": checksum}),
+    ))
+}
+
+/// One vector instance of `num_envs` copies (server-side autoreset).
+async fn vector(a: &Args) -> Res<serde_json::Value> {
+    let c = client(&a.url)?;
+    let inst = c
+        .create_instance(
+            &CreateInstance::new(a.env.clone())
+                .seed(a.seed)
+                .num_envs(a.num_envs),
+        )
+        .await?;
+    let id = inst.instance_id.clone();
+    let n_actions = inst
+        .action_space
+        .n()
+        .ok_or("vector mode needs a discrete action space")? as u64;
+    let n = a.num_envs;
+    let mut rng = Rng::new(a.seed);
+    c.reset(&id, &Reset::seeded(a.seed)).await?;
+    let mut checksum = 0f64;
+    let mut episodes = 0usize;
+    let mut actions = vec![0i64; n];
+    let mut timing = None;
+    for (count, timed) in [(warmup_of(a, 20).min(200), false), (a.steps, true)] {
+        let mut lat = Vec::with_capacity(if timed { count } else { 0 });
+        let t0 = Instant::now();
+        for _ in 0..count {
+            for x in actions.iter_mut() {
+                *x = rng.below(n_actions) as i64;
+            }
+            let action = Value::Tensor(Tensor::from_slice(&[n], &actions)?);
+            let s = Instant::now();
+            let r = c.step_vector(&id, &action).await?;
+            let obs = r
+                .observation
+                .as_tensor()
+                .ok_or("observation is no tensor")?
+                .to_f32();
+            if timed {
+                lat.push(s.elapsed().as_nanos() as u64);
+            }
+            if obs.len() != n * 4 && a.env == "CartPole-v1" {
+                return Err(format!("observation has {} floats, want {}", obs.len(), n * 4).into());
+            }
+            checksum += obs[0] as f64 + r.reward.iter().sum::<f64>();
+            episodes += r.autoreset.iter().filter(|&&x| x).count();
+        }
+        timing = Some(Timing {
+            lat_ns: lat,
+            wall: t0.elapsed(),
+            requests: count,
+            resets: 0,
+        });
+    }
+    let t = timing.unwrap();
+    c.close_instance(&id).await?;
+    Ok(t.report(
+        "vector",
+        &a.env,
+        n,
+        serde_json::json!({"checksum": checksum, "episodes": episodes}),
+    ))
+}
+
+/// Pixel observations `[size, size, 3]` uint8, decoded every step.
+async fn pixels(a: &Args) -> Res<serde_json::Value> {
+    let c = client(&a.url)?;
+    let inst = c
+        .create_instance(
+            &CreateInstance::new(a.env.clone())
+                .seed(a.seed)
+                .observation(ObservationConfig::pixels(a.size, a.size)),
+        )
+        .await?;
+    let id = inst.instance_id.clone();
+    let discrete = inst.action_space.n();
+    let bounds = inst.action_space.bounds_f32();
+    let shape: Vec<usize> = inst
+        .action_space
+        .shape()
+        .map(|s| s.to_vec())
+        .unwrap_or_default();
+    let want = (a.size as usize) * (a.size as usize) * 3;
+    let mut rng = Rng::new(a.seed);
+    let mut checksum = 0u64;
+    let mut bytes_per_frame = 0usize;
+    c.reset(&id, &Reset::seeded(a.seed)).await?;
+    let mut timing = None;
+    for (count, timed) in [(warmup_of(a, 10).min(100), false), (a.steps, true)] {
+        let mut lat = Vec::with_capacity(if timed { count } else { 0 });
+        let mut resets = 0;
+        let t0 = Instant::now();
+        for _ in 0..count {
+            let action = match (discrete, &bounds) {
+                (Some(k), _) => Value::Int(rng.below(k as u64) as i64),
+                (None, Some((lo, hi))) => {
+                    let v: Vec<f32> = lo
+                        .iter()
+                        .zip(hi)
+                        .map(|(l, h)| rng.uniform(*l, *h))
+                        .collect();
+                    Value::Tensor(Tensor::from_slice(&shape, &v)?)
+                }
+                _ => return Err("pixels mode needs a discrete or box action space".into()),
+            };
+            let s = Instant::now();
+            let r = c.step(&id, &action).await?;
+            let frame = r
+                .observation
+                .as_tensor()
+                .ok_or("observation is no tensor")?
+                .to_u8();
+            if timed {
+                lat.push(s.elapsed().as_nanos() as u64);
+            }
+            if frame.len() != want {
+                return Err(format!("frame has {} bytes, want {want}", frame.len()).into());
+            }
+            bytes_per_frame = frame.len();
+            checksum = checksum.wrapping_add(frame[frame.len() / 2] as u64);
+            if r.done() {
+                c.reset(&id, &Reset::default()).await?;
+                resets += 1;
+            }
+        }
+        timing = Some(Timing {
+            lat_ns: lat,
+            wall: t0.elapsed(),
+            requests: count + resets,
+            resets,
+        });
+    }
+    let t = timing.unwrap();
+    c.close_instance(&id).await?;
+    let extra =
+        serde_json::json!({"checksum": checksum, "frame_bytes": bytes_per_frame, "size": a.size});
+    Ok(t.report("pixels", &a.env, 1, extra))
+}
+
+/// The Flask baseline: gym-http-api style routes, nested-list observations.
+async fn flask(a: &Args) -> Res<serde_json::Value> {
+    use reqwest::header::CONTENT_TYPE;
+    // Same settings as protocol::Client's pool.
+    let http = reqwest::Client::builder()
+        .tcp_nodelay(true)
+        .no_proxy()
+        .pool_idle_timeout(Duration::from_secs(4))
+        .connect_timeout(Duration::from_secs(5))
+        .build()?;
+    let base = a.url.trim_end_matches('/').to_string();
+    async fn post(
+        http: &reqwest::Client,
+        url: &str,
+        body: &serde_json::Value,
+    ) -> Res<serde_json::Value> {
+        let r = http
+            .post(url)
+            .header(CONTENT_TYPE, "application/json")
+            .body(serde_json::to_vec(body)?)
+            .timeout(Duration::from_secs(60))
+            .send()
+            .await?;
+        let status = r.status();
+        let bytes = r.bytes().await?;
+        if !status.is_success() {
+            return Err(
+                format!("{url}: HTTP {status}: {}", String::from_utf8_lossy(&bytes)).into(),
+            );
+        }
+        Ok(serde_json::from_slice(&bytes)?)
+    }
+    let created = post(
+        &http,
+        &format!("{base}/v1/envs/"),
+        &serde_json::json!({"env_id": a.env, "seed": a.seed}),
+    )
+    .await?;
+    let id = created["instance_id"]
+        .as_str()
+        .ok_or("no instance_id")?
+        .to_string();
+    let reset_url = format!("{base}/v1/envs/{id}/reset/");
+    let step_url = format!("{base}/v1/envs/{id}/step/");
+    let space = http
+        .get(format!("{base}/v1/envs/{id}/action_space/"))
+        .send()
+        .await?
+        .bytes()
+        .await?;
+    let space: serde_json::Value = serde_json::from_slice(&space)?;
+    let n_actions = space["info"]["n"]
+        .as_u64()
+        .ok_or("flask mode needs a discrete action space")?;
+    post(&http, &reset_url, &serde_json::json!({})).await?;
+    let mut rng = Rng::new(a.seed);
+    let mut checksum = 0f64;
+    let mut timing = None;
+    for (count, timed) in [(warmup_of(a, 20), false), (a.steps, true)] {
+        let mut lat = Vec::with_capacity(if timed { count } else { 0 });
+        let mut resets = 0;
+        let t0 = Instant::now();
+        for _ in 0..count {
+            let body = serde_json::json!({"action": rng.below(n_actions), "render": false});
+            let s = Instant::now();
+            let r = post(&http, &step_url, &body).await?;
+            let obs: Vec<f32> = r["observation"]
+                .as_array()
+                .ok_or("observation is no list")?
+                .iter()
+                .map(|x| x.as_f64().unwrap_or(f64::NAN) as f32)
+                .collect();
+            if timed {
+                lat.push(s.elapsed().as_nanos() as u64);
+            }
+            checksum += obs[0] as f64 + r["reward"].as_f64().unwrap_or(0.0);
+            if r["done"].as_bool().ok_or("no done")? {
+                post(&http, &reset_url, &serde_json::json!({})).await?;
+                resets += 1;
+            }
+        }
+        timing = Some(Timing {
+            lat_ns: lat,
+            wall: t0.elapsed(),
+            requests: count + resets,
+            resets,
+        });
+    }
+    let t = timing.unwrap();
+    let _ = post(
+        &http,
+        &format!("{base}/v1/envs/{id}/close/"),
+        &serde_json::json!({}),
+    )
+    .await;
+    Ok(t.report(
+        "flask",
+        &a.env,
+        1,
+        serde_json::json!({"checksum": checksum}),
+    ))
+}
+
+#[tokio::main(flavor = "current_thread")]
+async fn main() {
+    let a = parse_args();
+    let result = match a.mode.as_str() {
+        "single" => single(&a).await,
+        "vector" => vector(&a).await,
+        "pixels" => pixels(&a).await,
+        "flask" => flask(&a).await,
+        _ => usage(),
+    };
+    match result {
+        Ok(report) => println!("{report}"),
+        Err(e) => {
+            eprintln!("bench_client {}: {e}", a.mode);
+            std::process::exit(1);
+        }
+    }
+}
