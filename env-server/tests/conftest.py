@@ -90,7 +90,7 @@ class Server:
         full_env.pop("ENV_SERVER_TOKEN", None)
         full_env.update(env or {})
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "env_server", "serve", "--port", "0",
+            [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
              "--log-level", "warning", *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env,
         )
@@ -118,6 +118,10 @@ class Server:
     def _drain(self) -> None:
         for line in self.proc.stderr:
             self.stderr.append(line)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
 
     def client(self, token: str | None = None) -> Client:
         return Client(self.port, token)

@@ -4,13 +4,6 @@ RemoteVectorEnv vs gymnasium's SyncVectorEnv, error mapping, closing."""
 from __future__ import annotations
 
 import gc
-import os
-import queue
-import subprocess
-import sys
-import tempfile
-import threading
-from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -23,53 +16,15 @@ from env_server import errors
 from env_server.client import RemoteEnv, RemoteError, RemoteVectorEnv, Session
 
 
-PLUGINS = Path(__file__).resolve().parent / "plugins"   # test-only envs (tests/plugins/plugin_envs.py)
-if str(PLUGINS) not in sys.path:
-    sys.path.insert(0, str(PLUGINS))
-import plugin_envs  # noqa: E402,F401  (registers test/Spaces-v0 for the local side)
-
-
-def start_server(*args: str) -> tuple[subprocess.Popen, str, object]:
-    """`python -m env_server serve --port 0 ARGS` with test/Spaces-v0; waits for its readiness line."""
-    log = tempfile.TemporaryFile()
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", "ENV_SERVER_PLUGINS": "plugin_envs",
-           "PYTHONPATH": os.pathsep.join(filter(None, [str(PLUGINS), os.environ.get("PYTHONPATH")]))}
-    env.pop("ENV_SERVER_TOKEN", None)
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
-         "--log-level", "warning", "--allow", "test/Spaces-v0", *args],
-        stdout=subprocess.PIPE, stderr=log, text=True, env=env,
-    )
-    lines: queue.Queue = queue.Queue()
-    threading.Thread(target=lambda: lines.put(proc.stdout.readline()), daemon=True).start()
-    try:
-        line = lines.get(timeout=180)
-    except queue.Empty:
-        line = ""
-    prefix = "env-server listening on "
-    if not line.startswith(prefix):
-        proc.kill()
-        proc.wait()
-        log.seek(0)
-        raise RuntimeError(f"server did not start: {line!r}\n{log.read().decode(errors='replace')[-4000:]}")
-    return proc, line[len(prefix):].strip(), log
-
-
-def stop_server(proc: subprocess.Popen, log) -> None:
-    proc.terminate()
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-    log.close()
+import plugin_envs  # noqa: F401  (conftest puts tests/plugins on the path; registers test/Spaces-v0 locally)
+from conftest import Server
 
 
 @pytest.fixture(scope="module")
 def url():
-    proc, url, log = start_server()
-    yield url
-    stop_server(proc, log)
+    server = Server("--allow", "test/Spaces-v0")
+    yield server.url
+    server.stop()
 
 
 def open_instances(url: str) -> set[str]:
@@ -349,7 +304,8 @@ def test_an_instance_the_server_forgot_counts_as_closed(url):
 
 
 def test_token():
-    proc, url, log = start_server("--token", "tok-123")
+    server = Server("--token", "tok-123")
+    url = server.url
     try:
         with pytest.raises(errors.Unauthorized) as caught:
             RemoteEnv("CartPole-v1", url=url)
@@ -359,4 +315,4 @@ def test_token():
         env.step(1)
         env.close()
     finally:
-        stop_server(proc, log)
+        server.stop()

@@ -12,12 +12,7 @@ render and q_star on a RobotGridWorld one, step and reset on test/Spaces-v0
 from __future__ import annotations
 
 import base64
-import os
-import queue
-import subprocess
 import sys
-import tempfile
-import threading
 from pathlib import Path
 
 import orjson
@@ -28,12 +23,13 @@ import urllib3
 import yaml
 from hypothesis import HealthCheck, settings
 
+from conftest import Server
+
 ROOT = Path(__file__).resolve().parents[2]
 OPENAPI = ROOT / "protocol" / "openapi.yaml"
 MAX_INSTANCES = 8
 MAX_BODY = 65536
 TOKEN = "s3cret-token"
-PLUGINS = Path(__file__).resolve().parent / "plugins"   # test-only envs (tests/plugins/plugin_envs.py)
 PLUGIN_ENVS = ["test/Spaces-v0", "test/Raising-v0"]
 
 CHECKS = [
@@ -55,53 +51,14 @@ GENERATION = settings(
 
 # ------------------------------------------------------------------ server
 
-def start_server(*args: str) -> tuple[subprocess.Popen, str, object]:
-    """`python -m env_server serve --port 0 ARGS` with the test plugin envs; waits for its readiness line."""
-    log = tempfile.TemporaryFile()
-    env = {**os.environ, "PYTHONUNBUFFERED": "1", "ENV_SERVER_PLUGINS": "plugin_envs",
-           "PYTHONPATH": os.pathsep.join(filter(None, [str(PLUGINS), os.environ.get("PYTHONPATH")]))}
-    env.pop("ENV_SERVER_TOKEN", None)
-    allow = [a for env_id in PLUGIN_ENVS for a in ("--allow", env_id)]
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
-         "--log-level", "warning", *allow, *args],
-        stdout=subprocess.PIPE, stderr=log, text=True, env=env,
-    )
-    lines: queue.Queue = queue.Queue()
-    threading.Thread(target=lambda: lines.put(proc.stdout.readline()), daemon=True).start()
-    try:
-        line = lines.get(timeout=180)
-    except queue.Empty:
-        line = ""
-    prefix = "env-server listening on "
-    if not line.startswith(prefix):
-        proc.kill()
-        proc.wait()
-        log.seek(0)
-        raise RuntimeError(f"server did not start: {line!r}\n{log.read().decode(errors='replace')[-4000:]}")
-    return proc, line[len(prefix):].strip(), log
-
-
-def stop_server(proc: subprocess.Popen, log) -> str:
-    proc.terminate()
-    try:
-        proc.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-    log.seek(0)
-    text = log.read().decode(errors="replace")
-    log.close()
-    return text
-
-
 @pytest.fixture(scope="module")
 def server():
-    proc, url, log = start_server("--max-instances", str(MAX_INSTANCES),
-                                  "--max-body-bytes", str(MAX_BODY))
-    yield url
-    stderr = stop_server(proc, log)
+    server = Server(*[a for env_id in PLUGIN_ENVS for a in ("--allow", env_id)],
+                    "--max-instances", str(MAX_INSTANCES), "--max-body-bytes", str(MAX_BODY))
+    yield server.url
+    server.stop()
     # a 500 is reported by the checks; the server's log of an internal error helps to read it
+    stderr = "".join(server.stderr)
     if "internal error" in stderr or "did not serialise" in stderr:
         print(stderr[-8000:], file=sys.stderr)
 
@@ -473,7 +430,8 @@ def test_too_many_instances(call):
 
 
 def test_token(validate):
-    proc, url, log = start_server("--token", TOKEN)
+    server = Server("--token", TOKEN)
+    url = server.url
     try:
         http = urllib3.connection_from_url(url)
         assert http.request("GET", "/v1/health").status == 200
@@ -486,7 +444,7 @@ def test_token(validate):
         assert response.status == 200 and _json(response)["auth_required"] is True
         validate("ServerInfo", _json(response))
     finally:
-        stop_server(proc, log)
+        server.stop()
 
 
 def test_every_space_kind(call):
