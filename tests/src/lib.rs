@@ -51,3 +51,12 @@ pub fn process_running(pid: u32) -> bool {
         Err(_) => false,
     }
 }
+
+/// Creates an instance and returns its id.
+pub async fn create(client: &Client, request: protocol::CreateInstance) -> String {
+    client
+        .create_instance(&request)
+        .await
+        .unwrap_or_else(|e| panic!("create {}: {e}", request.env_id))
+        .instance_id
+}

@@ -1,6 +1,6 @@
 //! A single CartPole-v1 env: episodes, error codes, determinism, rendering.
 
-use e2e::{code, f32s, start};
+use e2e::{code, create, f32s, start};
 use protocol::{
     CreateInstance, DType, InstanceStatus, ProblemCode, Reset, Space, Tensor, Value, Vectorization,
 };
@@ -71,11 +71,7 @@ async fn episode_terminates_then_steps_are_episode_ended() {
 async fn invalid_actions_are_rejected_with_field_and_reason() {
     let server = start();
     let client = &server.client;
-    let id = client
-        .create_instance(&CreateInstance::new("CartPole-v1"))
-        .await
-        .unwrap()
-        .instance_id;
+    let id = create(client, CreateInstance::new("CartPole-v1")).await;
 
     let err = client.step(&id, &Value::Int(0)).await.unwrap_err();
     assert_eq!(code(&err), &ProblemCode::NotReset);
@@ -118,11 +114,7 @@ async fn unknown_instances_envs_and_kwargs() {
     assert_eq!(err.problem_str("instance_id"), Some("0123456789abcdef"));
     assert!(matches!(err, protocol::Error::Problem { status: 404, .. }));
 
-    let id = client
-        .create_instance(&CreateInstance::new("CartPole-v1"))
-        .await
-        .unwrap()
-        .instance_id;
+    let id = create(client, CreateInstance::new("CartPole-v1")).await;
     assert!(client
         .instances()
         .await
@@ -181,11 +173,7 @@ async fn time_limit_truncates_without_terminating() {
 }
 
 async fn trajectory(client: &protocol::Client, seed: u64) -> Vec<(Vec<f32>, f64, bool)> {
-    let id = client
-        .create_instance(&CreateInstance::new("CartPole-v1").seed(seed))
-        .await
-        .unwrap()
-        .instance_id;
+    let id = create(client, CreateInstance::new("CartPole-v1").seed(seed)).await;
     let first = client.reset(&id, &Reset::default()).await.unwrap();
     let mut steps = vec![(f32s(&first.observation), 0.0, false)];
     for t in 0..40 {
@@ -217,11 +205,7 @@ async fn same_seed_same_trajectory() {
 async fn render_gives_an_rgb_frame() {
     let server = start();
     let client = &server.client;
-    let id = client
-        .create_instance(&CreateInstance::new("CartPole-v1"))
-        .await
-        .unwrap()
-        .instance_id;
+    let id = create(client, CreateInstance::new("CartPole-v1")).await;
     client.reset(&id, &Reset::seeded(0)).await.unwrap();
     let frame = client.render(&id, 0).await.unwrap();
     assert_eq!(frame.dtype(), DType::Uint8);

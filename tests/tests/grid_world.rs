@@ -1,6 +1,6 @@
 //! RobotGridWorld-v0: exact Q* checked against the env's own transitions.
 
-use e2e::{code, f32s, start};
+use e2e::{code, create, f32s, start};
 use protocol::{CreateInstance, DType, ProblemCode, Reset, Value};
 
 const GAMMA: f64 = 0.9;
@@ -92,19 +92,11 @@ async fn q_star_is_bellman_consistent_along_the_greedy_path() {
 async fn q_star_errors() {
     let server = start();
     let client = &server.client;
-    let grid = client
-        .create_instance(&CreateInstance::new("RobotGridWorld-v0"))
-        .await
-        .unwrap()
-        .instance_id;
+    let grid = create(client, CreateInstance::new("RobotGridWorld-v0")).await;
     let err = client.q_star(&grid, 1.0).await.unwrap_err();
     assert_eq!(code(&err), &ProblemCode::InvalidRequest);
     assert_eq!(err.problem_str("field"), Some("gamma"));
-    let cart = client
-        .create_instance(&CreateInstance::new("CartPole-v1"))
-        .await
-        .unwrap()
-        .instance_id;
+    let cart = create(client, CreateInstance::new("CartPole-v1")).await;
     let err = client.q_star(&cart, GAMMA).await.unwrap_err();
     assert_eq!(code(&err), &ProblemCode::NoQStar);
     assert_eq!(err.problem_str("env_id"), Some("CartPole-v1"));

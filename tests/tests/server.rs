@@ -2,7 +2,7 @@
 
 use std::time::Duration;
 
-use e2e::{code, process_running, quiet, start, start_with};
+use e2e::{code, create, process_running, quiet, start, start_with};
 use protocol::{Client, CreateInstance, Error, ProblemCode, Reset, Retry, Value};
 
 #[tokio::test]
@@ -23,12 +23,7 @@ async fn bearer_token_is_required_except_for_health() {
     );
 
     assert!(server.client.info().await.unwrap().auth_required);
-    let id = server
-        .client
-        .create_instance(&CreateInstance::new("CartPole-v1"))
-        .await
-        .unwrap()
-        .instance_id;
+    let id = create(&server.client, CreateInstance::new("CartPole-v1")).await;
     server.client.reset(&id, &Reset::default()).await.unwrap();
 }
 
@@ -41,11 +36,7 @@ async fn a_dead_server_is_a_transport_error_not_a_hang() {
         max_backoff: Duration::from_millis(20),
     };
     let client = server.local.client_builder().retry(retry).build().unwrap();
-    let id = client
-        .create_instance(&CreateInstance::new("CartPole-v1"))
-        .await
-        .unwrap()
-        .instance_id;
+    let id = create(&client, CreateInstance::new("CartPole-v1")).await;
     client.reset(&id, &Reset::seeded(0)).await.unwrap();
     client.step(&id, &Value::Int(0)).await.unwrap();
 
