@@ -147,6 +147,46 @@ fn warmup_of(a: &Args, default_div: usize) -> usize {
     a.warmup.unwrap_or((a.steps / default_div).max(50))
 }
 
+/// One step request: its round-trip latency and the resets it led to (untimed).
+struct Stepped {
+    lat_ns: u64,
+    resets: usize,
+}
+
+impl Stepped {
+    fn since(start: Instant, reset: bool) -> Stepped {
+        Stepped {
+            lat_ns: start.elapsed().as_nanos() as u64,
+            resets: reset as usize,
+        }
+    }
+}
+
+/// `warmup` untimed steps, then `steps` timed ones.
+async fn measure(
+    warmup: usize,
+    steps: usize,
+    mut step: impl AsyncFnMut() -> Res<Stepped>,
+) -> Res<Timing> {
+    for _ in 0..warmup {
+        step().await?;
+    }
+    let mut lat_ns = Vec::with_capacity(steps);
+    let mut resets = 0;
+    let t0 = Instant::now();
+    for _ in 0..steps {
+        let s = step().await?;
+        lat_ns.push(s.lat_ns);
+        resets += s.resets;
+    }
+    Ok(Timing {
+        lat_ns,
+        wall: t0.elapsed(),
+        requests: steps + resets,
+        resets,
+    })
+}
+
 fn client(url: &str) -> Res<Client> {
     Ok(Client::new(url)?)
 }
@@ -165,37 +205,23 @@ async fn single(a: &Args) -> Res<serde_json::Value> {
     let mut rng = Rng::new(a.seed);
     let mut checksum = 0f64;
     c.reset(&id, &Reset::seeded(a.seed)).await?;
-    let mut timing = None;
-    for (count, timed) in [(warmup_of(a, 20), false), (a.steps, true)] {
-        let mut lat = Vec::with_capacity(if timed { count } else { 0 });
-        let mut resets = 0;
-        let t0 = Instant::now();
-        for _ in 0..count {
-            let action = Value::Int(rng.below(n_actions) as i64);
-            let s = Instant::now();
-            let r = c.step(&id, &action).await?;
-            let obs = r
-                .observation
-                .as_tensor()
-                .ok_or("observation is no tensor")?
-                .to_f32();
-            if timed {
-                lat.push(s.elapsed().as_nanos() as u64);
-            }
-            checksum += obs[0] as f64 + r.reward;
-            if r.done() {
-                c.reset(&id, &Reset::default()).await?;
-                resets += 1;
-            }
+    let t = measure(warmup_of(a, 20), a.steps, async || {
+        let action = Value::Int(rng.below(n_actions) as i64);
+        let start = Instant::now();
+        let r = c.step(&id, &action).await?;
+        let obs = r
+            .observation
+            .as_tensor()
+            .ok_or("observation is no tensor")?
+            .to_f32();
+        let lat = Stepped::since(start, r.done());
+        checksum += obs[0] as f64 + r.reward;
+        if r.done() {
+            c.reset(&id, &Reset::default()).await?;
         }
-        timing = Some(Timing {
-            lat_ns: lat,
-            wall: t0.elapsed(),
-            requests: count + resets,
-            resets,
-        });
-    }
-    let t = timing.unwrap();
+        Ok(lat)
+    })
+    .await?;
     c.close_instance(&id).await?;
     Ok(t.report(
         "single",
@@ -226,39 +252,27 @@ async fn vector(a: &Args) -> Res<serde_json::Value> {
     let mut checksum = 0f64;
     let mut episodes = 0usize;
     let mut actions = vec![0i64; n];
-    let mut timing = None;
-    for (count, timed) in [(warmup_of(a, 20).min(200), false), (a.steps, true)] {
-        let mut lat = Vec::with_capacity(if timed { count } else { 0 });
-        let t0 = Instant::now();
-        for _ in 0..count {
-            for x in actions.iter_mut() {
-                *x = rng.below(n_actions) as i64;
-            }
-            let action = Value::Tensor(Tensor::from_slice(&[n], &actions)?);
-            let s = Instant::now();
-            let r = c.step_vector(&id, &action).await?;
-            let obs = r
-                .observation
-                .as_tensor()
-                .ok_or("observation is no tensor")?
-                .to_f32();
-            if timed {
-                lat.push(s.elapsed().as_nanos() as u64);
-            }
-            if obs.len() != n * 4 && a.env == "CartPole-v1" {
-                return Err(format!("observation has {} floats, want {}", obs.len(), n * 4).into());
-            }
-            checksum += obs[0] as f64 + r.reward.iter().sum::<f64>();
-            episodes += r.autoreset.iter().filter(|&&x| x).count();
+    let t = measure(warmup_of(a, 20).min(200), a.steps, async || {
+        for x in actions.iter_mut() {
+            *x = rng.below(n_actions) as i64;
         }
-        timing = Some(Timing {
-            lat_ns: lat,
-            wall: t0.elapsed(),
-            requests: count,
-            resets: 0,
-        });
-    }
-    let t = timing.unwrap();
+        let action = Value::Tensor(Tensor::from_slice(&[n], &actions)?);
+        let start = Instant::now();
+        let r = c.step_vector(&id, &action).await?;
+        let obs = r
+            .observation
+            .as_tensor()
+            .ok_or("observation is no tensor")?
+            .to_f32();
+        let lat = Stepped::since(start, false);
+        if obs.len() != n * 4 && a.env == "CartPole-v1" {
+            return Err(format!("observation has {} floats, want {}", obs.len(), n * 4).into());
+        }
+        checksum += obs[0] as f64 + r.reward.iter().sum::<f64>();
+        episodes += r.autoreset.iter().filter(|&&x| x).count();
+        Ok(lat)
+    })
+    .await?;
     c.close_instance(&id).await?;
     Ok(t.report(
         "vector",
@@ -291,52 +305,38 @@ async fn pixels(a: &Args) -> Res<serde_json::Value> {
     let mut checksum = 0u64;
     let mut bytes_per_frame = 0usize;
     c.reset(&id, &Reset::seeded(a.seed)).await?;
-    let mut timing = None;
-    for (count, timed) in [(warmup_of(a, 10).min(100), false), (a.steps, true)] {
-        let mut lat = Vec::with_capacity(if timed { count } else { 0 });
-        let mut resets = 0;
-        let t0 = Instant::now();
-        for _ in 0..count {
-            let action = match (discrete, &bounds) {
-                (Some(k), _) => Value::Int(rng.below(k as u64) as i64),
-                (None, Some((lo, hi))) => {
-                    let v: Vec<f32> = lo
-                        .iter()
-                        .zip(hi)
-                        .map(|(l, h)| rng.uniform(*l, *h))
-                        .collect();
-                    Value::Tensor(Tensor::from_slice(&shape, &v)?)
-                }
-                _ => return Err("pixels mode needs a discrete or box action space".into()),
-            };
-            let s = Instant::now();
-            let r = c.step(&id, &action).await?;
-            let frame = r
-                .observation
-                .as_tensor()
-                .ok_or("observation is no tensor")?
-                .to_u8();
-            if timed {
-                lat.push(s.elapsed().as_nanos() as u64);
+    let t = measure(warmup_of(a, 10).min(100), a.steps, async || {
+        let action = match (discrete, &bounds) {
+            (Some(k), _) => Value::Int(rng.below(k as u64) as i64),
+            (None, Some((lo, hi))) => {
+                let v: Vec<f32> = lo
+                    .iter()
+                    .zip(hi)
+                    .map(|(l, h)| rng.uniform(*l, *h))
+                    .collect();
+                Value::Tensor(Tensor::from_slice(&shape, &v)?)
             }
-            if frame.len() != want {
-                return Err(format!("frame has {} bytes, want {want}", frame.len()).into());
-            }
-            bytes_per_frame = frame.len();
-            checksum = checksum.wrapping_add(frame[frame.len() / 2] as u64);
-            if r.done() {
-                c.reset(&id, &Reset::default()).await?;
-                resets += 1;
-            }
+            _ => return Err("pixels mode needs a discrete or box action space".into()),
+        };
+        let start = Instant::now();
+        let r = c.step(&id, &action).await?;
+        let frame = r
+            .observation
+            .as_tensor()
+            .ok_or("observation is no tensor")?
+            .to_u8();
+        let lat = Stepped::since(start, r.done());
+        if frame.len() != want {
+            return Err(format!("frame has {} bytes, want {want}", frame.len()).into());
         }
-        timing = Some(Timing {
-            lat_ns: lat,
-            wall: t0.elapsed(),
-            requests: count + resets,
-            resets,
-        });
-    }
-    let t = timing.unwrap();
+        bytes_per_frame = frame.len();
+        checksum = checksum.wrapping_add(frame[frame.len() / 2] as u64);
+        if r.done() {
+            c.reset(&id, &Reset::default()).await?;
+        }
+        Ok(lat)
+    })
+    .await?;
     c.close_instance(&id).await?;
     let extra =
         serde_json::json!({"checksum": checksum, "frame_bytes": bytes_per_frame, "size": a.size});
@@ -400,38 +400,25 @@ async fn flask(a: &Args) -> Res<serde_json::Value> {
     post(&http, &reset_url, &serde_json::json!({})).await?;
     let mut rng = Rng::new(a.seed);
     let mut checksum = 0f64;
-    let mut timing = None;
-    for (count, timed) in [(warmup_of(a, 20), false), (a.steps, true)] {
-        let mut lat = Vec::with_capacity(if timed { count } else { 0 });
-        let mut resets = 0;
-        let t0 = Instant::now();
-        for _ in 0..count {
-            let body = serde_json::json!({"action": rng.below(n_actions), "render": false});
-            let s = Instant::now();
-            let r = post(&http, &step_url, &body).await?;
-            let obs: Vec<f32> = r["observation"]
-                .as_array()
-                .ok_or("observation is no list")?
-                .iter()
-                .map(|x| x.as_f64().unwrap_or(f64::NAN) as f32)
-                .collect();
-            if timed {
-                lat.push(s.elapsed().as_nanos() as u64);
-            }
-            checksum += obs[0] as f64 + r["reward"].as_f64().unwrap_or(0.0);
-            if r["done"].as_bool().ok_or("no done")? {
-                post(&http, &reset_url, &serde_json::json!({})).await?;
-                resets += 1;
-            }
+    let t = measure(warmup_of(a, 20), a.steps, async || {
+        let body = serde_json::json!({"action": rng.below(n_actions), "render": false});
+        let start = Instant::now();
+        let r = post(&http, &step_url, &body).await?;
+        let obs: Vec<f32> = r["observation"]
+            .as_array()
+            .ok_or("observation is no list")?
+            .iter()
+            .map(|x| x.as_f64().unwrap_or(f64::NAN) as f32)
+            .collect();
+        let done = r["done"].as_bool().ok_or("no done")?;
+        let lat = Stepped::since(start, done);
+        checksum += obs[0] as f64 + r["reward"].as_f64().unwrap_or(0.0);
+        if done {
+            post(&http, &reset_url, &serde_json::json!({})).await?;
         }
-        timing = Some(Timing {
-            lat_ns: lat,
-            wall: t0.elapsed(),
-            requests: count + resets,
-            resets,
-        });
-    }
-    let t = timing.unwrap();
+        Ok(lat)
+    })
+    .await?;
     let _ = post(
         &http,
         &format!("{base}/v1/envs/{id}/close/"),
