@@ -41,7 +41,10 @@ async fn main() -> protocol::Result<()> {
         }
         None => {
             println!("starting a local env-server ...");
-            let server = LocalServer::builder().arg("--log-level").arg("warning").start()?;
+            let server = LocalServer::builder()
+                .arg("--log-level")
+                .arg("warning")
+                .start()?;
             let client = server.client()?;
             (Some(server), client)
         }
