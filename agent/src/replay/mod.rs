@@ -1,0 +1,426 @@
+//! Experience replay for the off-policy learners (Algorithm 1, lines 5-9).
+//!
+//! One ring buffer of at most `N_m` transitions (`storage`) evicts the
+//! oldest, and a sampler on top of it decides what the learner sees:
+//! [`uniform`] (DQN), [`prioritized`] (PER DQN) and [`backtrack`] (BT DQN /
+//! BT DDPG, optionally combined with PER). Costs of every operation are in
+//! `agent/REPLAY.md`.
+//!
+//! Observations are stored twice, as `obs` and `next_obs`, instead of being
+//! shared between consecutive transitions: with vector autoreset the next
+//! observation of an episode's last step is not the next row's observation,
+//! and storing both keeps every row self-contained (at 2x observation memory).
+
+mod alias;
+pub mod backtrack;
+pub mod prioritized;
+mod storage;
+pub mod sum_tree;
+pub mod uniform;
+
+#[cfg(test)]
+mod stats;
+
+use rand::Rng;
+
+pub use backtrack::{BacktrackConfig, BacktrackReplay};
+pub use prioritized::{PerConfig, PrioritizedReplay, TdPriority};
+pub use storage::EndKind;
+pub use sum_tree::SumTree;
+pub use uniform::UniformReplay;
+
+/// Errors of the replay buffers: wrong shapes from the caller, bad configs.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ReplayError {
+    #[error("observation has {got} values, the buffer stores {expected}")]
+    ObsDim { expected: usize, got: usize },
+    #[error("action does not match the buffer's action spec {expected:?}")]
+    ActionMismatch { expected: ActionSpec },
+    #[error("cannot sample from an empty replay buffer")]
+    Empty,
+    #[error("capacity must be in 1..=u32::MAX, got {0}")]
+    Capacity(usize),
+    #[error("{indices} indices but {td_errors} TD errors")]
+    LengthMismatch { indices: usize, td_errors: usize },
+    #[error("TD error {0} is not finite")]
+    NonFiniteTdError(f32),
+    #[error("invalid replay config: {0}")]
+    Config(String),
+}
+
+/// What the buffer stores per action: one index, or `dim` floats.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActionSpec {
+    Discrete,
+    Continuous { dim: usize },
+}
+
+/// One action, as the actor took it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Action {
+    Discrete(u32),
+    Continuous(Vec<f32>),
+}
+
+/// A column of actions, flat: used by the ring buffer and by [`Batch`] so that
+/// DQN and DDPG share one storage layout.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Actions {
+    Discrete(Vec<u32>),
+    /// Row-major, `values.len() == rows * dim`.
+    Continuous {
+        dim: usize,
+        values: Vec<f32>,
+    },
+}
+
+impl Actions {
+    pub fn new(spec: ActionSpec) -> Self {
+        match spec {
+            ActionSpec::Discrete => Actions::Discrete(Vec::new()),
+            ActionSpec::Continuous { dim } => Actions::Continuous {
+                dim,
+                values: Vec::new(),
+            },
+        }
+    }
+
+    pub fn spec(&self) -> ActionSpec {
+        match self {
+            Actions::Discrete(_) => ActionSpec::Discrete,
+            Actions::Continuous { dim, .. } => ActionSpec::Continuous { dim: *dim },
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        match self {
+            Actions::Discrete(v) => v.len(),
+            Actions::Continuous { dim, values } => values.len().checked_div(*dim).unwrap_or(0),
+        }
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn clear(&mut self) {
+        match self {
+            Actions::Discrete(v) => v.clear(),
+            Actions::Continuous { values, .. } => values.clear(),
+        }
+    }
+
+    /// The discrete indices, or `None` for continuous actions.
+    pub fn as_discrete(&self) -> Option<&[u32]> {
+        match self {
+            Actions::Discrete(v) => Some(v),
+            Actions::Continuous { .. } => None,
+        }
+    }
+
+    /// The flat continuous values and their row width, or `None`.
+    pub fn as_continuous(&self) -> Option<(&[f32], usize)> {
+        match self {
+            Actions::Discrete(_) => None,
+            Actions::Continuous { dim, values } => Some((values, *dim)),
+        }
+    }
+
+    /// Row `i` as an owned [`Action`].
+    pub fn get(&self, i: usize) -> Action {
+        match self {
+            Actions::Discrete(v) => Action::Discrete(v[i]),
+            Actions::Continuous { dim, values } => {
+                Action::Continuous(values[i * dim..(i + 1) * dim].to_vec())
+            }
+        }
+    }
+
+    fn matches(&self, a: &Action) -> bool {
+        match (self, a) {
+            (Actions::Discrete(_), Action::Discrete(_)) => true,
+            (Actions::Continuous { dim, .. }, Action::Continuous(v)) => v.len() == *dim,
+            _ => false,
+        }
+    }
+
+    /// Writes row `i`, appending when `i == len()`. The caller checked `matches`.
+    fn set(&mut self, i: usize, a: &Action) {
+        match (self, a) {
+            (Actions::Discrete(v), Action::Discrete(x)) => {
+                if i == v.len() {
+                    v.push(*x)
+                } else {
+                    v[i] = *x
+                }
+            }
+            (Actions::Continuous { dim, values }, Action::Continuous(x)) => {
+                if i * *dim == values.len() {
+                    values.extend_from_slice(x)
+                } else {
+                    values[i * *dim..(i + 1) * *dim].copy_from_slice(x)
+                }
+            }
+            _ => unreachable!("action kind checked before set"),
+        }
+    }
+
+    /// Appends row `i` of `src` (same spec).
+    fn push_row_of(&mut self, src: &Actions, i: usize) {
+        match (self, src) {
+            (Actions::Discrete(v), Actions::Discrete(s)) => v.push(s[i]),
+            (Actions::Continuous { values, .. }, Actions::Continuous { dim, values: s }) => {
+                values.extend_from_slice(&s[i * dim..(i + 1) * dim])
+            }
+            _ => unreachable!("batch actions share the buffer's spec"),
+        }
+    }
+}
+
+/// One environment step as an actor saw it.
+///
+/// `terminated` and `truncated` stay apart: only termination zeroes the
+/// bootstrap; either one ends the actor's episode in the buffer. `next_obs`
+/// must be the step's own final observation, never the first observation of
+/// the episode a vector env autoreset into.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Transition {
+    pub obs: Vec<f32>,
+    pub action: Action,
+    pub reward: f32,
+    pub next_obs: Vec<f32>,
+    pub terminated: bool,
+    pub truncated: bool,
+}
+
+impl Transition {
+    /// Whether this step ends its episode (by either cause).
+    pub fn ends_episode(&self) -> bool {
+        self.terminated || self.truncated
+    }
+}
+
+/// Where the learner stands: step `l` of `L`. Drives beta annealing and the
+/// backtrack horizon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Progress {
+    pub step: u64,
+    pub total: u64,
+}
+
+impl Progress {
+    pub fn new(step: u64, total: u64) -> Self {
+        Progress { step, total }
+    }
+
+    /// `min(1, l / (part * L))`; 1 when `part * L` is 0 (schedule already done).
+    pub fn fraction_of(&self, part: f64) -> f64 {
+        let span = part * self.total as f64;
+        if span > 0.0 {
+            (self.step as f64 / span).min(1.0)
+        } else {
+            1.0
+        }
+    }
+
+    /// Beta annealed linearly from `beta0` to 1 over the whole run.
+    pub fn beta(&self, beta0: f64) -> f64 {
+        beta0 + (1.0 - beta0) * self.fraction_of(1.0)
+    }
+}
+
+/// A mini-batch of `M` transitions in flat, row-major arrays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Batch {
+    /// Transition ids (see [`Replay::push`]); hand them back to
+    /// [`Replay::update_priorities`]. Ids of transitions evicted meanwhile
+    /// are ignored there.
+    pub indices: Vec<u64>,
+    pub obs_dim: usize,
+    /// `[M * obs_dim]`.
+    pub obs: Vec<f32>,
+    /// `[M * obs_dim]`.
+    pub next_obs: Vec<f32>,
+    pub actions: Actions,
+    pub rewards: Vec<f32>,
+    pub terminated: Vec<bool>,
+    pub truncated: Vec<bool>,
+    /// Importance-sampling weights, max-normalised (1 for uniform replay).
+    pub weights: Vec<f32>,
+}
+
+impl Batch {
+    pub fn new(obs_dim: usize, spec: ActionSpec) -> Self {
+        Batch {
+            indices: Vec::new(),
+            obs_dim,
+            obs: Vec::new(),
+            next_obs: Vec::new(),
+            actions: Actions::new(spec),
+            rewards: Vec::new(),
+            terminated: Vec::new(),
+            truncated: Vec::new(),
+            weights: Vec::new(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.indices.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.indices.is_empty()
+    }
+
+    fn clear(&mut self) {
+        self.indices.clear();
+        self.obs.clear();
+        self.next_obs.clear();
+        self.actions.clear();
+        self.rewards.clear();
+        self.terminated.clear();
+        self.truncated.clear();
+        self.weights.clear();
+    }
+}
+
+/// The interface the learner calls; every sampler owns its ring buffer.
+///
+/// The RNG is passed in (as `&mut dyn Rng`, so that the trait stays object
+/// safe) so that the learner owns one seeded, serialisable stream.
+pub trait Replay {
+    /// Stores a transition of actor `actor` (0-based; any number of actors may
+    /// interleave), evicting the oldest one when full. A terminated or
+    /// truncated transition closes that actor's running episode. Returns the
+    /// transition's id: a serial number, its slot is `id % capacity`.
+    fn push(&mut self, actor: usize, t: &Transition) -> Result<u64, ReplayError>;
+
+    /// Draws `batch_size` transitions (with replacement) into `out`, reusing
+    /// its allocations.
+    fn sample_into(
+        &mut self,
+        batch_size: usize,
+        rng: &mut dyn Rng,
+        progress: Progress,
+        out: &mut Batch,
+    ) -> Result<(), ReplayError>;
+
+    /// Feeds back |TD error| per sampled id. A no-op for samplers without
+    /// priorities; ids no longer in the buffer are skipped.
+    fn update_priorities(&mut self, indices: &[u64], td_errors: &[f32]) -> Result<(), ReplayError>;
+
+    fn len(&self) -> usize;
+    fn capacity(&self) -> usize;
+    fn obs_dim(&self) -> usize;
+    fn action_spec(&self) -> ActionSpec;
+
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// [`Replay::sample_into`] into a fresh batch.
+    fn sample(
+        &mut self,
+        batch_size: usize,
+        rng: &mut dyn Rng,
+        progress: Progress,
+    ) -> Result<Batch, ReplayError> {
+        let mut out = Batch::new(self.obs_dim(), self.action_spec());
+        self.sample_into(batch_size, rng, progress, &mut out)?;
+        Ok(out)
+    }
+}
+
+/// Which sampler a run uses: DQN, PER DQN, or BT DQN (with or without PER).
+#[derive(Debug, Clone, PartialEq)]
+pub enum SamplerConfig {
+    Uniform,
+    Prioritized(PerConfig),
+    Backtrack(BacktrackConfig),
+}
+
+/// Builds the sampler a config names over a buffer of `capacity` transitions.
+pub fn build(
+    capacity: usize,
+    obs_dim: usize,
+    spec: ActionSpec,
+    config: &SamplerConfig,
+) -> Result<Box<dyn Replay + Send>, ReplayError> {
+    Ok(match config {
+        SamplerConfig::Uniform => Box::new(UniformReplay::new(capacity, obs_dim, spec)?),
+        SamplerConfig::Prioritized(c) => {
+            Box::new(PrioritizedReplay::new(capacity, obs_dim, spec, c.clone())?)
+        }
+        SamplerConfig::Backtrack(c) => {
+            Box::new(BacktrackReplay::new(capacity, obs_dim, spec, c.clone())?)
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn progress_schedules() {
+        let p = Progress::new(25, 100);
+        assert_eq!(p.fraction_of(1.0), 0.25);
+        assert_eq!(p.fraction_of(0.5), 0.5);
+        assert_eq!(Progress::new(80, 100).fraction_of(0.5), 1.0);
+        assert_eq!(Progress::new(3, 0).fraction_of(1.0), 1.0);
+        assert_eq!(p.fraction_of(0.0), 1.0);
+        assert!((p.beta(0.4) - 0.55).abs() < 1e-12);
+        assert_eq!(Progress::new(200, 100).beta(0.4), 1.0);
+    }
+
+    #[test]
+    fn actions_round_trip_both_kinds() {
+        let mut d = Actions::new(ActionSpec::Discrete);
+        d.set(0, &Action::Discrete(3));
+        d.set(1, &Action::Discrete(1));
+        d.set(0, &Action::Discrete(2));
+        assert_eq!(d.as_discrete(), Some(&[2u32, 1][..]));
+        assert!(!d.matches(&Action::Continuous(vec![0.0])));
+
+        let mut c = Actions::new(ActionSpec::Continuous { dim: 2 });
+        c.set(0, &Action::Continuous(vec![1.0, 2.0]));
+        c.set(1, &Action::Continuous(vec![3.0, 4.0]));
+        c.set(0, &Action::Continuous(vec![5.0, 6.0]));
+        assert_eq!(c.len(), 2);
+        assert_eq!(c.get(0), Action::Continuous(vec![5.0, 6.0]));
+        assert!(!c.matches(&Action::Continuous(vec![1.0])));
+        assert!(!c.matches(&Action::Discrete(0)));
+    }
+
+    #[test]
+    fn build_every_sampler() {
+        for cfg in [
+            SamplerConfig::Uniform,
+            SamplerConfig::Prioritized(PerConfig::default()),
+            SamplerConfig::Backtrack(BacktrackConfig::default()),
+            SamplerConfig::Backtrack(BacktrackConfig {
+                per: Some(TdPriority::default()),
+                ..Default::default()
+            }),
+        ] {
+            let mut r = build(8, 2, ActionSpec::Continuous { dim: 1 }, &cfg).unwrap();
+            let t = Transition {
+                obs: vec![0.0, 1.0],
+                action: Action::Continuous(vec![0.5]),
+                reward: 1.0,
+                next_obs: vec![1.0, 2.0],
+                terminated: true,
+                truncated: false,
+            };
+            r.push(0, &t).unwrap();
+            let mut rng = rand_pcg::Pcg64::new(1, 2);
+            let b = r.sample(4, &mut rng, Progress::new(0, 10)).unwrap();
+            assert_eq!(b.len(), 4);
+            assert_eq!(b.obs, [0.0, 1.0].repeat(4));
+            assert_eq!(b.next_obs, [1.0, 2.0].repeat(4));
+            assert_eq!(b.actions.as_continuous(), Some((&[0.5f32; 4][..], 1)));
+            assert_eq!(b.weights, vec![1.0; 4]);
+            r.update_priorities(&b.indices, &[0.1; 4]).unwrap();
+        }
+    }
+}

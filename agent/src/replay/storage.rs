@@ -1,0 +1,309 @@
+//! The ring buffer under every sampler, and each actor's running episode.
+//!
+//! Slots fill `0..N_m` in order, then the oldest is overwritten, so the id of
+//! a transition (a serial number) gives its slot as `id % capacity` and the
+//! occupied slots are always `0..len`.
+
+use std::collections::VecDeque;
+
+use super::{ActionSpec, Actions, Batch, ReplayError, Transition};
+
+/// How an episode ended. Termination wins when both flags are set: the
+/// state is absorbing whatever the time limit says.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum EndKind {
+    Terminated,
+    Truncated,
+}
+
+/// The surviving transitions of an episode that has just ended, oldest first:
+/// they are consecutive steps ending at the last one, so the slot at position
+/// `k` has backtrack distance `slots.len() - 1 - k`.
+#[derive(Debug)]
+pub(crate) struct EndedEpisode {
+    pub slots: Vec<usize>,
+    pub kind: EndKind,
+}
+
+/// What one push did, for the sampler to mirror.
+#[derive(Debug)]
+pub(crate) struct Pushed {
+    pub slot: usize,
+    pub id: u64,
+    /// The slot held an older transition, now gone.
+    pub evicted: bool,
+    pub ended: Option<EndedEpisode>,
+}
+
+#[derive(Debug, Default)]
+struct RunningEpisode {
+    /// Slots of this episode's transitions still stored, oldest first.
+    slots: VecDeque<usize>,
+    /// Steps taken so far, evicted ones included.
+    steps: u64,
+}
+
+#[derive(Debug)]
+pub(crate) struct Storage {
+    capacity: usize,
+    obs_dim: usize,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    actions: Actions,
+    rewards: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    ids: Vec<u64>,
+    actors: Vec<u32>,
+    next_id: u64,
+    episodes: Vec<RunningEpisode>,
+    longest_episode: u64,
+}
+
+impl Storage {
+    pub fn new(capacity: usize, obs_dim: usize, spec: ActionSpec) -> Result<Self, ReplayError> {
+        if capacity == 0 || capacity > u32::MAX as usize {
+            return Err(ReplayError::Capacity(capacity));
+        }
+        Ok(Storage {
+            capacity,
+            obs_dim,
+            obs: Vec::new(),
+            next_obs: Vec::new(),
+            actions: Actions::new(spec),
+            rewards: Vec::new(),
+            terminated: Vec::new(),
+            truncated: Vec::new(),
+            ids: Vec::new(),
+            actors: Vec::new(),
+            next_id: 0,
+            episodes: Vec::new(),
+            longest_episode: 0,
+        })
+    }
+
+    pub fn len(&self) -> usize {
+        self.ids.len()
+    }
+
+    pub fn capacity(&self) -> usize {
+        self.capacity
+    }
+
+    pub fn obs_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    pub fn spec(&self) -> ActionSpec {
+        self.actions.spec()
+    }
+
+    /// Length (in steps) of the longest episode that has ended so far, 0 if none.
+    pub fn longest_episode(&self) -> u64 {
+        self.longest_episode
+    }
+
+    /// Ids of the stored transitions, oldest first.
+    #[cfg(test)]
+    pub fn stored_ids(&self) -> std::ops::Range<u64> {
+        self.next_id - self.len() as u64..self.next_id
+    }
+
+    /// The slot of `id` if that transition is still stored.
+    pub fn slot_of(&self, id: u64) -> Option<usize> {
+        let slot = (id % self.capacity as u64) as usize;
+        (self.ids.get(slot) == Some(&id)).then_some(slot)
+    }
+
+    pub fn push(&mut self, actor: usize, t: &Transition) -> Result<Pushed, ReplayError> {
+        let d = self.obs_dim;
+        for got in [t.obs.len(), t.next_obs.len()] {
+            if got != d {
+                return Err(ReplayError::ObsDim { expected: d, got });
+            }
+        }
+        if !self.actions.matches(&t.action) {
+            return Err(ReplayError::ActionMismatch {
+                expected: self.spec(),
+            });
+        }
+        let actor32 = u32::try_from(actor)
+            .map_err(|_| ReplayError::Config(format!("actor id {actor} exceeds u32")))?;
+        if actor >= self.episodes.len() {
+            self.episodes
+                .resize_with(actor + 1, RunningEpisode::default);
+        }
+
+        let id = self.next_id;
+        self.next_id += 1;
+        let slot = (id % self.capacity as u64) as usize;
+        let evicted = slot < self.len();
+        if evicted {
+            // The globally oldest transition is also the oldest of its
+            // episode, so if that episode still runs it sits at the front.
+            let old = &mut self.episodes[self.actors[slot] as usize];
+            if old.slots.front() == Some(&slot) {
+                old.slots.pop_front();
+            }
+            self.obs[slot * d..(slot + 1) * d].copy_from_slice(&t.obs);
+            self.next_obs[slot * d..(slot + 1) * d].copy_from_slice(&t.next_obs);
+            self.rewards[slot] = t.reward;
+            self.terminated[slot] = t.terminated;
+            self.truncated[slot] = t.truncated;
+            self.ids[slot] = id;
+            self.actors[slot] = actor32;
+        } else {
+            self.obs.extend_from_slice(&t.obs);
+            self.next_obs.extend_from_slice(&t.next_obs);
+            self.rewards.push(t.reward);
+            self.terminated.push(t.terminated);
+            self.truncated.push(t.truncated);
+            self.ids.push(id);
+            self.actors.push(actor32);
+        }
+        self.actions.set(slot, &t.action);
+
+        let ep = &mut self.episodes[actor];
+        ep.slots.push_back(slot);
+        ep.steps += 1;
+        let ended = t.ends_episode().then(|| {
+            let kind = if t.terminated {
+                EndKind::Terminated
+            } else {
+                EndKind::Truncated
+            };
+            self.longest_episode = self.longest_episode.max(ep.steps);
+            ep.steps = 0;
+            EndedEpisode {
+                slots: ep.slots.drain(..).collect(),
+                kind,
+            }
+        });
+        Ok(Pushed {
+            slot,
+            id,
+            evicted,
+            ended,
+        })
+    }
+
+    /// Appends the transition in `slot` to `out`, with IS weight `weight`.
+    pub fn gather(&self, slot: usize, weight: f32, out: &mut Batch) {
+        let d = self.obs_dim;
+        out.indices.push(self.ids[slot]);
+        out.obs
+            .extend_from_slice(&self.obs[slot * d..(slot + 1) * d]);
+        out.next_obs
+            .extend_from_slice(&self.next_obs[slot * d..(slot + 1) * d]);
+        out.actions.push_row_of(&self.actions, slot);
+        out.rewards.push(self.rewards[slot]);
+        out.terminated.push(self.terminated[slot]);
+        out.truncated.push(self.truncated[slot]);
+        out.weights.push(weight);
+    }
+
+    /// Resets `out` for a batch of this buffer's shape.
+    pub fn prepare(&self, out: &mut Batch) {
+        out.clear();
+        out.obs_dim = self.obs_dim;
+        if out.actions.spec() != self.spec() {
+            out.actions = Actions::new(self.spec());
+        }
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::replay::Action;
+
+    /// A transition whose observation encodes `(actor, step)` for checks.
+    pub fn step(actor: usize, t: usize, terminated: bool, truncated: bool) -> Transition {
+        Transition {
+            obs: vec![actor as f32, t as f32],
+            action: Action::Discrete(t as u32 % 3),
+            reward: t as f32,
+            next_obs: vec![actor as f32, t as f32 + 1.0],
+            terminated,
+            truncated,
+        }
+    }
+
+    #[test]
+    fn rejects_wrong_shapes() {
+        let mut s = Storage::new(4, 2, ActionSpec::Discrete).unwrap();
+        let mut t = step(0, 0, false, false);
+        t.obs.push(1.0);
+        assert_eq!(
+            s.push(0, &t).unwrap_err(),
+            ReplayError::ObsDim {
+                expected: 2,
+                got: 3
+            }
+        );
+        let mut t = step(0, 0, false, false);
+        t.action = Action::Continuous(vec![1.0]);
+        assert!(matches!(
+            s.push(0, &t),
+            Err(ReplayError::ActionMismatch { .. })
+        ));
+        assert_eq!(s.len(), 0);
+        assert!(Storage::new(0, 2, ActionSpec::Discrete).is_err());
+    }
+
+    #[test]
+    fn ring_evicts_oldest_and_ids_map_to_slots() {
+        let mut s = Storage::new(3, 2, ActionSpec::Discrete).unwrap();
+        for t in 0..5 {
+            let p = s.push(0, &step(0, t, false, false)).unwrap();
+            assert_eq!(p.id, t as u64);
+            assert_eq!(p.slot, t % 3);
+            assert_eq!(p.evicted, t >= 3);
+        }
+        assert_eq!(s.len(), 3);
+        assert_eq!(s.slot_of(1), None);
+        assert_eq!(s.slot_of(4), Some(1));
+        let mut b = Batch::new(2, ActionSpec::Discrete);
+        s.gather(1, 0.5, &mut b);
+        assert_eq!(b.obs, vec![0.0, 4.0]);
+        assert_eq!(b.next_obs, vec![0.0, 5.0]);
+        assert_eq!(b.actions.as_discrete(), Some(&[1u32][..]));
+        assert_eq!((b.rewards[0], b.weights[0], b.indices[0]), (4.0, 0.5, 4));
+    }
+
+    #[test]
+    fn interleaved_actors_close_their_own_episodes() {
+        let mut s = Storage::new(16, 2, ActionSpec::Discrete).unwrap();
+        s.push(0, &step(0, 0, false, false)).unwrap();
+        s.push(1, &step(1, 0, false, false)).unwrap();
+        s.push(0, &step(0, 1, false, false)).unwrap();
+        s.push(1, &step(1, 1, false, false)).unwrap();
+        let end1 = s.push(1, &step(1, 2, false, true)).unwrap().ended.unwrap();
+        assert_eq!((end1.slots, end1.kind), (vec![1, 3, 4], EndKind::Truncated));
+        let end0 = s.push(0, &step(0, 2, true, true)).unwrap().ended.unwrap();
+        assert_eq!(
+            (end0.slots, end0.kind),
+            (vec![0, 2, 5], EndKind::Terminated)
+        );
+        assert_eq!(s.longest_episode(), 3);
+        // A new episode of actor 0 starts empty.
+        let end = s.push(0, &step(0, 0, true, false)).unwrap().ended.unwrap();
+        assert_eq!(end.slots, vec![6]);
+    }
+
+    #[test]
+    fn eviction_of_a_running_episode_keeps_its_suffix() {
+        let mut s = Storage::new(4, 2, ActionSpec::Discrete).unwrap();
+        for t in 0..6 {
+            assert!(s
+                .push(0, &step(0, t, false, false))
+                .unwrap()
+                .ended
+                .is_none());
+        }
+        let end = s.push(0, &step(0, 6, true, false)).unwrap().ended.unwrap();
+        // Steps 3..=6 survive, in slots 3, 0, 1, 2; the episode had 7 steps.
+        assert_eq!(end.slots, vec![3, 0, 1, 2]);
+        assert_eq!(s.longest_episode(), 7);
+    }
+}
