@@ -127,6 +127,15 @@ def stop(proc: subprocess.Popen) -> None:
         _children.remove(proc)
 
 
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU time of a process so far (Linux /proc), or None."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return None
+
+
 def run_client(args: list[str], timeout: float = 300.0) -> dict:
     cmd = [str(CLIENT), *args]
     log("$ " + " ".join(shlex.quote(c) for c in cmd))
@@ -378,6 +387,7 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
     m = r["machine"]
     ip1, ipv, ipp = r["inproc_single"], r["inproc_vector"], r.get("inproc_pixels")
     s1, sv, sp, fl = r.get("server_single"), r.get("server_vector"), r.get("server_pixels"), r.get("flask_single")
+    s0 = r.get("server_single_nopoll")
     enc = r["encoding"]
     n = ipv["num_envs"]
     L = []
@@ -436,6 +446,9 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
     row(1, "CartPole-v1, 1 env", f"in-process `gymnasium.make` ({ip1['steps']:,} steps)", ip1)
     row(2, f"CartPole-v1, {n} copies", f"in-process `SyncVectorEnv` ({ipv['requests']:,} steps)", ipv, None)
     row(3, "CartPole-v1, 1 env", f"env-server + Rust client ({(s1 or {}).get('steps', 0):,} steps)", s1)
+    if s0:
+        row("3'", "CartPole-v1, 1 env", f"same, server run with `--busy-poll 0` (diagnostic, no target; "
+            f"{s0.get('steps', 0):,} steps)", s0)
     row(4, f"CartPole-v1, {n} copies", f"env-server vector instance + Rust client ({(sv or {}).get('requests', 0):,} requests)", sv, None)
     row(5, "CartPole-v1, 1 env", f"Flask baseline (gym-http-api style) + Rust client ({(fl or {}).get('steps', 0):,} steps)", fl)
     env_px = (sp or {}).get("env_id", "CartPole-v1")
@@ -474,8 +487,8 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
         L.append(f"| {t['target']} | {t['measured']} | {'met' if t['met'] else ('not met' if t['met'] is False else 'n/a')} |")
     L.append("")
     notes = [
-        "Servers: env-server is `python -m env_server serve` (uvicorn + httptools + uvloop, one "
-        "process); the baseline is `scripts/bench_flask_server.py`, gym-http-api style routes on "
+        "Servers: env-server is `python -m env_server serve` with its default flags (uvicorn + "
+        "httptools + uvloop, one process, busy-poll 250 µs); the baseline is `scripts/bench_flask_server.py`, gym-http-api style routes on "
         "Flask's own threaded Werkzeug server (HTTP/1.1 keep-alive, a thread per connection), "
         "observations as nested JSON lists, `done` merged. Both clients are the same binary, same "
         "tokio current-thread runtime and reqwest settings (keep-alive, TCP_NODELAY).",
@@ -491,6 +504,7 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
         "host); it is far lower when the two processes share a CPU or when the machine is busy.",
         "Pixels: the server renders the env's own `rgb_array` frame and resizes it to 84x84; most of a "
         "pixel step is that rendering (row 6'), not the wire.",
+        *_busy_poll_notes(r),
         *r.get("notes", []),
     ]
     if notes:
@@ -508,6 +522,24 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
     L.append("</details>")
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text("\n".join(L) + "\n")
+
+
+def _busy_poll_notes(r: dict) -> list[str]:
+    s1, s0, fl = r.get("server_single") or {}, r.get("server_single_nopoll") or {}, r.get("flask_single") or {}
+    cpu = [d.get("server_cpu") for d in (s1, s0, fl)]
+    if "p50_us" not in s1 or "p50_us" not in s0 or None in cpu:
+        return []
+    return [
+        "Busy-poll (`serve --busy-poll`, default 250 µs; row 3 vs 3'): after a response, with "
+        "nothing else in flight, the server polls its sockets up to 250 µs before its event loop "
+        "sleeps, as long as clients send their next request within that window; it stops once one "
+        "does not. It spares the wake-up of a halted vCPU on every request of a stepping loop: "
+        f"p50 {fmt(s1['p50_us'], 1)} vs {fmt(s0['p50_us'], 1)} µs, {fmt(s1['steps_per_s'])} vs "
+        f"{fmt(s0['steps_per_s'])} steps/s. Its cost is CPU while a client steps back to back: "
+        f"the server kept {cpu[0]:.2f} CPUs busy during row 3 vs {cpu[1]:.2f} in row 3' "
+        f"(Flask: {cpu[2]:.2f}); a client that pauses longer than the window between steps "
+        "(a learner's update) gets no spinning at all.",
+    ]
 
 
 def _per_round(r: dict, num: str, den: str, key_num: str, key_den: str | None = None) -> list[float] | None:
@@ -601,7 +633,8 @@ def bench_loopback_floor(n: int) -> dict:
     return {"requests": n, "p50_us": pct(lat, 50), "p99_us": pct(lat, 99)}
 
 
-RATE_KEYS = ("steps_per_s", "env_steps_per_s", "requests_per_s", "p50_us", "p90_us", "p99_us", "mean_us")
+RATE_KEYS = ("steps_per_s", "env_steps_per_s", "requests_per_s", "p50_us", "p90_us", "p99_us", "mean_us",
+             "server_cpu")
 
 
 def combine(rounds: list[dict]) -> dict:
@@ -682,6 +715,14 @@ def main(argv=None) -> int:
         srv = None
         r["notes"].append(f"env-server run failed: {type(e).__name__}: {err(e)['error']}")
         log(f"env-server FAILED: {e}")
+    # Diagnostic: the same server without busy-poll, to show what the default buys and costs.
+    nsrv = nopoll_url = None
+    if not a.server_cmd:
+        try:
+            nsrv, nopoll_url = start_server(server_argv + ["--busy-poll", "0"], "env-server-nopoll",
+                                            a.log_dir, env=env)
+        except Exception as e:
+            r["notes"].append(f"env-server --busy-poll 0 run failed: {type(e).__name__}: {err(e)['error']}")
     try:
         fsrv, furl = start_server([py, str(ROOT / "scripts" / "bench_flask_server.py"), "--host", "127.0.0.1",
                                    "--port", "0", "--exit-with-parent"], "flask-baseline", a.log_dir, env=env)
@@ -692,13 +733,19 @@ def main(argv=None) -> int:
         log(f"flask FAILED: {e}")
 
     series = {k: [] for k in ("inproc_single", "server_single", "flask_single", "inproc_vector", "server_vector")}
+    if nopoll_url:
+        series["server_single_nopoll"] = []
 
-    def remote(key, base_url, args):
+    def remote(key, base_url, args, proc=None):
         if base_url is None:
             series[key].append({"error": "server did not start"})
             return
         try:
+            c0, t0 = cpu_seconds(proc.pid) if proc else None, time.monotonic()
             res = run_client([args[0], "--url", base_url, *args[1:]])
+            c1 = cpu_seconds(proc.pid) if proc else None
+            if c0 is not None and c1 is not None:  # the server's CPUs busy while the client ran
+                res["server_cpu"] = (c1 - c0) / (time.monotonic() - t0)
         except Exception as e:
             res = err(e)
             log(f"   FAILED: {e}")
@@ -712,8 +759,10 @@ def main(argv=None) -> int:
             d = bench_inprocess_single(a.single_steps // k, warmup=max(200, a.single_steps // k // 20))
             series["inproc_single"].append(d)
             log(f"   inproc_single: {d}")
-            remote("server_single", url, ["single", "--steps", str(a.single_steps // k)])
-            remote("flask_single", furl, ["flask", "--steps", str(a.flask_steps // k)])
+            remote("server_single", url, ["single", "--steps", str(a.single_steps // k)], srv)
+            if nopoll_url:
+                remote("server_single_nopoll", nopoll_url, ["single", "--steps", str(a.single_steps // k)], nsrv)
+            remote("flask_single", furl, ["flask", "--steps", str(a.flask_steps // k)], fsrv)
             d = bench_inprocess_vector(a.num_envs, a.vector_steps // k, warmup=max(20, a.vector_steps // k // 20))
             series["inproc_vector"].append(d)
             log(f"   inproc_vector: {d}")
@@ -724,7 +773,7 @@ def main(argv=None) -> int:
         series["server_pixels"] = []
         remote("server_pixels", url, ["pixels", "--env", a.pixel_env, "--steps", str(a.pixel_steps)])
     finally:
-        for p in (srv, fsrv):
+        for p in (srv, nsrv, fsrv):
             if p is not None:
                 stop(p)
     log("encoding one 84x84x3 frame")

@@ -18,6 +18,7 @@ import sys  # noqa: E402
 import uvicorn  # noqa: E402
 import uvloop  # noqa: E402
 
+from . import busy_poll  # noqa: E402
 from .app import App  # noqa: E402
 from .config import ServerConfig, load_plugins, read_allowlist_file  # noqa: E402
 
@@ -47,6 +48,13 @@ def _seconds(text: str) -> float:
     value = float(text)
     if not (value >= 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"must be a finite number of seconds >= 0, got {text}")
+    return value
+
+
+def _busy_poll_us(text: str) -> float:
+    value = float(text)
+    if not 0 <= value <= 100_000:  # NaN fails too
+        raise argparse.ArgumentTypeError(f"must be a number of µs in [0, 100000], got {text}")
     return value
 
 
@@ -82,6 +90,12 @@ def parser() -> argparse.ArgumentParser:
     serve.add_argument("--idle-timeout", type=_seconds, default=d.idle_timeout_s, metavar="SECONDS",
                        help="close instances unused this long; 0 never does "
                             "(default: %(default)s)")
+    serve.add_argument("--busy-poll", type=_busy_poll_us, default=busy_poll.DEFAULT_WINDOW_S * 1e6,
+                       metavar="MICROSECONDS",
+                       help="after a response, poll the sockets up to this long before the "
+                            "server sleeps, while clients send their next request that "
+                            "quickly: spares a halted CPU's wake-up (tens of µs a step on "
+                            "VMs) for a little CPU; 0 turns it off (default: %(default).0f)")
     serve.add_argument("--debug", action="store_true",
                        help="include tracebacks in env_error responses")
     serve.add_argument("--exit-with-parent", action="store_true",
@@ -138,8 +152,10 @@ def serve(args: argparse.Namespace) -> None:
     host, port = sock.getsockname()[:2]
     shown = f"[{host}]" if ":" in host else host
     uv_config = uvicorn.Config(
-        app, http="httptools", loop="uvloop", lifespan="on", access_log=False,
-        log_level=args.log_level,
+        app, http=busy_poll.protocol_class(args.busy_poll / 1e6, sock.fileno()),
+        loop="uvloop", lifespan="on", access_log=False, log_level=args.log_level,
+        # No proxy in front to trust, and no server name to tell: less work per request.
+        proxy_headers=False, server_header=False,
         # Learners pause between steps (updates, evaluation); keep their connections.
         timeout_keep_alive=75,
     )
