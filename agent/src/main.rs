@@ -1,6 +1,340 @@
-//! The learner. Its algorithms land in later issues; until then this binary
-//! only says so, so that the workspace builds end to end.
+//! `agent`: train and evaluate DQN, PER DQN and BT DQN against the project's
+//! env-server (started here on a free loopback port unless `--env-url` names
+//! servers to use).
 
-fn main() {
-    println!("agent: no algorithms yet; see the README for the env-server demo");
+use std::io::IsTerminal;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+
+use agent::config::{Algo, TrainConfig};
+use agent::{env, eval, presets, progress, run_dir::RunDir, train};
+
+#[global_allocator]
+static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
+
+#[derive(Parser)]
+#[command(name = "agent", version, about = "DQN, PER DQN and BT DQN (backtrack TD) learners for the env-server", long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Train a learner; writes a run directory (config, metrics, checkpoints, plot).
+    Train(Box<TrainCli>),
+    /// Play greedy episodes with a checkpoint and report the return.
+    Eval(EvalCli),
+    /// List the paper's presets (Table III) and the tuned per-env defaults.
+    Presets,
+}
+
+#[derive(Args)]
+struct TrainCli {
+    /// Learner: dqn (uniform replay), per-dqn (prioritized), bt-dqn (backtrack
+    /// sampling), bt-per-dqn (backtrack x TD priority). Default: bt-dqn.
+    #[arg(long, value_enum)]
+    algo: Option<Algo>,
+    /// Env id as the server names it (CartPole-v1, RobotGridWorld-v0, ...).
+    /// Picks the tuned defaults for that env. Default: CartPole-v1.
+    #[arg(long)]
+    env: Option<String>,
+    /// Total environment steps (transitions over all actors). Default: the
+    /// env's tuned value (CartPole-v1: 50000; see `agent presets`).
+    #[arg(long)]
+    steps: Option<u64>,
+    /// Also stop after this many episodes (a "training epoch" of Table III); 0: no limit.
+    #[arg(long)]
+    episodes: Option<u64>,
+    /// Seed of the learner, the RNG and the envs. Default: 0.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Number of actors K: one vector env instance of K copies (spread over
+    /// the servers). Default: 1.
+    #[arg(long)]
+    actors: Option<usize>,
+    /// Start from a preset of the paper (see `agent presets`): grid-world, classic-control.
+    #[arg(long, conflicts_with = "resume")]
+    preset: Option<String>,
+    /// A TOML file of config fields (any subset), laid over the preset.
+    #[arg(long, value_name = "FILE")]
+    config: Option<PathBuf>,
+    /// Where the run writes its files. Default: runs/<env>-<algo>-seed<S>-<unix time>.
+    #[arg(long, value_name = "DIR", conflicts_with = "resume")]
+    run_dir: Option<PathBuf>,
+    /// Continue an interrupted run from its latest checkpoint (its saved config,
+    /// with any flags given here laid over it; --steps can extend the run).
+    #[arg(long, value_name = "RUN_DIR")]
+    resume: Option<PathBuf>,
+    /// Use this env-server instead of starting one (repeatable: the actors are
+    /// spread over the servers, one vector instance each).
+    #[arg(long = "env-url", value_name = "URL")]
+    env_urls: Vec<String>,
+    /// Learning rate of Adam.
+    #[arg(long)]
+    lr: Option<f64>,
+    /// Discount factor.
+    #[arg(long)]
+    gamma: Option<f64>,
+    /// Mini-batch size M.
+    #[arg(long)]
+    batch_size: Option<usize>,
+    /// Replay buffer capacity N_m (the oldest transition is evicted beyond it).
+    #[arg(long)]
+    buffer_size: Option<usize>,
+    /// Env steps before the first update.
+    #[arg(long)]
+    learning_starts: Option<u64>,
+    /// Double-DQN targets (the online net picks a', the target net values it).
+    #[arg(long)]
+    double_dqn: bool,
+    /// Normalise observations by their running mean and std.
+    #[arg(long)]
+    obs_norm: bool,
+    /// Set any config field: key=value, dotted for nested tables
+    /// (backtrack.rho=0.1, hidden=[64,64], target_update=hard, max_grad_norm=none).
+    /// Repeatable; applied last, in order.
+    #[arg(long = "set", value_name = "KEY=VALUE")]
+    sets: Vec<String>,
+}
+
+#[derive(Args)]
+struct EvalCli {
+    /// A checkpoint directory (RUN/checkpoints/best, RUN/checkpoints/step-N), its
+    /// dqn.safetensors, or a run directory (its best checkpoint, else its latest).
+    #[arg(long, value_name = "PATH")]
+    checkpoint: PathBuf,
+    /// Greedy episodes to play.
+    #[arg(long, default_value_t = 10)]
+    episodes: usize,
+    /// Episode i is reset with seed SEED + i.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also print one JSON object (mean_return, std_return, min_return,
+    /// max_return, returns, ...) as the last line.
+    #[arg(long)]
+    json: bool,
+    /// Write PNG frames of the first episode to this directory (render route).
+    #[arg(long, value_name = "DIR")]
+    frames: Option<PathBuf>,
+    /// Use this env-server instead of starting one.
+    #[arg(long = "env-url", value_name = "URL")]
+    env_urls: Vec<String>,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    init_tracing();
+    let outcome = match cli.command {
+        Command::Presets => {
+            print_presets();
+            Ok(())
+        }
+        Command::Train(t) => run_async(train_command(*t)),
+        Command::Eval(e) => run_async(eval::run(EvalArgs::from(e).0)),
+    };
+    progress::finish();
+    match outcome {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) if e.is::<Interrupted>() => {
+            eprintln!("agent: {e}");
+            ExitCode::from(130)
+        }
+        Err(e) => {
+            eprintln!("agent: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+#[error("{0}; the env-server was stopped")]
+struct Interrupted(&'static str);
+
+/// Runs `work` on a single-threaded runtime until it ends or a Ctrl-C /
+/// SIGTERM arrives; either way `work` (and any local server it owns) is
+/// dropped before this returns.
+fn run_async(work: impl std::future::Future<Output = Result<()>>) -> Result<()> {
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .context("start the async runtime")?;
+    rt.block_on(async {
+        tokio::select! {
+            biased;
+            why = env::shutdown_signal() => Err(Interrupted(why).into()),
+            r = work => r,
+        }
+    })
+}
+
+async fn train_command(t: TrainCli) -> Result<()> {
+    let (config, run_dir, resume) = resolve(&t)?;
+    println!("run directory: {}", run_dir.display());
+    let summary = train::run(train::TrainArgs {
+        config,
+        run_dir: run_dir.clone(),
+        env_urls: t.env_urls,
+        resume,
+    })
+    .await?;
+    println!(
+        "done: {} steps, {} episodes, {} updates, {:.0} steps/s; final eval return {}, best {}",
+        summary.steps,
+        summary.episodes,
+        summary.updates,
+        summary.steps_per_s,
+        fmt_opt(summary.final_eval),
+        fmt_opt(summary.best_eval)
+    );
+    Ok(())
+}
+
+fn fmt_opt(x: Option<f64>) -> String {
+    x.map_or("-".into(), |v| format!("{v:.2}"))
+}
+
+/// The config by precedence: tuned env defaults < --preset < --config < flags
+/// (on --resume: the run's saved config < --config < flags).
+fn resolve(t: &TrainCli) -> Result<(TrainConfig, PathBuf, bool)> {
+    let file: Option<toml::Table> = match &t.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("read {}", path.display()))?;
+            Some(
+                text.parse()
+                    .with_context(|| format!("parse {}", path.display()))?,
+            )
+        }
+        None => None,
+    };
+    let (mut config, run_dir, resume) = if let Some(dir) = &t.resume {
+        (RunDir::new(dir).read_config()?, dir.clone(), true)
+    } else {
+        let preset = t.preset.as_deref().map(presets::find).transpose()?;
+        let preset_table = preset.map(|p| p.table());
+        let env_of = |table: &Option<toml::Table>| {
+            table
+                .as_ref()
+                .and_then(|t| t.get("env_id"))
+                .and_then(|v| v.as_str())
+                .map(str::to_owned)
+        };
+        let env_id = t
+            .env
+            .clone()
+            .or_else(|| env_of(&file))
+            .or_else(|| env_of(&preset_table))
+            .unwrap_or_else(|| "CartPole-v1".into());
+        let mut config = presets::defaults_for(&env_id)?;
+        if let Some(table) = &preset_table {
+            config = config.merged(table).context("apply the preset")?;
+        }
+        (config, PathBuf::new(), false)
+    };
+    if let Some(table) = &file {
+        config = config
+            .merged(table)
+            .with_context(|| format!("apply {}", t.config.as_ref().unwrap().display()))?;
+    }
+    if let Some(v) = t.algo {
+        config.algo = v;
+    }
+    if let Some(v) = &t.env {
+        if resume && *v != config.env_id {
+            bail!("--resume: the run trained on {}, not {v}", config.env_id);
+        }
+        config.env_id = v.clone();
+    }
+    macro_rules! flag {
+        ($($field:ident <- $value:expr),* $(,)?) => {
+            $(if let Some(v) = $value { config.$field = v; })*
+        };
+    }
+    flag!(
+        total_steps <- t.steps,
+        total_episodes <- t.episodes,
+        seed <- t.seed,
+        actors <- t.actors,
+        lr <- t.lr,
+        gamma <- t.gamma,
+        batch_size <- t.batch_size,
+        buffer_size <- t.buffer_size,
+        learning_starts <- t.learning_starts,
+    );
+    if t.double_dqn {
+        config.double_dqn = true;
+    }
+    if t.obs_norm {
+        config.obs_norm = true;
+    }
+    for assignment in &t.sets {
+        config = config.set(assignment)?;
+    }
+    config.validate()?;
+    let run_dir = if resume {
+        run_dir
+    } else {
+        t.run_dir
+            .clone()
+            .unwrap_or_else(|| default_run_dir(&config))
+    };
+    Ok((config, run_dir, resume))
+}
+
+fn default_run_dir(c: &TrainConfig) -> PathBuf {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let env = c.env_id.replace(['/', ' '], "_");
+    PathBuf::from("runs").join(format!("{env}-{}-seed{}-{now}", c.algo.name(), c.seed))
+}
+
+struct EvalArgs(eval::EvalArgs);
+
+impl From<EvalCli> for EvalArgs {
+    fn from(e: EvalCli) -> Self {
+        EvalArgs(eval::EvalArgs {
+            checkpoint: e.checkpoint,
+            episodes: e.episodes,
+            seed: e.seed,
+            json: e.json,
+            frames: e.frames,
+            env_urls: e.env_urls,
+        })
+    }
+}
+
+fn print_presets() {
+    println!("# Presets (--preset NAME): Table III of the paper; a \"training epoch\" is one");
+    println!("# episode, so total_episodes ends the run and total_steps is only a cap.");
+    println!("# Precedence: tuned env defaults < --preset < --config FILE < flags and --set.\n");
+    for p in presets::PRESETS {
+        println!("[preset.{}]  # {}", p.name, p.about);
+        println!("{}", p.values);
+    }
+    println!("# Tuned defaults, used when no preset is named (over the generic defaults below).\n");
+    for env in presets::TUNED_ENVS {
+        println!("[defaults.\"{env}\"]");
+        println!("{}", presets::env_defaults(env));
+    }
+    println!("# Generic defaults (every field of the config):\n");
+    match TrainConfig::default().to_toml() {
+        Ok(text) => println!("{text}"),
+        Err(e) => eprintln!("agent: {e:#}"),
+    }
+}
+
+fn init_tracing() {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_default_env().unwrap_or_else(|_| EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(progress::LogWriter)
+        .with_ansi(std::io::stderr().is_terminal())
+        .with_target(false)
+        .init();
 }

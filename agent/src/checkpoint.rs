@@ -1,0 +1,144 @@
+//! Checkpoint files: named tensors in safetensors, written atomically.
+//!
+//! A checkpoint is one `.safetensors` file. Small scalars that belong with
+//! the tensors (update counts, layer sizes) go in its header metadata as a
+//! JSON string, so tensors and counters are committed by the same rename and
+//! can never disagree. State that lives outside the learner (the loop's RNG,
+//! replay position) goes in a JSON sidecar written with [`save_json`], which
+//! is atomic on its own.
+//!
+//! Every write goes to a temporary file in the destination's directory, is
+//! fsynced, then renamed over the destination (and the directory fsynced):
+//! a kill -9 at any point leaves either the old file or the new one.
+
+use std::collections::HashMap;
+use std::fs::{self, File};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Tensor};
+use serde::de::DeserializeOwned;
+use serde::Serialize;
+
+use crate::{Error, Result};
+
+/// The header metadata key holding the JSON written by [`save`].
+pub const META_KEY: &str = "agent.meta";
+
+/// Writes `tensors` and the JSON of `meta` to `path` atomically.
+pub fn save<M: Serialize>(path: &Path, tensors: &[(String, Tensor)], meta: &M) -> Result<()> {
+    let info = HashMap::from([(META_KEY.to_string(), serde_json::to_string(meta)?)]);
+    let view = tensors.iter().map(|(n, t)| (n.as_str(), t));
+    let bytes = safetensors::tensor::serialize(view, Some(info))
+        .map_err(|e| checkpoint_error(path, e.to_string()))?;
+    write_atomic(path, &bytes)
+}
+
+/// Reads a file written by [`save`]: its tensors (on the CPU) and its metadata.
+pub fn load<M: DeserializeOwned>(path: &Path) -> Result<(HashMap<String, Tensor>, M)> {
+    let bytes = fs::read(path)?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes)
+        .map_err(|e| checkpoint_error(path, e.to_string()))?;
+    let meta = header
+        .metadata()
+        .as_ref()
+        .and_then(|m| m.get(META_KEY))
+        .ok_or_else(|| checkpoint_error(path, format!("no {META_KEY} in the header")))?;
+    let meta = serde_json::from_str(meta)?;
+    let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)?;
+    Ok((tensors, meta))
+}
+
+/// Writes `value` as pretty JSON to `path` atomically (the loop's sidecar).
+pub fn save_json<T: Serialize>(path: &Path, value: &T) -> Result<()> {
+    let mut bytes = serde_json::to_vec_pretty(value)?;
+    bytes.push(b'\n');
+    write_atomic(path, &bytes)
+}
+
+pub fn load_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
+    Ok(serde_json::from_slice(&fs::read(path)?)?)
+}
+
+/// Temp file in the same directory, fsync, rename, fsync the directory.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    let dir = match path.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let name = path
+        .file_name()
+        .ok_or_else(|| checkpoint_error(path, "not a file path".into()))?
+        .to_string_lossy();
+    let tmp = dir.join(format!(".{name}.tmp.{}", std::process::id()));
+    let written = (|| -> std::io::Result<()> {
+        let mut f = File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        drop(f);
+        fs::rename(&tmp, path)?;
+        // The rename is durable only once the directory entry is on disk.
+        File::open(&dir)?.sync_all()
+    })();
+    if written.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    Ok(written?)
+}
+
+fn checkpoint_error(path: &Path, msg: String) -> Error {
+    Error::Checkpoint {
+        path: path.display().to_string(),
+        msg,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tmp_dir(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("agent-ckpt-{tag}-{}", std::process::id()));
+        fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn round_trip_tensors_and_meta() {
+        let d = tmp_dir("rt");
+        let p = d.join("a.safetensors");
+        let t = Tensor::from_slice(&[1f32, 2.5, -3.0, 4.0], (2, 2), &Device::Cpu).unwrap();
+        let u = Tensor::from_slice(&[7u32], 1, &Device::Cpu).unwrap();
+        let meta = serde_json::json!({"updates": 12, "name": "x"});
+        save(&p, &[("w".into(), t.clone()), ("n".into(), u)], &meta).unwrap();
+        let (got, m): (_, serde_json::Value) = load(&p).unwrap();
+        assert_eq!(m, meta);
+        assert_eq!(
+            got["w"].to_vec2::<f32>().unwrap(),
+            t.to_vec2::<f32>().unwrap()
+        );
+        assert_eq!(got["n"].to_vec1::<u32>().unwrap(), [7]);
+        // Overwrite in place; no temp file is left behind.
+        save(&p, &[("w".into(), t)], &1u8).unwrap();
+        let (got, m): (HashMap<_, _>, u8) = load(&p).unwrap();
+        assert_eq!((got.len(), m), (1, 1));
+        let left: Vec<_> = fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(left, ["a.safetensors"]);
+        fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn json_sidecar_and_errors() {
+        let d = tmp_dir("json");
+        let p = d.join("state.json");
+        save_json(&p, &vec![1u64, 2, 3]).unwrap();
+        assert_eq!(load_json::<Vec<u64>>(&p).unwrap(), [1, 2, 3]);
+        // A file that is not a checkpoint is an error, not a panic.
+        assert!(load::<u8>(&p).is_err());
+        assert!(load::<u8>(&d.join("missing")).is_err());
+        fs::remove_dir_all(&d).unwrap();
+    }
+}

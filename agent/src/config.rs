@@ -1,0 +1,487 @@
+//! The one training config of a run (CleanRL style: every hyperparameter is a
+//! visible field), its TOML form, and the layering that resolves it:
+//! tuned per-env defaults < `--preset` < `--config FILE` < CLI flags.
+//!
+//! Layers are partial TOML tables merged key by key, so a config file or a
+//! preset only names what it changes.
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+
+use crate::dqn::{DqnConfig, Loss, TargetUpdate};
+use crate::replay::{BacktrackConfig, PerConfig, SamplerConfig, TdPriority};
+
+/// Which learner: they share the DQN update and differ in the sampler.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Algo {
+    /// Uniform replay.
+    Dqn,
+    /// Prioritized replay (TD-error priorities).
+    PerDqn,
+    /// Backtrack sampling (weights by distance to the episode's end).
+    BtDqn,
+    /// Backtrack weights times TD-error priorities.
+    BtPerDqn,
+}
+
+impl Algo {
+    pub fn name(self) -> &'static str {
+        match self {
+            Algo::Dqn => "dqn",
+            Algo::PerDqn => "per-dqn",
+            Algo::BtDqn => "bt-dqn",
+            Algo::BtPerDqn => "bt-per-dqn",
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum TargetKind {
+    /// `theta- <- eta theta + (1 - eta) theta-` every `target_every` updates.
+    Soft,
+    /// Copy every `target_every` updates.
+    Hard,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LossKind {
+    Huber,
+    Mse,
+}
+
+/// PER parameters (also the TD-priority part of BT + PER).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PerParams {
+    pub alpha: f64,
+    pub beta0: f64,
+    pub epsilon: f64,
+}
+
+/// Backtrack sampling parameters (`replay::BacktrackConfig`); `h_max` absent
+/// means "the longest episode seen so far".
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BacktrackParams {
+    pub h0: f64,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub h_max: Option<f64>,
+    pub kappa: f64,
+    pub rho: f64,
+    pub lambda_trunc: f64,
+    pub beta0: f64,
+    pub exact_distances: u32,
+    pub buckets_per_octave: u32,
+}
+
+/// Every hyperparameter of a training run. Steps are environment steps
+/// (transitions, summed over actors) unless a field says otherwise.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub algo: Algo,
+    pub env_id: String,
+    /// Keyword arguments for the env (`CreateInstance.kwargs`).
+    pub env_kwargs: toml::Table,
+    /// Run length in env steps; the epsilon schedule and the samplers'
+    /// annealing run over it.
+    pub total_steps: u64,
+    /// Also stop after this many finished episodes ("training epochs"); 0: no
+    /// episode limit. With both set, progress is the larger of the two fractions.
+    pub total_episodes: u64,
+    pub seed: u64,
+    /// K actors: one vector instance of K copies (spread over the servers).
+    pub actors: usize,
+    pub gamma: f64,
+    pub lr: f64,
+    /// N_m: the replay buffer holds at most this many transitions.
+    pub buffer_size: usize,
+    pub batch_size: usize,
+    /// No learning before this many env steps.
+    pub learning_starts: u64,
+    /// Env steps between training rounds.
+    pub train_freq: u64,
+    /// Learner updates per training round.
+    pub gradient_steps: u64,
+    pub target_update: TargetKind,
+    /// Soft-update rate; ignored by hard updates.
+    pub target_eta: f64,
+    /// Learner updates between target updates.
+    pub target_every: u64,
+    pub eps_start: f64,
+    pub eps_end: f64,
+    /// Fraction of the run over which epsilon goes linearly from start to end.
+    pub eps_fraction: f64,
+    pub double_dqn: bool,
+    pub loss: LossKind,
+    /// Gradient clipping by global norm; absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_grad_norm: Option<f64>,
+    /// Hidden layer widths of the MLP (Table I: [256, 256]).
+    pub hidden: Vec<usize>,
+    /// Normalise observations by running mean and std (stored raw, normalised
+    /// when fed to the net).
+    pub obs_norm: bool,
+    /// Normalised observations are clipped to +-this.
+    pub obs_norm_clip: f64,
+    pub per: PerParams,
+    pub backtrack: BacktrackParams,
+    /// Env steps between greedy evaluations (0: only at the end).
+    pub eval_interval: u64,
+    pub eval_episodes: usize,
+    /// Env steps between checkpoints (0: only at the end).
+    pub checkpoint_interval: u64,
+    /// Env steps between interval metrics lines.
+    pub log_interval: u64,
+}
+
+impl Default for TrainConfig {
+    /// The generic defaults: Table I's net and Table III's classic-control
+    /// values where the paper gives them, common DQN choices elsewhere.
+    fn default() -> Self {
+        let bt = BacktrackConfig::default();
+        let per = PerConfig::default();
+        TrainConfig {
+            algo: Algo::BtDqn,
+            env_id: "CartPole-v1".into(),
+            env_kwargs: toml::Table::new(),
+            total_steps: 100_000,
+            total_episodes: 0,
+            seed: 0,
+            actors: 1,
+            gamma: 0.99,
+            lr: 1e-4,
+            buffer_size: 10_000,
+            batch_size: 64,
+            learning_starts: 1_000,
+            train_freq: 1,
+            gradient_steps: 1,
+            target_update: TargetKind::Soft,
+            target_eta: 0.005,
+            target_every: 1,
+            eps_start: 1.0,
+            eps_end: 0.0,
+            eps_fraction: 1.0,
+            double_dqn: false,
+            loss: LossKind::Huber,
+            max_grad_norm: Some(10.0),
+            hidden: vec![256, 256],
+            obs_norm: false,
+            obs_norm_clip: 10.0,
+            per: PerParams {
+                alpha: per.alpha,
+                beta0: per.beta0,
+                epsilon: per.epsilon,
+            },
+            backtrack: BacktrackParams {
+                h0: bt.h0,
+                h_max: bt.h_max,
+                kappa: bt.kappa,
+                rho: bt.rho,
+                lambda_trunc: bt.lambda_trunc,
+                beta0: bt.beta0,
+                exact_distances: bt.exact_distances,
+                buckets_per_octave: bt.buckets_per_octave,
+            },
+            eval_interval: 5_000,
+            eval_episodes: 10,
+            checkpoint_interval: 10_000,
+            log_interval: 1_000,
+        }
+    }
+}
+
+impl TrainConfig {
+    pub fn to_toml(&self) -> Result<String> {
+        toml::to_string_pretty(self).context("serialise the config")
+    }
+
+    pub fn from_toml(text: &str) -> Result<TrainConfig> {
+        let config: TrainConfig = toml::from_str(text).context("parse the config")?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    pub fn to_table(&self) -> Result<toml::Table> {
+        toml::Table::try_from(self).context("serialise the config")
+    }
+
+    /// Reads a full table back, checking every value.
+    pub fn from_table(table: toml::Table) -> Result<TrainConfig> {
+        let config: TrainConfig = toml::Value::Table(table)
+            .try_into()
+            .context("the config has a wrong or unknown field")?;
+        config.validate()?;
+        Ok(config)
+    }
+
+    /// This config with `layer`'s keys (a partial table) laid over it.
+    pub fn merged(&self, layer: &toml::Table) -> Result<TrainConfig> {
+        let mut table = self.to_table()?;
+        merge(&mut table, layer);
+        TrainConfig::from_table(table)
+    }
+
+    /// Applies `key=value` (dotted keys reach nested tables: `backtrack.rho=0.1`).
+    /// The value is read as TOML (`hidden=[64, 64]`, `algo="dqn"`), else as
+    /// a bare string (`algo=dqn`); `none` removes an optional field.
+    pub fn set(&self, assignment: &str) -> Result<TrainConfig> {
+        let (key, raw) = assignment
+            .split_once('=')
+            .with_context(|| format!("--set wants key=value, got {assignment:?}"))?;
+        let (key, raw) = (key.trim(), raw.trim());
+        let mut table = self.to_table()?;
+        let path: Vec<&str> = key.split('.').collect();
+        let (last, parents) = path.split_last().expect("split yields one item");
+        let mut node = &mut table;
+        for part in parents {
+            node = node
+                .get_mut(*part)
+                .and_then(toml::Value::as_table_mut)
+                .with_context(|| format!("--set {key}: no table {part:?} in the config"))?;
+        }
+        if raw == "none" {
+            node.remove(*last);
+        } else {
+            let value = parse_value(raw);
+            // Integers given for float fields are fine in TOML terms but not to serde.
+            let value = match (node.get(*last), value) {
+                (Some(toml::Value::Float(_)), toml::Value::Integer(i)) => {
+                    toml::Value::Float(i as f64)
+                }
+                (_, v) => v,
+            };
+            node.insert((*last).to_owned(), value);
+        }
+        TrainConfig::from_table(table).with_context(|| format!("--set {assignment}"))
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let positive = [
+            ("total_steps", self.total_steps),
+            ("actors", self.actors as u64),
+            ("buffer_size", self.buffer_size as u64),
+            ("batch_size", self.batch_size as u64),
+            ("train_freq", self.train_freq),
+            ("target_every", self.target_every),
+            ("eval_episodes", self.eval_episodes as u64),
+            ("log_interval", self.log_interval),
+        ];
+        for (name, v) in positive {
+            if v == 0 {
+                bail!("{name} must be at least 1");
+            }
+        }
+        if !(0.0..1.0).contains(&self.gamma) {
+            bail!("gamma must be in [0, 1), got {}", self.gamma);
+        }
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            bail!("lr must be > 0, got {}", self.lr);
+        }
+        if !(0.0..=1.0).contains(&self.target_eta) || self.target_eta == 0.0 {
+            bail!("target_eta must be in (0, 1], got {}", self.target_eta);
+        }
+        for (name, v) in [("eps_start", self.eps_start), ("eps_end", self.eps_end)] {
+            if !(0.0..=1.0).contains(&v) {
+                bail!("{name} must be in [0, 1], got {v}");
+            }
+        }
+        if !(self.eps_fraction > 0.0 && self.eps_fraction <= 1.0) {
+            bail!("eps_fraction must be in (0, 1], got {}", self.eps_fraction);
+        }
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            bail!("hidden must list at least one non-zero width");
+        }
+        if self.obs_norm_clip.is_nan() || self.obs_norm_clip <= 0.0 {
+            bail!("obs_norm_clip must be > 0");
+        }
+        self.sampler_config()
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        Ok(())
+    }
+
+    /// Epsilon at `progress` in [0, 1] (fraction of the run done).
+    pub fn epsilon(&self, progress: f64) -> f64 {
+        let t = (progress / self.eps_fraction).clamp(0.0, 1.0);
+        self.eps_start + (self.eps_end - self.eps_start) * t
+    }
+
+    pub fn dqn_config(&self) -> DqnConfig {
+        DqnConfig {
+            gamma: self.gamma,
+            lr: self.lr,
+            hidden: self.hidden.clone(),
+            double_dqn: self.double_dqn,
+            loss: match self.loss {
+                LossKind::Huber => Loss::Huber,
+                LossKind::Mse => Loss::Mse,
+            },
+            target: match self.target_update {
+                TargetKind::Soft => TargetUpdate::Soft {
+                    eta: self.target_eta,
+                    every: self.target_every,
+                },
+                TargetKind::Hard => TargetUpdate::Hard {
+                    every: self.target_every,
+                },
+            },
+            max_grad_norm: self.max_grad_norm,
+        }
+    }
+
+    pub fn sampler_config(&self) -> SamplerConfig {
+        let per = PerConfig {
+            alpha: self.per.alpha,
+            beta0: self.per.beta0,
+            epsilon: self.per.epsilon,
+        };
+        let b = &self.backtrack;
+        let backtrack = |per: Option<TdPriority>| BacktrackConfig {
+            h0: b.h0,
+            h_max: b.h_max,
+            kappa: b.kappa,
+            rho: b.rho,
+            lambda_trunc: b.lambda_trunc,
+            beta0: b.beta0,
+            per,
+            exact_distances: b.exact_distances,
+            buckets_per_octave: b.buckets_per_octave,
+        };
+        match self.algo {
+            Algo::Dqn => SamplerConfig::Uniform,
+            Algo::PerDqn => SamplerConfig::Prioritized(per),
+            Algo::BtDqn => SamplerConfig::Backtrack(backtrack(None)),
+            Algo::BtPerDqn => SamplerConfig::Backtrack(backtrack(Some(per.priority()))),
+        }
+    }
+
+    /// The env kwargs as the protocol's JSON map.
+    pub fn env_kwargs_json(&self) -> Result<serde_json::Map<String, serde_json::Value>> {
+        match serde_json::to_value(&self.env_kwargs)? {
+            serde_json::Value::Object(map) => Ok(map),
+            _ => unreachable!("a table serialises to an object"),
+        }
+    }
+}
+
+/// Checks that a sampler config is one `replay::build` accepts.
+trait ValidateSampler {
+    fn validate(&self) -> Result<(), crate::replay::ReplayError>;
+}
+
+impl ValidateSampler for SamplerConfig {
+    fn validate(&self) -> Result<(), crate::replay::ReplayError> {
+        match self {
+            SamplerConfig::Uniform => Ok(()),
+            SamplerConfig::Prioritized(c) => c.validate(),
+            SamplerConfig::Backtrack(c) => c.validate(),
+        }
+    }
+}
+
+/// Lays `layer` over `base`: tables merge key by key, anything else replaces.
+pub fn merge(base: &mut toml::Table, layer: &toml::Table) {
+    for (key, value) in layer {
+        match (base.get_mut(key), value) {
+            // env_kwargs replace as a whole: kwargs of another env must not leak in.
+            (Some(toml::Value::Table(b)), toml::Value::Table(l)) if key != "env_kwargs" => {
+                merge(b, l)
+            }
+            (Some(toml::Value::Float(_)), toml::Value::Integer(i)) => {
+                base.insert(key.clone(), toml::Value::Float(*i as f64));
+            }
+            _ => {
+                base.insert(key.clone(), value.clone());
+            }
+        }
+    }
+}
+
+/// A `--set` value: TOML if it parses as one, else the bare string.
+fn parse_value(raw: &str) -> toml::Value {
+    let doc = format!("v = {raw}");
+    match doc.parse::<toml::Table>() {
+        Ok(mut t) => t.remove("v").expect("parsed key v"),
+        Err(_) => toml::Value::String(raw.to_owned()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_round_trip() {
+        let mut c = TrainConfig::default();
+        c.env_kwargs.insert("rows".into(), toml::Value::Integer(5));
+        c.backtrack.h_max = Some(50.0);
+        let back = TrainConfig::from_toml(&c.to_toml().unwrap()).unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn set_reaches_nested_and_typed_fields() {
+        let c = TrainConfig::default();
+        let c = c.set("backtrack.rho=0.1").unwrap();
+        assert_eq!(c.backtrack.rho, 0.1);
+        let c = c.set("algo=per-dqn").unwrap();
+        assert_eq!(c.algo, Algo::PerDqn);
+        let c = c.set("hidden=[64, 32]").unwrap();
+        assert_eq!(c.hidden, vec![64, 32]);
+        let c = c.set("lr=1").unwrap();
+        assert_eq!(c.lr, 1.0);
+        let c = c.set("max_grad_norm=none").unwrap();
+        assert_eq!(c.max_grad_norm, None);
+        let c = c.set("backtrack.h_max=20").unwrap();
+        assert_eq!(c.backtrack.h_max, Some(20.0));
+        assert!(c.set("no_such_field=1").is_err());
+        assert!(c.set("gamma=2").is_err());
+        assert!(c.set("per.nope=1").is_err());
+        assert!(c.set("batch_size").is_err());
+    }
+
+    #[test]
+    fn merge_is_partial() {
+        let c = TrainConfig::default();
+        let layer: toml::Table = "gamma = 0.9\n[backtrack]\nrho = 0.5\n".parse().unwrap();
+        let m = c.merged(&layer).unwrap();
+        assert_eq!(m.gamma, 0.9);
+        assert_eq!(m.backtrack.rho, 0.5);
+        assert_eq!(m.backtrack.h0, c.backtrack.h0);
+        assert_eq!(m.lr, c.lr);
+    }
+
+    #[test]
+    fn epsilon_schedule() {
+        let c = TrainConfig::default();
+        assert_eq!(c.epsilon(0.0), 1.0);
+        assert!((c.epsilon(0.25) - 0.75).abs() < 1e-12);
+        let c = TrainConfig {
+            eps_end: 0.04,
+            eps_fraction: 0.16,
+            ..c
+        };
+        assert!((c.epsilon(0.08) - 0.52).abs() < 1e-12);
+        assert!((c.epsilon(0.5) - 0.04).abs() < 1e-12);
+    }
+
+    #[test]
+    fn algos_pick_their_samplers() {
+        let mut c = TrainConfig {
+            algo: Algo::Dqn,
+            ..Default::default()
+        };
+        assert_eq!(c.sampler_config(), SamplerConfig::Uniform);
+        c.algo = Algo::PerDqn;
+        assert!(matches!(c.sampler_config(), SamplerConfig::Prioritized(_)));
+        c.algo = Algo::BtPerDqn;
+        match c.sampler_config() {
+            SamplerConfig::Backtrack(b) => assert!(b.per.is_some()),
+            other => panic!("{other:?}"),
+        }
+    }
+}

@@ -1,0 +1,528 @@
+//! The `agent` binary end to end, against the real Python env-server and
+//! the real learner: every run is a few hundred steps.
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::time::{Duration, Instant};
+
+use agent::config::TrainConfig;
+use serde_json::Value;
+
+fn agent() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_agent"));
+    c.env("RUST_LOG", "info");
+    c
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("agent-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// Small, fast settings for CartPole: learning after 100 steps, a small net.
+const FAST: &[&str] = &[
+    "--set",
+    "learning_starts=100",
+    "--set",
+    "train_freq=4",
+    "--set",
+    "gradient_steps=1",
+    "--set",
+    "hidden=[32, 32]",
+    "--set",
+    "eval_interval=300",
+    "--set",
+    "eval_episodes=2",
+    "--set",
+    "checkpoint_interval=200",
+    "--set",
+    "log_interval=100",
+];
+
+fn run_ok(cmd: &mut Command) -> Output {
+    let out = cmd.output().expect("run the agent");
+    assert!(
+        out.status.success(),
+        "agent failed ({}):\nstdout:\n{}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// The pid the agent logged for the env-server it started.
+fn server_pid_from_log(stderr: &[u8]) -> u32 {
+    let text = String::from_utf8_lossy(stderr);
+    let line = text
+        .lines()
+        .find(|l| l.contains("env-server started"))
+        .unwrap_or_else(|| panic!("no server start in the log:\n{text}"));
+    line.split("pid=").nth(1).unwrap().trim().parse().unwrap()
+}
+
+fn process_running(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .is_some_and(|(_, rest)| !matches!(rest.trim_start().chars().next(), Some('Z' | 'X'))),
+        Err(_) => false,
+    }
+}
+
+fn wait_gone(pid: u32, limit: Duration) {
+    let deadline = Instant::now() + limit;
+    while process_running(pid) {
+        if Instant::now() > deadline {
+            let _ = Command::new("kill")
+                .args(["-KILL", &pid.to_string()])
+                .status();
+            panic!("env-server {pid} outlived the agent");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+fn metrics(run: &Path) -> Vec<Value> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+fn of_kind<'a>(lines: &'a [Value], kind: &str) -> Vec<&'a Value> {
+    lines.iter().filter(|v| v["kind"] == kind).collect()
+}
+
+fn latest_checkpoint(run: &Path) -> Option<PathBuf> {
+    let name = std::fs::read_to_string(run.join("checkpoints/latest")).ok()?;
+    Some(run.join("checkpoints").join(name.trim()))
+}
+
+fn state(checkpoint: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(checkpoint.join("state.json")).unwrap()).unwrap()
+}
+
+#[test]
+fn train_writes_every_artefact_and_eval_reads_them() {
+    let dir = temp_dir("train");
+    let run = dir.join("run");
+    let out = run_ok(
+        agent()
+            .args([
+                "train",
+                "--algo",
+                "bt-dqn",
+                "--env",
+                "CartPole-v1",
+                "--steps",
+                "600",
+            ])
+            .args(["--actors", "2", "--seed", "3", "--run-dir"])
+            .arg(&run)
+            .args(FAST),
+    );
+    let pid = server_pid_from_log(&out.stderr);
+    wait_gone(pid, Duration::from_secs(2));
+    assert!(!run.join("env-server.pid").exists());
+
+    let config =
+        TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(
+        (config.total_steps, config.actors, config.seed),
+        (600, 2, 3)
+    );
+    assert_eq!(config.hidden, vec![32, 32]);
+
+    let lines = metrics(&run);
+    let episodes = of_kind(&lines, "episode");
+    assert!(episodes.len() >= 5, "{} episodes", episodes.len());
+    for e in &episodes {
+        // CartPole pays 1 per step: an autoreset step stored as a transition
+        // would make an episode one step longer than its return.
+        assert_eq!(e["length"].as_f64(), e["return"].as_f64(), "{e}");
+        assert!(e["terminated"].as_bool().unwrap() || e["truncated"].as_bool().unwrap());
+    }
+    let actors: std::collections::BTreeSet<_> = episodes
+        .iter()
+        .map(|e| e["actor"].as_u64().unwrap())
+        .collect();
+    assert_eq!(actors.into_iter().collect::<Vec<_>>(), vec![0, 1]);
+    let intervals = of_kind(&lines, "interval");
+    assert!(intervals.len() >= 5);
+    let last = intervals.last().unwrap();
+    for key in [
+        "loss",
+        "mean_q",
+        "epsilon",
+        "updates_per_s",
+        "env_steps_per_s",
+    ] {
+        assert!(
+            last[key].as_f64().is_some_and(f64::is_finite),
+            "{key} in {last}"
+        );
+    }
+    assert!(last["updates"].as_u64().unwrap() > 0);
+    let evals = of_kind(&lines, "eval");
+    assert_eq!(evals.len(), 2, "at 300 and at the end");
+    assert!(evals[1]["mean_return"].as_f64().unwrap() >= 8.0);
+
+    let latest = latest_checkpoint(&run).expect("a latest checkpoint");
+    for f in ["dqn.safetensors", "state.json", "config.toml"] {
+        assert!(latest.join(f).exists(), "{f}");
+        assert!(run.join("checkpoints/best").join(f).exists(), "best {f}");
+    }
+    assert!(state(&latest)["step"].as_u64().unwrap() >= 600);
+    let png = std::fs::read(run.join("learning_curve.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+
+    // eval: greedy episodes from the run's best checkpoint, JSON last.
+    let frames = dir.join("frames");
+    let out = run_ok(
+        agent()
+            .args(["eval", "--episodes", "2", "--json", "--checkpoint"])
+            .arg(&run)
+            .arg("--frames")
+            .arg(&frames),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let summary: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let mean = summary["mean_return"].as_f64().unwrap();
+    let returns: Vec<f64> = summary["returns"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r.as_f64().unwrap())
+        .collect();
+    assert_eq!(returns.len(), 2);
+    assert!((mean - (returns[0] + returns[1]) / 2.0).abs() < 1e-9);
+    let n_frames = std::fs::read_dir(&frames).unwrap().count();
+    // One frame per observation of episode 0: its length plus the first.
+    assert_eq!(n_frames as f64, returns[0] + 1.0);
+    wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn presets_lists_the_paper_presets() {
+    let out = run_ok(agent().arg("presets"));
+    let text = String::from_utf8_lossy(&out.stdout);
+    for needle in [
+        "[preset.grid-world]",
+        "[preset.classic-control]",
+        "gamma = 0.9\n",
+        "total_episodes = 7000",
+        "total_episodes = 3000",
+        "lr = 1e-4",
+        "[defaults.\"CartPole-v1\"]",
+    ] {
+        assert!(text.contains(needle), "{needle:?} missing from:\n{text}");
+    }
+}
+
+/// Every flag of every subcommand's `--help` has a description.
+#[test]
+fn help_explains_every_flag() {
+    for sub in ["train", "eval", "presets"] {
+        let out = run_ok(agent().args([sub, "--help"]));
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        let lines: Vec<&str> = text.lines().collect();
+        let mut flags = 0;
+        for (i, line) in lines.iter().enumerate() {
+            let trimmed = line.trim_start();
+            // `--long` or `-s, --long`; not the `- value: ...` lines of an enum.
+            let is_flag = trimmed.starts_with("--")
+                || (trimmed.starts_with('-') && trimmed.as_bytes().get(2) == Some(&b','));
+            if !is_flag {
+                continue;
+            }
+            flags += 1;
+            let same_line = trimmed
+                .split_once("  ")
+                .map(|(_, d)| d.trim())
+                .unwrap_or("");
+            let next = lines.get(i + 1).map(|l| l.trim()).unwrap_or("");
+            let described = !same_line.is_empty() || (!next.is_empty() && !next.starts_with('-'));
+            assert!(
+                described,
+                "`agent {sub} --help`: {trimmed:?} has no description\n{text}"
+            );
+        }
+        assert!(flags >= 1, "{sub}");
+        if sub == "train" {
+            for flag in [
+                "--algo",
+                "--env",
+                "--steps",
+                "--seed",
+                "--actors",
+                "--preset",
+                "--config",
+                "--run-dir",
+                "--resume",
+                "--env-url",
+                "--set",
+                "--double-dqn",
+                "--obs-norm",
+            ] {
+                assert!(text.contains(flag), "train --help lacks {flag}");
+            }
+        }
+    }
+}
+
+/// SIGKILL of the agent: the server goes too; `--resume` then continues from
+/// the last checkpoint, with the step and episode counters running on.
+#[test]
+fn kill_9_then_resume_continues() {
+    let dir = temp_dir("resume");
+    let run = dir.join("run");
+    let mut child: Child = agent()
+        .args([
+            "train",
+            "--algo",
+            "bt-per-dqn",
+            "--double-dqn",
+            "--steps",
+            "1000000",
+        ])
+        .arg("--run-dir")
+        .arg(&run)
+        .args(FAST)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let pid = loop {
+        let ready = latest_checkpoint(&run).is_some_and(|c| c.join("state.json").exists());
+        if let (true, Ok(text)) = (ready, std::fs::read_to_string(run.join("env-server.pid"))) {
+            break text.lines().next().unwrap().parse::<u32>().unwrap();
+        }
+        assert!(Instant::now() < deadline, "no checkpoint within 60 s");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the agent exited early"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    child.kill().unwrap();
+    child.wait().unwrap();
+    wait_gone(pid, Duration::from_secs(10));
+
+    let saved = state(&latest_checkpoint(&run).unwrap());
+    let (step, episodes) = (
+        saved["step"].as_u64().unwrap(),
+        saved["episodes"].as_u64().unwrap(),
+    );
+    assert!(step >= 200);
+    let target = step + 300;
+    let out = run_ok(
+        agent()
+            .args(["train", "--resume"])
+            .arg(&run)
+            .args(["--steps", &target.to_string()]),
+    );
+    wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
+    let after = state(&latest_checkpoint(&run).unwrap());
+    assert_eq!(after["step"].as_u64(), Some(target));
+    assert!(after["episodes"].as_u64().unwrap() > episodes);
+    assert!(after["updates"].as_u64().unwrap() > saved["updates"].as_u64().unwrap());
+
+    // The metrics run on without repeating the lost interval.
+    let lines = metrics(&run);
+    let numbers: Vec<u64> = of_kind(&lines, "episode")
+        .iter()
+        .map(|e| e["episode"].as_u64().unwrap())
+        .collect();
+    assert!(numbers.windows(2).all(|w| w[1] == w[0] + 1), "{numbers:?}");
+    assert!(numbers.contains(&(episodes + 1)));
+    let steps: Vec<u64> = lines.iter().map(|v| v["step"].as_u64().unwrap()).collect();
+    assert!(
+        steps.windows(2).all(|w| w[0] <= w[1]),
+        "steps go back: {steps:?}"
+    );
+    assert_eq!(steps.last(), Some(&target));
+    let config =
+        TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(config.total_steps, target);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Ctrl-C (SIGINT to the agent alone): exit 130, and the server is stopped.
+#[test]
+fn sigint_stops_the_server() {
+    let dir = temp_dir("sigint");
+    let run = dir.join("run");
+    let mut child = agent()
+        .args(["train", "--steps", "1000000", "--run-dir"])
+        .arg(&run)
+        .args(FAST)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    let pid = loop {
+        let steps = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap_or_default();
+        if let (true, Ok(text)) = (
+            !steps.is_empty(),
+            std::fs::read_to_string(run.join("env-server.pid")),
+        ) {
+            break text.lines().next().unwrap().parse::<u32>().unwrap();
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the run did not start within 60 s"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let sent = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(sent.success());
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130));
+    assert!(
+        !process_running(pid),
+        "server {pid} still runs after the agent exited"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn grid_world_logs_the_four_q_error_classes() {
+    let dir = temp_dir("grid");
+    let run = dir.join("run");
+    let file = dir.join("overrides.toml");
+    std::fs::write(
+        &file,
+        "gamma = 0.8\nlog_interval = 50\n[backtrack]\nrho = 0.3\n",
+    )
+    .unwrap();
+    run_ok(
+        agent()
+            .args([
+                "train",
+                "--algo",
+                "dqn",
+                "--preset",
+                "grid-world",
+                "--steps",
+                "400",
+            ])
+            .arg("--config")
+            .arg(&file)
+            .arg("--run-dir")
+            .arg(&run)
+            .args(["--set", "learning_starts=100", "--set", "log_interval=100"])
+            .args(["--set", "hidden=[32, 32]", "--set", "eval_episodes=1"]),
+    );
+    // Precedence: preset < config file < flags and --set.
+    let config =
+        TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(config.env_id, "RobotGridWorld-v0");
+    assert_eq!((config.total_episodes, config.total_steps), (7000, 400));
+    assert_eq!(
+        (config.gamma, config.backtrack.rho, config.log_interval),
+        (0.8, 0.3, 100)
+    );
+    let lines = metrics(&run);
+    let intervals = of_kind(&lines, "interval");
+    assert_eq!(intervals.len(), 4);
+    for v in intervals {
+        let q = v["q_error"]
+            .as_object()
+            .unwrap_or_else(|| panic!("no q_error in {v}"));
+        let keys: Vec<&str> = q.keys().map(String::as_str).collect();
+        assert_eq!(keys, ["up", "down", "left", "right"]);
+        assert!(q
+            .values()
+            .all(|e| e.as_f64().is_some_and(|e| e.is_finite() && e >= 0.0)));
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// With `--env-url`s the agent starts no server of its own and spreads the
+/// actors over the given ones.
+#[test]
+fn remote_servers_share_the_actors() {
+    let servers: Vec<_> = (0..2)
+        .map(|_| {
+            protocol::local::LocalServer::builder()
+                .arg("--log-level")
+                .arg("warning")
+                .start()
+                .unwrap()
+        })
+        .collect();
+    let dir = temp_dir("remote");
+    let run = dir.join("run");
+    let out = run_ok(
+        agent()
+            .args([
+                "train",
+                "--algo",
+                "per-dqn",
+                "--steps",
+                "300",
+                "--actors",
+                "3",
+                "--obs-norm",
+            ])
+            .args(["--env-url", servers[0].url(), "--env-url", servers[1].url()])
+            .arg("--run-dir")
+            .arg(&run)
+            .args(FAST),
+    );
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(!log.contains("env-server started"), "{log}");
+    assert!(log.contains("servers=2"), "{log}");
+    let lines = metrics(&run);
+    let actors: std::collections::BTreeSet<_> = of_kind(&lines, "episode")
+        .iter()
+        .map(|e| e["actor"].as_u64().unwrap())
+        .collect();
+    assert_eq!(actors.into_iter().collect::<Vec<_>>(), vec![0, 1, 2]);
+    let norm = &state(&latest_checkpoint(&run).unwrap())["obs_norm"];
+    assert!(norm["count"].as_f64().unwrap() >= 300.0, "{norm}");
+    assert_eq!(norm["mean"].as_array().unwrap().len(), 4);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bad_config_is_an_error_with_context() {
+    let out = agent()
+        .args([
+            "train",
+            "--set",
+            "gamma=1.5",
+            "--run-dir",
+            "/nonexistent/never",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("gamma"), "{err}");
+    let dir = temp_dir("taken");
+    std::fs::write(dir.join("config.toml"), "").unwrap();
+    let out = agent()
+        .args(["train", "--run-dir"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
+    std::fs::remove_dir_all(&dir).unwrap();
+    let out = agent()
+        .args(["train", "--preset", "no-such"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("grid-world"));
+}
