@@ -126,6 +126,11 @@ struct EvalCli {
 }
 
 fn main() -> ExitCode {
+    // candle's matmuls run on rayon; on the Table I MLP one thread measured
+    // faster than two (docs/AGENT.md), and the env-server needs a core too.
+    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
+        std::env::set_var("RAYON_NUM_THREADS", "1");
+    }
     let cli = Cli::parse();
     init_tracing();
     let outcome = match cli.command {
