@@ -9,7 +9,7 @@ CARGO  ?= cargo
 export MUJOCO_GL ?= egl
 export ENV_SERVER_PYTHON ?= $(abspath $(PY))
 
-.PHONY: setup run test test-python test-rust bench lock clean
+.PHONY: setup run demo test bench lock clean
 
 setup: $(VENV)/.installed
 	$(CARGO) build --release --workspace
@@ -22,7 +22,12 @@ $(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml
 	$(PY) -m pip install -q -c env-server/requirements.lock -e 'env-server[test,bench]'
 	touch $@
 
+# The main job: BT DQN on CartPole-v1 with the tuned defaults (about a minute
+# here); the agent starts and stops its own env-server.
 run: setup
+	$(CARGO) run --release -p agent -- train --algo bt-dqn --env CartPole-v1 --steps 50000
+
+demo: setup
 	$(CARGO) run --release -p protocol --example demo
 
 test: $(VENV)/.installed
