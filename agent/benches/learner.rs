@@ -8,7 +8,7 @@
 
 use std::time::Instant;
 
-use agent::dqn::{Dqn, DqnConfig, Loss, TargetUpdate};
+use agent::dqn::{Dqn, DqnConfig};
 use agent::replay::{ActionSpec, Actions, Batch};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
@@ -67,18 +67,8 @@ fn main() {
         "candle learner bench: threads {}, batch {BATCH}, {OBS}-256-256-{ACTIONS}, Adam",
         candle_core::utils::get_num_threads()
     );
-    let cfg = DqnConfig {
-        gamma: 0.99,
-        lr: 1e-4,
-        hidden: vec![256, 256],
-        double_dqn: false,
-        loss: Loss::Huber,
-        target: TargetUpdate::Soft {
-            eta: 0.005,
-            every: 1,
-        },
-        max_grad_norm: None,
-    };
+    // The default is the setup above: 256-256, Huber, soft update every step.
+    let cfg = DqnConfig::default();
     let mut dqn = Dqn::new(OBS, ACTIONS, &cfg, 0).expect("learner");
     let mut rng = Pcg64::seed_from_u64(1);
     let batches: Vec<Batch> = (0..16).map(|_| batch(&mut rng)).collect();

@@ -17,58 +17,55 @@ pub struct Preset {
     pub values: &'static str,
 }
 
+/// A preset's own head lines, then the Table III values all presets share.
+macro_rules! table_iii {
+    ($head:literal) => {
+        concat!(
+            $head,
+            r#"lr = 1e-4
+buffer_size = 10000
+batch_size = 64
+eps_start = 1.0  # epsilon = 1 - current_step / total_step
+eps_end = 0.0
+eps_fraction = 1.0
+hidden = [256, 256]  # Table I
+# ours (not in the paper):
+learning_starts = 1000
+train_freq = 1
+gradient_steps = 1
+target_update = "soft"
+target_eta = 0.005
+target_every = 1
+eval_interval = 20000
+checkpoint_interval = 20000
+log_interval = 5000
+"#
+        )
+    };
+}
+
 /// Table III, with the values it leaves open filled in (marked "ours").
 pub const PRESETS: &[Preset] = &[
     Preset {
         name: "grid-world",
         about: "Table III, Robot Grid World: 7000 epochs (episodes of at most 100 steps)",
-        values: r#"env_id = "RobotGridWorld-v0"
+        values: table_iii!(
+            r#"env_id = "RobotGridWorld-v0"
 gamma = 0.9
 total_episodes = 7000
 total_steps = 700000  # cap: 7000 episodes x 100 steps
-lr = 1e-4
-buffer_size = 10000
-batch_size = 64
-eps_start = 1.0  # epsilon = 1 - current_step / total_step
-eps_end = 0.0
-eps_fraction = 1.0
-hidden = [256, 256]  # Table I
-# ours (not in the paper):
-learning_starts = 1000
-train_freq = 1
-gradient_steps = 1
-target_update = "soft"
-target_eta = 0.005
-target_every = 1
-eval_interval = 20000
-checkpoint_interval = 20000
-log_interval = 5000
-"#,
+"#
+        ),
     },
     Preset {
         name: "classic-control",
         about: "Table III, classic robot control (CartPole, LunarLander): 3000 epochs",
-        values: r#"gamma = 0.99
+        values: table_iii!(
+            r#"gamma = 0.99
 total_episodes = 3000
 total_steps = 1500000  # cap: 3000 episodes x 500 steps (CartPole-v1's limit)
-lr = 1e-4
-buffer_size = 10000
-batch_size = 64
-eps_start = 1.0  # epsilon = 1 - current_step / total_step
-eps_end = 0.0
-eps_fraction = 1.0
-hidden = [256, 256]  # Table I
-# ours (not in the paper):
-learning_starts = 1000
-train_freq = 1
-gradient_steps = 1
-target_update = "soft"
-target_eta = 0.005
-target_every = 1
-eval_interval = 20000
-checkpoint_interval = 20000
-log_interval = 5000
-"#,
+"#
+        ),
     },
 ];
 

@@ -85,6 +85,23 @@ fn wait_gone(pid: u32, limit: Duration) {
     }
 }
 
+/// Waits up to 60 s for `ready` and the run's `env-server.pid`, and returns
+/// that pid; panics with `late` on timeout, or if the agent exits first.
+fn server_pid_when(run: &Path, child: &mut Child, late: &str, ready: impl Fn() -> bool) -> u32 {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        if let (true, Ok(text)) = (ready(), std::fs::read_to_string(run.join("env-server.pid"))) {
+            return text.lines().next().unwrap().parse().unwrap();
+        }
+        assert!(Instant::now() < deadline, "{late} within 60 s");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the agent exited early"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
 fn metrics(run: &Path) -> Vec<Value> {
     std::fs::read_to_string(run.join("metrics.jsonl"))
         .unwrap()
@@ -297,19 +314,9 @@ fn kill_9_then_resume_continues() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let pid = loop {
-        let ready = latest_checkpoint(&run).is_some_and(|c| c.join("state.json").exists());
-        if let (true, Ok(text)) = (ready, std::fs::read_to_string(run.join("env-server.pid"))) {
-            break text.lines().next().unwrap().parse::<u32>().unwrap();
-        }
-        assert!(Instant::now() < deadline, "no checkpoint within 60 s");
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the agent exited early"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let pid = server_pid_when(&run, &mut child, "no checkpoint", || {
+        latest_checkpoint(&run).is_some_and(|c| c.join("state.json").exists())
+    });
     child.kill().unwrap();
     child.wait().unwrap();
     wait_gone(pid, Duration::from_secs(10));
@@ -366,21 +373,9 @@ fn sigint_stops_the_server() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let deadline = Instant::now() + Duration::from_secs(60);
-    let pid = loop {
-        let steps = std::fs::read_to_string(run.join("metrics.jsonl")).unwrap_or_default();
-        if let (true, Ok(text)) = (
-            !steps.is_empty(),
-            std::fs::read_to_string(run.join("env-server.pid")),
-        ) {
-            break text.lines().next().unwrap().parse::<u32>().unwrap();
-        }
-        assert!(
-            Instant::now() < deadline,
-            "the run did not start within 60 s"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
+    let pid = server_pid_when(&run, &mut child, "the run did not start", || {
+        std::fs::read_to_string(run.join("metrics.jsonl")).is_ok_and(|s| !s.is_empty())
+    });
     let sent = Command::new("kill")
         .args(["-INT", &child.id().to_string()])
         .status()

@@ -57,6 +57,12 @@ fn values(net: &Mlp) -> Vec<Vec<f32>> {
         .collect()
 }
 
+/// The gradient of `var` in `grads`, flattened.
+fn flat_grad(grads: &GradStore, var: &Var) -> Vec<f32> {
+    let g = grads.get(var.as_tensor()).unwrap();
+    g.flatten_all().unwrap().to_vec1().unwrap()
+}
+
 /// The same three transitions, ended by termination, by truncation, or not at all.
 fn end_kinds_batch() -> Batch {
     let mut b = batch(3, 5);
@@ -211,20 +217,8 @@ fn gradients_match_autograd_of_the_written_out_loss() {
         assert!((l.to_scalar::<f32>().unwrap() - stats.loss).abs() < 1e-5);
         let want = l.backward().unwrap();
         for (name, var) in d.online.named_vars() {
-            let g: Vec<f32> = grads
-                .get(var.as_tensor())
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
-            let h: Vec<f32> = want
-                .get(var.as_tensor())
-                .unwrap()
-                .flatten_all()
-                .unwrap()
-                .to_vec1()
-                .unwrap();
+            let g = flat_grad(&grads, var);
+            let h = flat_grad(&want, var);
             let scale = h.iter().fold(1e-6f32, |m, x| m.max(x.abs()));
             for (g, h) in g.iter().zip(&h) {
                 assert!((g - h).abs() <= 1e-4 * scale, "{loss:?} {name}: {g} vs {h}");

@@ -39,7 +39,7 @@ pub use self::config::BacktrackConfig;
 use self::groups::{kind_of, Buckets, Groups, RUNNING};
 use super::alias::AliasTable;
 use super::storage::Storage;
-use super::{ActionSpec, Batch, EndKind, Progress, Replay, ReplayError, Transition};
+use super::{check_lengths, ActionSpec, Batch, EndKind, Progress, Replay, ReplayError, Transition};
 
 /// Where a stored transition stands in its episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -218,11 +218,7 @@ impl Replay for BacktrackReplay {
         progress: Progress,
         out: &mut Batch,
     ) -> Result<(), ReplayError> {
-        let n = self.storage.len();
-        if n == 0 {
-            return Err(ReplayError::Empty);
-        }
-        self.storage.prepare(out);
+        let n = self.storage.prepare(out)?;
         let mix = self.mixture(self.horizon(progress));
         let beta = progress.beta(self.config.beta0);
         let p_min = self.min_probability(&mix);
@@ -264,13 +260,7 @@ impl Replay for BacktrackReplay {
     /// BT + PER: O(k log N) for k ids. Pure backtrack: checks lengths only.
     fn update_priorities(&mut self, indices: &[u64], td_errors: &[f32]) -> Result<(), ReplayError> {
         let Some(per) = self.config.per else {
-            if indices.len() != td_errors.len() {
-                return Err(ReplayError::LengthMismatch {
-                    indices: indices.len(),
-                    td_errors: td_errors.len(),
-                });
-            }
-            return Ok(());
+            return check_lengths(indices, td_errors);
         };
         per.check(indices, td_errors)?;
         for (&id, &td) in indices.iter().zip(td_errors) {
@@ -283,19 +273,5 @@ impl Replay for BacktrackReplay {
         Ok(())
     }
 
-    fn len(&self) -> usize {
-        self.storage.len()
-    }
-
-    fn capacity(&self) -> usize {
-        self.storage.capacity()
-    }
-
-    fn obs_dim(&self) -> usize {
-        self.storage.obs_dim()
-    }
-
-    fn action_spec(&self) -> ActionSpec {
-        self.storage.spec()
-    }
+    storage_accessors!();
 }

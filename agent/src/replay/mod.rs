@@ -11,6 +11,27 @@
 //! observation of an episode's last step is not the next row's observation,
 //! and storing both keeps every row self-contained (at 2x observation memory).
 
+/// The [`Replay`] methods every sampler forwards to its `storage` field.
+macro_rules! storage_accessors {
+    () => {
+        fn len(&self) -> usize {
+            self.storage.len()
+        }
+
+        fn capacity(&self) -> usize {
+            self.storage.capacity()
+        }
+
+        fn obs_dim(&self) -> usize {
+            self.storage.obs_dim()
+        }
+
+        fn action_spec(&self) -> ActionSpec {
+            self.storage.spec()
+        }
+    };
+}
+
 mod alias;
 pub mod backtrack;
 pub mod prioritized;
@@ -46,6 +67,17 @@ pub enum ReplayError {
     NonFiniteTdError(f32),
     #[error("invalid replay config: {0}")]
     Config(String),
+}
+
+/// Checks that a priority update has one TD error per id.
+pub(crate) fn check_lengths(indices: &[u64], td_errors: &[f32]) -> Result<(), ReplayError> {
+    if indices.len() != td_errors.len() {
+        return Err(ReplayError::LengthMismatch {
+            indices: indices.len(),
+            td_errors: td_errors.len(),
+        });
+    }
+    Ok(())
 }
 
 /// What the buffer stores per action: one index, or `dim` floats.
@@ -270,6 +302,20 @@ impl Batch {
 
     pub fn is_empty(&self) -> bool {
         self.indices.is_empty()
+    }
+
+    /// Appends row `i` of `src` (same shape), with IS weight `weight`.
+    fn push_row(&mut self, src: &Batch, i: usize, weight: f32) {
+        let d = src.obs_dim;
+        self.indices.push(src.indices[i]);
+        self.obs.extend_from_slice(&src.obs[i * d..(i + 1) * d]);
+        self.next_obs
+            .extend_from_slice(&src.next_obs[i * d..(i + 1) * d]);
+        self.actions.push_row_of(&src.actions, i);
+        self.rewards.push(src.rewards[i]);
+        self.terminated.push(src.terminated[i]);
+        self.truncated.push(src.truncated[i]);
+        self.weights.push(weight);
     }
 
     fn clear(&mut self) {

@@ -10,7 +10,7 @@ use rand::{Rng, RngExt};
 
 use super::storage::Storage;
 use super::sum_tree::SumTree;
-use super::{ActionSpec, Batch, Progress, Replay, ReplayError, Transition};
+use super::{check_lengths, ActionSpec, Batch, Progress, Replay, ReplayError, Transition};
 
 /// How a TD error becomes a sampling priority: `q = (|delta| + epsilon)^alpha`.
 /// Shared by PER and the BT + PER variant.
@@ -56,12 +56,7 @@ impl TdPriority {
 
     /// Checks a whole priority update before any of it is applied.
     pub(crate) fn check(&self, indices: &[u64], td: &[f32]) -> Result<(), ReplayError> {
-        if indices.len() != td.len() {
-            return Err(ReplayError::LengthMismatch {
-                indices: indices.len(),
-                td_errors: td.len(),
-            });
-        }
+        check_lengths(indices, td)?;
         td.iter().try_for_each(|&d| self.raw(d).map(|_| ()))
     }
 }
@@ -159,10 +154,7 @@ impl Replay for PrioritizedReplay {
         progress: Progress,
         out: &mut Batch,
     ) -> Result<(), ReplayError> {
-        if self.storage.len() == 0 {
-            return Err(ReplayError::Empty);
-        }
-        self.storage.prepare(out);
+        self.storage.prepare(out)?;
         let beta = progress.beta(self.config.beta0);
         let total = self.tree.total();
         let min = self.tree.min_positive();
@@ -189,21 +181,7 @@ impl Replay for PrioritizedReplay {
         Ok(())
     }
 
-    fn len(&self) -> usize {
-        self.storage.len()
-    }
-
-    fn capacity(&self) -> usize {
-        self.storage.capacity()
-    }
-
-    fn obs_dim(&self) -> usize {
-        self.storage.obs_dim()
-    }
-
-    fn action_spec(&self) -> ActionSpec {
-        self.storage.spec()
-    }
+    storage_accessors!();
 }
 
 #[cfg(test)]

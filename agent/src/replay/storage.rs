@@ -46,14 +46,8 @@ struct RunningEpisode {
 #[derive(Debug)]
 pub(crate) struct Storage {
     capacity: usize,
-    obs_dim: usize,
-    obs: Vec<f32>,
-    next_obs: Vec<f32>,
-    actions: Actions,
-    rewards: Vec<f32>,
-    terminated: Vec<bool>,
-    truncated: Vec<bool>,
-    ids: Vec<u64>,
+    /// The stored rows by slot: `indices` holds their ids, `weights` stays empty.
+    rows: Batch,
     actors: Vec<u32>,
     next_id: u64,
     episodes: Vec<RunningEpisode>,
@@ -67,14 +61,7 @@ impl Storage {
         }
         Ok(Storage {
             capacity,
-            obs_dim,
-            obs: Vec::new(),
-            next_obs: Vec::new(),
-            actions: Actions::new(spec),
-            rewards: Vec::new(),
-            terminated: Vec::new(),
-            truncated: Vec::new(),
-            ids: Vec::new(),
+            rows: Batch::new(obs_dim, spec),
             actors: Vec::new(),
             next_id: 0,
             episodes: Vec::new(),
@@ -83,7 +70,7 @@ impl Storage {
     }
 
     pub fn len(&self) -> usize {
-        self.ids.len()
+        self.rows.len()
     }
 
     pub fn capacity(&self) -> usize {
@@ -91,11 +78,11 @@ impl Storage {
     }
 
     pub fn obs_dim(&self) -> usize {
-        self.obs_dim
+        self.rows.obs_dim
     }
 
     pub fn spec(&self) -> ActionSpec {
-        self.actions.spec()
+        self.rows.actions.spec()
     }
 
     /// Length (in steps) of the longest episode that has ended so far, 0 if none.
@@ -112,17 +99,17 @@ impl Storage {
     /// The slot of `id` if that transition is still stored.
     pub fn slot_of(&self, id: u64) -> Option<usize> {
         let slot = (id % self.capacity as u64) as usize;
-        (self.ids.get(slot) == Some(&id)).then_some(slot)
+        (self.rows.indices.get(slot) == Some(&id)).then_some(slot)
     }
 
     pub fn push(&mut self, actor: usize, t: &Transition) -> Result<Pushed, ReplayError> {
-        let d = self.obs_dim;
+        let d = self.obs_dim();
         for got in [t.obs.len(), t.next_obs.len()] {
             if got != d {
                 return Err(ReplayError::ObsDim { expected: d, got });
             }
         }
-        if !self.actions.matches(&t.action) {
+        if !self.rows.actions.matches(&t.action) {
             return Err(ReplayError::ActionMismatch {
                 expected: self.spec(),
             });
@@ -145,23 +132,25 @@ impl Storage {
             if old.slots.front() == Some(&slot) {
                 old.slots.pop_front();
             }
-            self.obs[slot * d..(slot + 1) * d].copy_from_slice(&t.obs);
-            self.next_obs[slot * d..(slot + 1) * d].copy_from_slice(&t.next_obs);
-            self.rewards[slot] = t.reward;
-            self.terminated[slot] = t.terminated;
-            self.truncated[slot] = t.truncated;
-            self.ids[slot] = id;
+            let r = &mut self.rows;
+            r.obs[slot * d..(slot + 1) * d].copy_from_slice(&t.obs);
+            r.next_obs[slot * d..(slot + 1) * d].copy_from_slice(&t.next_obs);
+            r.rewards[slot] = t.reward;
+            r.terminated[slot] = t.terminated;
+            r.truncated[slot] = t.truncated;
+            r.indices[slot] = id;
             self.actors[slot] = actor32;
         } else {
-            self.obs.extend_from_slice(&t.obs);
-            self.next_obs.extend_from_slice(&t.next_obs);
-            self.rewards.push(t.reward);
-            self.terminated.push(t.terminated);
-            self.truncated.push(t.truncated);
-            self.ids.push(id);
+            let r = &mut self.rows;
+            r.obs.extend_from_slice(&t.obs);
+            r.next_obs.extend_from_slice(&t.next_obs);
+            r.rewards.push(t.reward);
+            r.terminated.push(t.terminated);
+            r.truncated.push(t.truncated);
+            r.indices.push(id);
             self.actors.push(actor32);
         }
-        self.actions.set(slot, &t.action);
+        self.rows.actions.set(slot, &t.action);
 
         let ep = &mut self.episodes[actor];
         ep.slots.push_back(slot);
@@ -189,26 +178,22 @@ impl Storage {
 
     /// Appends the transition in `slot` to `out`, with IS weight `weight`.
     pub fn gather(&self, slot: usize, weight: f32, out: &mut Batch) {
-        let d = self.obs_dim;
-        out.indices.push(self.ids[slot]);
-        out.obs
-            .extend_from_slice(&self.obs[slot * d..(slot + 1) * d]);
-        out.next_obs
-            .extend_from_slice(&self.next_obs[slot * d..(slot + 1) * d]);
-        out.actions.push_row_of(&self.actions, slot);
-        out.rewards.push(self.rewards[slot]);
-        out.terminated.push(self.terminated[slot]);
-        out.truncated.push(self.truncated[slot]);
-        out.weights.push(weight);
+        out.push_row(&self.rows, slot, weight);
     }
 
-    /// Resets `out` for a batch of this buffer's shape.
-    pub fn prepare(&self, out: &mut Batch) {
+    /// Resets `out` for a batch of this buffer's shape and returns how many
+    /// transitions are stored; [`ReplayError::Empty`] (with `out` untouched)
+    /// if none.
+    pub fn prepare(&self, out: &mut Batch) -> Result<usize, ReplayError> {
+        if self.len() == 0 {
+            return Err(ReplayError::Empty);
+        }
         out.clear();
-        out.obs_dim = self.obs_dim;
+        out.obs_dim = self.obs_dim();
         if out.actions.spec() != self.spec() {
             out.actions = Actions::new(self.spec());
         }
+        Ok(self.len())
     }
 }
 

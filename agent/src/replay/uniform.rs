@@ -3,7 +3,7 @@
 use rand::{Rng, RngExt};
 
 use super::storage::Storage;
-use super::{ActionSpec, Batch, Progress, Replay, ReplayError, Transition};
+use super::{check_lengths, ActionSpec, Batch, Progress, Replay, ReplayError, Transition};
 
 #[derive(Debug)]
 pub struct UniformReplay {
@@ -30,11 +30,7 @@ impl Replay for UniformReplay {
         _progress: Progress,
         out: &mut Batch,
     ) -> Result<(), ReplayError> {
-        let n = self.storage.len();
-        if n == 0 {
-            return Err(ReplayError::Empty);
-        }
-        self.storage.prepare(out);
+        let n = self.storage.prepare(out)?;
         for _ in 0..batch_size {
             self.storage.gather(rng.random_range(0..n), 1.0, out);
         }
@@ -42,30 +38,10 @@ impl Replay for UniformReplay {
     }
 
     fn update_priorities(&mut self, indices: &[u64], td_errors: &[f32]) -> Result<(), ReplayError> {
-        if indices.len() != td_errors.len() {
-            return Err(ReplayError::LengthMismatch {
-                indices: indices.len(),
-                td_errors: td_errors.len(),
-            });
-        }
-        Ok(())
+        check_lengths(indices, td_errors)
     }
 
-    fn len(&self) -> usize {
-        self.storage.len()
-    }
-
-    fn capacity(&self) -> usize {
-        self.storage.capacity()
-    }
-
-    fn obs_dim(&self) -> usize {
-        self.storage.obs_dim()
-    }
-
-    fn action_spec(&self) -> ActionSpec {
-        self.storage.spec()
-    }
+    storage_accessors!();
 }
 
 #[cfg(test)]

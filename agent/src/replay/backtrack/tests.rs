@@ -51,6 +51,17 @@ fn ended(distance: u32, kind: EndKind) -> Option<EpisodeState> {
     Some(EpisodeState::Ended { distance, kind })
 }
 
+/// Every stored id is in its `expected` state, or running if not listed.
+fn assert_states(r: &BacktrackReplay, expected: &HashMap<u64, Option<EpisodeState>>) {
+    for id in r.storage.stored_ids() {
+        let want = expected
+            .get(&id)
+            .copied()
+            .unwrap_or(Some(EpisodeState::Running));
+        assert_eq!(r.episode_state(id), want, "id {id}");
+    }
+}
+
 /// The reference's P(i) over the stored ids, from exact distances:
 /// `(1 - rho) w_i q_i / sum_j w_j q_j + rho / N`, uniform if `sum w q = 0`.
 fn definition(r: &BacktrackReplay, progress: Progress) -> HashMap<u64, f64> {
@@ -167,13 +178,7 @@ fn interleaved_actors_get_distances_of_their_own_episodes() {
             episodes_done[a] += 1;
         }
     }
-    for id in r.storage.stored_ids() {
-        let want = expected
-            .get(&id)
-            .copied()
-            .unwrap_or(Some(EpisodeState::Running));
-        assert_eq!(r.episode_state(id), want, "id {id}");
-    }
+    assert_states(&r, &expected);
     assert!(episodes_done.iter().all(|&e| e > 50));
     r.groups.check(r.len());
 }
@@ -252,13 +257,7 @@ fn model_check_under_eviction() {
             }
             if i % 50 == 0 {
                 r.groups.check(r.len());
-                for id in r.storage.stored_ids() {
-                    let want = expected
-                        .get(&id)
-                        .copied()
-                        .unwrap_or(Some(EpisodeState::Running));
-                    assert_eq!(r.episode_state(id), want, "id {id}");
-                }
+                assert_states(&r, &expected);
             }
         }
     }
@@ -519,26 +518,18 @@ fn horizon_follows_the_curriculum() {
         ..cfg
     };
     assert_eq!(fixed.horizon(Progress::new(0, 100), 12), 42.0);
-    assert!(BacktrackReplay::new(
-        4,
-        2,
-        ActionSpec::Discrete,
+    for bad in [
         BacktrackConfig {
             rho: 1.5,
             ..Default::default()
-        }
-    )
-    .is_err());
-    assert!(BacktrackReplay::new(
-        4,
-        2,
-        ActionSpec::Discrete,
+        },
         BacktrackConfig {
             h0: 0.0,
             ..Default::default()
-        }
-    )
-    .is_err());
+        },
+    ] {
+        assert!(BacktrackReplay::new(4, 2, ActionSpec::Discrete, bad).is_err());
+    }
 }
 
 /// BT + PER: P(i) = (1 - rho) w_i q_i / sum w q + rho / N, checked literally,
