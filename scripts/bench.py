@@ -33,6 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
+import machine  # scripts/machine.py
+
 ROOT = Path(__file__).resolve().parent.parent
 CLIENT = ROOT / "target" / "release" / "examples" / "bench_client"
 OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
@@ -324,15 +326,6 @@ def _loadavg() -> str | None:
 
 
 def machine_info() -> dict:
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-
     def ver(pkg):
         try:
             return metadata.version(pkg)
@@ -345,19 +338,13 @@ def machine_info() -> dict:
         except Exception:
             return None
 
-    mem = None
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemTotal"):
-                mem = f"{int(line.split()[1]) / 1024 / 1024:.1f} GiB"
-    except OSError:
-        pass
+    gib = machine.memory_gib()
     return {
         "loadavg_start": _loadavg(),
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "nproc": os.cpu_count(),
-        "cpu": cpu,
-        "memory": mem,
+        "cpu": machine.cpu_model(),
+        "memory": None if gib is None else f"{gib:.1f} GiB",
         "kernel": platform.release(),
         "python": platform.python_version(),
         "numpy": np.__version__,

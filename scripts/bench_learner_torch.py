@@ -100,7 +100,7 @@ def main():
     with torch.inference_mode():
         for i in range(warmup + args.iters):
             t = time.perf_counter()
-            a = online(torch.from_numpy(obs[i % len(obs)])).argmax(1).tolist()
+            _ = online(torch.from_numpy(obs[i % len(obs)])).argmax(1).tolist()
             if i >= warmup:
                 times.append((time.perf_counter() - t) * 1e6)
     report("greedy (batch 1)", times)

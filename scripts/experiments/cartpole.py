@@ -29,7 +29,6 @@ import json
 import math
 import os
 import platform
-import re
 import shlex
 import shutil
 import statistics
@@ -40,6 +39,8 @@ import tomllib
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts"))
+import machine  # noqa: E402  (scripts/machine.py)
 AGENT = ROOT / "target" / "release" / "agent"
 DOCS = ROOT / "docs"
 RESULTS_MD = DOCS / "RESULTS.md"
@@ -290,22 +291,10 @@ def copy_configs(agg: dict, args) -> list[str]:
 
 # --------------------------------------------------------------------------- report
 
-def machine() -> str:
-    cpu = platform.processor() or "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    mem = ""
-    try:
-        kb = int(re.search(r"MemTotal:\s+(\d+)", Path("/proc/meminfo").read_text()).group(1))
-        mem = f", {kb / 2**20:.0f} GiB RAM"
-    except (OSError, AttributeError):
-        pass
-    return f"{cpu}, {os.cpu_count()} logical CPUs{mem}; {platform.system()} {platform.release()}; CPU only"
+def machine_line() -> str:
+    gib = machine.memory_gib()
+    mem = "" if gib is None else f", {gib:.0f} GiB RAM"
+    return f"{machine.cpu_model()}, {os.cpu_count()} logical CPUs{mem}; {platform.system()} {platform.release()}; CPU only"
 
 
 def git_commit() -> str:
@@ -458,7 +447,7 @@ def report(agg: dict, cfg_diff: list[str], args, sweep: dict | None) -> None:
         "`--no-run` only re-aggregates). Each run is "
         f"`agent train --algo <ALGO> --env {ENV} --steps {args.steps} --seed <S> --run-dir <OUT>/<ALGO>-seed<S> "
         f"--set eval_episodes={args.eval_episodes} --set eval_interval={args.eval_interval}`.",
-        f"- Machine: {machine()}.",
+        f"- Machine: {machine_line()}.",
         f"- Date: {today}{run_dates(agg)}. Commit: {git_commit()}.",
         f"- Plot: [results/cartpole.png](results/cartpole.png). Resolved configs (seed "
         f"{args.seeds[0]}): " + ", ".join(f"[results/cartpole-{a}.toml](results/cartpole-{a}.toml)"
