@@ -41,9 +41,9 @@ class Instance:
         # Heavy envs and worker pipes would block the event loop; light envs step inline.
         self.offload = entry.heavy or vectorization == "async"
         self.lock = asyncio.Lock()
-        self.status = "needs_reset"
         self.was_reset = False
         self.ended = False
+        self.broken = False
         self.closed = False
         self.episode_steps = 0
         self.created_at = self.last_used_at = time.time()
@@ -70,6 +70,13 @@ class Instance:
             "idle_timeout_s": self.idle_timeout_s, "autoreset_mode": AUTORESET_MODE,
         }
 
+    @property
+    def status(self) -> str:
+        """needs_reset, running or broken (PROTOCOL.md, Instance)."""
+        if self.broken:
+            return "broken"
+        return "running" if self.was_reset and not self.ended else "needs_reset"
+
     async def reset(self, seed: Any, options: dict | None) -> dict[str, Any]:
         async with self.lock:
             self._check_usable()
@@ -85,7 +92,7 @@ class Instance:
                 seed = self.seed
             reset = functools.partial(self.env.reset, seed=seed, options=options)
             obs, info = await self._run(reset)
-            self.was_reset, self.ended, self.status = True, False, "running"
+            self.was_reset, self.ended = True, False
             self.episode_steps = 0
             self._pending[:] = False
             return {"observation": self._encode_obs(obs), "info": encode_info(info, self.encoding)}
@@ -105,7 +112,7 @@ class Instance:
             encoded_info = encode_info(info, self.encoding) if info else {}
             if self.num_envs is None:
                 if terminated or truncated:
-                    self.ended, self.status = True, "needs_reset"
+                    self.ended = True
                 return {
                     "observation": self._encode_obs(obs),
                     "reward": tensors.json_float(float(reward)),
@@ -156,7 +163,7 @@ class Instance:
     def _check_usable(self) -> None:
         if self.closed:
             raise errors.UnknownInstance(f"no instance {self.id}", instance_id=self.id)
-        if self.status == "broken":
+        if self.broken:
             raise errors.InstanceBroken(
                 f"instance {self.id} is broken: its env raised earlier", instance_id=self.id
             )
@@ -176,7 +183,7 @@ class Instance:
                 return await asyncio.to_thread(fn, *args)
             return fn(*args)
         except Exception as e:
-            self.status = "broken"
+            self.broken = True
             what = f"instance {self.id} ({self.entry.id})"
             raise _env_error(what, e, self.debug, instance_id=self.id) from None
 
