@@ -214,10 +214,20 @@ DECLARED: dict[str, tuple[str, dict[str, KwargSpec]]] = {
             "control_cost": _float(0.01, "weight of |action|^2 in the reward", 0.0, 1.0),
             "max_episode_steps": _steps(100),
         }),
+    **{env_id: (f"Parallel-jaw gripper picking a block off a table (MuJoCo, 'front' camera); {actions}, "
+                "reward (reach + grasp + lift) / 3 - 1, terminated on info is_success (block held up).", {
+                    "block_range": _float(0.1, "the block starts at a uniform (x, y) in [-r, r]^2 (m)", 0.0, 0.12),
+                    "lift_height": _float(0.05, "rise of the held block counted as success (m)", 0.01, 0.15),
+                    "observe_block": _bool(True, "observation has the block's position (false: only the "
+                                                 "gripper's 4 entries, for learning from pixels in mode both)"),
+                    "max_episode_steps": _steps(50),
+                })
+       for env_id, actions in [("RobotGrasp-v0", "Box(4) grip-point moves and finger opening"),
+                               ("RobotGraspDiscrete-v0", "Discrete(8) moves along +-x, +-y, +-z, open, close")]},
 }
 
-PROJECT_IDS = ("RobotGridWorld-v0", "Robot2DReach-v0")
-REWARD_RANGES = {"RobotGridWorld-v0": (0.0, 1.0)}
+PROJECT_IDS = ("RobotGridWorld-v0", "Robot2DReach-v0", "RobotGrasp-v0", "RobotGraspDiscrete-v0")
+REWARD_RANGES = {"RobotGridWorld-v0": (0.0, 1.0), "RobotGrasp-v0": (-1.0, 0.0), "RobotGraspDiscrete-v0": (-1.0, 0.0)}
 
 DEFAULT_ALLOWLIST: list[str] = [
     "CartPole-v1", "LunarLander-v3", "BipedalWalker-v3", "Pendulum-v1", "Reacher-v5",
@@ -249,7 +259,7 @@ def _gymnasium_entry(env_id: str) -> EnvEntry:
     return EnvEntry(
         id=env_id, source="project" if env_id in PROJECT_IDS else "gymnasium",
         description=description, kwargs=kwargs,
-        heavy=any(word in str(spec.entry_point).lower() for word in ("mujoco", "box2d")),
+        heavy=_is_mujoco(env_id) or any(word in str(spec.entry_point).lower() for word in ("mujoco", "box2d")),
         supports_pixels="rgb_array" in render_modes, has_q_star=hasattr(creator, "q_star"),
         reward_range=REWARD_RANGES.get(env_id, (-INF, INF)),
     )

@@ -12,7 +12,7 @@ from env_server import catalog, errors
 from env_server.catalog import Catalog, EnvEntry, KwargSpec, ObservationConfig, episode_limit
 
 PAPER_IDS = ["CartPole-v1", "LunarLander-v3", "BipedalWalker-v3", "Pendulum-v1", "Reacher-v5",
-             "RobotGridWorld-v0", "Robot2DReach-v0"]
+             "RobotGridWorld-v0", "Robot2DReach-v0", "RobotGrasp-v0", "RobotGraspDiscrete-v0"]
 
 
 @pytest.fixture(scope="module")
@@ -43,6 +43,8 @@ def test_entries_flags(cat):
         "Reacher-v5": ("gymnasium", True, True, False),
         "RobotGridWorld-v0": ("project", False, True, True),
         "Robot2DReach-v0": ("project", False, True, False),
+        "RobotGrasp-v0": ("project", True, True, False),
+        "RobotGraspDiscrete-v0": ("project", True, True, False),
         "dm_control/reacher/easy": ("dm_control", True, True, False),
         "dm_control/manipulation/lift_brick_vision": ("dm_control", True, True, False),
     }

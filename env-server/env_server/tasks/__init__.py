@@ -12,3 +12,13 @@ gymnasium.register(
     entry_point="env_server.tasks.robot_arm:Robot2DReachEnv",
     max_episode_steps=100,
 )
+gymnasium.register(
+    id="RobotGrasp-v0",
+    entry_point="env_server.tasks.grasp:RobotGraspEnv",
+    max_episode_steps=50,
+)
+gymnasium.register(
+    id="RobotGraspDiscrete-v0",
+    entry_point="env_server.tasks.grasp:RobotGraspDiscreteEnv",
+    max_episode_steps=50,
+)
