@@ -33,11 +33,15 @@ from pathlib import Path
 
 import numpy as np
 
+import doc_sections  # scripts/doc_sections.py
 import machine  # scripts/machine.py
 
 ROOT = Path(__file__).resolve().parent.parent
 CLIENT = ROOT / "target" / "release" / "examples" / "bench_client"
 OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
+#: The top of docs/BENCHMARKS.md; each section below it is written by its own script.
+PAGE_INTRO = ("# Benchmarks\n\nEach section is written by the script it names; rerun that script to "
+              "refresh it. The machine is shared and noisy: compare ratios taken in one run.")
 READY = re.compile(r"listening on (http://\S+)")
 
 # Targets (see the table in BENCHMARKS.md).
@@ -378,13 +382,13 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
     enc = r["encoding"]
     n = ipv["num_envs"]
     L = []
-    L.append("# Benchmarks")
+    L.append("## Env-server: remote stepping against in-process gymnasium")
     L.append("")
     L.append("Written by `scripts/bench.py` (`make bench`); do not edit by hand. "
              "The machine is shared and noisy: compare the **ratios** (all taken in this one "
              "run, client and server on the same machine, unpinned), not the absolute numbers.")
     L.append("")
-    L.append("## Machine")
+    L.append("### Machine")
     L.append("")
     L.append(f"- date: {m['date']}, commit `{m['git']}`")
     L.append(f"- CPU: {m['cpu']}, nproc = {m['nproc']}, memory {m['memory']}, Linux {m['kernel']}")
@@ -402,7 +406,7 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
         L.append(".venv/bin/python scripts/bench.py " + " ".join(shlex.quote(a) for a in argv) + "   # this run")
     L.append("```")
     L.append("")
-    L.append("## Results")
+    L.append("### Results")
     L.append("")
     L.append(f"Rows 1-5 ran in {r['inproc_single'].get('rounds', 1)} interleaved rounds (in-process, env-server, "
              "Flask, in-process vector, env-server vector, back to back in each round); each number is the "
@@ -466,7 +470,7 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
     L.append(f"| 7 | nested JSON list: `orjson.dumps(frame.tolist())` | "
              f"{fmt(enc['nested_list_orjson']['p50_us'], 1)} | {fmt(enc['nested_list_orjson']['p99_us'], 1)} | |")
     L.append("")
-    L.append("## Targets")
+    L.append("### Targets")
     L.append("")
     L.append("| target | measured | met? |")
     L.append("|---|---|---|")
@@ -495,7 +499,7 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
         *r.get("notes", []),
     ]
     if notes:
-        L.append("## Notes")
+        L.append("### Notes")
         L.append("")
         for note in notes:
             L.append(f"- {note}")
@@ -507,8 +511,7 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
     L.append("```")
     L.append("")
     L.append("</details>")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text("\n".join(L) + "\n")
+    doc_sections.write_section(path, "env-server-bench", "scripts/bench.py", L, PAGE_INTRO)
 
 
 def _busy_poll_notes(r: dict) -> list[str]:
