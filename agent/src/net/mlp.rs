@@ -177,7 +177,12 @@ fn run_t(layers: &[Linear], x: &Tensor) -> Result<Tensor> {
     Ok(h)
 }
 
-fn uniform<S: Into<candle_core::Shape>>(rng: &mut Pcg64, shape: S, bound: f64) -> Result<Tensor> {
+/// Values drawn from `U(-bound, bound)` in order from `rng` (the conv nets share it).
+pub(crate) fn uniform<S: Into<candle_core::Shape>>(
+    rng: &mut Pcg64,
+    shape: S,
+    bound: f64,
+) -> Result<Tensor> {
     let shape = shape.into();
     let values: Vec<f32> = (0..shape.elem_count())
         .map(|_| ((2.0 * rng.random::<f64>() - 1.0) * bound) as f32)
@@ -185,9 +190,10 @@ fn uniform<S: Into<candle_core::Shape>>(rng: &mut Pcg64, shape: S, bound: f64) -
     Ok(Tensor::from_vec(values, shape, &Device::Cpu)?)
 }
 
-/// In-place `dst <- eta * src + (1 - eta) * dst`; `eta == 1` is an exact copy.
-struct Blend {
-    eta: f32,
+/// In-place `dst <- eta * src + (1 - eta) * dst`; `eta == 1` is an exact copy
+/// (the conv nets use it for their target updates too).
+pub(crate) struct Blend {
+    pub(crate) eta: f32,
 }
 
 impl InplaceOp2 for Blend {
