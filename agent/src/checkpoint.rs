@@ -16,10 +16,11 @@ use std::fs::{self, File};
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use candle_core::{Device, Tensor};
+use candle_core::{Device, Tensor, Var};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
+use crate::net::Mlp;
 use crate::{Error, Result};
 
 /// The header metadata key holding the JSON written by [`save`].
@@ -47,6 +48,53 @@ pub fn load<M: DeserializeOwned>(path: &Path) -> Result<(HashMap<String, Tensor>
     let meta = serde_json::from_str(meta)?;
     let tensors = candle_core::safetensors::load_buffer(&bytes, &Device::Cpu)?;
     Ok((tensors, meta))
+}
+
+/// A learner's parameters and optimizer state by checkpoint name: one list
+/// serves both saving and restoring, so the two cannot drift apart.
+#[derive(Default)]
+pub struct Named(Vec<(String, Var)>);
+
+impl Named {
+    pub fn push(&mut self, name: String, var: &Var) {
+        self.0.push((name, var.clone()));
+    }
+
+    /// Every parameter of `net`, as `{prefix}{name}`.
+    pub fn net(&mut self, prefix: &str, net: &Mlp) {
+        for (name, var) in net.named_vars() {
+            self.push(format!("{prefix}{name}"), var);
+        }
+    }
+
+    /// Writes the tensors and `meta` to `path` (see [`save`]).
+    pub fn save<M: Serialize>(&self, path: &Path, meta: &M) -> Result<()> {
+        let tensors: Vec<(String, Tensor)> = self
+            .0
+            .iter()
+            .map(|(n, v)| (n.clone(), v.as_tensor().clone()))
+            .collect();
+        save(path, &tensors, meta)
+    }
+
+    /// Sets every named `Var` from `tensors` (read from `path`), which must
+    /// hold exactly these names with matching shapes.
+    pub fn restore(&self, path: &Path, tensors: &HashMap<String, Tensor>) -> Result<()> {
+        for (key, var) in &self.0 {
+            let t = tensors
+                .get(key)
+                .ok_or_else(|| checkpoint_error(path, format!("missing tensor {key}")))?;
+            var.set(t)
+                .map_err(|e| checkpoint_error(path, format!("{key}: {e}")))?;
+        }
+        if tensors.len() != self.0.len() {
+            return Err(checkpoint_error(
+                path,
+                format!("{} tensors, expected {}", tensors.len(), self.0.len()),
+            ));
+        }
+        Ok(())
+    }
 }
 
 /// Writes `value` as pretty JSON to `path` atomically (the loop's sidecar).
@@ -84,6 +132,28 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         let _ = fs::remove_file(&tmp);
     }
     Ok(written?)
+}
+
+/// A learner file's `format` must be the one its loader reads.
+pub fn check_format(path: &Path, got: &str, want: &str) -> Result<()> {
+    if got != want {
+        return Err(checkpoint_error(
+            path,
+            format!("format {got:?}, expected {want:?}"),
+        ));
+    }
+    Ok(())
+}
+
+/// Saved layer sizes must be those the config builds.
+pub fn check_sizes(path: &Path, what: &str, saved: &[usize], built: &[usize]) -> Result<()> {
+    if saved != built {
+        return Err(checkpoint_error(
+            path,
+            format!("{what} sizes {saved:?}, the config gives {built:?}"),
+        ));
+    }
+    Ok(())
 }
 
 fn checkpoint_error(path: &Path, msg: String) -> Error {

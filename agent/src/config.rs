@@ -8,21 +8,58 @@
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
+use crate::actor_critic::ActorCriticConfig;
 use crate::dqn::{DqnConfig, Loss, TargetUpdate};
+use crate::noise::NoiseConfig;
 use crate::replay::{BacktrackConfig, PerConfig, SamplerConfig, TdPriority};
 
-/// Which learner: they share the DQN update and differ in the sampler.
+/// The algorithm: a learner (DQN, DDPG, TD3) times a sampler (uniform, PER,
+/// backtrack, backtrack x PER), under the names the CLI and the paper use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum Algo {
-    /// Uniform replay.
+    /// DQN, uniform replay.
     Dqn,
-    /// Prioritized replay (TD-error priorities).
+    /// DQN, prioritized replay (TD-error priorities).
     PerDqn,
-    /// Backtrack sampling (weights by distance to the episode's end).
+    /// DQN, backtrack sampling (weights by distance to the episode's end).
     BtDqn,
-    /// Backtrack weights times TD-error priorities.
+    /// DQN, backtrack weights times TD-error priorities.
     BtPerDqn,
+    /// DDPG (continuous actions), uniform replay.
+    Ddpg,
+    /// DDPG, prioritized replay.
+    PerDdpg,
+    /// DDPG, backtrack sampling (the paper's Algorithm 1).
+    BtDdpg,
+    /// TD3 (clipped double Q, target smoothing, delayed actor), uniform replay.
+    Td3,
+    /// TD3, backtrack sampling.
+    BtTd3,
+}
+
+/// The learner half of an [`Algo`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LearnerKind {
+    Dqn,
+    Ddpg,
+    Td3,
+}
+
+impl LearnerKind {
+    /// DDPG and TD3 act in a Box space; DQN in a Discrete one.
+    pub fn continuous(self) -> bool {
+        !matches!(self, LearnerKind::Dqn)
+    }
+}
+
+/// The sampler half of an [`Algo`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SamplerKind {
+    Uniform,
+    Prioritized,
+    Backtrack,
+    BacktrackPrioritized,
 }
 
 impl Algo {
@@ -32,8 +69,40 @@ impl Algo {
             Algo::PerDqn => "per-dqn",
             Algo::BtDqn => "bt-dqn",
             Algo::BtPerDqn => "bt-per-dqn",
+            Algo::Ddpg => "ddpg",
+            Algo::PerDdpg => "per-ddpg",
+            Algo::BtDdpg => "bt-ddpg",
+            Algo::Td3 => "td3",
+            Algo::BtTd3 => "bt-td3",
         }
     }
+
+    pub fn learner(self) -> LearnerKind {
+        match self {
+            Algo::Dqn | Algo::PerDqn | Algo::BtDqn | Algo::BtPerDqn => LearnerKind::Dqn,
+            Algo::Ddpg | Algo::PerDdpg | Algo::BtDdpg => LearnerKind::Ddpg,
+            Algo::Td3 | Algo::BtTd3 => LearnerKind::Td3,
+        }
+    }
+
+    pub fn sampler(self) -> SamplerKind {
+        match self {
+            Algo::Dqn | Algo::Ddpg | Algo::Td3 => SamplerKind::Uniform,
+            Algo::PerDqn | Algo::PerDdpg => SamplerKind::Prioritized,
+            Algo::BtDqn | Algo::BtDdpg | Algo::BtTd3 => SamplerKind::Backtrack,
+            Algo::BtPerDqn => SamplerKind::BacktrackPrioritized,
+        }
+    }
+}
+
+/// Exploration noise of DDPG and TD3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NoiseKind {
+    /// Independent `N(0, sigma^2)` per step.
+    Gaussian,
+    /// Ornstein-Uhlenbeck, temporally correlated, reset at each episode start.
+    Ou,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -100,16 +169,18 @@ pub struct TrainConfig {
     /// N_m: the replay buffer holds at most this many transitions.
     pub buffer_size: usize,
     pub batch_size: usize,
-    /// No learning before this many env steps.
+    /// No learning before this many env steps (DDPG / TD3 act uniformly at
+    /// random until then).
     pub learning_starts: u64,
     /// Env steps between training rounds.
     pub train_freq: u64,
     /// Learner updates per training round.
     pub gradient_steps: u64,
     pub target_update: TargetKind,
-    /// Soft-update rate; ignored by hard updates.
+    /// Soft-update rate eta; ignored by hard updates.
     pub target_eta: f64,
-    /// Learner updates between target updates.
+    /// Learner updates between target updates (Algorithm 1's
+    /// `value_update_interval`; TD3 counts its delayed actor updates).
     pub target_every: u64,
     pub eps_start: f64,
     pub eps_end: f64,
@@ -120,8 +191,35 @@ pub struct TrainConfig {
     /// Gradient clipping by global norm; absent: none.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub max_grad_norm: Option<f64>,
-    /// Hidden layer widths of the MLP (Table I: [256, 256]).
+    /// Hidden layer widths of the DQN's MLP (Table I: [256, 256]).
     pub hidden: Vec<usize>,
+    /// DDPG / TD3: Adam's learning rate for the actor (`--lr` sets it too).
+    pub actor_lr: f64,
+    /// DDPG / TD3: Adam's learning rate for the critic(s) (`--lr` sets it too).
+    pub critic_lr: f64,
+    /// DDPG / TD3: the actor's hidden widths (Table IV: [40, 30]; Table V: [256, 256]).
+    pub actor_hidden: Vec<usize>,
+    /// DDPG / TD3: the critic's hidden widths; its input is [obs, action].
+    pub critic_hidden: Vec<usize>,
+    /// DDPG / TD3: exploration noise, `gaussian` or `ou`.
+    pub noise: NoiseKind,
+    /// DDPG / TD3: noise std (Gaussian) or diffusion (OU) at the start, in
+    /// units of half the action range.
+    pub noise_sigma: f64,
+    /// DDPG / TD3: the sigma the noise anneals to (linearly).
+    pub noise_sigma_final: f64,
+    /// DDPG / TD3: fraction of the run over which sigma anneals.
+    pub noise_fraction: f64,
+    /// OU mean reversion rate theta.
+    pub ou_theta: f64,
+    /// OU time step dt.
+    pub ou_dt: f64,
+    /// TD3: critic updates per actor (and target) update.
+    pub policy_delay: u64,
+    /// TD3: std of the target policy smoothing noise, in half action ranges.
+    pub target_noise: f64,
+    /// TD3: the smoothing noise is clipped to +-this (half action ranges).
+    pub target_noise_clip: f64,
     /// Normalise observations by running mean and std (stored raw, normalised
     /// when fed to the net).
     pub obs_norm: bool,
@@ -169,6 +267,19 @@ impl Default for TrainConfig {
             loss: LossKind::Huber,
             max_grad_norm: Some(10.0),
             hidden: vec![256, 256],
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            actor_hidden: vec![256, 256],
+            critic_hidden: vec![256, 256],
+            noise: NoiseKind::Gaussian,
+            noise_sigma: 0.1,
+            noise_sigma_final: 0.1,
+            noise_fraction: 1.0,
+            ou_theta: 0.15,
+            ou_dt: 1e-2,
+            policy_delay: 2,
+            target_noise: 0.2,
+            target_noise_clip: 0.5,
             obs_norm: false,
             obs_norm_clip: 10.0,
             per: PerParams {
@@ -267,6 +378,7 @@ impl TrainConfig {
             ("batch_size", self.batch_size as u64),
             ("train_freq", self.train_freq),
             ("target_every", self.target_every),
+            ("policy_delay", self.policy_delay),
             ("eval_episodes", self.eval_episodes as u64),
             ("log_interval", self.log_interval),
         ];
@@ -292,8 +404,42 @@ impl TrainConfig {
         if !(self.eps_fraction > 0.0 && self.eps_fraction <= 1.0) {
             bail!("eps_fraction must be in (0, 1], got {}", self.eps_fraction);
         }
-        if self.hidden.is_empty() || self.hidden.contains(&0) {
-            bail!("hidden must list at least one non-zero width");
+        for (name, widths) in [
+            ("hidden", &self.hidden),
+            ("actor_hidden", &self.actor_hidden),
+            ("critic_hidden", &self.critic_hidden),
+        ] {
+            if widths.is_empty() || widths.contains(&0) {
+                bail!("{name} must list at least one non-zero width");
+            }
+        }
+        for (name, v) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr)] {
+            if !(v > 0.0 && v.is_finite()) {
+                bail!("{name} must be > 0, got {v}");
+            }
+        }
+        for (name, v) in [
+            ("noise_sigma", self.noise_sigma),
+            ("noise_sigma_final", self.noise_sigma_final),
+            ("target_noise", self.target_noise),
+            ("target_noise_clip", self.target_noise_clip),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                bail!("{name} must be >= 0, got {v}");
+            }
+        }
+        if !(self.noise_fraction > 0.0 && self.noise_fraction <= 1.0) {
+            bail!(
+                "noise_fraction must be in (0, 1], got {}",
+                self.noise_fraction
+            );
+        }
+        if !(self.ou_theta > 0.0 && self.ou_dt > 0.0 && self.ou_theta * self.ou_dt <= 1.0) {
+            bail!(
+                "ou_theta and ou_dt must be > 0 with theta * dt <= 1, got {} and {}",
+                self.ou_theta,
+                self.ou_dt
+            );
         }
         if self.obs_norm_clip.is_nan() || self.obs_norm_clip <= 0.0 {
             bail!("obs_norm_clip must be > 0");
@@ -306,8 +452,69 @@ impl TrainConfig {
 
     /// Epsilon at `progress` in [0, 1] (fraction of the run done).
     pub fn epsilon(&self, progress: f64) -> f64 {
-        let t = (progress / self.eps_fraction).clamp(0.0, 1.0);
-        self.eps_start + (self.eps_end - self.eps_start) * t
+        anneal(self.eps_start, self.eps_end, progress / self.eps_fraction)
+    }
+
+    /// The exploration noise's sigma at `progress` in [0, 1].
+    pub fn noise_sigma_at(&self, progress: f64) -> f64 {
+        anneal(
+            self.noise_sigma,
+            self.noise_sigma_final,
+            progress / self.noise_fraction,
+        )
+    }
+
+    /// How the actors explore at env step `step`, `progress` into the run:
+    /// DQN by epsilon-greedy; DDPG and TD3 uniformly until `learning_starts`,
+    /// then with the actor's action plus noise.
+    pub fn exploration(&self, step: u64, progress: f64) -> Exploration {
+        if !self.algo.learner().continuous() {
+            Exploration::Epsilon(self.epsilon(progress))
+        } else if step < self.learning_starts {
+            Exploration::Uniform
+        } else {
+            Exploration::Noise(self.noise_sigma_at(progress))
+        }
+    }
+
+    pub fn actor_critic_config(&self) -> ActorCriticConfig {
+        ActorCriticConfig {
+            gamma: self.gamma,
+            actor_lr: self.actor_lr,
+            critic_lr: self.critic_lr,
+            actor_hidden: self.actor_hidden.clone(),
+            critic_hidden: self.critic_hidden.clone(),
+            loss: self.loss_fn(),
+            target: self.target_schedule(),
+            max_grad_norm: self.max_grad_norm,
+            noise: NoiseConfig {
+                kind: self.noise,
+                theta: self.ou_theta,
+                dt: self.ou_dt,
+            },
+            policy_delay: self.policy_delay,
+            target_noise: self.target_noise,
+            target_noise_clip: self.target_noise_clip,
+        }
+    }
+
+    fn loss_fn(&self) -> Loss {
+        match self.loss {
+            LossKind::Huber => Loss::Huber,
+            LossKind::Mse => Loss::Mse,
+        }
+    }
+
+    fn target_schedule(&self) -> TargetUpdate {
+        match self.target_update {
+            TargetKind::Soft => TargetUpdate::Soft {
+                eta: self.target_eta,
+                every: self.target_every,
+            },
+            TargetKind::Hard => TargetUpdate::Hard {
+                every: self.target_every,
+            },
+        }
     }
 
     pub fn dqn_config(&self) -> DqnConfig {
@@ -316,19 +523,8 @@ impl TrainConfig {
             lr: self.lr,
             hidden: self.hidden.clone(),
             double_dqn: self.double_dqn,
-            loss: match self.loss {
-                LossKind::Huber => Loss::Huber,
-                LossKind::Mse => Loss::Mse,
-            },
-            target: match self.target_update {
-                TargetKind::Soft => TargetUpdate::Soft {
-                    eta: self.target_eta,
-                    every: self.target_every,
-                },
-                TargetKind::Hard => TargetUpdate::Hard {
-                    every: self.target_every,
-                },
-            },
+            loss: self.loss_fn(),
+            target: self.target_schedule(),
             max_grad_norm: self.max_grad_norm,
         }
     }
@@ -351,11 +547,13 @@ impl TrainConfig {
             exact_distances: b.exact_distances,
             buckets_per_octave: b.buckets_per_octave,
         };
-        match self.algo {
-            Algo::Dqn => SamplerConfig::Uniform,
-            Algo::PerDqn => SamplerConfig::Prioritized(per),
-            Algo::BtDqn => SamplerConfig::Backtrack(backtrack(None)),
-            Algo::BtPerDqn => SamplerConfig::Backtrack(backtrack(Some(per.priority()))),
+        match self.algo.sampler() {
+            SamplerKind::Uniform => SamplerConfig::Uniform,
+            SamplerKind::Prioritized => SamplerConfig::Prioritized(per),
+            SamplerKind::Backtrack => SamplerConfig::Backtrack(backtrack(None)),
+            SamplerKind::BacktrackPrioritized => {
+                SamplerConfig::Backtrack(backtrack(Some(per.priority())))
+            }
         }
     }
 
@@ -366,6 +564,22 @@ impl TrainConfig {
             _ => unreachable!("a table serialises to an object"),
         }
     }
+}
+
+/// How the actors pick their actions this step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Exploration {
+    /// Epsilon-greedy with this epsilon (DQN).
+    Epsilon(f64),
+    /// Uniform over the action box (DDPG / TD3 before `learning_starts`).
+    Uniform,
+    /// The actor's action plus noise of this sigma (DDPG / TD3).
+    Noise(f64),
+}
+
+/// `start + (end - start) * clamp(t, 0, 1)`.
+fn anneal(start: f64, end: f64, t: f64) -> f64 {
+    start + (end - start) * t.clamp(0.0, 1.0)
 }
 
 /// Checks that a sampler config is one `replay::build` accepts.
@@ -467,6 +681,48 @@ mod tests {
         };
         assert!((c.epsilon(0.08) - 0.52).abs() < 1e-12);
         assert!((c.epsilon(0.5) - 0.04).abs() < 1e-12);
+    }
+
+    #[test]
+    fn actor_critic_fields_and_exploration() {
+        let c = TrainConfig::default()
+            .set("algo=bt-td3")
+            .unwrap()
+            .set("noise=ou")
+            .unwrap()
+            .set("noise_sigma=0.4")
+            .unwrap()
+            .set("noise_sigma_final=0.1")
+            .unwrap()
+            .set("noise_fraction=0.5")
+            .unwrap()
+            .set("critic_hidden=[400, 300]")
+            .unwrap();
+        assert_eq!(
+            (c.algo.learner(), c.algo.sampler()),
+            (LearnerKind::Td3, SamplerKind::Backtrack)
+        );
+        assert_eq!(c.noise, NoiseKind::Ou);
+        assert_eq!(c.actor_critic_config().critic_hidden, vec![400, 300]);
+        assert_eq!(
+            c.exploration(10, 0.0),
+            Exploration::Uniform,
+            "before learning_starts"
+        );
+        assert_eq!(c.exploration(1000, 0.0), Exploration::Noise(0.4));
+        for (progress, want) in [(0.25, 0.25), (0.5, 0.1), (0.9, 0.1)] {
+            let Exploration::Noise(sigma) = c.exploration(1000, progress) else {
+                panic!("noise after learning_starts")
+            };
+            assert!((sigma - want).abs() < 1e-12, "{sigma} at {progress}");
+        }
+        let dqn = TrainConfig::default();
+        assert_eq!(dqn.exploration(0, 0.25), Exploration::Epsilon(0.75));
+        assert!(c.set("policy_delay=0").is_err());
+        assert!(c.set("ou_theta=-1").is_err());
+        assert!(c.set("noise=pink").is_err());
+        assert_eq!(Algo::PerDdpg.sampler(), SamplerKind::Prioritized);
+        assert_eq!(Algo::Ddpg.learner(), LearnerKind::Ddpg);
     }
 
     #[test]

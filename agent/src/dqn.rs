@@ -13,32 +13,14 @@ use candle_core::backprop::GradStore;
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::adam::{Adam, AdamConfig};
-use crate::checkpoint;
+use crate::adam::Adam;
+use crate::checkpoint::{self, Named};
 use crate::net::Mlp;
 use crate::replay::Batch;
+use crate::target_net::TargetNet;
+use crate::td::check_columns;
+pub use crate::td::{Loss, TargetUpdate, UpdateStats};
 use crate::{Error, Result};
-
-/// The per-sample TD loss.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Loss {
-    /// Huber with delta 1 (PyTorch's `SmoothL1Loss`).
-    Huber,
-    /// Squared error.
-    Mse,
-}
-
-/// How the target network follows the online one.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum TargetUpdate {
-    /// `theta_target <- eta theta + (1 - eta) theta_target` every `every` updates
-    /// (Algorithm 1, line 14).
-    Soft { eta: f64, every: u64 },
-    /// Copy every `every` updates.
-    Hard { every: u64 },
-}
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DqnConfig {
@@ -83,33 +65,8 @@ impl DqnConfig {
         if !(self.lr.is_finite() && self.lr > 0.0) {
             return bad(format!("lr must be positive, got {}", self.lr));
         }
-        match self.target {
-            TargetUpdate::Soft { eta, every } => {
-                if !(eta > 0.0 && eta <= 1.0) {
-                    return bad(format!("soft target eta must be in (0, 1], got {eta}"));
-                }
-                if every == 0 {
-                    return bad("target update interval must be at least 1".into());
-                }
-            }
-            TargetUpdate::Hard { every: 0 } => {
-                return bad("target update interval must be at least 1".into())
-            }
-            TargetUpdate::Hard { .. } => {}
-        }
-        Ok(())
+        self.target.validate()
     }
-}
-
-/// What one update measured.
-#[derive(Debug, Clone, PartialEq)]
-pub struct UpdateStats {
-    /// The (IS-weighted) loss before the step.
-    pub loss: f32,
-    /// Mean of `Q(s_i, a_i)` over the batch, before the step.
-    pub mean_q: f32,
-    /// `y_i - Q(s_i, a_i)` per row, for `Replay::update_priorities`.
-    pub td_errors: Vec<f32>,
 }
 
 /// Online and target Q networks with their optimizer.
@@ -117,9 +74,7 @@ pub struct Dqn {
     obs_dim: usize,
     n_actions: usize,
     cfg: DqnConfig,
-    online: Mlp,
-    target: Mlp,
-    adam: Adam,
+    q: TargetNet,
     updates: u64,
     /// Reused buffers: network outputs and dL/dQ.
     scratch: Scratch,
@@ -149,28 +104,12 @@ impl Dqn {
     /// initialisation is a function of `seed` alone.
     pub fn new(obs_dim: usize, n_actions: usize, cfg: &DqnConfig, seed: u64) -> Result<Dqn> {
         cfg.validate()?;
-        let mut sizes = Vec::with_capacity(cfg.hidden.len() + 2);
-        sizes.push(obs_dim);
-        sizes.extend_from_slice(&cfg.hidden);
-        sizes.push(n_actions);
-        let online = Mlp::new(&sizes, seed)?;
-        let target = Mlp::new(&sizes, seed)?;
-        target.copy_from(&online)?;
-        let adam = Adam::new(
-            online.vars(),
-            AdamConfig {
-                lr: cfg.lr,
-                max_grad_norm: cfg.max_grad_norm,
-                ..AdamConfig::default()
-            },
-        )?;
+        let sizes = crate::target_net::layer_sizes(obs_dim, &cfg.hidden, n_actions);
         Ok(Dqn {
             obs_dim,
             n_actions,
             cfg: cfg.clone(),
-            online,
-            target,
-            adam,
+            q: TargetNet::new(&sizes, seed, cfg.lr, cfg.max_grad_norm)?,
             updates: 0,
             scratch: Scratch::default(),
         })
@@ -189,15 +128,15 @@ impl Dqn {
     }
 
     pub fn online(&self) -> &Mlp {
-        &self.online
+        &self.q.online
     }
 
     pub fn target(&self) -> &Mlp {
-        &self.target
+        &self.q.target
     }
 
     pub fn adam(&self) -> &Adam {
-        &self.adam
+        &self.q.adam
     }
 
     /// Gradient steps taken so far.
@@ -208,6 +147,7 @@ impl Dqn {
     /// Online Q values of `rows` observations: `rows * n_actions`, row-major.
     pub fn q_values(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
         let q_t = self
+            .q
             .online
             .forward_t_no_grad(&self.obs_tensor(obs, rows)?)?;
         rows_of(&q_t, rows, self.n_actions)
@@ -216,6 +156,7 @@ impl Dqn {
     /// Target-network Q values, same layout as [`Dqn::q_values`].
     pub fn target_q_values(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
         let q_t = self
+            .q
             .target
             .forward_t_no_grad(&self.obs_tensor(obs, rows)?)?;
         rows_of(&q_t, rows, self.n_actions)
@@ -231,9 +172,9 @@ impl Dqn {
     /// update when its schedule says so. `td_errors` feed `Replay::update_priorities`.
     pub fn update(&mut self, batch: &Batch) -> Result<UpdateStats> {
         let (grads, stats) = self.gradients(batch)?;
-        self.adam.step(&grads)?;
+        self.q.adam.step(&grads)?;
         self.updates += 1;
-        self.maybe_update_target()?;
+        self.q.follow(&self.cfg.target, self.updates)?;
         Ok(stats)
     }
 
@@ -249,13 +190,16 @@ impl Dqn {
         let at = |a: usize, i: usize| a * rows + i;
         // Bootstrap values, no graph.
         let next = Tensor::from_slice(&batch.next_obs, (rows, self.obs_dim), &Device::Cpu)?;
-        read_into(&self.target.forward_t_no_grad(&next)?, &mut s.q_next)?;
+        read_into(&self.q.target.forward_t_no_grad(&next)?, &mut s.q_next)?;
         if self.cfg.double_dqn {
-            read_into(&self.online.forward_t_no_grad(&next)?, &mut s.q_next_online)?;
+            read_into(
+                &self.q.online.forward_t_no_grad(&next)?,
+                &mut s.q_next_online,
+            )?;
         }
 
         let obs = Tensor::from_slice(&batch.obs, (rows, self.obs_dim), &Device::Cpu)?;
-        let q_t = self.online.forward_t(&obs)?;
+        let q_t = self.q.online.forward_t(&obs)?;
         read_into(&q_t, &mut s.q)?;
 
         let gamma = self.cfg.gamma as f32;
@@ -281,11 +225,7 @@ impl Dqn {
             let td = y - q_sa;
             let w = batch.weights[i];
             // dL/dQ(s_i, a_i) = -(w_i / M) * dloss/dtd.
-            let (l, dl) = match self.cfg.loss {
-                Loss::Huber if td.abs() <= 1.0 => (0.5 * td * td, td),
-                Loss::Huber => (td.abs() - 0.5, td.signum()),
-                Loss::Mse => (td * td, 2.0 * td),
-            };
+            let (l, dl) = self.cfg.loss.value_and_slope(td);
             loss += (w * l) as f64;
             sum_q += q_sa as f64;
             s.dq[k] = -w * inv_m * dl;
@@ -298,148 +238,54 @@ impl Dqn {
             loss: (loss / rows as f64) as f32,
             mean_q: (sum_q / rows as f64) as f32,
             td_errors,
+            actor_loss: None,
         };
         Ok((grads, stats))
     }
 
-    fn maybe_update_target(&mut self) -> Result<()> {
-        match self.cfg.target {
-            TargetUpdate::Soft { eta, every } if self.updates.is_multiple_of(every) => {
-                self.target.blend_from(&self.online, eta as f32)
-            }
-            TargetUpdate::Hard { every } if self.updates.is_multiple_of(every) => {
-                self.target.copy_from(&self.online)
-            }
-            _ => Ok(()),
-        }
+    /// The checkpoint names of everything `save` writes.
+    fn named(&self) -> Named {
+        let mut named = Named::default();
+        self.q.name_into("", &mut named);
+        named
     }
 
     /// Writes online net, target net, Adam moments and the counters to one
     /// safetensors file, atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let mut tensors = Vec::new();
-        for (prefix, net) in [("online", &self.online), ("target", &self.target)] {
-            for (name, var) in net.named_vars() {
-                tensors.push((format!("{prefix}.{name}"), var.as_tensor().clone()));
-            }
-        }
-        let names: Vec<&str> = self.online.named_vars().map(|(n, _)| n).collect();
-        for (name, (m, v)) in names.iter().zip(
-            self.adam
-                .first_moments()
-                .iter()
-                .zip(self.adam.second_moments()),
-        ) {
-            tensors.push((format!("adam.m.{name}"), m.as_tensor().clone()));
-            tensors.push((format!("adam.v.{name}"), v.as_tensor().clone()));
-        }
         let meta = DqnMeta {
             format: FORMAT.into(),
-            sizes: self.online.sizes().to_vec(),
+            sizes: self.q.online.sizes().to_vec(),
             updates: self.updates,
-            adam_steps: self.adam.steps(),
+            adam_steps: self.q.adam.steps(),
         };
-        checkpoint::save(path, &tensors, &meta)
+        self.named().save(path, &meta)
     }
 
     /// Restores a learner saved by [`Dqn::save`]; `cfg` may change the
     /// hyperparameters but not the layer sizes.
     pub fn load(path: &Path, obs_dim: usize, n_actions: usize, cfg: &DqnConfig) -> Result<Dqn> {
         let (tensors, meta): (_, DqnMeta) = checkpoint::load(path)?;
-        let fail = |msg: String| Error::Checkpoint {
-            path: path.display().to_string(),
-            msg,
-        };
         let mut dqn = Dqn::new(obs_dim, n_actions, cfg, 0)?;
-        if meta.format != FORMAT {
-            return Err(fail(format!(
-                "format {:?}, expected {FORMAT:?}",
-                meta.format
-            )));
-        }
-        if meta.sizes != dqn.online.sizes() {
-            return Err(fail(format!(
-                "layer sizes {:?}, the config gives {:?}",
-                meta.sizes,
-                dqn.online.sizes()
-            )));
-        }
-        let names: Vec<String> = dqn
-            .online
-            .named_vars()
-            .map(|(n, _)| n.to_string())
-            .collect();
-        let mut slots = Vec::new();
-        for (prefix, net) in [("online", &dqn.online), ("target", &dqn.target)] {
-            for (name, var) in net.named_vars() {
-                slots.push((format!("{prefix}.{name}"), var.clone()));
-            }
-        }
-        for (i, name) in names.iter().enumerate() {
-            slots.push((
-                format!("adam.m.{name}"),
-                dqn.adam.first_moments()[i].clone(),
-            ));
-            slots.push((
-                format!("adam.v.{name}"),
-                dqn.adam.second_moments()[i].clone(),
-            ));
-        }
-        for (key, var) in &slots {
-            let t = tensors
-                .get(key)
-                .ok_or_else(|| fail(format!("missing tensor {key}")))?;
-            var.set(t).map_err(|e| fail(format!("{key}: {e}")))?;
-        }
-        if tensors.len() != slots.len() {
-            return Err(fail(format!(
-                "{} tensors, expected {}",
-                tensors.len(),
-                slots.len()
-            )));
-        }
+        checkpoint::check_format(path, &meta.format, FORMAT)?;
+        checkpoint::check_sizes(path, "layer", &meta.sizes, dqn.q.online.sizes())?;
+        dqn.named().restore(path, &tensors)?;
         dqn.updates = meta.updates;
-        dqn.adam.set_steps(meta.adam_steps);
+        dqn.q.adam.set_steps(meta.adam_steps);
         Ok(dqn)
     }
 
     fn obs_tensor(&self, obs: &[f32], rows: usize) -> Result<Tensor> {
-        if rows == 0 || obs.len() != rows * self.obs_dim {
-            return Err(Error::Shape(format!(
-                "{} observation values for {rows} rows of {}",
-                obs.len(),
-                self.obs_dim
-            )));
-        }
-        Ok(Tensor::from_slice(obs, (rows, self.obs_dim), &Device::Cpu)?)
+        crate::td::obs_tensor(obs, rows, self.obs_dim)
     }
 
     /// Checks every column's length and the action indices; returns the actions.
     fn check_batch<'b>(&self, b: &'b Batch) -> Result<&'b [u32]> {
-        let m = b.len();
         let actions = b
             .actions
             .as_discrete()
             .ok_or_else(|| Error::Shape("DQN needs discrete actions".into()))?;
-        let cols = [
-            ("obs", b.obs.len(), m * self.obs_dim),
-            ("next_obs", b.next_obs.len(), m * self.obs_dim),
-            ("actions", actions.len(), m),
-            ("rewards", b.rewards.len(), m),
-            ("terminated", b.terminated.len(), m),
-            ("weights", b.weights.len(), m),
-        ];
-        if m == 0 || b.obs_dim != self.obs_dim {
-            return Err(Error::Shape(format!(
-                "batch of {m} rows of {} values, the learner takes {}",
-                b.obs_dim, self.obs_dim
-            )));
-        }
-        if let Some((name, got, want)) = cols.iter().find(|(_, g, w)| g != w) {
-            return Err(Error::Shape(format!(
-                "batch {name} has {got} values, expected {want}"
-            )));
-        }
+        check_columns(b, self.obs_dim, actions.len(), b.len())?;
         if let Some(a) = actions.iter().find(|&&a| a as usize >= self.n_actions) {
             return Err(Error::Shape(format!(
                 "action {a} of {} actions",

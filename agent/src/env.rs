@@ -12,6 +12,8 @@ use anyhow::{bail, ensure, Context, Result};
 use protocol::local::LocalServer;
 use protocol::{Client, CreateInstance, Reset, Tensor, Value, Vectorization};
 
+use crate::replay::{Action, ActionSpec, Actions};
+
 /// The servers a run talks to; a local one lives as long as this value.
 pub struct Servers {
     local: Option<LocalServer>,
@@ -81,11 +83,87 @@ pub async fn shutdown_signal() -> &'static str {
 }
 
 /// What the learner needs to know of an env: flat observation width and
-/// the number of discrete actions.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// its action space.
+#[derive(Debug, Clone, PartialEq)]
 pub struct EnvShape {
     pub obs_dim: usize,
-    pub n_actions: usize,
+    pub action: ActionSpace,
+}
+
+/// The env's action space, as the learners see it.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ActionSpace {
+    /// Indices `0..n`; the server's are `start..start + n`.
+    Discrete { n: usize, start: i64 },
+    /// A finite box, one `low`/`high` per action dimension.
+    Box { low: Vec<f32>, high: Vec<f32> },
+}
+
+impl ActionSpace {
+    fn from_protocol(space: &protocol::Space) -> Result<ActionSpace> {
+        match space {
+            protocol::Space::Discrete { n, start } => Ok(ActionSpace::Discrete {
+                n: *n as usize,
+                start: *start,
+            }),
+            protocol::Space::Box { .. } => {
+                let (low, high) = space.bounds_f32().expect("a box has bounds");
+                ensure!(
+                    low.iter().chain(&high).all(|x| x.is_finite()),
+                    "the action box {low:?}..{high:?} is unbounded; the actor's tanh needs finite bounds"
+                );
+                Ok(ActionSpace::Box { low, high })
+            }
+            other => bail!("action space {other:?} is neither Discrete nor Box"),
+        }
+    }
+
+    /// What the replay buffer stores per action.
+    pub fn spec(&self) -> ActionSpec {
+        match self {
+            ActionSpace::Discrete { .. } => ActionSpec::Discrete,
+            ActionSpace::Box { low, .. } => ActionSpec::Continuous { dim: low.len() },
+        }
+    }
+
+    /// One action as the server's JSON value.
+    fn value(&self, action: &Action) -> Result<Value> {
+        Ok(match (self, action) {
+            (ActionSpace::Discrete { start, .. }, Action::Discrete(a)) => {
+                Value::Int(*a as i64 + start)
+            }
+            (ActionSpace::Box { .. }, Action::Continuous(v)) => {
+                Value::Tensor(Tensor::from_slice(&[v.len()], v)?)
+            }
+            _ => bail!("action {action:?} does not fit the action space {self}"),
+        })
+    }
+
+    /// `rows` actions (a vector step) as the server's JSON value.
+    fn batch_value(&self, actions: &Actions, range: std::ops::Range<usize>) -> Result<Value> {
+        let n = range.len();
+        Ok(match (self, actions) {
+            (ActionSpace::Discrete { start, .. }, Actions::Discrete(a)) => {
+                let batch: Vec<i64> = a[range].iter().map(|&x| x as i64 + start).collect();
+                Value::Tensor(Tensor::from_slice(&[n], &batch)?)
+            }
+            (ActionSpace::Box { .. }, Actions::Continuous { dim, values }) => Value::Tensor(
+                Tensor::from_slice(&[n, *dim], &values[range.start * dim..range.end * dim])?,
+            ),
+            _ => bail!("actions do not fit the action space {self}"),
+        })
+    }
+}
+
+impl std::fmt::Display for ActionSpace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ActionSpace::Discrete { n, .. } => write!(f, "Discrete({n})"),
+            ActionSpace::Box { low, high } => {
+                write!(f, "Box({},) in [{low:?}, {high:?}]", low.len())
+            }
+        }
+    }
 }
 
 /// One vector step of all K copies, copy-major.
@@ -110,7 +188,6 @@ struct Shard {
 /// The K actors: one vector instance per server, next-step autoreset.
 pub struct VecEnv {
     shards: Vec<Shard>,
-    action_start: i64,
     pub shape: EnvShape,
     pub actors: usize,
 }
@@ -128,8 +205,7 @@ impl VecEnv {
         ensure!(!clients.is_empty(), "no env-server to use");
         let servers = clients.len().min(actors);
         let mut shards = Vec::new();
-        let mut action_start = 0;
-        let mut actions_n = 0;
+        let mut action = None;
         for (s, client) in clients.iter().take(servers).enumerate() {
             let copies = actors / servers + usize::from(s < actors % servers);
             let request = CreateInstance {
@@ -142,8 +218,7 @@ impl VecEnv {
                 .create_instance(&request)
                 .await
                 .with_context(|| format!("create {copies} x {env_id} on {}", client.base_url()))?;
-            action_start = discrete_start(&instance.action_space)?;
-            actions_n = instance.action_space.n().unwrap_or(0) as usize;
+            action = Some(ActionSpace::from_protocol(&instance.action_space)?);
             shards.push(Shard {
                 client: client.clone(),
                 id: instance.instance_id,
@@ -152,18 +227,14 @@ impl VecEnv {
         }
         let mut env = VecEnv {
             shards,
-            action_start,
             shape: EnvShape {
                 obs_dim: 0,
-                n_actions: 0,
+                action: action.expect("at least one shard"),
             },
             actors,
         };
         let obs = env.reset(seed).await?;
-        env.shape = EnvShape {
-            obs_dim: obs.len() / actors,
-            n_actions: actions_n,
-        };
+        env.shape.obs_dim = obs.len() / actors;
         Ok((env, obs))
     }
 
@@ -185,18 +256,17 @@ impl VecEnv {
         Ok(obs)
     }
 
-    /// Steps all copies with one action index each; servers step concurrently.
-    pub async fn step(&self, actions: &[u32]) -> Result<VecStep> {
+    /// Steps all copies with one action each; servers step concurrently.
+    pub async fn step(&self, actions: &Actions) -> Result<VecStep> {
         ensure!(actions.len() == self.actors, "one action per actor");
         let mut handles = Vec::new();
         let mut offset = 0;
         for shard in &self.shards {
-            let batch: Vec<i64> = actions[offset..offset + shard.copies]
-                .iter()
-                .map(|&a| a as i64 + self.action_start)
-                .collect();
+            let action = self
+                .shape
+                .action
+                .batch_value(actions, offset..offset + shard.copies)?;
             offset += shard.copies;
-            let action = Value::Tensor(Tensor::from_slice(&[batch.len()], &batch)?);
             let (client, id) = (shard.client.clone(), shard.id.clone());
             handles.push(tokio::spawn(async move {
                 client.step_vector(&id, &action).await
@@ -231,7 +301,6 @@ impl VecEnv {
 pub struct SingleEnv {
     pub client: Client,
     pub id: String,
-    action_start: i64,
     pub shape: EnvShape,
 }
 
@@ -250,17 +319,12 @@ impl SingleEnv {
             .create_instance(&request)
             .await
             .with_context(|| format!("create {env_id} on {}", client.base_url()))?;
-        let n = instance
-            .action_space
-            .n()
-            .with_context(|| format!("{env_id} has no discrete action space; DQN needs one"))?;
         let mut env = SingleEnv {
             client: client.clone(),
             id: instance.instance_id,
-            action_start: discrete_start(&instance.action_space)?,
             shape: EnvShape {
                 obs_dim: 0,
-                n_actions: n as usize,
+                action: ActionSpace::from_protocol(&instance.action_space)?,
             },
         };
         let obs = env.reset(seed).await?;
@@ -278,8 +342,8 @@ impl SingleEnv {
     }
 
     /// `(obs, reward, terminated, truncated)`.
-    pub async fn step(&self, action: u32) -> Result<(Vec<f32>, f64, bool, bool)> {
-        let a = Value::Int(action as i64 + self.action_start);
+    pub async fn step(&self, action: &Action) -> Result<(Vec<f32>, f64, bool, bool)> {
+        let a = self.shape.action.value(action)?;
         let r = self
             .client
             .step(&self.id, &a)
@@ -298,13 +362,6 @@ impl SingleEnv {
 
     pub async fn close(&self) {
         let _ = self.client.close_instance(&self.id).await;
-    }
-}
-
-fn discrete_start(space: &protocol::Space) -> Result<i64> {
-    match space {
-        protocol::Space::Discrete { start, .. } => Ok(*start),
-        other => bail!("DQN needs a discrete action space, the env has {other:?}"),
     }
 }
 

@@ -1,13 +1,14 @@
-//! Greedy evaluation: episodes with argmax-Q actions on a single env
-//! instance, used by the training loop and by `agent eval`.
+//! Greedy evaluation: episodes with argmax-Q actions (DQN) or the actor's
+//! actions without noise (DDPG / TD3) on a single env instance, used by the
+//! training loop and by `agent eval`.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{ensure, Context, Result};
 use serde_json::json;
 
-use crate::dqn::Dqn;
 use crate::env::{Servers, SingleEnv};
+use crate::learner::Learner;
 use crate::metrics::summary;
 use crate::obs_norm::ObsNorm;
 use crate::run_dir::Checkpoint;
@@ -20,7 +21,7 @@ const MAX_EPISODE_STEPS: usize = 1_000_000;
 /// `frames/frame-NNNNN.png`, one PNG per observation.
 pub async fn greedy_returns(
     env: &SingleEnv,
-    dqn: &Dqn,
+    learner: &Learner,
     norm: Option<&ObsNorm>,
     episodes: usize,
     seed: u64,
@@ -38,8 +39,8 @@ pub async fn greedy_returns(
             if let Some(n) = norm {
                 n.apply(&mut obs);
             }
-            let action = dqn.greedy(&obs, 1)?[0];
-            let (next, reward, terminated, truncated) = env.step(action).await?;
+            let action = learner.greedy(&obs, 1)?.get(0);
+            let (next, reward, terminated, truncated) = env.step(&action).await?;
             total += reward;
             obs = next;
             if terminated || truncated {
@@ -91,10 +92,10 @@ pub async fn run(args: EvalArgs) -> Result<()> {
     let kwargs = config.env_kwargs_json()?;
     let (env, _) =
         SingleEnv::create(&servers.clients[0], &config.env_id, &kwargs, args.seed).await?;
-    let dqn = ckpt.load_dqn(env.shape.obs_dim, env.shape.n_actions, config)?;
+    let learner = ckpt.load_learner(&env.shape, config)?;
     let returns = greedy_returns(
         &env,
-        &dqn,
+        &learner,
         ckpt.state.obs_norm.as_ref(),
         args.episodes,
         args.seed,

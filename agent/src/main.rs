@@ -1,5 +1,5 @@
-//! `agent`: train and evaluate DQN, PER DQN and BT DQN against the project's
-//! env-server (started here on a free loopback port unless `--env-url` names
+//! `agent`: train and evaluate DQN, PER DQN, BT DQN and DDPG, PER DDPG,
+//! BT DDPG, TD3, BT TD3 against the project's env-server (started here on a free loopback port unless `--env-url` names
 //! servers to use).
 
 use std::io::IsTerminal;
@@ -16,7 +16,7 @@ use agent::{env, eval, presets, progress, run_dir::RunDir, train};
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 #[derive(Parser)]
-#[command(name = "agent", version, about = "DQN, PER DQN and BT DQN (backtrack TD) learners for the env-server", long_about = None)]
+#[command(name = "agent", version, about = "DQN / DDPG / TD3 learners with uniform, prioritized and backtrack (BT) replay, for the env-server", long_about = None)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -28,18 +28,23 @@ enum Command {
     Train(Box<TrainCli>),
     /// Play greedy episodes with a checkpoint and report the return.
     Eval(EvalCli),
-    /// List the paper's presets (Table III) and the tuned per-env defaults.
+    /// List the paper's presets (Tables III and VIII) and the tuned per-env defaults.
     Presets,
 }
 
 #[derive(Args)]
 struct TrainCli {
-    /// Learner: dqn (uniform replay), per-dqn (prioritized), bt-dqn (backtrack
-    /// sampling), bt-per-dqn (backtrack x TD priority). Default: bt-dqn.
+    /// Algorithm = learner x sampler. Discrete actions: dqn (uniform replay),
+    /// per-dqn (prioritized), bt-dqn (backtrack sampling), bt-per-dqn
+    /// (backtrack x TD priority). Box actions: ddpg, per-ddpg, bt-ddpg
+    /// (Algorithm 1), td3, bt-td3. Default: bt-dqn, or bt-ddpg where the env's
+    /// tuned defaults say so (Pendulum-v1, Robot2DReach-v0,
+    /// dm_control/reacher/easy, BipedalWalker-v3).
     #[arg(long, value_enum)]
     algo: Option<Algo>,
-    /// Env id as the server names it (CartPole-v1, RobotGridWorld-v0, ...).
-    /// Picks the tuned defaults for that env. Default: CartPole-v1.
+    /// Env id as the server names it (CartPole-v1, RobotGridWorld-v0,
+    /// Pendulum-v1, Robot2DReach-v0, dm_control/reacher/easy, ...). Picks the
+    /// tuned defaults for that env. Default: CartPole-v1.
     #[arg(long)]
     env: Option<String>,
     /// Total environment steps (transitions over all actors). Default: the
@@ -56,7 +61,8 @@ struct TrainCli {
     /// the servers). Default: 1.
     #[arg(long)]
     actors: Option<usize>,
-    /// Start from a preset of the paper (see `agent presets`): grid-world, classic-control.
+    /// Start from a preset of the paper (see `agent presets`): grid-world,
+    /// classic-control (Table III), robot-2d, dm-control (Table VIII).
     #[arg(long, conflicts_with = "resume")]
     preset: Option<String>,
     /// A TOML file of config fields (any subset), laid over the preset.
@@ -73,7 +79,7 @@ struct TrainCli {
     /// spread over the servers, one vector instance each).
     #[arg(long = "env-url", value_name = "URL")]
     env_urls: Vec<String>,
-    /// Learning rate of Adam.
+    /// Learning rate of Adam (DQN: lr; DDPG / TD3: both actor_lr and critic_lr).
     #[arg(long)]
     lr: Option<f64>,
     /// Discount factor.
@@ -95,7 +101,8 @@ struct TrainCli {
     #[arg(long)]
     obs_norm: bool,
     /// Set any config field: key=value, dotted for nested tables
-    /// (backtrack.rho=0.1, hidden=[64,64], target_update=hard, max_grad_norm=none).
+    /// (backtrack.rho=0.1, hidden=[64,64], target_update=hard, max_grad_norm=none,
+    /// noise=ou, noise_sigma=0.2, policy_delay=2, critic_hidden=[400,300]).
     /// Repeatable; applied last, in order.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
@@ -104,7 +111,8 @@ struct TrainCli {
 #[derive(Args)]
 struct EvalCli {
     /// A checkpoint directory (RUN/checkpoints/best, RUN/checkpoints/step-N), its
-    /// dqn.safetensors, or a run directory (its best checkpoint, else its latest).
+    /// learner file (dqn, ddpg or td3.safetensors), or a run directory (its best
+    /// checkpoint, else its latest).
     #[arg(long, value_name = "PATH")]
     checkpoint: PathBuf,
     /// Greedy episodes to play.
@@ -264,12 +272,14 @@ fn resolve(t: &TrainCli) -> Result<(TrainConfig, PathBuf, bool)> {
         total_episodes <- t.episodes,
         seed <- t.seed,
         actors <- t.actors,
-        lr <- t.lr,
         gamma <- t.gamma,
         batch_size <- t.batch_size,
         buffer_size <- t.buffer_size,
         learning_starts <- t.learning_starts,
     );
+    if let Some(lr) = t.lr {
+        (config.lr, config.actor_lr, config.critic_lr) = (lr, lr, lr);
+    }
     if t.double_dqn {
         config.double_dqn = true;
     }
@@ -314,7 +324,9 @@ impl From<EvalCli> for EvalArgs {
 }
 
 fn print_presets() {
-    println!("# Presets (--preset NAME): Table III of the paper; a \"training epoch\" is one");
+    println!(
+        "# Presets (--preset NAME): Tables III and VIII of the paper; a \"training epoch\" is one"
+    );
     println!("# episode, so total_episodes ends the run and total_steps is only a cap.");
     println!("# Precedence: tuned env defaults < --preset < --config FILE < flags and --set.\n");
     for p in presets::PRESETS {

@@ -1,7 +1,7 @@
-//! The paper's presets (Table III) and the tuned per-env defaults, each a
-//! partial TOML table laid over `TrainConfig::default()`.
+//! The paper's presets (Tables III and VIII) and the tuned per-env defaults,
+//! each a partial TOML table laid over `TrainConfig::default()`.
 //!
-//! A "training epoch" of Table III is read as one episode: a preset sets
+//! A "training epoch" of Tables III and VIII is read as one episode: a preset sets
 //! `total_episodes` to the epoch count and `total_steps` to a cap of epochs x
 //! the env's longest episode, so the episode count ends the run and epsilon
 //! (`1 - progress`) reaches 0 with it.
@@ -44,13 +44,62 @@ log_interval = 5000
     };
 }
 
-/// Table III, with the values it leaves open filled in (marked "ours").
+/// What Table VIII leaves open for DDPG / TD3, filled in the same way for
+/// its presets and the continuous envs' defaults (ours).
+macro_rules! actor_critic_common {
+    () => {
+        r#"algo = "bt-ddpg"
+train_freq = 1
+gradient_steps = 1
+loss = "mse"
+target_update = "soft"
+target_eta = 0.005
+target_every = 1  # value_update_interval
+noise = "gaussian"
+noise_sigma = 0.1
+noise_sigma_final = 0.1
+"#
+    };
+}
+
+/// One column of Table VIII (gamma, learning rate, buffer, batch) with its
+/// nets (Table IV or V), for actor and critic alike.
+macro_rules! table_viii_column {
+    ($gamma:literal, $lr:literal, $buffer:literal, $batch:literal, $hidden:literal, $table:literal) => {
+        concat!(
+            concat!("gamma = ", $gamma, "\n"),
+            concat!("actor_lr = ", $lr, "\n"),
+            concat!("critic_lr = ", $lr, "\n"),
+            concat!("buffer_size = ", $buffer, "\n"),
+            concat!("batch_size = ", $batch, "\n"),
+            concat!("actor_hidden = ", $hidden, "  # ", $table, "\n"),
+            concat!("critic_hidden = ", $hidden, "\n"),
+        )
+    };
+}
+
+/// Table VIII's Robot 2D column and Table IV's nets.
+macro_rules! robot_2d_values {
+    () => {
+        table_viii_column!("0.9", "1e-4", "5000", "64", "[40, 30]", "Table IV")
+    };
+}
+
+/// Table VIII's DM-Control column and Table V's nets.
+macro_rules! dm_control_values {
+    () => {
+        table_viii_column!("0.99", "1e-3", "1000000", "100", "[256, 256]", "Table V")
+    };
+}
+
+/// Tables III and VIII, with the values they leave open filled in (marked "ours").
 pub const PRESETS: &[Preset] = &[
     Preset {
         name: "grid-world",
         about: "Table III, Robot Grid World: 7000 epochs (episodes of at most 100 steps)",
         values: table_iii!(
             r#"env_id = "RobotGridWorld-v0"
+env_kwargs = { start = [] }  # ours: a random start cell, so every cell is visited
 gamma = 0.9
 total_episodes = 7000
 total_steps = 700000  # cap: 7000 episodes x 100 steps
@@ -67,10 +116,46 @@ total_steps = 1500000  # cap: 3000 episodes x 500 steps (CartPole-v1's limit)
 "#
         ),
     },
+    Preset {
+        name: "robot-2d",
+        about: "Table VIII, Robot 2D arm (Robot2DReach-v0, BT DDPG): 3000 epochs of 100 steps",
+        values: concat!(
+            r#"env_id = "Robot2DReach-v0"
+total_episodes = 3000
+total_steps = 300000  # cap: 3000 episodes x 100 steps
+"#,
+            robot_2d_values!(),
+            "# ours (not in the paper):\n",
+            actor_critic_common!(),
+            "learning_starts = 1000\neval_interval = 20000\ncheckpoint_interval = 20000\nlog_interval = 5000\n",
+        ),
+    },
+    Preset {
+        name: "dm-control",
+        about: "Table VIII, DM-Control (dm_control/reacher/easy; also --env BipedalWalker-v3): 3000 epochs",
+        values: concat!(
+            r#"env_id = "dm_control/reacher/easy"
+total_episodes = 3000
+total_steps = 4800000  # cap: 3000 episodes x 1600 steps (BipedalWalker's limit; reacher's is 1000)
+"#,
+            dm_control_values!(),
+            "# ours (not in the paper):\n",
+            actor_critic_common!(),
+            "learning_starts = 1000\neval_interval = 20000\ncheckpoint_interval = 20000\nlog_interval = 5000\n",
+        ),
+    },
 ];
 
 /// Env ids with tuned defaults of their own.
-pub const TUNED_ENVS: &[&str] = &["CartPole-v1", "LunarLander-v3", "RobotGridWorld-v0"];
+pub const TUNED_ENVS: &[&str] = &[
+    "CartPole-v1",
+    "LunarLander-v3",
+    "RobotGridWorld-v0",
+    "Pendulum-v1",
+    "Robot2DReach-v0",
+    "dm_control/reacher/easy",
+    "BipedalWalker-v3",
+];
 
 /// Tuned defaults per env id (what `train` uses when no preset is named), as TOML.
 pub fn env_defaults(env_id: &str) -> &'static str {
@@ -93,8 +178,8 @@ eps_end = 0.04
 eps_fraction = 0.16
 hidden = [256, 256]
 max_grad_norm = 10.0
-eval_interval = 5000
-eval_episodes = 10
+eval_interval = 2500
+eval_episodes = 20  # the target's measure: greedy, 20 episodes
 checkpoint_interval = 5000
 log_interval = 1000
 "#
@@ -120,10 +205,13 @@ checkpoint_interval = 10000
 log_interval = 2000
 "#
         }
+        // Table III's values but lr 1e-3 and a 20k-step budget: BT DQN's
+        // mean |Q - Q*| falls faster with it (docs/RESULTS.md, grid world).
         "RobotGridWorld-v0" => {
-            r#"gamma = 0.9
-total_steps = 100000
-lr = 1e-4
+            r#"env_kwargs = { start = [] }
+gamma = 0.9
+total_steps = 20000
+lr = 1e-3
 buffer_size = 10000
 batch_size = 64
 learning_starts = 1000
@@ -135,6 +223,41 @@ checkpoint_interval = 10000
 log_interval = 2000
 "#
         }
+        // Measured here (docs/AGENT.md): DDPG, BT DDPG, TD3 and BT TD3 all
+        // pass -200 mean greedy return by 20k steps with these.
+        "Pendulum-v1" => concat!(
+            actor_critic_common!(),
+            r#"total_steps = 20000
+gamma = 0.98
+actor_lr = 1e-3
+critic_lr = 1e-3
+actor_hidden = [128, 128]
+critic_hidden = [128, 128]
+buffer_size = 100000
+batch_size = 64
+learning_starts = 1000
+eval_interval = 5000
+eval_episodes = 10
+checkpoint_interval = 5000
+log_interval = 1000
+"#
+        ),
+        // Table VIII's values at the budgets issue 4 asks for (not tuned here).
+        "Robot2DReach-v0" => concat!(
+            actor_critic_common!(),
+            robot_2d_values!(),
+            "total_steps = 50000\nlearning_starts = 1000\neval_interval = 5000\ncheckpoint_interval = 5000\nlog_interval = 1000\n",
+        ),
+        "dm_control/reacher/easy" => concat!(
+            actor_critic_common!(),
+            dm_control_values!(),
+            "total_steps = 100000\nlearning_starts = 1000\neval_interval = 10000\ncheckpoint_interval = 10000\nlog_interval = 2000\n",
+        ),
+        "BipedalWalker-v3" => concat!(
+            actor_critic_common!(),
+            dm_control_values!(),
+            "total_steps = 300000\nlearning_starts = 10000\neval_interval = 20000\neval_episodes = 5\ncheckpoint_interval = 20000\nlog_interval = 5000\n",
+        ),
         _ => "",
     }
 }
@@ -167,7 +290,7 @@ mod tests {
 
     #[test]
     fn presets_and_defaults_resolve() {
-        for p in PRESETS {
+        for p in ["grid-world", "classic-control"].map(|n| find(n).unwrap()) {
             let c = defaults_for("CartPole-v1")
                 .unwrap()
                 .merged(&p.table())
@@ -199,5 +322,35 @@ mod tests {
             (2.3e-3, 256, 128)
         );
         assert!(find("nope").is_err());
+    }
+
+    #[test]
+    fn actor_critic_presets_follow_table_viii() {
+        let base = defaults_for("Pendulum-v1").unwrap();
+        let r2 = base.merged(&find("robot-2d").unwrap().table()).unwrap();
+        assert_eq!(r2.env_id, "Robot2DReach-v0");
+        assert_eq!(
+            (r2.gamma, r2.total_episodes, r2.actor_lr, r2.critic_lr),
+            (0.9, 3000, 1e-4, 1e-4)
+        );
+        assert_eq!((r2.buffer_size, r2.batch_size), (5000, 64));
+        assert_eq!(
+            (r2.actor_hidden.clone(), r2.critic_hidden.clone()),
+            (vec![40, 30], vec![40, 30])
+        );
+        let dm = base.merged(&find("dm-control").unwrap().table()).unwrap();
+        assert_eq!(dm.env_id, "dm_control/reacher/easy");
+        assert_eq!(
+            (dm.gamma, dm.total_episodes, dm.actor_lr),
+            (0.99, 3000, 1e-3)
+        );
+        assert_eq!((dm.buffer_size, dm.batch_size), (1_000_000, 100));
+        assert_eq!(dm.critic_hidden, vec![256, 256]);
+        for c in [&r2, &dm, &base] {
+            assert!(c.algo.learner().continuous(), "{}", c.env_id);
+        }
+        for env in TUNED_ENVS {
+            assert_eq!(defaults_for(env).unwrap().env_id, *env);
+        }
     }
 }

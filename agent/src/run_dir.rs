@@ -6,7 +6,7 @@
 //! RUN/learning_curve.png       redrawn at every evaluation
 //! RUN/env-server.log           the local env-server's stderr
 //! RUN/env-server.pid           pid and URL of the local env-server while it runs
-//! RUN/checkpoints/step-N/      dqn.safetensors, state.json, config.toml
+//! RUN/checkpoints/step-N/      the learner (dqn, ddpg or td3.safetensors), state.json, config.toml
 //! RUN/checkpoints/latest       name of the newest complete step-N
 //! RUN/checkpoints/best/        the best checkpoint by greedy evaluation
 //! ```
@@ -23,10 +23,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::checkpoint;
 use crate::config::TrainConfig;
-use crate::dqn::Dqn;
+use crate::env::EnvShape;
+use crate::learner::Learner;
 use crate::obs_norm::ObsNorm;
 
-pub const DQN_FILE: &str = "dqn.safetensors";
 pub const STATE_FILE: &str = "state.json";
 pub const CONFIG_FILE: &str = "config.toml";
 
@@ -108,10 +108,15 @@ impl RunDir {
     }
 
     /// Writes `step-N`, points `latest` at it and removes older step dirs.
-    pub fn save_latest(&self, dqn: &Dqn, state: &TrainState, config: &TrainConfig) -> Result<()> {
+    pub fn save_latest(
+        &self,
+        learner: &Learner,
+        state: &TrainState,
+        config: &TrainConfig,
+    ) -> Result<()> {
         let name = format!("step-{:010}", state.step);
         let dir = self.checkpoints().join(&name);
-        write_checkpoint(&dir, dqn, state, config)?;
+        write_checkpoint(&dir, learner, state, config)?;
         checkpoint::write_atomic(&self.checkpoints().join("latest"), name.as_bytes())?;
         for entry in std::fs::read_dir(self.checkpoints())? {
             let entry = entry?;
@@ -124,19 +129,30 @@ impl RunDir {
     }
 
     /// Replaces `best/` (written beside it first, then swapped in).
-    pub fn save_best(&self, dqn: &Dqn, state: &TrainState, config: &TrainConfig) -> Result<()> {
+    pub fn save_best(
+        &self,
+        learner: &Learner,
+        state: &TrainState,
+        config: &TrainConfig,
+    ) -> Result<()> {
         let tmp = self.checkpoints().join("best.tmp");
         let _ = std::fs::remove_dir_all(&tmp);
-        write_checkpoint(&tmp, dqn, state, config)?;
+        write_checkpoint(&tmp, learner, state, config)?;
         let _ = std::fs::remove_dir_all(self.best());
         std::fs::rename(&tmp, self.best())?;
         Ok(())
     }
 }
 
-fn write_checkpoint(dir: &Path, dqn: &Dqn, state: &TrainState, config: &TrainConfig) -> Result<()> {
+fn write_checkpoint(
+    dir: &Path,
+    learner: &Learner,
+    state: &TrainState,
+    config: &TrainConfig,
+) -> Result<()> {
     std::fs::create_dir_all(dir)?;
-    dqn.save(&dir.join(DQN_FILE))
+    learner
+        .save(&dir.join(Learner::file_name(config.algo.learner())))
         .with_context(|| format!("save the learner to {}", dir.display()))?;
     checkpoint::save_json(&dir.join(STATE_FILE), state)?;
     checkpoint::write_atomic(&dir.join(CONFIG_FILE), config.to_toml()?.as_bytes())?;
@@ -152,7 +168,7 @@ pub struct Checkpoint {
 }
 
 impl Checkpoint {
-    /// `path` is a checkpoint directory, its `dqn.safetensors`, or a run
+    /// `path` is a checkpoint directory, its learner file, or a run
     /// directory (then its best checkpoint, else its latest).
     pub fn open(path: &Path) -> Result<Checkpoint> {
         let mut dir = if path.is_file() {
@@ -160,9 +176,9 @@ impl Checkpoint {
         } else {
             path.to_path_buf()
         };
-        if !dir.join(DQN_FILE).exists() {
+        if !dir.join(STATE_FILE).exists() {
             let run = RunDir::new(&dir);
-            dir = if run.best().join(DQN_FILE).exists() {
+            dir = if run.best().join(STATE_FILE).exists() {
                 run.best()
             } else if let Some(latest) = run.latest()? {
                 latest
@@ -178,14 +194,14 @@ impl Checkpoint {
         Ok(Checkpoint { dir, config, state })
     }
 
-    pub fn load_dqn(&self, obs_dim: usize, n_actions: usize, config: &TrainConfig) -> Result<Dqn> {
-        Dqn::load(
-            &self.dir.join(DQN_FILE),
-            obs_dim,
-            n_actions,
-            &config.dqn_config(),
-        )
-        .with_context(|| format!("load the learner from {}", self.dir.display()))
+    /// The learner saved here, for an env of `shape` (the checkpoint's own
+    /// config names the file; `config` gives the hyperparameters).
+    pub fn load_learner(&self, shape: &EnvShape, config: &TrainConfig) -> Result<Learner> {
+        let file = self
+            .dir
+            .join(Learner::file_name(self.config.algo.learner()));
+        Learner::load(&file, config, shape)
+            .with_context(|| format!("load the learner from {}", self.dir.display()))
     }
 }
 

@@ -1,28 +1,30 @@
-//! Algorithm 1 top to bottom: K actors step one vector env with
-//! epsilon-greedy actions, every real transition goes into the replay buffer
-//! (which evicts the oldest beyond N_m), and one learner samples batches,
-//! updates the Q network and its target, and feeds TD errors back to the
-//! prioritised samplers. Around it: metrics, evaluation, checkpoints, plot.
+//! Algorithm 1 top to bottom: K actors step one vector env (epsilon-greedy
+//! for DQN; the actor plus noise for DDPG and TD3), every real transition
+//! goes into the replay buffer (which evicts the oldest beyond N_m), and one
+//! learner samples batches, updates its networks and their targets, and
+//! feeds TD errors back to the prioritised samplers. Around it: metrics,
+//! evaluation, checkpoints, plot.
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::Instant;
 
 use anyhow::{Context, Result};
-use rand::{RngExt, SeedableRng};
+use indicatif::ProgressBar;
+use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use serde_json::json;
 
-use crate::config::TrainConfig;
-use crate::dqn::Dqn;
-use crate::env::{Servers, SingleEnv, VecEnv};
+use crate::config::{Exploration, TrainConfig};
+use crate::env::{Servers, SingleEnv, VecEnv, VecStep};
 use crate::eval::greedy_returns;
+use crate::learner::Learner;
 use crate::metrics::{summary, Metrics};
 use crate::obs_norm::ObsNorm;
 use crate::plot::{self, Curves};
 use crate::progress;
 use crate::q_error::QTable;
-use crate::replay::{self, Action, ActionSpec, Batch, Progress, Transition};
+use crate::replay::{self, Actions, Batch, Progress, Replay, Transition};
 use crate::run_dir::{Checkpoint, RunDir, TrainState};
 
 pub struct TrainArgs {
@@ -50,288 +52,425 @@ const EVAL_SEED_OFFSET: u64 = 1_000_000_000;
 const RESUME_SEED_STRIDE: u64 = 7_919;
 
 pub async fn run(args: TrainArgs) -> Result<Summary> {
-    let cfg = args.config;
-    let run = RunDir::new(&args.run_dir);
-    if !args.resume && run.config().exists() {
-        anyhow::bail!(
-            "{} already holds a run: continue it with --resume, or pick another --run-dir",
-            run.root.display()
-        );
+    let mut t = Trainer::start(args).await?;
+    while !done(&t.cfg, &t.state) {
+        t.iteration().await?;
     }
-    run.create()?;
-    let resumed = if args.resume {
-        let latest = run
-            .latest()?
-            .with_context(|| format!("{} has no checkpoint to resume", run.root.display()))?;
-        Some(Checkpoint::open(&latest)?)
-    } else {
-        None
-    };
-    run.write_config(&cfg)?;
+    t.finish().await
+}
 
-    let servers = Servers::connect(&args.env_urls, Some(&run.server_log()))?;
-    // Removed on exit; a test or a user can see which server this run owns.
-    let _pid_file = match (servers.local_pid(), servers.local_url()) {
-        (Some(pid), Some(url)) => Some(PidFile::write(run.server_pid(), pid, url)?),
-        _ => None,
-    };
-    let kwargs = cfg.env_kwargs_json()?;
-    let reset_seed = match &resumed {
-        Some(c) => cfg.seed + RESUME_SEED_STRIDE * (c.state.step + 1),
-        None => cfg.seed,
-    };
-    let (envs, mut obs) = VecEnv::create(
-        &servers.clients,
-        &cfg.env_id,
-        &kwargs,
-        cfg.actors,
-        reset_seed,
-    )
-    .await?;
-    let (eval_env, _) = SingleEnv::create(
-        &servers.clients[0],
-        &cfg.env_id,
-        &kwargs,
-        EVAL_SEED_OFFSET + cfg.seed,
-    )
-    .await?;
-    let shape = envs.shape;
-    tracing::info!(
-        env = cfg.env_id,
-        algo = cfg.algo.name(),
-        actors = cfg.actors,
-        obs_dim = shape.obs_dim,
-        n_actions = shape.n_actions,
-        servers = servers.clients.len(),
-        run_dir = %run.root.display(),
-        "training"
-    );
+/// Everything a run holds between iterations.
+struct Trainer {
+    cfg: TrainConfig,
+    run: RunDir,
+    envs: VecEnv,
+    eval_env: SingleEnv,
+    /// The actors' current observations, raw, `[K * obs_dim]`.
+    obs: Vec<f32>,
+    learner: Learner,
+    state: TrainState,
+    buffer: Box<dyn Replay + Send>,
+    /// Learning waits until the buffer holds this many transitions.
+    warmup: usize,
+    q_table: Option<QTable>,
+    metrics: Metrics,
+    bar: ProgressBar,
+    started: Instant,
+    start_step: u64,
+    window: Window,
+    recent: VecDeque<f64>,
+    ep_return: Vec<f64>,
+    ep_len: Vec<u64>,
+    batch: Batch,
+    scratch: Vec<f32>,
+    last_eval_step: Option<u64>,
+    // Dropped last: the local env-server stops with them.
+    _pid_file: Option<PidFile>,
+    _servers: Servers,
+}
 
-    let (mut dqn, mut state) = match &resumed {
-        Some(c) => {
-            tracing::info!(
-                step = c.state.step,
-                episodes = c.state.episodes,
-                "resuming from {}",
-                c.dir.display()
+impl Trainer {
+    async fn start(args: TrainArgs) -> Result<Trainer> {
+        let cfg = args.config;
+        let run = RunDir::new(&args.run_dir);
+        if !args.resume && run.config().exists() {
+            anyhow::bail!(
+                "{} already holds a run: continue it with --resume, or pick another --run-dir",
+                run.root.display()
             );
-            (
-                c.load_dqn(shape.obs_dim, shape.n_actions, &cfg)?,
-                c.state.clone(),
-            )
         }
-        None => (
-            Dqn::new(shape.obs_dim, shape.n_actions, &cfg.dqn_config(), cfg.seed)
-                .context("build the learner")?,
-            TrainState {
-                step: 0,
-                episodes: 0,
-                updates: 0,
-                rng: Pcg64::seed_from_u64(cfg.seed),
-                obs_norm: cfg
-                    .obs_norm
-                    .then(|| ObsNorm::new(shape.obs_dim, cfg.obs_norm_clip)),
-                next_train_at: cfg.train_freq,
-                next_log_at: cfg.log_interval,
-                next_eval_at: if cfg.eval_interval > 0 {
-                    cfg.eval_interval
-                } else {
-                    u64::MAX
-                },
-                next_checkpoint_at: if cfg.checkpoint_interval > 0 {
-                    cfg.checkpoint_interval
-                } else {
-                    u64::MAX
-                },
-                best_eval: None,
-                last_eval: None,
-                elapsed_s: 0.0,
-            },
-        ),
-    };
-    if let Some(n) = &mut state.obs_norm {
-        n.update(&obs);
-    }
-    // The buffer is not checkpointed: a resumed run refills it before learning again.
-    let mut buffer = replay::build(
-        cfg.buffer_size,
-        shape.obs_dim,
-        ActionSpec::Discrete,
-        &cfg.sampler_config(),
-    )?;
-    let warmup = (cfg.learning_starts as usize)
-        .min(cfg.buffer_size)
-        .max(cfg.batch_size);
-    let q_table = q_table_for(&eval_env, &cfg).await?;
-    let mut metrics = Metrics::open(&run.metrics(), resumed.as_ref().map(|c| c.state.step))?;
+        run.create()?;
+        let resumed = if args.resume {
+            let latest = run
+                .latest()?
+                .with_context(|| format!("{} has no checkpoint to resume", run.root.display()))?;
+            Some(Checkpoint::open(&latest)?)
+        } else {
+            None
+        };
+        run.write_config(&cfg)?;
 
-    let bar = progress::start(cfg.total_steps, state.step);
-    let started = Instant::now();
-    let start_step = state.step;
-    let mut window = Window::new(state.step, state.updates);
-    let mut recent: VecDeque<f64> = VecDeque::with_capacity(RECENT);
-    for &(_, r) in metrics.episodes.iter().rev().take(RECENT).rev() {
-        recent.push_back(r);
-    }
-    let (k, d) = (cfg.actors, shape.obs_dim);
-    let mut ep_return = vec![0.0f64; k];
-    let mut ep_len = vec![0u64; k];
-    let mut batch = Batch::new(d, ActionSpec::Discrete);
-    let mut scratch = Vec::with_capacity(k * d);
-    let mut actions = vec![0u32; k];
-    let mut last_eval_step = None;
+        let servers = Servers::connect(&args.env_urls, Some(&run.server_log()))?;
+        // Removed on exit; a test or a user can see which server this run owns.
+        let pid_file = match (servers.local_pid(), servers.local_url()) {
+            (Some(pid), Some(url)) => Some(PidFile::write(run.server_pid(), pid, url)?),
+            _ => None,
+        };
+        let kwargs = cfg.env_kwargs_json()?;
+        let reset_seed = match &resumed {
+            Some(c) => cfg.seed + RESUME_SEED_STRIDE * (c.state.step + 1),
+            None => cfg.seed,
+        };
+        let (envs, obs) = VecEnv::create(
+            &servers.clients,
+            &cfg.env_id,
+            &kwargs,
+            cfg.actors,
+            reset_seed,
+        )
+        .await?;
+        let (eval_env, _) = SingleEnv::create(
+            &servers.clients[0],
+            &cfg.env_id,
+            &kwargs,
+            EVAL_SEED_OFFSET + cfg.seed,
+        )
+        .await?;
+        let shape = envs.shape.clone();
+        tracing::info!(
+            env = cfg.env_id,
+            algo = cfg.algo.name(),
+            actors = cfg.actors,
+            obs_dim = shape.obs_dim,
+            action_space = %shape.action,
+            servers = servers.clients.len(),
+            run_dir = %run.root.display(),
+            "training"
+        );
 
-    while !done(&cfg, &state) {
-        // Algorithm 1, line 3: epsilon-greedy per actor.
-        let eps = cfg.epsilon(fraction(&cfg, &state));
-        let explore: Vec<bool> = (0..k).map(|_| state.rng.random::<f64>() < eps).collect();
-        if explore.iter().any(|e| !e) {
-            scratch.clear();
-            scratch.extend_from_slice(&obs);
-            if let Some(n) = &state.obs_norm {
-                n.apply(&mut scratch);
+        let (learner, mut state) = match &resumed {
+            Some(c) => {
+                tracing::info!(
+                    step = c.state.step,
+                    episodes = c.state.episodes,
+                    "resuming from {}",
+                    c.dir.display()
+                );
+                (c.load_learner(&shape, &cfg)?, c.state.clone())
             }
-            let greedy = dqn.greedy(&scratch, k)?;
-            actions.copy_from_slice(&greedy);
-        }
-        for (a, &e) in actions.iter_mut().zip(&explore) {
-            if e {
-                *a = state.rng.random_range(0..shape.n_actions as u32);
-            }
-        }
-
-        // Lines 4-8: step, store the real transitions (never an autoreset step).
-        let out = envs.step(&actions).await?;
-        for i in 0..k {
-            let next = &out.obs[i * d..(i + 1) * d];
-            if !out.autoreset[i] {
-                let t = Transition {
-                    obs: obs[i * d..(i + 1) * d].to_vec(),
-                    action: Action::Discrete(actions[i]),
-                    reward: out.reward[i],
-                    next_obs: next.to_vec(),
-                    terminated: out.terminated[i],
-                    truncated: out.truncated[i],
-                };
-                buffer.push(i, &t)?;
-                state.step += 1;
-                ep_return[i] += out.reward[i] as f64;
-                ep_len[i] += 1;
-                if t.ends_episode() {
-                    state.episodes += 1;
-                    metrics.write(json!({
-                        "kind": "episode", "step": state.step, "episode": state.episodes,
-                        "actor": i, "return": ep_return[i], "length": ep_len[i],
-                        "terminated": t.terminated, "truncated": t.truncated,
-                    }))?;
-                    if recent.len() == RECENT {
-                        recent.pop_front();
-                    }
-                    recent.push_back(ep_return[i]);
-                    ep_return[i] = 0.0;
-                    ep_len[i] = 0;
-                }
-            }
-        }
-        obs.copy_from_slice(&out.obs);
+            None => (
+                Learner::new(&cfg, &shape).context("build the learner")?,
+                TrainState::fresh(&cfg, shape.obs_dim),
+            ),
+        };
         if let Some(n) = &mut state.obs_norm {
+            n.update(&obs);
+        }
+        // The buffer is not checkpointed: a resumed run refills it before learning again.
+        let buffer = replay::build(
+            cfg.buffer_size,
+            shape.obs_dim,
+            learner.action_spec(),
+            &cfg.sampler_config(),
+        )?;
+        let warmup = (cfg.learning_starts as usize)
+            .min(cfg.buffer_size)
+            .max(cfg.batch_size);
+        let q_table = match learner.dqn() {
+            Some(_) => q_table_for(&eval_env, &cfg).await?,
+            None => None,
+        };
+        let metrics = Metrics::open(&run.metrics(), resumed.as_ref().map(|c| c.state.step))?;
+        let mut recent: VecDeque<f64> = VecDeque::with_capacity(RECENT);
+        for &(_, r) in metrics.episodes.iter().rev().take(RECENT).rev() {
+            recent.push_back(r);
+        }
+        let k = cfg.actors;
+        Ok(Trainer {
+            bar: progress::start(cfg.total_steps, state.step),
+            started: Instant::now(),
+            start_step: state.step,
+            window: Window::new(state.step, state.updates),
+            recent,
+            ep_return: vec![0.0; k],
+            ep_len: vec![0; k],
+            batch: Batch::new(shape.obs_dim, learner.action_spec()),
+            scratch: Vec::with_capacity(k * shape.obs_dim),
+            last_eval_step: None,
+            cfg,
+            run,
+            envs,
+            eval_env,
+            obs,
+            learner,
+            state,
+            buffer,
+            warmup,
+            q_table,
+            metrics,
+            _pid_file: pid_file,
+            _servers: servers,
+        })
+    }
+
+    /// One vector step of the K actors, then whatever falls due: training
+    /// rounds, the interval log, an evaluation, a checkpoint.
+    async fn iteration(&mut self) -> Result<()> {
+        // Algorithm 1, line 3.
+        let how = self
+            .cfg
+            .exploration(self.state.step, fraction(&self.cfg, &self.state));
+        let actions = self.act(how)?;
+        // Lines 4-8.
+        let out = self.envs.step(&actions).await?;
+        self.store(&actions, &out)?;
+        self.obs.copy_from_slice(&out.obs);
+        if let Some(n) = &mut self.state.obs_norm {
             n.update(&out.obs);
         }
+        // Lines 9-15.
+        self.train_rounds()?;
 
-        // Lines 9-15: train_freq / gradient_steps rounds once learning starts.
-        while state.step >= state.next_train_at {
-            state.next_train_at += cfg.train_freq;
-            if state.step < cfg.learning_starts || buffer.len() < warmup {
+        self.bar
+            .set_position(self.state.step.min(self.cfg.total_steps));
+        if self.state.step >= self.state.next_log_at {
+            while self.state.next_log_at <= self.state.step {
+                self.state.next_log_at += self.cfg.log_interval;
+            }
+            self.log(how)?;
+        }
+        if self.state.step >= self.state.next_eval_at {
+            while self.state.next_eval_at <= self.state.step {
+                self.state.next_eval_at += self.cfg.eval_interval;
+            }
+            self.evaluate().await?;
+        }
+        if self.state.step >= self.state.next_checkpoint_at {
+            while self.state.next_checkpoint_at <= self.state.step {
+                self.state.next_checkpoint_at += self.cfg.checkpoint_interval;
+            }
+            let mut snapshot = self.state.clone();
+            snapshot.elapsed_s += self.started.elapsed().as_secs_f64();
+            self.run.save_latest(&self.learner, &snapshot, &self.cfg)?;
+        }
+        Ok(())
+    }
+
+    /// One action per actor, from the normalised observations.
+    fn act(&mut self, how: Exploration) -> Result<Actions> {
+        self.scratch.clear();
+        self.scratch.extend_from_slice(&self.obs);
+        if let Some(n) = &self.state.obs_norm {
+            n.apply(&mut self.scratch);
+        }
+        Ok(self
+            .learner
+            .explore(&self.scratch, self.cfg.actors, how, &mut self.state.rng)?)
+    }
+
+    /// Pushes each copy's real transition (never an autoreset step) under its
+    /// actor's id, and records the episodes that ended.
+    fn store(&mut self, actions: &Actions, out: &VecStep) -> Result<()> {
+        let d = self.envs.shape.obs_dim;
+        for i in 0..self.cfg.actors {
+            if out.autoreset[i] {
                 continue;
             }
-            let progress = replay_progress(&cfg, &state);
-            for _ in 0..cfg.gradient_steps {
-                buffer.sample_into(cfg.batch_size, &mut state.rng, progress, &mut batch)?;
-                if let Some(n) = &state.obs_norm {
-                    n.apply(&mut batch.obs);
-                    n.apply(&mut batch.next_obs);
+            let t = Transition {
+                obs: self.obs[i * d..(i + 1) * d].to_vec(),
+                action: actions.get(i),
+                reward: out.reward[i],
+                next_obs: out.obs[i * d..(i + 1) * d].to_vec(),
+                terminated: out.terminated[i],
+                truncated: out.truncated[i],
+            };
+            self.buffer.push(i, &t)?;
+            self.state.step += 1;
+            self.ep_return[i] += out.reward[i] as f64;
+            self.ep_len[i] += 1;
+            if t.ends_episode() {
+                self.state.episodes += 1;
+                self.metrics.write(json!({
+                    "kind": "episode", "step": self.state.step, "episode": self.state.episodes,
+                    "actor": i, "return": self.ep_return[i], "length": self.ep_len[i],
+                    "terminated": t.terminated, "truncated": t.truncated,
+                }))?;
+                if self.recent.len() == RECENT {
+                    self.recent.pop_front();
                 }
-                let stats = dqn.update(&batch)?;
-                buffer.update_priorities(&batch.indices, &stats.td_errors)?;
-                window.add(stats.loss, stats.mean_q);
+                self.recent.push_back(self.ep_return[i]);
+                self.ep_return[i] = 0.0;
+                self.ep_len[i] = 0;
+                self.learner.end_episode(i);
             }
-            state.updates = dqn.updates();
         }
-
-        bar.set_position(state.step.min(cfg.total_steps));
-        if state.step >= state.next_log_at {
-            while state.next_log_at <= state.step {
-                state.next_log_at += cfg.log_interval;
-            }
-            let mut record = window.record(&state, eps);
-            if let Some(table) = &q_table {
-                let errors = table.errors(&dqn, state.obs_norm.as_ref())?;
-                let by_action: serde_json::Map<_, _> = table
-                    .actions
-                    .iter()
-                    .zip(&errors)
-                    .map(|(a, e)| (a.clone(), json!(e)))
-                    .collect();
-                tracing::info!(step = state.step, "mean |Q - Q*|: {by_action:?}");
-                record["q_error"] = serde_json::Value::Object(by_action);
-            }
-            record["recent_return"] = json!(mean(&recent));
-            tracing::info!(
-                step = state.step,
-                episodes = state.episodes,
-                recent_return = mean(&recent),
-                loss = record["loss"].as_f64(),
-                mean_q = record["mean_q"].as_f64(),
-                epsilon = eps,
-                steps_per_s = record["env_steps_per_s"].as_f64(),
-                updates_per_s = record["updates_per_s"].as_f64(),
-                "interval"
-            );
-            metrics.write(record)?;
-            window = Window::new(state.step, state.updates);
-            bar.set_message(format!(
-                "ep {} | recent return {:.1} | {:.0} steps/s",
-                state.episodes,
-                mean(&recent),
-                (state.step - start_step) as f64 / started.elapsed().as_secs_f64().max(1e-9)
-            ));
-        }
-        if state.step >= state.next_eval_at {
-            while state.next_eval_at <= state.step {
-                state.next_eval_at += cfg.eval_interval;
-            }
-            evaluate(&cfg, &run, &eval_env, &dqn, &mut state, &mut metrics).await?;
-            last_eval_step = Some(state.step);
-        }
-        if state.step >= state.next_checkpoint_at {
-            while state.next_checkpoint_at <= state.step {
-                state.next_checkpoint_at += cfg.checkpoint_interval;
-            }
-            let mut snapshot = state.clone();
-            snapshot.elapsed_s += started.elapsed().as_secs_f64();
-            run.save_latest(&dqn, &snapshot, &cfg)?;
-        }
+        Ok(())
     }
 
-    if last_eval_step != Some(state.step) {
-        evaluate(&cfg, &run, &eval_env, &dqn, &mut state, &mut metrics).await?;
+    /// `gradient_steps` updates every `train_freq` env steps once learning
+    /// starts: sample -> update (targets by their schedule) -> priorities.
+    fn train_rounds(&mut self) -> Result<()> {
+        let cfg = &self.cfg;
+        while self.state.step >= self.state.next_train_at {
+            self.state.next_train_at += cfg.train_freq;
+            if self.state.step < cfg.learning_starts || self.buffer.len() < self.warmup {
+                continue;
+            }
+            let progress = replay_progress(cfg, &self.state);
+            for _ in 0..cfg.gradient_steps {
+                self.buffer.sample_into(
+                    cfg.batch_size,
+                    &mut self.state.rng,
+                    progress,
+                    &mut self.batch,
+                )?;
+                if let Some(n) = &self.state.obs_norm {
+                    n.apply(&mut self.batch.obs);
+                    n.apply(&mut self.batch.next_obs);
+                }
+                let stats = self.learner.update(&self.batch, &mut self.state.rng)?;
+                self.buffer
+                    .update_priorities(&self.batch.indices, &stats.td_errors)?;
+                self.window.add(&stats);
+            }
+            self.state.updates = self.learner.updates();
+        }
+        Ok(())
     }
-    let seconds = started.elapsed().as_secs_f64();
-    state.elapsed_s += seconds;
-    run.save_latest(&dqn, &state, &cfg)?;
-    progress::finish();
-    envs.close().await;
-    eval_env.close().await;
-    let summary = Summary {
-        steps: state.step,
-        episodes: state.episodes,
-        updates: state.updates,
-        final_eval: state.last_eval,
-        best_eval: state.best_eval,
-        steps_per_s: (state.step - start_step) as f64 / seconds.max(1e-9),
-    };
-    tracing::info!(?summary, "done");
-    Ok(summary)
+
+    /// The interval record: losses, Q, exploration, throughput (and the grid
+    /// world's Q error).
+    fn log(&mut self, how: Exploration) -> Result<()> {
+        let state = &self.state;
+        let mut record = self.window.record(state, how);
+        if let (Some(table), Some(dqn)) = (&self.q_table, self.learner.dqn()) {
+            let errors = table.errors(dqn, state.obs_norm.as_ref())?;
+            let by_action: serde_json::Map<_, _> = table
+                .actions
+                .iter()
+                .zip(&errors)
+                .map(|(a, e)| (a.clone(), json!(e)))
+                .collect();
+            tracing::info!(step = state.step, "mean |Q - Q*|: {by_action:?}");
+            record["q_error"] = serde_json::Value::Object(by_action);
+        }
+        let recent = mean(&self.recent);
+        record["recent_return"] = json!(recent);
+        tracing::info!(
+            step = state.step,
+            episodes = state.episodes,
+            recent_return = recent,
+            loss = record["loss"].as_f64(),
+            actor_loss = record["actor_loss"].as_f64(),
+            mean_q = record["mean_q"].as_f64(),
+            epsilon = record["epsilon"].as_f64(),
+            noise_scale = record["noise_scale"].as_f64(),
+            steps_per_s = record["env_steps_per_s"].as_f64(),
+            updates_per_s = record["updates_per_s"].as_f64(),
+            "interval"
+        );
+        self.metrics.write(record)?;
+        self.window = Window::new(state.step, state.updates);
+        self.bar.set_message(format!(
+            "ep {} | recent return {recent:.1} | {:.0} steps/s",
+            state.episodes,
+            (state.step - self.start_step) as f64 / self.started.elapsed().as_secs_f64().max(1e-9)
+        ));
+        Ok(())
+    }
+
+    /// Greedy episodes on the evaluation env; a new best is checkpointed and
+    /// the learning curve redrawn.
+    async fn evaluate(&mut self) -> Result<()> {
+        let (cfg, state) = (&self.cfg, &mut self.state);
+        let t = Instant::now();
+        let returns = greedy_returns(
+            &self.eval_env,
+            &self.learner,
+            state.obs_norm.as_ref(),
+            cfg.eval_episodes,
+            EVAL_SEED_OFFSET + cfg.seed,
+            None,
+        )
+        .await?;
+        let (mean, std, min, max) = summary(&returns);
+        self.metrics.write(json!({
+            "kind": "eval", "step": state.step, "episodes_done": state.episodes,
+            "mean_return": mean, "std_return": std, "min_return": min, "max_return": max,
+            "eval_episodes": returns.len(), "seconds": t.elapsed().as_secs_f64(),
+        }))?;
+        tracing::info!(
+            step = state.step,
+            mean_return = mean,
+            std_return = std,
+            "evaluation"
+        );
+        state.last_eval = Some(mean);
+        if state.best_eval.is_none_or(|b| mean > b) {
+            state.best_eval = Some(mean);
+            self.run.save_best(&self.learner, state, cfg)?;
+        }
+        let title = format!("{} on {}", cfg.algo.name(), cfg.env_id);
+        let curves = Curves {
+            title: &title,
+            episodes: &self.metrics.episodes,
+            evals: &self.metrics.evals,
+            total_steps: cfg.total_steps,
+        };
+        if let Err(e) = plot::draw(&self.run.curve(), &curves) {
+            tracing::warn!("learning curve not drawn: {e:#}");
+        }
+        self.last_eval_step = Some(state.step);
+        Ok(())
+    }
+
+    /// The final evaluation (unless one just ran) and checkpoint.
+    async fn finish(mut self) -> Result<Summary> {
+        if self.last_eval_step != Some(self.state.step) {
+            self.evaluate().await?;
+        }
+        let seconds = self.started.elapsed().as_secs_f64();
+        self.state.elapsed_s += seconds;
+        self.run
+            .save_latest(&self.learner, &self.state, &self.cfg)?;
+        progress::finish();
+        self.envs.close().await;
+        self.eval_env.close().await;
+        let s = &self.state;
+        let summary = Summary {
+            steps: s.step,
+            episodes: s.episodes,
+            updates: s.updates,
+            final_eval: s.last_eval,
+            best_eval: s.best_eval,
+            steps_per_s: (s.step - self.start_step) as f64 / seconds.max(1e-9),
+        };
+        tracing::info!(?summary, "done");
+        Ok(summary)
+    }
+}
+
+impl TrainState {
+    /// Counters at zero, the RNG from the seed, the schedules at their first marks.
+    fn fresh(cfg: &TrainConfig, obs_dim: usize) -> TrainState {
+        let first = |interval: u64| if interval > 0 { interval } else { u64::MAX };
+        TrainState {
+            step: 0,
+            episodes: 0,
+            updates: 0,
+            rng: Pcg64::seed_from_u64(cfg.seed),
+            obs_norm: cfg
+                .obs_norm
+                .then(|| ObsNorm::new(obs_dim, cfg.obs_norm_clip)),
+            next_train_at: cfg.train_freq,
+            next_log_at: cfg.log_interval,
+            next_eval_at: first(cfg.eval_interval),
+            next_checkpoint_at: first(cfg.checkpoint_interval),
+            best_eval: None,
+            last_eval: None,
+            elapsed_s: 0.0,
+        }
+    }
 }
 
 /// Episodes over which the bar's and the log's recent return is averaged.
@@ -386,57 +525,7 @@ async fn q_table_for(env: &SingleEnv, cfg: &TrainConfig) -> Result<Option<QTable
     Ok(Some(QTable::new(&q_star)?))
 }
 
-/// Greedy episodes on the evaluation env; a new best is checkpointed and
-/// the learning curve redrawn.
-async fn evaluate(
-    cfg: &TrainConfig,
-    run: &RunDir,
-    env: &SingleEnv,
-    dqn: &Dqn,
-    state: &mut TrainState,
-    metrics: &mut Metrics,
-) -> Result<()> {
-    let t = Instant::now();
-    let returns = greedy_returns(
-        env,
-        dqn,
-        state.obs_norm.as_ref(),
-        cfg.eval_episodes,
-        EVAL_SEED_OFFSET + cfg.seed,
-        None,
-    )
-    .await?;
-    let (mean, std, min, max) = summary(&returns);
-    metrics.write(json!({
-        "kind": "eval", "step": state.step, "episodes_done": state.episodes,
-        "mean_return": mean, "std_return": std, "min_return": min, "max_return": max,
-        "eval_episodes": returns.len(), "seconds": t.elapsed().as_secs_f64(),
-    }))?;
-    tracing::info!(
-        step = state.step,
-        mean_return = mean,
-        std_return = std,
-        "evaluation"
-    );
-    state.last_eval = Some(mean);
-    if state.best_eval.is_none_or(|b| mean > b) {
-        state.best_eval = Some(mean);
-        run.save_best(dqn, state, cfg)?;
-    }
-    let title = format!("{} on {}", cfg.algo.name(), cfg.env_id);
-    let curves = Curves {
-        title: &title,
-        episodes: &metrics.episodes,
-        evals: &metrics.evals,
-        total_steps: cfg.total_steps,
-    };
-    if let Err(e) = plot::draw(&run.curve(), &curves) {
-        tracing::warn!("learning curve not drawn: {e:#}");
-    }
-    Ok(())
-}
-
-/// Loss, Q and throughput since the last interval record.
+/// Losses, Q and throughput since the last interval record.
 struct Window {
     started: Instant,
     step: u64,
@@ -444,6 +533,8 @@ struct Window {
     loss: f64,
     q: f64,
     n: u64,
+    actor_loss: f64,
+    actor_n: u64,
 }
 
 impl Window {
@@ -455,24 +546,44 @@ impl Window {
             loss: 0.0,
             q: 0.0,
             n: 0,
+            actor_loss: 0.0,
+            actor_n: 0,
         }
     }
 
-    fn add(&mut self, loss: f32, q: f32) {
-        self.loss += loss as f64;
-        self.q += q as f64;
+    fn add(&mut self, stats: &crate::td::UpdateStats) {
+        self.loss += stats.loss as f64;
+        self.q += stats.mean_q as f64;
         self.n += 1;
+        if let Some(l) = stats.actor_loss {
+            self.actor_loss += l as f64;
+            self.actor_n += 1;
+        }
     }
 
-    fn record(&self, s: &TrainState, eps: f64) -> serde_json::Value {
+    /// DQN lines carry `epsilon`; DDPG / TD3 lines `critic_loss` (= `loss`),
+    /// `actor_loss` and `noise_scale` (null while actions are uniform).
+    fn record(&self, s: &TrainState, how: Exploration) -> serde_json::Value {
         let secs = self.started.elapsed().as_secs_f64().max(1e-9);
-        let avg = |x: f64| (self.n > 0).then(|| x / self.n as f64);
-        json!({
+        let avg = |x: f64, n: u64| (n > 0).then(|| x / n as f64);
+        let mut r = json!({
             "kind": "interval", "step": s.step, "episodes": s.episodes, "updates": s.updates,
-            "loss": avg(self.loss), "mean_q": avg(self.q), "epsilon": eps,
+            "loss": avg(self.loss, self.n), "mean_q": avg(self.q, self.n),
             "updates_per_s": (s.updates - self.updates) as f64 / secs,
             "env_steps_per_s": (s.step - self.step) as f64 / secs,
-        })
+        });
+        match how {
+            Exploration::Epsilon(eps) => r["epsilon"] = json!(eps),
+            Exploration::Uniform | Exploration::Noise(_) => {
+                r["critic_loss"] = r["loss"].clone();
+                r["actor_loss"] = json!(avg(self.actor_loss, self.actor_n));
+                r["noise_scale"] = match how {
+                    Exploration::Noise(sigma) => json!(sigma),
+                    _ => serde_json::Value::Null,
+                };
+            }
+        }
+        r
     }
 }
 

@@ -236,6 +236,12 @@ fn presets_lists_the_paper_presets() {
         "total_episodes = 3000",
         "lr = 1e-4",
         "[defaults.\"CartPole-v1\"]",
+        "[preset.robot-2d]",
+        "[preset.dm-control]",
+        "actor_hidden = [40, 30]",
+        "batch_size = 100",
+        "[defaults.\"Pendulum-v1\"]",
+        "policy_delay = 2",
     ] {
         assert!(text.contains(needle), "{needle:?} missing from:\n{text}");
     }
@@ -520,4 +526,159 @@ fn bad_config_is_an_error_with_context() {
         .output()
         .unwrap();
     assert!(String::from_utf8_lossy(&out.stderr).contains("grid-world"));
+}
+
+/// Small settings for Pendulum-v1 (200-step episodes, all truncated).
+const FAST_PENDULUM: &[&str] = &[
+    "--set",
+    "learning_starts=100",
+    "--set",
+    "actor_hidden=[32, 32]",
+    "--set",
+    "critic_hidden=[32, 32]",
+    "--set",
+    "batch_size=32",
+    "--set",
+    "eval_interval=400",
+    "--set",
+    "eval_episodes=1",
+    "--set",
+    "checkpoint_interval=200",
+    "--set",
+    "log_interval=100",
+];
+
+/// BT DDPG with two actors and OU noise on Pendulum-v1 writes every
+/// artefact; `eval` plays its actor; `--resume` continues it.
+#[test]
+fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
+    let dir = temp_dir("ddpg");
+    let run = dir.join("run");
+    let out = run_ok(
+        agent()
+            .args(["train", "--algo", "bt-ddpg", "--env", "Pendulum-v1"])
+            .args(["--steps", "600", "--actors", "2", "--seed", "4"])
+            .args(["--set", "noise=ou", "--set", "noise_sigma=0.3"])
+            .args(["--set", "noise_sigma_final=0.1", "--run-dir"])
+            .arg(&run)
+            .args(FAST_PENDULUM),
+    );
+    wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
+    let config =
+        TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(config.algo.name(), "bt-ddpg");
+    assert_eq!(
+        (config.actor_hidden.clone(), config.batch_size),
+        (vec![32, 32], 32)
+    );
+
+    let lines = metrics(&run);
+    let episodes = of_kind(&lines, "episode");
+    // 600 steps over two actors: one 200-step episode each, ended by the time limit.
+    assert_eq!(episodes.len(), 2, "{episodes:?}");
+    for e in &episodes {
+        assert_eq!(e["length"].as_u64(), Some(200), "{e}");
+        assert_eq!(e["truncated"].as_bool(), Some(true));
+        assert_eq!(e["terminated"].as_bool(), Some(false));
+    }
+    let intervals = of_kind(&lines, "interval");
+    assert_eq!(intervals.len(), 6);
+    assert!(
+        intervals[0]["noise_scale"].is_null(),
+        "uniform actions before learning starts"
+    );
+    let last = intervals.last().unwrap();
+    for key in ["loss", "critic_loss", "actor_loss", "mean_q", "noise_scale"] {
+        assert!(
+            last[key].as_f64().is_some_and(f64::is_finite),
+            "{key} in {last}"
+        );
+    }
+    // noise_sigma anneals from 0.3 to 0.1 over the run.
+    let sigma = last["noise_scale"].as_f64().unwrap();
+    assert!((0.1..0.3).contains(&sigma), "{sigma}");
+    assert!(last["epsilon"].is_null());
+    let evals = of_kind(&lines, "eval");
+    assert_eq!(evals.len(), 2, "at 400 and at the end");
+    let latest = latest_checkpoint(&run).unwrap();
+    for f in ["ddpg.safetensors", "state.json", "config.toml"] {
+        assert!(latest.join(f).exists(), "{f}");
+        assert!(run.join("checkpoints/best").join(f).exists(), "best {f}");
+    }
+    let png = std::fs::read(run.join("learning_curve.png")).unwrap();
+    assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
+
+    let out = run_ok(
+        agent()
+            .args(["eval", "--episodes", "1", "--json", "--checkpoint"])
+            .arg(&run),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let summary: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let ret = summary["mean_return"].as_f64().unwrap();
+    // Pendulum pays at most 0 and at least -16.3 per step.
+    assert!((-16.3 * 200.0..=0.0).contains(&ret), "{ret}");
+
+    let before = state(&latest);
+    run_ok(
+        agent()
+            .args(["train", "--resume"])
+            .arg(&run)
+            .args(["--steps", "1000"]),
+    );
+    let after = state(&latest_checkpoint(&run).unwrap());
+    assert_eq!(after["step"].as_u64(), Some(1000));
+    assert!(after["updates"].as_u64() > before["updates"].as_u64());
+    assert_eq!(of_kind(&metrics(&run), "episode").len(), 4);
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// A discrete learner on a Box env, or a continuous one on a Discrete
+/// env, is refused with the env's action space in the message.
+#[test]
+fn algo_must_fit_the_action_space() {
+    for (algo, env, space) in [
+        ("td3", "CartPole-v1", "Discrete(2)"),
+        ("bt-dqn", "Pendulum-v1", "Box(1,)"),
+    ] {
+        let dir = temp_dir(&format!("mismatch-{algo}"));
+        let out = agent()
+            .args(["train", "--algo", algo, "--env", env, "--steps", "10"])
+            .arg("--run-dir")
+            .arg(dir.join("run"))
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains(algo) && err.contains(space), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
+
+/// DDPG with Pendulum-v1's tuned defaults, seed 0, learns to swing up and
+/// hold within 5,000 steps: mean greedy return above -300 over 5 episodes
+/// (a random policy scores about -1200; measured here: -164 at 5,000 steps).
+#[test]
+fn ddpg_learns_pendulum_within_5000_steps() {
+    let dir = temp_dir("learn");
+    let run = dir.join("run");
+    let out = run_ok(
+        agent()
+            .args(["train", "--algo", "ddpg", "--env", "Pendulum-v1"])
+            .args(["--steps", "5000", "--seed", "0", "--run-dir"])
+            .arg(&run)
+            .args(["--set", "eval_interval=0", "--set", "eval_episodes=5"]),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let evals = of_kind(&metrics(&run), "eval")
+        .iter()
+        .map(|e| e["mean_return"].as_f64().unwrap())
+        .collect::<Vec<_>>();
+    assert_eq!(evals.len(), 1, "{stdout}");
+    assert!(
+        evals[0] > -300.0,
+        "mean greedy return {} at 5000 steps",
+        evals[0]
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
 }

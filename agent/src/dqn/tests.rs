@@ -28,12 +28,7 @@ fn batch(rows: usize, seed: u64) -> Batch {
     let mut rng = Pcg64::seed_from_u64(seed);
     let mut b = Batch::new(OBS, ActionSpec::Discrete);
     for i in 0..rows {
-        b.indices.push(i as u64);
-        b.obs
-            .extend((0..OBS).map(|_| rng.random::<f32>() * 2.0 - 1.0));
-        b.next_obs
-            .extend((0..OBS).map(|_| rng.random::<f32>() * 2.0 - 1.0));
-        b.rewards.push(rng.random::<f32>() * 2.0 - 1.0);
+        b.push_random_row(i, &mut rng);
         b.terminated.push(rng.random::<f32>() < 0.3);
         b.truncated.push(false);
         b.weights.push(1.0);
@@ -198,7 +193,7 @@ fn gradients_match_autograd_of_the_written_out_loss() {
         let obs = Tensor::from_slice(&b.obs, (16, OBS), &dev).unwrap();
         // The reference runs candle-nn's own `Linear::forward`, row-major.
         use candle_nn::Module;
-        let layers = d.online.layers();
+        let layers = d.q.online.layers();
         let mut q = layers[0].forward(&obs).unwrap();
         for l in &layers[1..] {
             q = l.forward(&q.relu().unwrap()).unwrap();
@@ -216,7 +211,7 @@ fn gradients_match_autograd_of_the_written_out_loss() {
         let l = (per * &w).unwrap().mean_all().unwrap();
         assert!((l.to_scalar::<f32>().unwrap() - stats.loss).abs() < 1e-5);
         let want = l.backward().unwrap();
-        for (name, var) in d.online.named_vars() {
+        for (name, var) in d.q.online.named_vars() {
             let g = flat_grad(&grads, var);
             let h = flat_grad(&want, var);
             let scale = h.iter().fold(1e-6f32, |m, x| m.max(x.abs()));
@@ -235,14 +230,18 @@ fn soft_update_blends_every_n_updates() {
         Loss::Huber,
     );
     let mut d = Dqn::new(OBS, ACTS, &c, 3).unwrap();
-    let t0 = values(&d.target);
-    assert_eq!(t0, values(&d.online), "the target starts as a copy");
+    let t0 = values(&d.q.target);
+    assert_eq!(t0, values(&d.q.online), "the target starts as a copy");
     d.update(&batch(32, 1)).unwrap();
-    assert_eq!(values(&d.target), t0, "no blend after update 1 of every 2");
-    assert_ne!(values(&d.online), t0);
+    assert_eq!(
+        values(&d.q.target),
+        t0,
+        "no blend after update 1 of every 2"
+    );
+    assert_ne!(values(&d.q.online), t0);
     d.update(&batch(32, 2)).unwrap();
-    let online = values(&d.online);
-    for (got, (o, t)) in values(&d.target).iter().zip(online.iter().zip(&t0)) {
+    let online = values(&d.q.online);
+    for (got, (o, t)) in values(&d.q.target).iter().zip(online.iter().zip(&t0)) {
         for (g, (o, t)) in got.iter().zip(o.iter().zip(t)) {
             assert!(
                 (g - (0.1 * o + 0.9 * t)).abs() < 1e-7,
@@ -256,14 +255,14 @@ fn soft_update_blends_every_n_updates() {
 fn hard_update_copies_every_n_updates() {
     let c = cfg(TargetUpdate::Hard { every: 3 }, false, Loss::Huber);
     let mut d = Dqn::new(OBS, ACTS, &c, 3).unwrap();
-    let t0 = values(&d.target);
+    let t0 = values(&d.q.target);
     for k in 1..=2 {
         d.update(&batch(32, k)).unwrap();
-        assert_eq!(values(&d.target), t0);
+        assert_eq!(values(&d.q.target), t0);
     }
     d.update(&batch(32, 3)).unwrap();
-    assert_eq!(values(&d.target), values(&d.online));
-    assert_ne!(values(&d.target), t0);
+    assert_eq!(values(&d.q.target), values(&d.q.online));
+    assert_ne!(values(&d.q.target), t0);
     assert_eq!(d.updates(), 3);
 }
 
@@ -284,7 +283,7 @@ fn checkpoint_round_trip_restores_values_and_the_next_update() {
     a.save(&path).unwrap();
     let mut b = Dqn::load(&path, OBS, ACTS, &c).unwrap();
     assert_eq!(b.updates(), 7);
-    assert_eq!(b.adam.steps(), 7);
+    assert_eq!(b.q.adam.steps(), 7);
     let probe = batch(10, 77);
     assert_eq!(
         a.q_values(&probe.obs, 10).unwrap(),
@@ -297,15 +296,15 @@ fn checkpoint_round_trip_restores_values_and_the_next_update() {
     // Optimizer state restored: the next update is bit-identical.
     let next = batch(32, 78);
     assert_eq!(a.update(&next).unwrap(), b.update(&next).unwrap());
-    assert_eq!(values(&a.online), values(&b.online));
-    assert_eq!(values(&a.target), values(&b.target));
+    assert_eq!(values(&a.q.online), values(&b.q.online));
+    assert_eq!(values(&a.q.target), values(&b.q.target));
     let moments = |d: &Dqn| -> Vec<Vec<f32>> {
-        let all: Vec<&Var> = d
-            .adam
-            .first_moments()
-            .iter()
-            .chain(d.adam.second_moments())
-            .collect();
+        let all: Vec<&Var> =
+            d.q.adam
+                .first_moments()
+                .iter()
+                .chain(d.q.adam.second_moments())
+                .collect();
         all.iter()
             .map(|v| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
             .collect()
@@ -453,20 +452,20 @@ fn grad_norm_clipping_bounds_the_first_step() {
     let mut b = batch(32, 2);
     b.rewards = vec![10.0; 32];
     d.update(&b).unwrap();
-    let sq: f32 = d
-        .adam
-        .first_moments()
-        .iter()
-        .map(|m| {
-            m.as_tensor()
-                .sqr()
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .to_scalar::<f32>()
-                .unwrap()
-        })
-        .sum();
+    let sq: f32 =
+        d.q.adam
+            .first_moments()
+            .iter()
+            .map(|m| {
+                m.as_tensor()
+                    .sqr()
+                    .unwrap()
+                    .sum_all()
+                    .unwrap()
+                    .to_scalar::<f32>()
+                    .unwrap()
+            })
+            .sum();
     // m = 0.1 * clipped g, so |m| = 0.1 * 1e-3.
     assert!((sq.sqrt() - 1e-4).abs() < 1e-6, "{}", sq.sqrt());
 }

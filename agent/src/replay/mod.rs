@@ -330,6 +330,22 @@ impl Batch {
     }
 }
 
+#[cfg(test)]
+impl Batch {
+    /// Learner tests: appends id `i` with `obs`, `next_obs` and the reward
+    /// drawn uniform in [-1, 1), in that order; the caller adds the flags,
+    /// the weight and the action.
+    pub(crate) fn push_random_row(&mut self, i: usize, rng: &mut impl rand::RngExt) {
+        let d = self.obs_dim;
+        self.indices.push(i as u64);
+        self.obs
+            .extend((0..d).map(|_| rng.random::<f32>() * 2.0 - 1.0));
+        self.next_obs
+            .extend((0..d).map(|_| rng.random::<f32>() * 2.0 - 1.0));
+        self.rewards.push(rng.random::<f32>() * 2.0 - 1.0);
+    }
+}
+
 /// The interface the learner calls; every sampler owns its ring buffer.
 ///
 /// The RNG is passed in (as `&mut dyn Rng`, so that the trait stays object

@@ -1,0 +1,438 @@
+//! DDPG and TD3, the continuous-action learners. What they share lives
+//! here: the actor `mu(s)` (an MLP whose tanh output is rescaled to the
+//! action box) and the critics `Q(s, a)` (MLPs on `[obs, action]`), each
+//! with its target copy and its Adam; acting with exploration noise; the
+//! critic's TD step with IS weights (the backtrack TD loss when the batch
+//! comes from the backtrack sampler); the deterministic policy gradient
+//! step; checkpoints. What differs, the target and the schedule of the
+//! actor and target updates, is in `ddpg.rs` (Algorithm 1) and `td3.rs`.
+//!
+//! As in the DQN learner, the TD head runs in Rust on the critic's outputs
+//! and backprop starts from `sum(Q * dL/dQ)`.
+
+mod bounds;
+mod ddpg;
+mod td3;
+
+use std::path::Path;
+
+use candle_core::{Device, Tensor};
+use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
+
+pub use bounds::ActionBounds;
+
+use crate::checkpoint::{self, Named};
+use crate::noise::{Noise, NoiseConfig};
+use crate::replay::Batch;
+use crate::target_net::{layer_sizes, TargetNet};
+use crate::td::{check_columns, Loss, TargetUpdate, UpdateStats};
+use crate::{Error, Result};
+
+/// Which actor-critic.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variant {
+    /// One critic, actor and targets every update (Algorithm 1).
+    Ddpg,
+    /// Two critics (clipped double Q), target policy smoothing, the actor
+    /// and the targets every `policy_delay` updates.
+    Td3,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct ActorCriticConfig {
+    pub gamma: f64,
+    pub actor_lr: f64,
+    pub critic_lr: f64,
+    pub actor_hidden: Vec<usize>,
+    pub critic_hidden: Vec<usize>,
+    /// The critic's per-sample TD loss.
+    pub loss: Loss,
+    /// Target schedule, counted in critic updates (DDPG) or in actor
+    /// updates (TD3).
+    pub target: TargetUpdate,
+    /// Global gradient-norm clip of each optimizer, `None` for none.
+    pub max_grad_norm: Option<f64>,
+    pub noise: NoiseConfig,
+    /// TD3: critic updates per actor update.
+    pub policy_delay: u64,
+    /// TD3: smoothing noise std and clip, in half action ranges.
+    pub target_noise: f64,
+    pub target_noise_clip: f64,
+}
+
+impl ActorCriticConfig {
+    fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Config(m));
+        if !(0.0..=1.0).contains(&self.gamma) {
+            return bad(format!("gamma must be in [0, 1], got {}", self.gamma));
+        }
+        for (name, lr) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr)] {
+            if !(lr.is_finite() && lr > 0.0) {
+                return bad(format!("{name} must be positive, got {lr}"));
+            }
+        }
+        if self.policy_delay == 0 {
+            return bad("policy_delay must be at least 1".into());
+        }
+        self.target.validate()
+    }
+}
+
+/// The actor, the critic(s), their targets and optimizers, and the noise.
+pub struct ActorCritic {
+    variant: Variant,
+    cfg: ActorCriticConfig,
+    obs_dim: usize,
+    bounds: ActionBounds,
+    actor: TargetNet,
+    /// One for DDPG, two for TD3.
+    critics: Vec<TargetNet>,
+    noise: Noise,
+    /// Critic updates so far.
+    updates: u64,
+    actor_updates: u64,
+}
+
+/// Header metadata of an actor-critic checkpoint.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct Meta {
+    format: String,
+    actor_sizes: Vec<usize>,
+    critic_sizes: Vec<usize>,
+    updates: u64,
+    actor_updates: u64,
+    /// The actor's Adam, then each critic's.
+    adam_steps: Vec<u64>,
+}
+
+impl Variant {
+    fn format(self) -> &'static str {
+        match self {
+            Variant::Ddpg => "agent.ddpg.v1",
+            Variant::Td3 => "agent.td3.v1",
+        }
+    }
+
+    fn critics(self) -> usize {
+        match self {
+            Variant::Ddpg => 1,
+            Variant::Td3 => 2,
+        }
+    }
+}
+
+impl ActorCritic {
+    /// A fresh learner: the actor from `seed`, critic `i` from `seed + 1 + i`,
+    /// each target a copy of its net.
+    pub fn new(
+        variant: Variant,
+        obs_dim: usize,
+        bounds: ActionBounds,
+        cfg: &ActorCriticConfig,
+        seed: u64,
+    ) -> Result<ActorCritic> {
+        cfg.validate()?;
+        let dim = bounds.dim();
+        let actor = TargetNet::new(
+            &layer_sizes(obs_dim, &cfg.actor_hidden, dim),
+            seed,
+            cfg.actor_lr,
+            cfg.max_grad_norm,
+        )?;
+        let critic_sizes = layer_sizes(obs_dim + dim, &cfg.critic_hidden, 1);
+        let critics = (0..variant.critics() as u64)
+            .map(|i| {
+                TargetNet::new(
+                    &critic_sizes,
+                    seed + 1 + i,
+                    cfg.critic_lr,
+                    cfg.max_grad_norm,
+                )
+            })
+            .collect::<Result<_>>()?;
+        Ok(ActorCritic {
+            variant,
+            cfg: cfg.clone(),
+            obs_dim,
+            noise: Noise::new(cfg.noise, dim),
+            bounds,
+            actor,
+            critics,
+            updates: 0,
+            actor_updates: 0,
+        })
+    }
+
+    pub fn bounds(&self) -> &ActionBounds {
+        &self.bounds
+    }
+
+    /// Critic updates so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    pub fn actor_updates(&self) -> u64 {
+        self.actor_updates
+    }
+
+    /// `mu(s)` of `rows` observations, row-major `[rows * dim]`, in the box.
+    pub fn greedy(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
+        self.policy(&self.actor.online, obs, rows)
+    }
+
+    /// `mu(s)` plus noise of `sigma` half ranges, clipped to the box; row `i`
+    /// is actor `i` (its own OU process).
+    pub fn explore(
+        &mut self,
+        obs: &[f32],
+        rows: usize,
+        sigma: f64,
+        rng: &mut dyn Rng,
+    ) -> Result<Vec<f32>> {
+        let mut actions = self.greedy(obs, rows)?;
+        let d = self.bounds.dim();
+        let mut eps = vec![0f32; d];
+        for (i, row) in actions.chunks_exact_mut(d).enumerate() {
+            self.noise.sample(i, sigma, rng, &mut eps);
+            for ((a, e), h) in row.iter_mut().zip(&eps).zip(self.bounds.half()) {
+                *a += e * h;
+            }
+        }
+        self.bounds.clip(&mut actions);
+        Ok(actions)
+    }
+
+    /// Uniform actions over the box (before learning starts).
+    pub fn uniform(&self, rows: usize, rng: &mut dyn Rng) -> Vec<f32> {
+        let (low, high) = (self.bounds.low(), self.bounds.high());
+        (0..rows * low.len())
+            .map(|k| {
+                let j = k % low.len();
+                low[j] + rng.random::<f32>() * (high[j] - low[j])
+            })
+            .collect()
+    }
+
+    /// Actor `actor`'s episode ended: its OU process restarts.
+    pub fn end_episode(&mut self, actor: usize) {
+        self.noise.reset(actor);
+    }
+
+    /// `Q_c(s, a)` of the online critic `c`, one value per row.
+    pub fn q_values(
+        &self,
+        c: usize,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+    ) -> Result<Vec<f32>> {
+        let x = self.critic_input(obs, actions, rows)?;
+        read(&self.critics[c].online.forward_t_no_grad(&x)?)
+    }
+
+    /// One learner update on the batch: DDPG's Algorithm 1 lines 10-15, or
+    /// TD3's. `rng` draws TD3's smoothing noise.
+    pub fn update(&mut self, batch: &Batch, rng: &mut dyn Rng) -> Result<UpdateStats> {
+        self.check_batch(batch)?;
+        match self.variant {
+            Variant::Ddpg => ddpg::update(self, batch),
+            Variant::Td3 => td3::update(self, batch, rng),
+        }
+    }
+
+    /// The actions of `net` (the actor or its target) for row-major `obs`.
+    fn policy(&self, net: &crate::net::Mlp, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
+        let z = read(&net.forward_t_no_grad(&self.obs_tensor(obs, rows)?)?)?;
+        Ok(self.bounds.scale_host(&z, rows))
+    }
+
+    /// `mu_target(s')`, row-major, in the box.
+    fn target_actions(&self, next_obs: &[f32], rows: usize) -> Result<Vec<f32>> {
+        self.policy(&self.actor.target, next_obs, rows)
+    }
+
+    /// `Q_target_c(s', a')`, one value per row.
+    fn target_q(
+        &self,
+        c: usize,
+        next_obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+    ) -> Result<Vec<f32>> {
+        let x = self.critic_input(next_obs, actions, rows)?;
+        read(&self.critics[c].target.forward_t_no_grad(&x)?)
+    }
+
+    /// `y_i = r_i + gamma * (1 - terminated_i) * q_next_i`: truncation
+    /// bootstraps, only termination stops it.
+    fn td_targets(&self, batch: &Batch, q_next: &[f32]) -> Vec<f32> {
+        let gamma = self.cfg.gamma as f32;
+        (0..batch.len())
+            .map(|i| {
+                let boot = if batch.terminated[i] { 0.0 } else { q_next[i] };
+                batch.rewards[i] + gamma * boot
+            })
+            .collect()
+    }
+
+    /// One Adam step of critic `c` on `mean_i(w_i * loss(y_i - Q_c(s_i, a_i)))`;
+    /// returns that loss, the mean Q and the TD errors, all before the step.
+    fn critic_step(&mut self, c: usize, batch: &Batch, y: &[f32]) -> Result<(f32, f32, Vec<f32>)> {
+        let rows = batch.len();
+        let (actions, _) = batch.actions.as_continuous().expect("checked");
+        let x = self.critic_input(&batch.obs, actions, rows)?;
+        let critic = &mut self.critics[c];
+        let q_t = critic.online.forward_t(&x)?;
+        let q = read(&q_t)?;
+        let inv_m = 1.0 / rows as f32;
+        let (mut loss, mut sum_q) = (0f64, 0f64);
+        let mut td_errors = Vec::with_capacity(rows);
+        let mut dq = Vec::with_capacity(rows);
+        for i in 0..rows {
+            let td = y[i] - q[i];
+            let w = batch.weights[i];
+            let (l, slope) = self.cfg.loss.value_and_slope(td);
+            loss += (w * l) as f64;
+            sum_q += q[i] as f64;
+            dq.push(-w * inv_m * slope);
+            td_errors.push(td);
+        }
+        let dq = Tensor::from_vec(dq, (1, rows), &Device::Cpu)?;
+        let grads = q_t.mul(&dq)?.sum_all()?.backward()?;
+        critic.adam.step(&grads)?;
+        Ok((
+            (loss / rows as f64) as f32,
+            (sum_q / rows as f64) as f32,
+            td_errors,
+        ))
+    }
+
+    /// One Adam step of the actor up the deterministic policy gradient:
+    /// loss `-mean_i Q_0(s_i, mu(s_i))`, unweighted (Algorithm 1, line 12).
+    /// The critic runs on its detached weights, so only the actor gets
+    /// gradients. Returns the loss before the step.
+    fn actor_step(&mut self, obs: &[f32], rows: usize) -> Result<f32> {
+        let obs_t = self.obs_tensor(obs, rows)?;
+        let a_t = self
+            .bounds
+            .scale_tensor(&self.actor.online.forward_t(&obs_t)?)?;
+        let x = Tensor::cat(&[&obs_t.t()?, &a_t], 0)?.t()?;
+        let q_t = self.critics[0].online.forward_t_no_grad(&x)?;
+        let loss = q_t.sum_all()?.affine(-1.0 / rows as f64, 0.0)?;
+        let grads = loss.backward()?;
+        self.actor.adam.step(&grads)?;
+        self.actor_updates += 1;
+        Ok(loss.to_scalar::<f32>()?)
+    }
+
+    /// Every target follows its net by the schedule, at update `count`.
+    fn follow_targets(&self, count: u64) -> Result<()> {
+        self.actor.follow(&self.cfg.target, count)?;
+        for c in &self.critics {
+            c.follow(&self.cfg.target, count)?;
+        }
+        Ok(())
+    }
+
+    fn named(&self) -> Named {
+        let mut named = Named::default();
+        self.actor.name_into("actor.", &mut named);
+        for (i, c) in self.critics.iter().enumerate() {
+            c.name_into(&format!("critic{i}."), &mut named);
+        }
+        named
+    }
+
+    /// Writes actor, critic(s), their targets, every Adam's moments and the
+    /// counters to one safetensors file, atomically. The OU state is not
+    /// saved: a resumed run starts fresh episodes, where it restarts anyway.
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let meta = Meta {
+            format: self.variant.format().into(),
+            actor_sizes: self.actor.online.sizes().to_vec(),
+            critic_sizes: self.critics[0].online.sizes().to_vec(),
+            updates: self.updates,
+            actor_updates: self.actor_updates,
+            adam_steps: std::iter::once(&self.actor)
+                .chain(&self.critics)
+                .map(|n| n.adam.steps())
+                .collect(),
+        };
+        self.named().save(path, &meta)
+    }
+
+    /// Restores a learner saved by [`ActorCritic::save`]; `cfg` may change
+    /// hyperparameters but not layer sizes.
+    pub fn load(
+        path: &Path,
+        variant: Variant,
+        obs_dim: usize,
+        bounds: ActionBounds,
+        cfg: &ActorCriticConfig,
+    ) -> Result<ActorCritic> {
+        let (tensors, meta): (_, Meta) = checkpoint::load(path)?;
+        let mut ac = ActorCritic::new(variant, obs_dim, bounds, cfg, 0)?;
+        checkpoint::check_format(path, &meta.format, variant.format())?;
+        checkpoint::check_sizes(path, "actor", &meta.actor_sizes, ac.actor.online.sizes())?;
+        checkpoint::check_sizes(
+            path,
+            "critic",
+            &meta.critic_sizes,
+            ac.critics[0].online.sizes(),
+        )?;
+        ac.named().restore(path, &tensors)?;
+        let nets = std::iter::once(&mut ac.actor).chain(&mut ac.critics);
+        for (net, &steps) in nets.zip(&meta.adam_steps) {
+            net.adam.set_steps(steps);
+        }
+        ac.updates = meta.updates;
+        ac.actor_updates = meta.actor_updates;
+        Ok(ac)
+    }
+
+    fn obs_tensor(&self, obs: &[f32], rows: usize) -> Result<Tensor> {
+        crate::td::obs_tensor(obs, rows, self.obs_dim)
+    }
+
+    /// `[rows, obs_dim + dim]`: each row's observation, then its action.
+    fn critic_input(&self, obs: &[f32], actions: &[f32], rows: usize) -> Result<Tensor> {
+        let (od, ad) = (self.obs_dim, self.bounds.dim());
+        if rows == 0 || obs.len() != rows * od || actions.len() != rows * ad {
+            return Err(Error::Shape(format!(
+                "{} observation and {} action values for {rows} rows of {od} + {ad}",
+                obs.len(),
+                actions.len()
+            )));
+        }
+        let mut x = Vec::with_capacity(rows * (od + ad));
+        for i in 0..rows {
+            x.extend_from_slice(&obs[i * od..(i + 1) * od]);
+            x.extend_from_slice(&actions[i * ad..(i + 1) * ad]);
+        }
+        Ok(Tensor::from_vec(x, (rows, od + ad), &Device::Cpu)?)
+    }
+
+    fn check_batch(&self, b: &Batch) -> Result<()> {
+        let d = self.bounds.dim();
+        let (values, dim) = b
+            .actions
+            .as_continuous()
+            .ok_or_else(|| Error::Shape("DDPG and TD3 need continuous actions".into()))?;
+        if dim != d {
+            return Err(Error::Shape(format!(
+                "batch actions have {dim} dimensions, the learner {d}"
+            )));
+        }
+        check_columns(b, self.obs_dim, values.len(), b.len() * d)
+    }
+}
+
+/// A contiguous CPU f32 tensor's values.
+fn read(t: &Tensor) -> Result<Vec<f32>> {
+    Ok(t.flatten_all()?.to_vec1::<f32>()?)
+}
+
+#[cfg(test)]
+mod tests;

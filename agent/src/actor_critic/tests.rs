@@ -1,0 +1,343 @@
+//! Hand-checked targets (terminated vs truncated), TD3's clipped double Q
+//! and smoothing, target schedules, the policy gradient and checkpoints.
+
+use super::*;
+use crate::config::NoiseKind;
+use crate::replay::{ActionSpec, Actions};
+use rand::{RngExt, SeedableRng};
+use rand_pcg::Pcg64;
+
+const OBS: usize = 3;
+const DIM: usize = 2;
+
+/// Never updates the targets within a test, so they differ from the nets.
+const FROZEN: TargetUpdate = TargetUpdate::Hard { every: 1_000_000 };
+
+fn cfg(target: TargetUpdate) -> ActorCriticConfig {
+    ActorCriticConfig {
+        gamma: 0.9,
+        actor_lr: 1e-3,
+        critic_lr: 1e-3,
+        actor_hidden: vec![16, 16],
+        critic_hidden: vec![16, 16],
+        loss: Loss::Mse,
+        target,
+        max_grad_norm: None,
+        noise: NoiseConfig {
+            kind: NoiseKind::Gaussian,
+            theta: 0.15,
+            dt: 0.01,
+        },
+        policy_delay: 2,
+        target_noise: 0.2,
+        target_noise_clip: 0.5,
+    }
+}
+
+fn bounds() -> ActionBounds {
+    ActionBounds::new(vec![-2.0, 0.0], vec![2.0, 1.0]).unwrap()
+}
+
+fn learner(variant: Variant, c: &ActorCriticConfig) -> ActorCritic {
+    ActorCritic::new(variant, OBS, bounds(), c, 5).unwrap()
+}
+
+fn batch(rows: usize, seed: u64) -> Batch {
+    let mut rng = Pcg64::seed_from_u64(seed);
+    let mut b = Batch::new(OBS, ActionSpec::Continuous { dim: DIM });
+    let mut actions = Vec::new();
+    for i in 0..rows {
+        b.push_random_row(i, &mut rng);
+        b.terminated.push(i % 3 == 0);
+        b.truncated.push(i % 3 == 1);
+        b.weights.push(0.5 + 0.5 * rng.random::<f32>());
+        actions.push(rng.random::<f32>() * 4.0 - 2.0);
+        actions.push(rng.random::<f32>());
+    }
+    b.actions = Actions::Continuous {
+        dim: DIM,
+        values: actions,
+    };
+    b
+}
+
+fn values(net: &crate::net::Mlp) -> Vec<Vec<f32>> {
+    net.named_vars()
+        .map(|(_, v)| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
+        .collect()
+}
+
+fn batch_actions(b: &Batch) -> &[f32] {
+    b.actions.as_continuous().unwrap().0
+}
+
+/// DDPG's TD errors are `r + gamma (1 - terminated) Q'(s', mu'(s')) - Q(s, a)`,
+/// worked out from the nets' own outputs: a truncated row bootstraps, a
+/// terminated one does not.
+#[test]
+fn ddpg_targets_bootstrap_through_truncation_only() {
+    let c = cfg(FROZEN);
+    let mut ac = learner(Variant::Ddpg, &c);
+    let b = batch(6, 1);
+    let q = ac.q_values(0, &b.obs, batch_actions(&b), 6).unwrap();
+    let mu_next = ac.policy(&ac.actor.target, &b.next_obs, 6).unwrap();
+    let q_next = ac.target_q(0, &b.next_obs, &mu_next, 6).unwrap();
+    let stats = ac.update(&b, &mut Pcg64::seed_from_u64(0)).unwrap();
+    for i in 0..6 {
+        let boot = if b.terminated[i] {
+            0.0
+        } else {
+            0.9 * q_next[i]
+        };
+        let want = b.rewards[i] + boot - q[i];
+        assert!((stats.td_errors[i] - want).abs() < 1e-5, "row {i}");
+        if b.truncated[i] {
+            assert!(q_next[i].abs() > 1e-4, "a truncated row must bootstrap");
+        }
+    }
+    // The loss is the IS-weighted MSE of those errors, before the step.
+    let want: f32 = (0..6)
+        .map(|i| b.weights[i] * stats.td_errors[i].powi(2))
+        .sum::<f32>()
+        / 6.0;
+    assert!((stats.loss - want).abs() < 1e-5);
+    let mean_q = q.iter().sum::<f32>() / 6.0;
+    assert!((stats.mean_q - mean_q).abs() < 1e-6);
+    assert!(stats.actor_loss.is_some());
+    assert_eq!((ac.updates(), ac.actor_updates()), (1, 1));
+}
+
+/// TD3 without smoothing noise: `y = r + gamma (1 - terminated) min(Q1', Q2')`.
+#[test]
+fn td3_targets_take_the_smaller_critic() {
+    let c = ActorCriticConfig {
+        target_noise: 0.0,
+        ..cfg(FROZEN)
+    };
+    let mut ac = learner(Variant::Td3, &c);
+    let b = batch(6, 2);
+    let q = ac.q_values(0, &b.obs, batch_actions(&b), 6).unwrap();
+    let mu_next = ac.policy(&ac.actor.target, &b.next_obs, 6).unwrap();
+    let q1 = ac.target_q(0, &b.next_obs, &mu_next, 6).unwrap();
+    let q2 = ac.target_q(1, &b.next_obs, &mu_next, 6).unwrap();
+    assert_ne!(q1, q2, "the critics start from different seeds");
+    let stats = ac.update(&b, &mut Pcg64::seed_from_u64(0)).unwrap();
+    for i in 0..6 {
+        let boot = if b.terminated[i] {
+            0.0
+        } else {
+            0.9 * q1[i].min(q2[i])
+        };
+        let want = b.rewards[i] + boot - q[i];
+        assert!((stats.td_errors[i] - want).abs() < 1e-5, "row {i}");
+    }
+    assert_eq!(
+        td3::clipped_double_q(&[1.0, -2.0], &[0.5, 3.0]),
+        [0.5, -2.0]
+    );
+}
+
+/// The smoothing noise moves each target action by at most
+/// `target_noise_clip` half ranges, and the result stays in the box.
+#[test]
+fn td3_smoothing_noise_is_clipped() {
+    let c = ActorCriticConfig {
+        target_noise: 100.0,
+        target_noise_clip: 0.25,
+        ..cfg(FROZEN)
+    };
+    let ac = learner(Variant::Td3, &c);
+    let mut rng = Pcg64::seed_from_u64(3);
+    let centre = [0.0f32, 0.5].repeat(500);
+    let mut a = centre.clone();
+    td3::smooth(&ac, &mut a, &mut rng);
+    let half = [2.0f32, 0.5];
+    let mut at_clip = 0;
+    for (k, (x, c)) in a.iter().zip(&centre).enumerate() {
+        let moved = (x - c).abs();
+        let limit = 0.25 * half[k % 2];
+        assert!(moved <= limit + 1e-6, "{moved} > {limit}");
+        at_clip += usize::from((moved - limit).abs() < 1e-6);
+    }
+    // sigma 100 against a clip of 0.25: almost every draw hits the clip.
+    assert!(at_clip > 990, "{at_clip}");
+    // Near a bound, the box clip wins.
+    let mut edge = vec![2.0f32, 1.0];
+    td3::smooth(&ac, &mut edge, &mut rng);
+    assert!(edge[0] <= 2.0 && edge[1] <= 1.0);
+}
+
+/// TD3 steps the actor and the targets on every second update only.
+#[test]
+fn td3_delays_the_actor_and_the_targets() {
+    let c = cfg(TargetUpdate::Soft { eta: 0.5, every: 1 });
+    let mut ac = learner(Variant::Td3, &c);
+    let mut rng = Pcg64::seed_from_u64(4);
+    let (actor0, target0) = (values(&ac.actor.online), values(&ac.critics[0].target));
+    let s1 = ac.update(&batch(8, 5), &mut rng).unwrap();
+    assert_eq!(s1.actor_loss, None);
+    assert_eq!(values(&ac.actor.online), actor0);
+    assert_eq!(values(&ac.critics[0].target), target0);
+    assert_ne!(
+        values(&ac.critics[0].online),
+        target0,
+        "critics step every update"
+    );
+    let s2 = ac.update(&batch(8, 6), &mut rng).unwrap();
+    assert!(s2.actor_loss.is_some());
+    assert_ne!(values(&ac.actor.online), actor0);
+    assert_ne!(values(&ac.critics[0].target), target0);
+    assert_eq!((ac.updates(), ac.actor_updates()), (2, 1));
+}
+
+/// Soft update every 2nd update with eta 0.1: after update 2 every target
+/// parameter is `0.1 * online + 0.9 * old target`, computed here by hand.
+#[test]
+fn soft_target_update_is_the_hand_computed_blend() {
+    let c = cfg(TargetUpdate::Soft { eta: 0.1, every: 2 });
+    let mut ac = learner(Variant::Ddpg, &c);
+    let mut rng = Pcg64::seed_from_u64(0);
+    let (actor_t0, critic_t0) = (values(&ac.actor.target), values(&ac.critics[0].target));
+    ac.update(&batch(8, 7), &mut rng).unwrap();
+    assert_eq!(values(&ac.actor.target), actor_t0, "not due after update 1");
+    ac.update(&batch(8, 8), &mut rng).unwrap();
+    for (net, t0) in [(&ac.actor, &actor_t0), (&ac.critics[0], &critic_t0)] {
+        let (online, target) = (values(&net.online), values(&net.target));
+        for ((o, t), old) in online.iter().zip(&target).zip(t0) {
+            for ((o, t), old) in o.iter().zip(t).zip(old) {
+                assert!((t - (0.1 * o + 0.9 * old)).abs() < 1e-6);
+            }
+        }
+    }
+}
+
+/// The deterministic policy gradient raises the critic's value of the
+/// actor's actions on the batch it stepped on.
+#[test]
+fn actor_step_climbs_the_critic() {
+    let c = cfg(FROZEN);
+    let mut ac = learner(Variant::Ddpg, &c);
+    let b = batch(32, 9);
+    let q_of_mu = |ac: &ActorCritic| {
+        let mu = ac.greedy(&b.obs, 32).unwrap();
+        let q = ac.q_values(0, &b.obs, &mu, 32).unwrap();
+        q.iter().sum::<f32>() / 32.0
+    };
+    let critic0 = values(&ac.critics[0].online);
+    let before = q_of_mu(&ac);
+    let loss = ac.actor_step(&b.obs, 32).unwrap();
+    assert!((loss + before).abs() < 1e-5, "loss is -mean Q(s, mu(s))");
+    assert!(q_of_mu(&ac) > before);
+    assert_eq!(
+        values(&ac.critics[0].online),
+        critic0,
+        "the critic is untouched"
+    );
+}
+
+#[test]
+fn exploration_stays_in_the_box() {
+    let c = ActorCriticConfig {
+        noise: NoiseConfig {
+            kind: NoiseKind::Ou,
+            theta: 0.15,
+            dt: 0.01,
+        },
+        ..cfg(FROZEN)
+    };
+    let mut ac = learner(Variant::Ddpg, &c);
+    let mut rng = Pcg64::seed_from_u64(10);
+    let b = batch(4, 11);
+    let greedy = ac.greedy(&b.obs, 4).unwrap();
+    assert_eq!(ac.explore(&b.obs, 4, 0.0, &mut rng).unwrap(), greedy);
+    for _ in 0..50 {
+        let a = ac.explore(&b.obs, 4, 5.0, &mut rng).unwrap();
+        let u = ac.uniform(4, &mut rng);
+        for x in [a, u] {
+            for (k, v) in x.iter().enumerate() {
+                let (lo, hi) = [(-2.0, 2.0), (0.0, 1.0)][k % 2];
+                assert!((lo..=hi).contains(v), "{v} outside [{lo}, {hi}]");
+            }
+        }
+    }
+    assert_ne!(ac.explore(&b.obs, 4, 0.3, &mut rng).unwrap(), greedy);
+}
+
+/// Save, load: the same actions and Q values, bit for bit, and the same
+/// next update (TD3, so both critics, the delay counter and Adam's steps).
+#[test]
+fn checkpoint_round_trip_is_bit_identical() {
+    let c = cfg(TargetUpdate::Soft {
+        eta: 0.05,
+        every: 1,
+    });
+    let mut a = learner(Variant::Td3, &c);
+    let mut rng = Pcg64::seed_from_u64(12);
+    for k in 0..5 {
+        a.update(&batch(16, 20 + k), &mut rng).unwrap();
+    }
+    let dir = std::env::temp_dir().join(format!("agent-ac-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("td3.safetensors");
+    a.save(&path).unwrap();
+    let mut b = ActorCritic::load(&path, Variant::Td3, OBS, bounds(), &c).unwrap();
+    assert_eq!((b.updates(), b.actor_updates()), (5, 2));
+    let probe = batch(10, 40);
+    assert_eq!(
+        a.greedy(&probe.obs, 10).unwrap(),
+        b.greedy(&probe.obs, 10).unwrap()
+    );
+    for critic in 0..2 {
+        assert_eq!(
+            a.q_values(critic, &probe.obs, batch_actions(&probe), 10)
+                .unwrap(),
+            b.q_values(critic, &probe.obs, batch_actions(&probe), 10)
+                .unwrap()
+        );
+    }
+    let next = batch(16, 41);
+    let (mut ra, mut rb) = (rng.clone(), rng);
+    assert_eq!(
+        a.update(&next, &mut ra).unwrap(),
+        b.update(&next, &mut rb).unwrap()
+    );
+    assert_eq!(
+        a.update(&next, &mut ra).unwrap(),
+        b.update(&next, &mut rb).unwrap()
+    );
+    assert_eq!(values(&a.actor.target), values(&b.actor.target));
+    assert_eq!(values(&a.critics[1].online), values(&b.critics[1].online));
+
+    // DDPG cannot read a TD3 file, and the sizes must match the config.
+    assert!(matches!(
+        ActorCritic::load(&path, Variant::Ddpg, OBS, bounds(), &c),
+        Err(Error::Checkpoint { .. })
+    ));
+    let wider = ActorCriticConfig {
+        critic_hidden: vec![32, 16],
+        ..c.clone()
+    };
+    assert!(ActorCritic::load(&path, Variant::Td3, OBS, bounds(), &wider).is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn rejects_discrete_or_misshapen_batches_and_bad_configs() {
+    let c = cfg(FROZEN);
+    let mut ac = learner(Variant::Ddpg, &c);
+    let mut rng = Pcg64::seed_from_u64(0);
+    let mut b = batch(4, 1);
+    b.actions = Actions::Discrete(vec![0; 4]);
+    assert!(matches!(ac.update(&b, &mut rng), Err(Error::Shape(_))));
+    let mut b = batch(4, 1);
+    b.rewards.pop();
+    assert!(matches!(ac.update(&b, &mut rng), Err(Error::Shape(_))));
+    assert_eq!(ac.updates(), 0);
+    let bad = ActorCriticConfig {
+        policy_delay: 0,
+        ..c.clone()
+    };
+    assert!(ActorCritic::new(Variant::Td3, OBS, bounds(), &bad, 0).is_err());
+    let bad = ActorCriticConfig { actor_lr: 0.0, ..c };
+    assert!(ActorCritic::new(Variant::Ddpg, OBS, bounds(), &bad, 0).is_err());
+}
