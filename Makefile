@@ -9,7 +9,7 @@ CARGO  ?= cargo
 export MUJOCO_GL ?= egl
 export ENV_SERVER_PYTHON ?= $(abspath $(PY))
 
-.PHONY: setup run demo test bench lock clean
+.PHONY: setup run demo test bench bench-agent experiments lock clean
 
 setup: $(VENV)/.installed
 	$(CARGO) build --release --workspace
@@ -36,6 +36,18 @@ test: $(VENV)/.installed
 
 bench: setup
 	$(PY) scripts/bench.py
+
+# Learner vs PyTorch (set TORCH_PYTHON to a Python with torch) and K-actor scaling.
+bench-agent: setup
+	$(PY) scripts/bench_agent.py
+
+# The learning experiments of docs/RESULTS.md (hours on 2 cores; complete runs are skipped).
+experiments: setup
+	$(PY) scripts/experiments/returns.py cartpole --seeds 0 1 2 3 4 5 6 7 8 9
+	$(PY) scripts/experiments/grid_world.py
+	$(PY) scripts/experiments/bt_variants.py
+	$(PY) scripts/experiments/returns.py lunarlander --seeds 0 1 --jobs 2
+	$(PY) scripts/experiments/returns.py pendulum
 
 # Re-pin after changing dependencies in env-server/pyproject.toml.
 lock:

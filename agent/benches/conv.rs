@@ -12,6 +12,8 @@
 //! in the Python twin; candle runs some ops on its rayon pool even with one
 //! thread): on a shared machine the CPU time is the steadier figure.
 
+mod common;
+
 use std::time::Instant;
 
 use agent::adam::{Adam, AdamConfig};
@@ -125,14 +127,7 @@ fn time(iters: usize, mut f: impl FnMut(usize)) -> (Vec<f64>, Vec<f64>) {
 }
 
 fn main() {
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY: single-threaded here, before candle reads it.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
-    let iters: usize = std::env::var("BENCH_ITERS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(50);
+    let iters = common::setup(50);
     println!(
         "candle conv bench: threads {}, batch {BATCH}, 84x84x3 uint8, Table II net, Adam",
         candle_core::utils::get_num_threads()

@@ -6,6 +6,8 @@
 //! (default 1 here, to compare with `torch.set_num_threads(1)`), iterations
 //! from `BENCH_ITERS`.
 
+mod common;
+
 use std::time::Instant;
 
 use agent::dqn::{Dqn, DqnConfig};
@@ -55,14 +57,7 @@ fn report(name: &str, mut us: Vec<f64>) {
 }
 
 fn main() {
-    if std::env::var_os("RAYON_NUM_THREADS").is_none() {
-        // SAFETY: single-threaded here, before candle reads it.
-        unsafe { std::env::set_var("RAYON_NUM_THREADS", "1") };
-    }
-    let iters: usize = std::env::var("BENCH_ITERS")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(2000);
+    let iters = common::setup(2000);
     println!(
         "candle learner bench: threads {}, batch {BATCH}, {OBS}-256-256-{ACTIONS}, Adam",
         candle_core::utils::get_num_threads()

@@ -100,7 +100,8 @@ def plot(config: str, cur: dict, args) -> Path:
             sd = [statistics.stdev(v) if len(v) > 1 else 0.0 for v in c[cls]]
             ax.plot(c["steps"], m, color=COLORS[algo], lw=1.8,
                     label=f"{LABELS[algo]} (n={len(c['seeds'])})")
-            ax.fill_between(c["steps"], [max(a - b, 1e-6) for a, b in zip(m, sd)],
+            # A band below a tenth of the mean would only stretch the log axis.
+            ax.fill_between(c["steps"], [max(a - b, a / 10) for a, b in zip(m, sd)],
                             [a + b for a, b in zip(m, sd)], color=COLORS[algo], alpha=0.15, lw=0)
         ax.set_yscale("log")
         ax.set_title(f"{cls.capitalize()}_Errors: mean |Q - Q*| over cells")
@@ -144,8 +145,8 @@ def section(config: str, cur: dict, args) -> list[str]:
     auc = {a: {c: mean_over_training(cur[a], c) for c in CLASSES} for a in cur}
     for cls in CLASSES:
         L.append(f"| {cls.capitalize()}_Errors | " + " | ".join(ms(auc[a][cls]) for a in cur) + " |")
-    checkpoints = sorted({st for st in next(iter(cur.values()))["steps"]
-                          if st in (args.steps // 6, args.steps // 3, args.steps)})
+    logged = next(iter(cur.values()))["steps"]
+    checkpoints = sorted({min(logged, key=lambda st: abs(st - f * args.steps)) for f in (0.1, 0.25, 0.5, 1.0)})
     L += ["", "Mean |Q - Q*| over the four classes at fixed steps, mean ± std over seeds:", "",
           "| env steps | " + " | ".join(LABELS[a] for a in cur) + " |", "|---:|" + "---:|" * len(cur)]
     for st in checkpoints:
@@ -167,6 +168,11 @@ def reading(auc: dict, cur: dict) -> list[str]:
                + " < ".join(f"{LABELS[a]} ({mean_all[a]:.4f})" for a in ranked) + ".")
     lowest = {cls: min(auc, key=lambda a: statistics.fmean(auc[a][cls])) for cls in CLASSES}
     out.append("- Lowest per class: " + ", ".join(f"{c.capitalize()} {LABELS[lowest[c]]}" for c in CLASSES) + ".")
+    last = {a: statistics.fmean(statistics.fmean(cur[a][c][-1]) for c in CLASSES) for a in cur}
+    out.append(f"- At the end of the budget ({cur[ranked[0]]['steps'][-1]:,} steps) the order is "
+               + " < ".join(f"{LABELS[a]} ({last[a]:.4f})" for a in sorted(last, key=last.get))
+               + ": once the errors are small, the last logged values are noise of the order of the "
+               "differences between them (see the std column above).")
     if "bt-dqn" in auc:
         for other in (a for a in auc if a != "bt-dqn"):
             common = sorted(set(cur["bt-dqn"]["seeds"]) & set(cur[other]["seeds"]))

@@ -31,9 +31,14 @@ from pathlib import Path
 import sweep
 from sweep import Run
 
-ALGOS = ["dqn", "per-dqn", "bt-dqn"]
-LABELS = {"dqn": "DQN (uniform)", "per-dqn": "PER DQN", "bt-dqn": "BT DQN"}
-COLORS = {"dqn": "tab:blue", "per-dqn": "tab:orange", "bt-dqn": "tab:green"}
+DISCRETE = ("dqn", "per-dqn", "bt-dqn")
+CONTINUOUS = ("ddpg", "bt-ddpg", "td3", "bt-td3")
+LABELS = {"dqn": "DQN (uniform)", "per-dqn": "PER DQN", "bt-dqn": "BT DQN",
+          "ddpg": "DDPG", "bt-ddpg": "BT DDPG", "td3": "TD3", "bt-td3": "BT TD3"}
+COLORS = {"dqn": "tab:blue", "per-dqn": "tab:orange", "bt-dqn": "tab:green",
+          "ddpg": "tab:blue", "bt-ddpg": "tab:green", "td3": "tab:purple", "bt-td3": "tab:olive"}
+#: (BT algorithm, its base algorithm): the comparisons the reading makes.
+PAIRS = (("bt-dqn", "dqn"), ("bt-ddpg", "ddpg"), ("bt-td3", "td3"))
 SCRIPT = "scripts/experiments/returns.py"
 
 
@@ -51,6 +56,7 @@ class Task:
     ylim: tuple[float, float]
     #: If set, epsilon anneals over this many steps whatever the budget.
     explore_steps: int | None = None
+    algos: tuple[str, ...] = DISCRETE
 
 
 TASKS = {
@@ -67,6 +73,11 @@ TASKS = {
         # 100,000-step config does (eps_fraction 0.12), so that the return at
         # 100,000 steps of a longer run compares with SB3's 100,000-step figure.
         explore_steps=12_000),
+    "pendulum": Task(
+        "Pendulum-v1", 20_000, 1_000, 10, -200.0,
+        "DDPG, BT DDPG, TD3 and BT TD3 reach a mean return above -200 within 20,000 steps, with the "
+        "defaults `train --algo bt-ddpg --env Pendulum-v1 --steps 20000` picks.", (10_000, 20_000),
+        (-1700.0, 0.0), algos=CONTINUOUS),
 }
 
 
@@ -162,7 +173,8 @@ def plot(name: str, task: Task, agg: dict, args) -> Path:
             continue
         got = sorted(v for v in reach.values() if v is not None)
         miss = len(reach) - len(got)
-        ax2.scatter([i + 0.12 * (k - (len(got) - 1) / 2) for k in range(len(got))], got,
+        gap = 0.6 / max(len(reach), 1)  # the seeds of one algorithm stay within +-0.3
+        ax2.scatter([i + gap * (k - (len(got) - 1) / 2) for k in range(len(got))], got,
                     color=COLORS[algo], s=28, zorder=3)
         if miss:
             ax2.scatter([i] * miss, [args.steps * 1.04] * miss, marker="x", color=COLORS[algo],
@@ -175,7 +187,7 @@ def plot(name: str, task: Task, agg: dict, args) -> Path:
     ax2.set_ylim(0, args.steps)
     ax2.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{int(v):,}"))
     ax2.set_ylabel(f"first env step with eval return >= {task.threshold:.0f}")
-    ax2.set_title("per seed (bar: median; x: never)")
+    ax2.set_title("per seed (bar: median)\nx above: never reached", fontsize=10)
     ax2.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     path = sweep.RESULTS_DIR / f"{name}.png"
@@ -197,6 +209,27 @@ def held_fraction(evals: dict[int, float], threshold: float) -> tuple[int, int]:
     return sum(evals[st] >= threshold for st in tail), len(tail)
 
 
+def faster_line(bt_algo: str, base: str, reach: dict, thr: float, task: Task) -> str:
+    bt, dq = reach[bt_algo], reach[base]
+    common = sorted(set(bt) & set(dq))
+    faster = sum(1 for s in common if _inf(bt[s]) < _inf(dq[s]))
+    slower = sum(1 for s in common if _inf(bt[s]) > _inf(dq[s]))
+    mb, md = median_steps(bt), median_steps(dq)
+    med_faster = _inf(mb) < _inf(md)
+    if med_faster and faster > len(common) / 2:
+        verdict = "yes"
+    elif not med_faster and faster <= slower:
+        verdict = "no"
+    else:
+        verdict = "not shown (the median and the seed-by-seed comparison disagree)"
+    b, d = LABELS[bt_algo], LABELS[base]
+    return (f"- {b} reaches {thr:.0f} in fewer steps than {d}: **{verdict}**. Median steps "
+            f"{fmt_steps(mb)} ({b}) vs {fmt_steps(md)} ({d}); seed by seed (same seed; 'not reached' "
+            f"counts as slower) {b} is faster in {faster}, slower in {slower} and tied in "
+            f"{len(common) - faster - slower} of {len(common)}. Steps are resolved to the "
+            f"{task.eval_interval:,}-step evaluation interval.")
+
+
 def reading(task: Task, agg: dict, args) -> list[str]:
     reach, runs, thr = agg["reach"], agg["runs"], task.threshold
     algos = [a for a in args.algos if reach.get(a)]
@@ -205,31 +238,12 @@ def reading(task: Task, agg: dict, args) -> list[str]:
         if all(any(mark in e for e in runs[a].values()) for a in algos):
             cells = "; ".join(f"{LABELS[a]} {ms([e[mark] for e in runs[a].values() if mark in e])}" for a in algos)
             out.append(f"- Return at {mark:,} steps (mean ± std over seeds): {cells}.")
-    bt, dq = reach.get("bt-dqn", {}), reach.get("dqn", {})
-    if bt:
-        n_bt = sum(v is not None for v in bt.values())
-        others = "; ".join(f"{LABELS[a]} {sum(v is not None for v in reach[a].values())} of {len(reach[a])}"
-                           for a in algos if a != "bt-dqn")
-        out.append(f"- BT DQN reaches {thr:.0f} within {args.steps:,} steps in {n_bt} of {len(bt)} seeds "
-                   f"(median steps {fmt_steps(median_steps(bt))})" + (f"; {others}." if others else "."))
-    if bt and dq:
-        common = sorted(set(bt) & set(dq))
-        faster = sum(1 for s in common if _inf(bt[s]) < _inf(dq[s]))
-        slower = sum(1 for s in common if _inf(bt[s]) > _inf(dq[s]))
-        mb, md = median_steps(bt), median_steps(dq)
-        med_faster = _inf(mb) < _inf(md)
-        if med_faster and faster > len(common) / 2:
-            verdict = "yes"
-        elif not med_faster and faster <= slower:
-            verdict = "no"
-        else:
-            verdict = "not shown (the median and the seed-by-seed comparison disagree)"
-        out.append(
-            f"- BT DQN reaches {thr:.0f} in fewer steps than DQN: **{verdict}**. Median steps "
-            f"{fmt_steps(mb)} (BT DQN) vs {fmt_steps(md)} (DQN); seed by seed (same seed; 'not reached' "
-            f"counts as slower) BT DQN is faster in {faster}, slower in {slower} and tied in "
-            f"{len(common) - faster - slower} of {len(common)}. Steps are resolved to the "
-            f"{task.eval_interval:,}-step evaluation interval.")
+    out.append(f"- Seeds reaching {thr:.0f} within {args.steps:,} steps: " + "; ".join(
+        f"{LABELS[a]} {sum(v is not None for v in reach[a].values())} of {len(reach[a])} "
+        f"(median steps {fmt_steps(median_steps(reach[a]))})" for a in algos) + ".")
+    for bt_algo, base in PAIRS:
+        if reach.get(bt_algo) and reach.get(base):
+            out.append(faster_line(bt_algo, base, reach, thr, task))
     ranked = sorted(algos, key=lambda a: _inf(median_steps(reach[a])))
     out.append(f"- By median steps to {thr:.0f} the order is "
                + " < ".join(f"{LABELS[a]} ({fmt_steps(median_steps(reach[a]))})" for a in ranked) + ".")
@@ -264,7 +278,7 @@ def report(name: str, task: Task, agg: dict, args, sweep_res: dict | None) -> No
         cmd += " --seeds " + " ".join(map(str, args.seeds))
     if args.steps != task.steps:
         cmd += f" --steps {args.steps}"
-    if args.algos != ALGOS:
+    if args.algos != list(task.algos):
         cmd += " --algos " + " ".join(args.algos)
     if args.jobs != 1:
         cmd += f" --jobs {args.jobs}"
@@ -275,7 +289,7 @@ def report(name: str, task: Task, agg: dict, args, sweep_res: dict | None) -> No
         paths.append(src)
     diff = sweep.config_diff(paths)
     walls = [m["wall_s"] for m in agg["markers"]]
-    L = [f"## {task.env}: DQN vs PER DQN vs BT DQN", "",
+    L = [f"## {task.env}: " + " vs ".join(LABELS[a] for a in args.algos), "",
          f"Greedy evaluation return (mean over {task.eval_episodes} episodes, every {task.eval_interval:,} "
          f"env steps) against environment steps; {args.steps:,} steps per run, seeds "
          f"{' '.join(map(str, args.seeds))}, one actor, the tuned `{task.env}` defaults of `agent presets` "
@@ -337,7 +351,7 @@ def main() -> int:
     ap.add_argument("task", choices=list(TASKS))
     ap.add_argument("--out", type=Path, help="where the run dirs go (default /tmp/bt-experiments/<task>)")
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(5)), help="default: 0 1 2 3 4")
-    ap.add_argument("--algos", nargs="+", default=ALGOS, choices=ALGOS)
+    ap.add_argument("--algos", nargs="+", choices=list(LABELS), help="default: the task's")
     ap.add_argument("--steps", type=int, help="default: the task's budget")
     ap.add_argument("--jobs", type=int, default=1, help="runs at a time (default 1)")
     ap.add_argument("--max-minutes", type=float,
@@ -347,6 +361,7 @@ def main() -> int:
     task = TASKS[args.task]
     args.out = (args.out or default_out(args.task)).resolve()
     args.steps = args.steps or task.steps
+    args.algos = args.algos or list(task.algos)
 
     res = None if args.no_run else sweep.run_all(runs_for(task, args), args.out, args.jobs, args.max_minutes)
     agg = aggregate(task, args)

@@ -1,0 +1,177 @@
+"""BT DQN's own parameters, measured: backtrack-sampling variants (one
+parameter changed at a time from the defaults) on CartPole-v1 (steps to a
+greedy return of 475, return at 50,000 steps) and on RobotGridWorld-v0 (mean
+|Q - Q*| over training), over the same seeds as the main experiments.
+
+The default rows and the DQN reference rows are the runs of
+`returns.py cartpole` and `grid_world.py` (tuned config); run those first.
+Writes the "bt-variants" section of docs/RESULTS.md.
+
+    .venv/bin/python scripts/experiments/bt_variants.py [--tasks cartpole grid-world] [--jobs 2]
+    .venv/bin/python scripts/experiments/bt_variants.py --no-run
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from pathlib import Path
+
+import grid_world
+import returns
+import sweep
+from sweep import Run
+
+#: name -> (`--set`s, what changes). The defaults: h0 2, kappa 0.5, rho 0.2,
+#: lambda_trunc 0.5, beta0 0.4, h_max the longest episode seen.
+VARIANTS = {
+    "rho0.5": (("backtrack.rho=0.5",), "rho 0.2 -> 0.5 (more uniform mixing)"),
+    "kappa0.25": (("backtrack.kappa=0.25",), "kappa 0.5 -> 0.25 (horizon widens twice as fast)"),
+    "h0_16": (("backtrack.h0=16.0",), "h0 2 -> 16 (a wider start)"),
+    "lt1": (("backtrack.lambda_trunc=1.0",), "lambda_trunc 0.5 -> 1 (truncated episodes weigh as terminated)"),
+}
+TASKS = ("cartpole", "grid-world")
+DEFAULT_OUT = Path("/tmp/bt-experiments")
+SCRIPT = "scripts/experiments/bt_variants.py"
+
+
+def base_sets(task: str) -> tuple[str, ...]:
+    if task == "cartpole":
+        t = returns.TASKS["cartpole"]
+        return returns.sets_for(t, t.steps)
+    _, config_sets, _ = grid_world.CONFIGS["tuned"]
+    return (*config_sets, "log_interval=1000", "eval_interval=20000")
+
+
+def env_steps(task: str) -> tuple[str, int]:
+    if task == "cartpole":
+        t = returns.TASKS["cartpole"]
+        return t.env, t.steps
+    return grid_world.ENV, 20_000
+
+
+def variant_runs(task: str, args) -> list[Run]:
+    env, steps = env_steps(task)
+    out = []
+    for name, (sets, _) in VARIANTS.items():
+        out += [Run("bt-dqn", env, s, steps, name, None, (*base_sets(task), *sets)) for s in args.seeds]
+    return out
+
+
+def reference_runs(task: str, algo: str, args) -> tuple[list[Run], Path]:
+    """The main experiment's runs of `algo`, and the folder they are under."""
+    env, steps = env_steps(task)
+    if task == "cartpole":
+        return [Run(algo, env, s, steps, "", None, base_sets(task)) for s in args.seeds], args.out / "cartpole"
+    return ([Run(algo, env, s, steps, "tuned", None, base_sets(task)) for s in args.seeds],
+            args.out / "grid-world")
+
+
+# --------------------------------------------------------------------------- per-run scores
+
+def cartpole_scores(path: Path) -> dict:
+    evals = {st: r["mean_return"] for st, r in sweep.by_step(path, "eval").items()}
+    steps = sorted(evals)
+    return {"reach": next((st for st in steps if evals[st] >= 475.0), None),
+            "final": evals[steps[-1]], "mean": statistics.fmean(evals.values())}
+
+
+def grid_scores(path: Path) -> dict:
+    errs = [statistics.fmean(r["q_error"].values()) for r in sweep.records(path, "interval") if "q_error" in r]
+    return {"mean": statistics.fmean(errs), "final": errs[-1]}
+
+
+def scores(task: str, runs: list[Run], out: Path) -> list[dict]:
+    score = cartpole_scores if task == "cartpole" else grid_scores
+    return [score(r.path(out)) for r in runs if sweep.is_complete(r, out)]
+
+
+# --------------------------------------------------------------------------- report
+
+def rows(task: str, args) -> list[tuple[str, str, list[dict]]]:
+    out = []
+    for algo, label in (("dqn", "DQN (reference)"), ("bt-dqn", "BT DQN, defaults")):
+        runs, folder = reference_runs(task, algo, args)
+        out.append((label, "", scores(task, runs, folder)))
+    tune = args.out / f"{task}-bt-variants"
+    for name, (_, about) in VARIANTS.items():
+        runs = [r for r in variant_runs(task, args) if r.variant == name]
+        out.append((f"BT DQN, {name}", about, scores(task, runs, tune)))
+    return out
+
+
+def table(task: str, args) -> list[str]:
+    ms = returns.ms
+    if task == "cartpole":
+        L = ["| run | change | seeds reaching 475 | median steps to 475 | return at 50,000 | "
+             "mean eval return over the run |", "|---|---|---:|---:|---:|---:|"]
+        for label, about, sc in rows(task, args):
+            if not sc:
+                L.append(f"| {label} | {about} | (no runs) | | | |")
+                continue
+            reach = {i: s["reach"] for i, s in enumerate(sc)}
+            L.append(f"| {label} | {about} | {sum(v is not None for v in reach.values())} of {len(sc)} | "
+                     f"{returns.fmt_steps(returns.median_steps(reach))} | {ms([s['final'] for s in sc])} | "
+                     f"{ms([s['mean'] for s in sc])} |")
+        return L
+    L = ["| run | change | n | mean \\|Q - Q*\\| over training | at 20,000 steps |", "|---|---|---:|---:|---:|"]
+    for label, about, sc in rows(task, args):
+        if not sc:
+            L.append(f"| {label} | {about} | 0 | | |")
+            continue
+        L.append(f"| {label} | {about} | {len(sc)} | {grid_world.ms([s['mean'] for s in sc])} | "
+                 f"{grid_world.ms([s['final'] for s in sc])} |")
+    return L
+
+
+def best(task: str, args) -> str:
+    """Which run is best by each of the task's measures."""
+    scored = [(label, sc) for label, _, sc in rows(task, args) if sc]
+    if task == "cartpole":
+        steps = {lab: returns._inf(returns.median_steps(dict(enumerate(s["reach"] for s in sc))))
+                 for lab, sc in scored}
+        final = {lab: statistics.fmean(s["final"] for s in sc) for lab, sc in scored}
+        return (f"Fewest median steps to 475: {min(steps, key=steps.get)}; highest mean return at "
+                f"50,000: {max(final, key=final.get)}.")
+    mean = {lab: statistics.fmean(s["mean"] for s in sc) for lab, sc in scored}
+    final = {lab: statistics.fmean(s["final"] for s in sc) for lab, sc in scored}
+    return (f"Lowest mean error over training: {min(mean, key=mean.get)}; lowest at the end: "
+            f"{min(final, key=final.get)}.")
+
+
+def report(args) -> None:
+    L = ["## BT DQN's parameters, one at a time", "",
+         "Backtrack-sampling variants against the defaults (h0 2, kappa 0.5, rho 0.2, lambda_trunc 0.5, "
+         f"beta0 0.4, h_max the longest episode seen), seeds {' '.join(map(str, args.seeds))}, every other "
+         "setting as in the main experiment of the task (same seeds, same budget); the reference rows are "
+         "that experiment's runs.", "",
+         f"- Reproduce: `.venv/bin/python {SCRIPT}` after `returns.py cartpole` and `grid_world.py`.",
+         f"- Machine: {sweep.machine_line()}. Commit: {sweep.git_commit()}.", ""]
+    for task in args.tasks:
+        L += [f"### {'CartPole-v1 (greedy return, 20 episodes every 2,500 steps)' if task == 'cartpole' else 'RobotGridWorld-v0, tuned config (mean over the four action classes)'}",
+              "", *table(task, args), "", best(task, args), ""]
+    L.append("(mean ± std over seeds.)")
+    sweep.write_section("bt-variants", SCRIPT, L)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT,
+                    help="the experiments' root (default %(default)s)")
+    ap.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(5)))
+    ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--no-run", action="store_true")
+    args = ap.parse_args()
+    args.out = args.out.resolve()
+    if not args.no_run:
+        for task in args.tasks:
+            sweep.run_all(variant_runs(task, args), args.out / f"{task}-bt-variants", args.jobs)
+    report(args)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
