@@ -20,7 +20,6 @@ use candle_core::{Device, Tensor, Var};
 use serde::de::DeserializeOwned;
 use serde::Serialize;
 
-use crate::net::Mlp;
 use crate::{Error, Result};
 
 /// The header metadata key holding the JSON written by [`save`].
@@ -58,13 +57,6 @@ pub struct Named(Vec<(String, Var)>);
 impl Named {
     pub fn push(&mut self, name: String, var: &Var) {
         self.0.push((name, var.clone()));
-    }
-
-    /// Every parameter of `net`, as `{prefix}{name}`.
-    pub fn net(&mut self, prefix: &str, net: &Mlp) {
-        for (name, var) in net.named_vars() {
-            self.push(format!("{prefix}{name}"), var);
-        }
     }
 
     /// Writes the tensors and `meta` to `path` (see [`save`]).

@@ -105,6 +105,20 @@ pub enum NoiseKind {
     Ou,
 }
 
+/// What the env-server sends as the observation (`CreateInstance.observation.mode`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum ObservationKind {
+    /// The env's own observation (a vector; a vision task's own uint8
+    /// camera image is kept as an image).
+    #[default]
+    State,
+    /// The rendered frame only (uint8).
+    Pixels,
+    /// The rendered frame beside the env's own observation.
+    Both,
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum TargetKind {
@@ -155,6 +169,19 @@ pub struct TrainConfig {
     pub env_id: String,
     /// Keyword arguments for the env (`CreateInstance.kwargs`).
     pub env_kwargs: toml::Table,
+    /// `state` (default), `pixels` or `both`. Any uint8 image in what arrives
+    /// goes to the conv nets (Tables II, VI, VII) and is stored as uint8.
+    #[serde(default)]
+    pub observation: ObservationKind,
+    /// Rendered frames are `pixel_size` x `pixel_size` (pixels / both).
+    #[serde(default = "default_pixel_size")]
+    pub pixel_size: u32,
+    /// One grey channel instead of RGB (pixels / both).
+    #[serde(default)]
+    pub grayscale: bool,
+    /// The last k frames, stacked into the channels (pixels / both; 1: none).
+    #[serde(default = "default_frame_stack")]
+    pub frame_stack: u32,
     /// Run length in env steps; the epsilon schedule and the samplers'
     /// annealing run over it.
     pub total_steps: u64,
@@ -246,6 +273,10 @@ impl Default for TrainConfig {
             algo: Algo::BtDqn,
             env_id: "CartPole-v1".into(),
             env_kwargs: toml::Table::new(),
+            observation: ObservationKind::State,
+            pixel_size: default_pixel_size(),
+            grayscale: false,
+            frame_stack: default_frame_stack(),
             total_steps: 100_000,
             total_episodes: 0,
             seed: 0,
@@ -303,6 +334,15 @@ impl Default for TrainConfig {
             log_interval: 1_000,
         }
     }
+}
+
+// Run configs written before the pixel fields existed still load.
+fn default_pixel_size() -> u32 {
+    84
+}
+
+fn default_frame_stack() -> u32 {
+    1
 }
 
 impl TrainConfig {
@@ -444,6 +484,13 @@ impl TrainConfig {
         if self.obs_norm_clip.is_nan() || self.obs_norm_clip <= 0.0 {
             bail!("obs_norm_clip must be > 0");
         }
+        if self.pixel_size == 0 || self.frame_stack == 0 {
+            bail!(
+                "pixel_size and frame_stack must be at least 1, got {} and {}",
+                self.pixel_size,
+                self.frame_stack
+            );
+        }
         self.sampler_config()
             .validate()
             .map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -554,6 +601,25 @@ impl TrainConfig {
             SamplerKind::BacktrackPrioritized => {
                 SamplerConfig::Backtrack(backtrack(Some(per.priority())))
             }
+        }
+    }
+
+    /// What `CreateInstance.observation` asks the server for. The state mode
+    /// sends the protocol's defaults, so state runs make the same request as
+    /// before the pixel options existed.
+    pub fn observation_config(&self) -> protocol::ObservationConfig {
+        let mode = match self.observation {
+            ObservationKind::State => return protocol::ObservationConfig::default(),
+            ObservationKind::Pixels => protocol::ObservationMode::Pixels,
+            ObservationKind::Both => protocol::ObservationMode::Both,
+        };
+        protocol::ObservationConfig {
+            mode,
+            width: self.pixel_size,
+            height: self.pixel_size,
+            grayscale: self.grayscale,
+            frame_stack: self.frame_stack,
+            flatten: false,
         }
     }
 

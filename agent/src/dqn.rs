@@ -6,6 +6,13 @@
 //! surrogate `sum(Q * dL/dQ)`, which has the same parameter gradients as the
 //! loss): for batch 64 the loss head as tensor ops would cost more than its
 //! arithmetic.
+//!
+//! The Q net is any [`Net`]: the Table I MLP on vector observations
+//! (`Dqn`, i.e. `Dqn<Mlp>`), or Table II's conv net on pixels
+//! (`Dqn<ConvNet>`, [`Dqn::pixels`]), whose BatchNorm runs in training mode
+//! only in the online net's recorded pass of an update (`Net::forward_t`)
+//! and in evaluation mode everywhere else (acting, target values, double
+//! DQN's action choice).
 
 use std::path::Path;
 
@@ -15,9 +22,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
 use crate::checkpoint::{self, Named};
-use crate::net::Mlp;
+use crate::net::{ConvNet, ImageShape, Mlp, Output, TABLE_VII};
 use crate::replay::Batch;
-use crate::target_net::TargetNet;
+use crate::target_net::{Net, TargetNet};
 use crate::td::check_columns;
 pub use crate::td::{Loss, TargetUpdate, UpdateStats};
 use crate::{Error, Result};
@@ -70,11 +77,13 @@ impl DqnConfig {
 }
 
 /// Online and target Q networks with their optimizer.
-pub struct Dqn {
+pub struct Dqn<N: Net = Mlp> {
     obs_dim: usize,
     n_actions: usize,
     cfg: DqnConfig,
-    q: TargetNet,
+    q: TargetNet<N>,
+    /// The checkpoint format this kind of net writes.
+    format: &'static str,
     updates: u64,
     /// Reused buffers: network outputs and dL/dQ.
     scratch: Scratch,
@@ -98,21 +107,89 @@ struct DqnMeta {
 }
 
 const FORMAT: &str = "agent.dqn.v1";
+const CONV_FORMAT: &str = "agent.dqn-conv.v1";
 
-impl Dqn {
+impl Dqn<Mlp> {
     /// A fresh learner; the target starts as a copy of the online net, whose
     /// initialisation is a function of `seed` alone.
     pub fn new(obs_dim: usize, n_actions: usize, cfg: &DqnConfig, seed: u64) -> Result<Dqn> {
         cfg.validate()?;
         let sizes = crate::target_net::layer_sizes(obs_dim, &cfg.hidden, n_actions);
-        Ok(Dqn {
+        let q = TargetNet::new(&sizes, seed, cfg.lr, cfg.max_grad_norm)?;
+        Ok(Dqn::from_nets(obs_dim, n_actions, cfg, q, FORMAT))
+    }
+
+    /// Online Q values of `rows` observations: `rows * n_actions`, row-major.
+    pub fn q_values(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
+        self.q_values_on(obs, &[], rows)
+    }
+
+    /// Target-network Q values, same layout as [`Dqn::q_values`].
+    pub fn target_q_values(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
+        let q_t = self
+            .q
+            .target
+            .forward_t_no_grad(&self.q.target.input(obs, &[], rows)?)?;
+        rows_of(&q_t, rows, self.n_actions)
+    }
+
+    /// The greedy action of each row (the lowest index among ties).
+    pub fn greedy(&self, obs: &[f32], rows: usize) -> Result<Vec<u32>> {
+        self.greedy_on(obs, &[], rows)
+    }
+
+    /// Restores a learner saved by [`Dqn::save`]; `cfg` may change the
+    /// hyperparameters but not the layer sizes.
+    pub fn load(path: &Path, obs_dim: usize, n_actions: usize, cfg: &DqnConfig) -> Result<Dqn> {
+        Dqn::new(obs_dim, n_actions, cfg, 0)?.restore(path)
+    }
+}
+
+impl Dqn<ConvNet> {
+    /// Table II on pixels: Table VII's conv stack, 512, the action values;
+    /// the `obs_dim` proprioceptive values (if any) join the conv features
+    /// before the 512 layer. `cfg.hidden` is the MLP's and not used here.
+    pub fn pixels(
+        image: ImageShape,
+        obs_dim: usize,
+        n_actions: usize,
+        cfg: &DqnConfig,
+        seed: u64,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        let net = |seed| {
+            ConvNet::new(
+                image,
+                &TABLE_VII,
+                obs_dim,
+                &[512],
+                n_actions,
+                Output::Linear,
+                seed,
+            )
+        };
+        let q = TargetNet::from_nets(net(seed)?, net(seed)?, cfg.lr, cfg.max_grad_norm)?;
+        Ok(Dqn::from_nets(obs_dim, n_actions, cfg, q, CONV_FORMAT))
+    }
+}
+
+impl<N: Net> Dqn<N> {
+    fn from_nets(
+        obs_dim: usize,
+        n_actions: usize,
+        cfg: &DqnConfig,
+        q: TargetNet<N>,
+        format: &'static str,
+    ) -> Self {
+        Dqn {
             obs_dim,
             n_actions,
             cfg: cfg.clone(),
-            q: TargetNet::new(&sizes, seed, cfg.lr, cfg.max_grad_norm)?,
+            q,
+            format,
             updates: 0,
             scratch: Scratch::default(),
-        })
+        }
     }
 
     pub fn obs_dim(&self) -> usize {
@@ -127,11 +204,11 @@ impl Dqn {
         &self.cfg
     }
 
-    pub fn online(&self) -> &Mlp {
+    pub fn online(&self) -> &N {
         &self.q.online
     }
 
-    pub fn target(&self) -> &Mlp {
+    pub fn target(&self) -> &N {
         &self.q.target
     }
 
@@ -144,27 +221,17 @@ impl Dqn {
         self.updates
     }
 
-    /// Online Q values of `rows` observations: `rows * n_actions`, row-major.
-    pub fn q_values(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
-        let q_t = self
-            .q
-            .online
-            .forward_t_no_grad(&self.obs_tensor(obs, rows)?)?;
-        rows_of(&q_t, rows, self.n_actions)
-    }
-
-    /// Target-network Q values, same layout as [`Dqn::q_values`].
-    pub fn target_q_values(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
-        let q_t = self
-            .q
-            .target
-            .forward_t_no_grad(&self.obs_tensor(obs, rows)?)?;
+    /// Online Q values (evaluation mode) of `rows` observations, `pixels`
+    /// their images (empty for the MLP): `rows * n_actions`, row-major.
+    pub fn q_values_on(&self, obs: &[f32], pixels: &[u8], rows: usize) -> Result<Vec<f32>> {
+        let net = &self.q.online;
+        let q_t = net.forward_t_no_grad(&net.input(obs, pixels, rows)?)?;
         rows_of(&q_t, rows, self.n_actions)
     }
 
     /// The greedy action of each row (the lowest index among ties).
-    pub fn greedy(&self, obs: &[f32], rows: usize) -> Result<Vec<u32>> {
-        let q = self.q_values(obs, rows)?;
+    pub fn greedy_on(&self, obs: &[f32], pixels: &[u8], rows: usize) -> Result<Vec<u32>> {
+        let q = self.q_values_on(obs, pixels, rows)?;
         Ok(q.chunks_exact(self.n_actions).map(argmax).collect())
     }
 
@@ -189,7 +256,10 @@ impl Dqn {
         // action `a` in row `i` is at `a * rows + i`.
         let at = |a: usize, i: usize| a * rows + i;
         // Bootstrap values, no graph.
-        let next = Tensor::from_slice(&batch.next_obs, (rows, self.obs_dim), &Device::Cpu)?;
+        let next = self
+            .q
+            .online
+            .input(&batch.next_obs, &batch.next_pixels, rows)?;
         read_into(&self.q.target.forward_t_no_grad(&next)?, &mut s.q_next)?;
         if self.cfg.double_dqn {
             read_into(
@@ -198,7 +268,7 @@ impl Dqn {
             )?;
         }
 
-        let obs = Tensor::from_slice(&batch.obs, (rows, self.obs_dim), &Device::Cpu)?;
+        let obs = self.q.online.input(&batch.obs, &batch.pixels, rows)?;
         let q_t = self.q.online.forward_t(&obs)?;
         read_into(&q_t, &mut s.q)?;
 
@@ -254,29 +324,25 @@ impl Dqn {
     /// safetensors file, atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
         let meta = DqnMeta {
-            format: FORMAT.into(),
-            sizes: self.q.online.sizes().to_vec(),
+            format: self.format.into(),
+            sizes: self.q.online.sizes(),
             updates: self.updates,
             adam_steps: self.q.adam.steps(),
         };
         self.named().save(path, &meta)
     }
 
-    /// Restores a learner saved by [`Dqn::save`]; `cfg` may change the
-    /// hyperparameters but not the layer sizes.
-    pub fn load(path: &Path, obs_dim: usize, n_actions: usize, cfg: &DqnConfig) -> Result<Dqn> {
+    /// This fresh learner with everything [`Dqn::save`] wrote to `path`
+    /// (BatchNorm running statistics included); the config may change
+    /// hyperparameters but not the net's sizes.
+    pub fn restore(mut self, path: &Path) -> Result<Self> {
         let (tensors, meta): (_, DqnMeta) = checkpoint::load(path)?;
-        let mut dqn = Dqn::new(obs_dim, n_actions, cfg, 0)?;
-        checkpoint::check_format(path, &meta.format, FORMAT)?;
-        checkpoint::check_sizes(path, "layer", &meta.sizes, dqn.q.online.sizes())?;
-        dqn.named().restore(path, &tensors)?;
-        dqn.updates = meta.updates;
-        dqn.q.adam.set_steps(meta.adam_steps);
-        Ok(dqn)
-    }
-
-    fn obs_tensor(&self, obs: &[f32], rows: usize) -> Result<Tensor> {
-        crate::td::obs_tensor(obs, rows, self.obs_dim)
+        checkpoint::check_format(path, &meta.format, self.format)?;
+        checkpoint::check_sizes(path, "layer", &meta.sizes, &self.q.online.sizes())?;
+        self.named().restore(path, &tensors)?;
+        self.updates = meta.updates;
+        self.q.adam.set_steps(meta.adam_steps);
+        Ok(self)
     }
 
     /// Checks every column's length and the action indices; returns the actions.

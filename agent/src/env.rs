@@ -10,9 +10,13 @@ use std::path::Path;
 
 use anyhow::{bail, ensure, Context, Result};
 use protocol::local::LocalServer;
-use protocol::{Client, CreateInstance, Reset, Tensor, Value, Vectorization};
+use protocol::{
+    Client, CreateInstance, DType, ObservationConfig, ObservationMode, Reset, Tensor, Value,
+    Vectorization,
+};
 
-use crate::replay::{Action, ActionSpec, Actions};
+use crate::net::conv::ImageShape;
+use crate::replay::{Action, ActionSpec, Actions, ObsLayout};
 
 /// The servers a run talks to; a local one lives as long as this value.
 pub struct Servers {
@@ -82,12 +86,45 @@ pub async fn shutdown_signal() -> &'static str {
     }
 }
 
-/// What the learner needs to know of an env: flat observation width and
-/// its action space.
+/// What the learner needs to know of an env: flat observation width, the
+/// image beside it (if the observation has one) and its action space.
 #[derive(Debug, Clone, PartialEq)]
 pub struct EnvShape {
+    /// f32 values per observation (all of it, or the proprioceptive part
+    /// beside the image).
     pub obs_dim: usize,
+    pub image: Option<ImageShape>,
     pub action: ActionSpace,
+}
+
+impl EnvShape {
+    /// What the replay buffer stores per observation.
+    pub fn layout(&self) -> ObsLayout {
+        ObsLayout {
+            vector: self.obs_dim,
+            pixels: self.image.map_or(0, |i| i.len()),
+        }
+    }
+}
+
+/// Observations of some rows, row-major: f32 vectors and, when the env
+/// sends an image, its uint8 bytes (HWC, frame stack in the channels).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Observations {
+    pub vector: Vec<f32>,
+    /// Empty without an image.
+    pub pixels: Vec<u8>,
+}
+
+impl Observations {
+    fn extend(&mut self, split: Split) {
+        for row in split.vector {
+            self.vector.extend(row);
+        }
+        for row in split.pixels {
+            self.pixels.extend(row);
+        }
+    }
 }
 
 /// The env's action space, as the learners see it.
@@ -169,9 +206,10 @@ impl std::fmt::Display for ActionSpace {
 /// One vector step of all K copies, copy-major.
 #[derive(Debug, Clone, Default)]
 pub struct VecStep {
-    /// `[K * obs_dim]`: the step's own observation (an episode's real last
-    /// one where it ended; the next episode's first where `autoreset`).
-    pub obs: Vec<f32>,
+    /// `[K * obs_dim]` (and `[K * image bytes]`): the step's own observation
+    /// (an episode's real last one where it ended; the next episode's first
+    /// where `autoreset`).
+    pub obs: Observations,
     pub reward: Vec<f32>,
     pub terminated: Vec<bool>,
     pub truncated: Vec<bool>,
@@ -190,6 +228,7 @@ pub struct VecEnv {
     shards: Vec<Shard>,
     pub shape: EnvShape,
     pub actors: usize,
+    stacked: bool,
 }
 
 impl VecEnv {
@@ -199,9 +238,10 @@ impl VecEnv {
         clients: &[Client],
         env_id: &str,
         kwargs: &serde_json::Map<String, serde_json::Value>,
+        observation: &ObservationConfig,
         actors: usize,
         seed: u64,
-    ) -> Result<(VecEnv, Vec<f32>)> {
+    ) -> Result<(VecEnv, Observations)> {
         ensure!(!clients.is_empty(), "no env-server to use");
         let servers = clients.len().min(actors);
         let mut shards = Vec::new();
@@ -212,6 +252,7 @@ impl VecEnv {
                 kwargs: kwargs.clone(),
                 num_envs: Some(copies),
                 vectorization: Vectorization::Sync,
+                observation: observation.clone(),
                 ..CreateInstance::new(env_id)
             };
             let instance = client
@@ -229,18 +270,26 @@ impl VecEnv {
             shards,
             shape: EnvShape {
                 obs_dim: 0,
+                image: None,
                 action: action.expect("at least one shard"),
             },
             actors,
+            stacked: stacked(observation),
         };
-        let obs = env.reset(seed).await?;
-        env.shape.obs_dim = obs.len() / actors;
+        let (obs, image) = env.reset_with_image(seed).await?;
+        env.shape.obs_dim = obs.vector.len() / actors;
+        env.shape.image = image;
         Ok((env, obs))
     }
 
     /// Resets every copy (copy `i` seeded `seed + i`); `[K * obs_dim]`.
-    pub async fn reset(&self, seed: u64) -> Result<Vec<f32>> {
-        let mut obs = Vec::new();
+    pub async fn reset(&self, seed: u64) -> Result<Observations> {
+        Ok(self.reset_with_image(seed).await?.0)
+    }
+
+    async fn reset_with_image(&self, seed: u64) -> Result<(Observations, Option<ImageShape>)> {
+        let mut obs = Observations::default();
+        let mut image = None;
         let mut offset = 0;
         for shard in &self.shards {
             let r = shard
@@ -248,12 +297,12 @@ impl VecEnv {
                 .reset(&shard.id, &Reset::seeded(seed + offset as u64))
                 .await
                 .context("reset the actors' envs")?;
-            for row in rows(&r.observation, shard.copies)? {
-                obs.extend(row);
-            }
+            let split = split(&r.observation, shard.copies, true, self.stacked)?;
+            image = split.image;
+            obs.extend(split);
             offset += shard.copies;
         }
-        Ok(obs)
+        Ok((obs, image))
     }
 
     /// Steps all copies with one action each; servers step concurrently.
@@ -278,9 +327,8 @@ impl VecEnv {
                 .await
                 .context("the step task failed")?
                 .context("step the actors' envs")?;
-            for row in rows(&r.observation, shard.copies)? {
-                out.obs.extend(row);
-            }
+            out.obs
+                .extend(split(&r.observation, shard.copies, true, self.stacked)?);
             out.reward.extend(r.reward.iter().map(|&x| x as f32));
             out.terminated.extend(&r.terminated);
             out.truncated.extend(&r.truncated);
@@ -302,6 +350,7 @@ pub struct SingleEnv {
     pub client: Client,
     pub id: String,
     pub shape: EnvShape,
+    stacked: bool,
 }
 
 impl SingleEnv {
@@ -309,10 +358,12 @@ impl SingleEnv {
         client: &Client,
         env_id: &str,
         kwargs: &serde_json::Map<String, serde_json::Value>,
+        observation: &ObservationConfig,
         seed: u64,
-    ) -> Result<(SingleEnv, Vec<f32>)> {
+    ) -> Result<(SingleEnv, Observations)> {
         let request = CreateInstance {
             kwargs: kwargs.clone(),
+            observation: observation.clone(),
             ..CreateInstance::new(env_id)
         };
         let instance = client
@@ -324,32 +375,45 @@ impl SingleEnv {
             id: instance.instance_id,
             shape: EnvShape {
                 obs_dim: 0,
+                image: None,
                 action: ActionSpace::from_protocol(&instance.action_space)?,
             },
+            stacked: stacked(observation),
         };
-        let obs = env.reset(seed).await?;
-        env.shape.obs_dim = obs.len();
+        let r = env
+            .client
+            .reset(&env.id, &Reset::seeded(seed))
+            .await
+            .context("reset the env")?;
+        let split = split(&r.observation, 1, false, env.stacked)?;
+        env.shape.obs_dim = split.vector[0].len();
+        env.shape.image = split.image;
+        let mut obs = Observations::default();
+        obs.extend(split);
         Ok((env, obs))
     }
 
-    pub async fn reset(&self, seed: u64) -> Result<Vec<f32>> {
+    pub async fn reset(&self, seed: u64) -> Result<Observations> {
         let r = self
             .client
             .reset(&self.id, &Reset::seeded(seed))
             .await
             .context("reset the env")?;
-        Ok(rows(&r.observation, 1)?.remove(0))
+        let mut obs = Observations::default();
+        obs.extend(split(&r.observation, 1, false, self.stacked)?);
+        Ok(obs)
     }
 
     /// `(obs, reward, terminated, truncated)`.
-    pub async fn step(&self, action: &Action) -> Result<(Vec<f32>, f64, bool, bool)> {
+    pub async fn step(&self, action: &Action) -> Result<(Observations, f64, bool, bool)> {
         let a = self.shape.action.value(action)?;
         let r = self
             .client
             .step(&self.id, &a)
             .await
             .context("step the env")?;
-        let obs = rows(&r.observation, 1)?.remove(0);
+        let mut obs = Observations::default();
+        obs.extend(split(&r.observation, 1, false, self.stacked)?);
         Ok((obs, r.reward, r.terminated, r.truncated))
     }
 
@@ -388,6 +452,111 @@ pub fn rows(value: &Value, n: usize) -> Result<Vec<Vec<f32>>> {
     })
 }
 
+/// Whether the server puts a leading frame-stack axis on every array.
+fn stacked(observation: &ObservationConfig) -> bool {
+    observation.mode != ObservationMode::State && observation.frame_stack > 1
+}
+
+/// An observation value of `n` copies split into f32 rows and uint8 image rows.
+#[derive(Debug, Default)]
+struct Split {
+    vector: Vec<Vec<f32>>,
+    /// One row per copy, empty without an image.
+    pixels: Vec<Vec<u8>>,
+    image: Option<ImageShape>,
+}
+
+/// Splits an observation of `n` copies (`batched`: a vector instance's
+/// leading axis of `n`; `stacked`: a frame-stack axis next) into rows: the
+/// uint8 tensor, if any, is the image (at most one), everything else goes
+/// into the f32 rows exactly as [`rows`] would put it.
+fn split(value: &Value, n: usize, batched: bool, stacked: bool) -> Result<Split> {
+    let mut out = Split {
+        vector: vec![Vec::new(); n],
+        ..Split::default()
+    };
+    walk(value, n, batched, stacked, &mut out)?;
+    Ok(out)
+}
+
+fn walk(value: &Value, n: usize, batched: bool, stacked: bool, out: &mut Split) -> Result<()> {
+    match value {
+        Value::Tensor(t) if t.dtype() == DType::Uint8 => {
+            ensure!(
+                out.image.is_none(),
+                "the observation has two uint8 images; the conv nets take one"
+            );
+            let (image, pixels) = image_rows(t, n, batched, stacked)?;
+            out.image = Some(image);
+            out.pixels = pixels;
+        }
+        Value::Dict(entries) => {
+            for v in entries.values() {
+                walk(v, n, batched, stacked, out)?;
+            }
+        }
+        Value::Tuple(items) => {
+            for v in items {
+                walk(v, n, batched, stacked, out)?;
+            }
+        }
+        other => {
+            for (row, add) in out.vector.iter_mut().zip(rows(other, n)?) {
+                row.extend(add);
+            }
+        }
+    }
+    Ok(())
+}
+
+/// A uint8 image tensor of `n` copies as HWC rows: `[H, W]` or `[H, W, C]`
+/// per copy, after the frame-stack axis `k` when `stacked`, which moves into
+/// the channels (frame-major: channel `s * C + c` is frame `s`'s colour `c`).
+fn image_rows(
+    t: &Tensor,
+    n: usize,
+    batched: bool,
+    stacked: bool,
+) -> Result<(ImageShape, Vec<Vec<u8>>)> {
+    let shape = t.shape();
+    let per = if batched {
+        ensure!(shape.first() == Some(&n), "image {shape:?} for {n} copies");
+        &shape[1..]
+    } else {
+        shape
+    };
+    let (k, h, w, c) = match (stacked, per) {
+        (false, &[h, w]) => (1, h, w, 1),
+        (false, &[h, w, c]) => (1, h, w, c),
+        (true, &[k, h, w]) => (k, h, w, 1),
+        (true, &[k, h, w, c]) => (k, h, w, c),
+        _ => bail!("image of shape {per:?} per copy is not [(k,) H, W(, C)]"),
+    };
+    let image = ImageShape {
+        height: h,
+        width: w,
+        channels: k * c,
+    };
+    let rows = t
+        .bytes()
+        .chunks_exact(image.len())
+        .map(|frames| {
+            if k == 1 {
+                return frames.to_vec();
+            }
+            let mut hwc = vec![0u8; frames.len()];
+            for (s, frame) in frames.chunks_exact(h * w * c).enumerate() {
+                for (p, colours) in frame.chunks_exact(c).enumerate() {
+                    let at = p * k * c + s * c;
+                    hwc[at..at + c].copy_from_slice(colours);
+                }
+            }
+            hwc
+        })
+        .collect();
+    Ok((image, rows))
+}
+
 fn concat_rows<'a>(parts: impl Iterator<Item = &'a Value>, n: usize) -> Result<Vec<Vec<f32>>> {
     let mut out = vec![Vec::new(); n];
     for part in parts {
@@ -423,5 +592,40 @@ mod tests {
             vec![vec![1., 2., 3., 7.], vec![4., 5., 6., 8.]]
         );
         assert!(rows(&Value::Int(3), 2).is_err());
+    }
+
+    /// `both` with a frame stack of 2: the state goes to the f32 rows, the
+    /// image's stack axis into its channels, frame-major.
+    #[test]
+    fn split_moves_images_apart_and_stacks_into_channels() {
+        // 2 copies, k = 2 frames of 1 x 2 pixels, 1 grey channel.
+        let px = Tensor::from_slice(&[2, 2, 1, 2], &[1u8, 2, 3, 4, 5, 6, 7, 8]).unwrap();
+        let state = Tensor::from_slice(&[2, 1], &[0.5f32, 1.5]).unwrap();
+        let d = Value::Dict(
+            [
+                ("pixels".to_string(), Value::Tensor(px)),
+                ("state".to_string(), Value::Tensor(state)),
+            ]
+            .into_iter()
+            .collect(),
+        );
+        let s = split(&d, 2, true, true).unwrap();
+        assert_eq!(s.vector, vec![vec![0.5], vec![1.5]]);
+        assert_eq!(
+            s.image,
+            Some(ImageShape {
+                height: 1,
+                width: 2,
+                channels: 2
+            })
+        );
+        // Copy 0: frame 0 = [1, 2], frame 1 = [3, 4] -> pixel 0 (1, 3), pixel 1 (2, 4).
+        assert_eq!(s.pixels, vec![vec![1, 3, 2, 4], vec![5, 7, 6, 8]]);
+        // A single instance's RGB frame, no stack: kept as it is.
+        let rgb = Tensor::from_slice(&[1, 2, 3], &[9u8, 8, 7, 6, 5, 4]).unwrap();
+        let s = split(&Value::Tensor(rgb), 1, false, false).unwrap();
+        assert_eq!(s.pixels, vec![vec![9, 8, 7, 6, 5, 4]]);
+        assert_eq!(s.vector, vec![Vec::<f32>::new()]);
+        assert_eq!(s.image.unwrap().channels, 3);
     }
 }

@@ -37,9 +37,9 @@ pub async fn greedy_returns(
                 write_frame(&env.render().await?, &dir.join(format!("frame-{t:05}.png")))?;
             }
             if let Some(n) = norm {
-                n.apply(&mut obs);
+                n.apply(&mut obs.vector);
             }
-            let action = learner.greedy(&obs, 1)?.get(0);
+            let action = learner.greedy(&obs.vector, &obs.pixels, 1)?.get(0);
             let (next, reward, terminated, truncated) = env.step(&action).await?;
             total += reward;
             obs = next;
@@ -90,8 +90,14 @@ pub async fn run(args: EvalArgs) -> Result<()> {
     }
     let servers = Servers::connect(&args.env_urls, None)?;
     let kwargs = config.env_kwargs_json()?;
-    let (env, _) =
-        SingleEnv::create(&servers.clients[0], &config.env_id, &kwargs, args.seed).await?;
+    let (env, _) = SingleEnv::create(
+        &servers.clients[0],
+        &config.env_id,
+        &kwargs,
+        &config.observation_config(),
+        args.seed,
+    )
+    .await?;
     let learner = ckpt.load_learner(&env.shape, config)?;
     let returns = greedy_returns(
         &env,

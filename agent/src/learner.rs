@@ -11,15 +11,22 @@ use crate::actor_critic::{ActionBounds, ActorCritic, Variant};
 use crate::config::{Exploration, LearnerKind, TrainConfig};
 use crate::dqn::Dqn;
 use crate::env::{ActionSpace, EnvShape};
+use crate::net::ConvNet;
 use crate::replay::{ActionSpec, Actions};
+use crate::target_net::Net;
 use crate::td::UpdateStats;
 use crate::{Error, Result};
 
 pub enum Learner {
     /// DQN, PER DQN, BT DQN, BT + PER DQN.
     Dqn(Dqn),
+    /// The same on pixels: Table II's conv net (BatchNorm in training mode
+    /// only for the online net inside `update`).
+    ConvDqn(Dqn<ConvNet>),
     /// DDPG, PER DDPG, BT DDPG, TD3, BT TD3.
     ActorCritic(ActorCritic),
+    /// The same on pixels: Table VI's conv actor and critics.
+    ConvActorCritic(ActorCritic<ConvNet>),
 }
 
 impl Learner {
@@ -27,14 +34,30 @@ impl Learner {
     /// an algorithm that does not fit the env's action space is an error
     /// naming both.
     pub fn new(cfg: &TrainConfig, shape: &EnvShape) -> Result<Learner> {
-        match (cfg.algo.learner(), &shape.action) {
-            (LearnerKind::Dqn, ActionSpace::Discrete { n, .. }) => Ok(Learner::Dqn(Dqn::new(
-                shape.obs_dim,
-                *n,
-                &cfg.dqn_config(),
-                cfg.seed,
-            )?)),
-            (kind, ActionSpace::Box { low, high }) if kind.continuous() => {
+        match (cfg.algo.learner(), &shape.action, shape.image) {
+            (LearnerKind::Dqn, ActionSpace::Discrete { n, .. }, None) => Ok(Learner::Dqn(
+                Dqn::new(shape.obs_dim, *n, &cfg.dqn_config(), cfg.seed)?,
+            )),
+            (LearnerKind::Dqn, ActionSpace::Discrete { n, .. }, Some(image)) => {
+                Ok(Learner::ConvDqn(Dqn::pixels(
+                    image,
+                    shape.obs_dim,
+                    *n,
+                    &cfg.dqn_config(),
+                    cfg.seed,
+                )?))
+            }
+            (kind, ActionSpace::Box { low, high }, Some(image)) if kind.continuous() => {
+                Ok(Learner::ConvActorCritic(ActorCritic::pixels(
+                    variant(kind),
+                    image,
+                    shape.obs_dim,
+                    ActionBounds::new(low.clone(), high.clone())?,
+                    &cfg.actor_critic_config(),
+                    cfg.seed,
+                )?))
+            }
+            (kind, ActionSpace::Box { low, high }, None) if kind.continuous() => {
                 Ok(Learner::ActorCritic(ActorCritic::new(
                     variant(kind),
                     shape.obs_dim,
@@ -43,21 +66,33 @@ impl Learner {
                     cfg.seed,
                 )?))
             }
-            (_, space) => Err(mismatch(cfg, space)),
+            (_, space, _) => Err(mismatch(cfg, space)),
         }
     }
 
     /// Restores a learner saved by [`Learner::save`] for the same algorithm
     /// family and env.
     pub fn load(path: &Path, cfg: &TrainConfig, shape: &EnvShape) -> Result<Learner> {
-        match (cfg.algo.learner(), &shape.action) {
-            (LearnerKind::Dqn, ActionSpace::Discrete { n, .. }) => Ok(Learner::Dqn(Dqn::load(
-                path,
-                shape.obs_dim,
-                *n,
-                &cfg.dqn_config(),
-            )?)),
-            (kind, ActionSpace::Box { low, high }) if kind.continuous() => {
+        match (cfg.algo.learner(), &shape.action, shape.image) {
+            (LearnerKind::Dqn, ActionSpace::Discrete { n, .. }, None) => Ok(Learner::Dqn(
+                Dqn::load(path, shape.obs_dim, *n, &cfg.dqn_config())?,
+            )),
+            (LearnerKind::Dqn, ActionSpace::Discrete { n, .. }, Some(image)) => {
+                let fresh = Dqn::pixels(image, shape.obs_dim, *n, &cfg.dqn_config(), 0)?;
+                Ok(Learner::ConvDqn(fresh.restore(path)?))
+            }
+            (kind, ActionSpace::Box { low, high }, Some(image)) if kind.continuous() => {
+                let fresh = ActorCritic::pixels(
+                    variant(kind),
+                    image,
+                    shape.obs_dim,
+                    ActionBounds::new(low.clone(), high.clone())?,
+                    &cfg.actor_critic_config(),
+                    0,
+                )?;
+                Ok(Learner::ConvActorCritic(fresh.restore(path)?))
+            }
+            (kind, ActionSpace::Box { low, high }, None) if kind.continuous() => {
                 Ok(Learner::ActorCritic(ActorCritic::load(
                     path,
                     variant(kind),
@@ -66,7 +101,7 @@ impl Learner {
                     &cfg.actor_critic_config(),
                 )?))
             }
-            (_, space) => Err(mismatch(cfg, space)),
+            (_, space, _) => Err(mismatch(cfg, space)),
         }
     }
 
@@ -81,19 +116,26 @@ impl Learner {
 
     pub fn action_spec(&self) -> ActionSpec {
         match self {
-            Learner::Dqn(_) => ActionSpec::Discrete,
+            Learner::Dqn(_) | Learner::ConvDqn(_) => ActionSpec::Discrete,
             Learner::ActorCritic(ac) => ActionSpec::Continuous {
+                dim: ac.bounds().dim(),
+            },
+            Learner::ConvActorCritic(ac) => ActionSpec::Continuous {
                 dim: ac.bounds().dim(),
             },
         }
     }
 
-    /// Greedy actions of `rows` (normalised) observations: argmax Q, or the
-    /// actor without noise.
-    pub fn greedy(&self, obs: &[f32], rows: usize) -> Result<Actions> {
+    /// Greedy actions of `rows` (normalised) observations, `pixels` their
+    /// images (empty without): argmax Q, or the actor without noise.
+    pub fn greedy(&self, obs: &[f32], pixels: &[u8], rows: usize) -> Result<Actions> {
         Ok(match self {
             Learner::Dqn(d) => Actions::Discrete(d.greedy(obs, rows)?),
-            Learner::ActorCritic(ac) => continuous(ac, ac.greedy(obs, rows)?),
+            Learner::ConvDqn(d) => Actions::Discrete(d.greedy_on(obs, pixels, rows)?),
+            Learner::ActorCritic(ac) => continuous(ac.bounds(), ac.greedy(obs, rows)?),
+            Learner::ConvActorCritic(ac) => {
+                continuous(ac.bounds(), ac.greedy_on(obs, pixels, rows)?)
+            }
         })
     }
 
@@ -101,21 +143,31 @@ impl Learner {
     pub fn explore(
         &mut self,
         obs: &[f32],
+        pixels: &[u8],
         rows: usize,
         how: Exploration,
         rng: &mut dyn Rng,
     ) -> Result<Actions> {
         match (self, how) {
             (Learner::Dqn(d), Exploration::Epsilon(eps)) => {
-                epsilon_greedy(d, obs, rows, eps, rng).map(Actions::Discrete)
+                epsilon_greedy(d, obs, pixels, rows, eps, rng).map(Actions::Discrete)
+            }
+            (Learner::ConvDqn(d), Exploration::Epsilon(eps)) => {
+                epsilon_greedy(d, obs, pixels, rows, eps, rng).map(Actions::Discrete)
             }
             (Learner::ActorCritic(ac), Exploration::Uniform) => {
-                let a = ac.uniform(rows, rng);
-                Ok(continuous(ac, a))
+                Ok(continuous(ac.bounds(), ac.uniform(rows, rng)))
+            }
+            (Learner::ConvActorCritic(ac), Exploration::Uniform) => {
+                Ok(continuous(ac.bounds(), ac.uniform(rows, rng)))
             }
             (Learner::ActorCritic(ac), Exploration::Noise(sigma)) => {
-                let a = ac.explore(obs, rows, sigma, rng)?;
-                Ok(continuous(ac, a))
+                let a = ac.explore(obs, pixels, rows, sigma, rng)?;
+                Ok(continuous(ac.bounds(), a))
+            }
+            (Learner::ConvActorCritic(ac), Exploration::Noise(sigma)) => {
+                let a = ac.explore(obs, pixels, rows, sigma, rng)?;
+                Ok(continuous(ac.bounds(), a))
             }
             (_, how) => Err(Error::Config(format!(
                 "exploration {how:?} does not fit this learner"
@@ -125,8 +177,10 @@ impl Learner {
 
     /// Actor `actor`'s episode ended (its OU noise restarts).
     pub fn end_episode(&mut self, actor: usize) {
-        if let Learner::ActorCritic(ac) = self {
-            ac.end_episode(actor);
+        match self {
+            Learner::ActorCritic(ac) => ac.end_episode(actor),
+            Learner::ConvActorCritic(ac) => ac.end_episode(actor),
+            Learner::Dqn(_) | Learner::ConvDqn(_) => {}
         }
     }
 
@@ -139,7 +193,9 @@ impl Learner {
     ) -> Result<UpdateStats> {
         match self {
             Learner::Dqn(d) => d.update(batch),
+            Learner::ConvDqn(d) => d.update(batch),
             Learner::ActorCritic(ac) => ac.update(batch, rng),
+            Learner::ConvActorCritic(ac) => ac.update(batch, rng),
         }
     }
 
@@ -147,14 +203,18 @@ impl Learner {
     pub fn updates(&self) -> u64 {
         match self {
             Learner::Dqn(d) => d.updates(),
+            Learner::ConvDqn(d) => d.updates(),
             Learner::ActorCritic(ac) => ac.updates(),
+            Learner::ConvActorCritic(ac) => ac.updates(),
         }
     }
 
     pub fn save(&self, path: &Path) -> Result<()> {
         match self {
             Learner::Dqn(d) => d.save(path),
+            Learner::ConvDqn(d) => d.save(path),
             Learner::ActorCritic(ac) => ac.save(path),
+            Learner::ConvActorCritic(ac) => ac.save(path),
         }
     }
 
@@ -162,7 +222,7 @@ impl Learner {
     pub fn dqn(&self) -> Option<&Dqn> {
         match self {
             Learner::Dqn(d) => Some(d),
-            Learner::ActorCritic(_) => None,
+            Learner::ConvDqn(_) | Learner::ActorCritic(_) | Learner::ConvActorCritic(_) => None,
         }
     }
 }
@@ -174,9 +234,9 @@ fn variant(kind: LearnerKind) -> Variant {
     }
 }
 
-fn continuous(ac: &ActorCritic, values: Vec<f32>) -> Actions {
+fn continuous(bounds: &ActionBounds, values: Vec<f32>) -> Actions {
     Actions::Continuous {
-        dim: ac.bounds().dim(),
+        dim: bounds.dim(),
         values,
     }
 }
@@ -196,16 +256,17 @@ fn mismatch(cfg: &TrainConfig, space: &ActionSpace) -> Error {
 
 /// Per actor, a uniform action with probability `eps`, else the greedy one
 /// (one forward pass for all greedy rows; none when every actor explores).
-fn epsilon_greedy(
-    dqn: &Dqn,
+fn epsilon_greedy<N: Net>(
+    dqn: &Dqn<N>,
     obs: &[f32],
+    pixels: &[u8],
     rows: usize,
     eps: f64,
     rng: &mut dyn Rng,
 ) -> Result<Vec<u32>> {
     let explore: Vec<bool> = (0..rows).map(|_| rng.random::<f64>() < eps).collect();
     let mut actions = if explore.iter().any(|e| !e) {
-        dqn.greedy(obs, rows)?
+        dqn.greedy_on(obs, pixels, rows)?
     } else {
         vec![0; rows]
     };

@@ -62,7 +62,8 @@ struct TrainCli {
     #[arg(long)]
     actors: Option<usize>,
     /// Start from a preset of the paper (see `agent presets`): grid-world,
-    /// classic-control (Table III), robot-2d, dm-control (Table VIII).
+    /// classic-control (Table III), robot-2d, dm-control, robotic-grasping
+    /// (Table VIII; from pixels).
     #[arg(long, conflicts_with = "resume")]
     preset: Option<String>,
     /// A TOML file of config fields (any subset), laid over the preset.
@@ -100,9 +101,16 @@ struct TrainCli {
     /// Normalise observations by their running mean and std.
     #[arg(long)]
     obs_norm: bool,
+    /// What the server sends: state (default: the env's own observation),
+    /// pixels (the rendered frame) or both. Images are stored uint8 and go
+    /// through the conv nets (DQN: Table II; DDPG / TD3: Table VI); frame
+    /// options: --set pixel_size=84, grayscale=true, frame_stack=4.
+    #[arg(long, value_enum)]
+    observation: Option<agent::config::ObservationKind>,
     /// Set any config field: key=value, dotted for nested tables
     /// (backtrack.rho=0.1, hidden=[64,64], target_update=hard, max_grad_norm=none,
-    /// noise=ou, noise_sigma=0.2, policy_delay=2, critic_hidden=[400,300]).
+    /// noise=ou, noise_sigma=0.2, policy_delay=2, critic_hidden=[400,300],
+    /// observation=pixels, pixel_size=64, grayscale=true, frame_stack=4).
     /// Repeatable; applied last, in order.
     #[arg(long = "set", value_name = "KEY=VALUE")]
     sets: Vec<String>,
@@ -276,6 +284,7 @@ fn resolve(t: &TrainCli) -> Result<(TrainConfig, PathBuf, bool)> {
         batch_size <- t.batch_size,
         buffer_size <- t.buffer_size,
         learning_starts <- t.learning_starts,
+        observation <- t.observation,
     );
     if let Some(lr) = t.lr {
         (config.lr, config.actor_lr, config.critic_lr) = (lr, lr, lr);

@@ -144,6 +144,35 @@ total_steps = 4800000  # cap: 3000 episodes x 1600 steps (BipedalWalker's limit;
             "learning_starts = 1000\neval_interval = 20000\ncheckpoint_interval = 20000\nlog_interval = 5000\n",
         ),
     },
+    Preset {
+        name: "robotic-grasping",
+        about: "Table VIII, robotic grasping from pixels (RobotGrasp-v0 with BT DDPG; --env RobotGraspDiscrete-v0 --algo bt-dqn; --env dm_control/manipulation/lift_brick_vision --set observation=state --set env_kwargs={}): 5000 epochs",
+        values: concat!(
+            r#"env_id = "RobotGrasp-v0"
+env_kwargs = { observe_block = false }  # the block is seen only in the image
+observation = "both"  # the 84x84 RGB frame beside the gripper's 4-vector
+pixel_size = 84
+grayscale = false
+frame_stack = 1
+total_episodes = 5000
+total_steps = 250000  # cap: 5000 episodes x 50 steps (the grasp tasks' time limit)
+gamma = 0.99
+lr = 1e-3  # BT DQN on RobotGraspDiscrete-v0 (Table II net)
+actor_lr = 1e-3
+critic_lr = 1e-3
+# Table VIII says 1e6, but a transition holds two 84x84x3 uint8 frames
+# (obs and next_obs, 42,336 bytes): 1e6 would take 39 GiB, 150,000 take
+# 5.9 GiB, inside 8 GiB. frame_stack = k multiplies the frames by k.
+buffer_size = 150000
+batch_size = 100
+actor_hidden = [256, 256]  # Table VI
+critic_hidden = [256, 256]
+"#,
+            "# ours (not in the paper):\n",
+            actor_critic_common!(),
+            "learning_starts = 1000\neval_interval = 10000\neval_episodes = 10\ncheckpoint_interval = 10000\nlog_interval = 2000\n",
+        ),
+    },
 ];
 
 /// Env ids with tuned defaults of their own.
@@ -352,5 +381,41 @@ mod tests {
         for env in TUNED_ENVS {
             assert_eq!(defaults_for(env).unwrap().env_id, *env);
         }
+    }
+
+    /// Table VIII's grasping column, from pixels, with the buffer capped so
+    /// that its frames (obs and next_obs, uint8) fit in 8 GiB.
+    #[test]
+    fn robotic_grasping_preset_learns_from_pixels_within_8_gib() {
+        let g = TrainConfig::default()
+            .merged(&find("robotic-grasping").unwrap().table())
+            .unwrap();
+        assert_eq!(
+            (g.env_id.as_str(), g.algo.name()),
+            ("RobotGrasp-v0", "bt-ddpg")
+        );
+        assert_eq!(
+            (
+                g.gamma,
+                g.total_episodes,
+                g.lr,
+                g.actor_lr,
+                g.critic_lr,
+                g.batch_size
+            ),
+            (0.99, 5000, 1e-3, 1e-3, 1e-3, 100)
+        );
+        assert_eq!(g.observation, crate::config::ObservationKind::Both);
+        assert_eq!(g.env_kwargs["observe_block"].as_bool(), Some(false));
+        let frame = (g.pixel_size * g.pixel_size * 3 * g.frame_stack) as usize;
+        let bytes = g.buffer_size * 2 * frame;
+        assert!(bytes < 8 << 30, "{bytes} bytes of frames");
+        let obs = g.observation_config();
+        assert_eq!((obs.width, obs.height, obs.frame_stack), (84, 84, 1));
+        assert_eq!(
+            TrainConfig::default().observation_config(),
+            protocol::ObservationConfig::default(),
+            "state runs send the request they always sent"
+        );
     }
 }

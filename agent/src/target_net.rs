@@ -1,9 +1,13 @@
-//! A trained network with its target copy and its optimizer: DQN's Q net,
-//! DDPG's and TD3's actor and critics.
+//! A trained network with its target copy and its optimizer: DQN's Q net
+//! (an MLP, or Table II's conv net on pixels), DDPG's and TD3's actor and
+//! critics.
+
+use candle_core::{Tensor, Var};
 
 use crate::adam::{Adam, AdamConfig};
 use crate::checkpoint::Named;
-use crate::net::Mlp;
+use crate::net::conv::{self, ConvNet};
+use crate::net::{Mlp, Mode};
 use crate::td::TargetUpdate;
 use crate::Result;
 
@@ -16,20 +20,151 @@ pub fn layer_sizes(input: usize, hidden: &[usize], output: usize) -> Vec<usize> 
     sizes
 }
 
-pub struct TargetNet {
-    pub online: Mlp,
-    pub target: Mlp,
+/// What a learner needs of a net: its input from observation rows, a
+/// feature-major forward pass with and without a graph, its parameters (for
+/// Adam), its checkpoint state and the target blend.
+pub trait Net {
+    /// What [`Net::input`] builds from observation rows.
+    type Input;
+
+    /// `rows` observations: `vector` row-major f32 values, `pixels` their
+    /// uint8 images (empty for an MLP).
+    fn input(&self, vector: &[f32], pixels: &[u8], rows: usize) -> Result<Self::Input>;
+
+    /// `[out, rows]`, contiguous, recorded for backprop (BatchNorm in
+    /// training mode: only online nets in updates call this).
+    fn forward_t(&self, x: &Self::Input) -> Result<Tensor>;
+
+    /// `[out, rows]` without a graph (BatchNorm in evaluation mode: acting,
+    /// target values).
+    fn forward_t_no_grad(&self, x: &Self::Input) -> Result<Tensor>;
+
+    /// Trained parameters by checkpoint name, in Adam's order.
+    fn named_params(&self) -> Vec<(String, Var)>;
+
+    /// Saved and target-updated but not trained (BatchNorm running stats).
+    fn named_buffers(&self) -> Vec<(String, Var)>;
+
+    /// `theta <- eta theta_src + (1 - eta) theta`, buffers included.
+    fn blend_from(&self, src: &Self, eta: f32) -> Result<()>;
+
+    /// The architecture a checkpoint must match.
+    fn sizes(&self) -> Vec<usize>;
+}
+
+impl Net for Mlp {
+    type Input = Tensor;
+
+    fn input(&self, vector: &[f32], _pixels: &[u8], rows: usize) -> Result<Tensor> {
+        crate::td::obs_tensor(vector, rows, self.in_dim())
+    }
+
+    fn forward_t(&self, x: &Tensor) -> Result<Tensor> {
+        Mlp::forward_t(self, x)
+    }
+
+    fn forward_t_no_grad(&self, x: &Tensor) -> Result<Tensor> {
+        Mlp::forward_t_no_grad(self, x)
+    }
+
+    fn named_params(&self) -> Vec<(String, Var)> {
+        self.named_vars()
+            .map(|(n, v)| (n.to_string(), v.clone()))
+            .collect()
+    }
+
+    fn named_buffers(&self) -> Vec<(String, Var)> {
+        Vec::new()
+    }
+
+    fn blend_from(&self, src: &Mlp, eta: f32) -> Result<()> {
+        Mlp::blend_from(self, src, eta)
+    }
+
+    fn sizes(&self) -> Vec<usize> {
+        Mlp::sizes(self).to_vec()
+    }
+}
+
+/// A conv net's input: the images in [0, 1] and the vector beside them.
+pub struct ConvInput {
+    pub images: Tensor,
+    pub extra: Option<Tensor>,
+}
+
+impl Net for ConvNet {
+    type Input = ConvInput;
+
+    /// The images scaled here, on the way in (`conv::images`); the buffer
+    /// keeps them uint8.
+    fn input(&self, vector: &[f32], pixels: &[u8], rows: usize) -> Result<ConvInput> {
+        let extra = match self.extra_dim() {
+            0 => None,
+            d => Some(crate::td::obs_tensor(vector, rows, d)?),
+        };
+        Ok(ConvInput {
+            images: conv::images(pixels, rows, self.conv().input())?,
+            extra,
+        })
+    }
+
+    fn forward_t(&self, x: &ConvInput) -> Result<Tensor> {
+        let y = self.forward(&x.images, x.extra.as_ref(), Mode::Train)?;
+        Ok(y.t()?.contiguous()?)
+    }
+
+    fn forward_t_no_grad(&self, x: &ConvInput) -> Result<Tensor> {
+        let y = self.forward_no_grad(&x.images, x.extra.as_ref())?;
+        Ok(y.t()?.contiguous()?)
+    }
+
+    fn named_params(&self) -> Vec<(String, Var)> {
+        self.named_vars()
+    }
+
+    fn named_buffers(&self) -> Vec<(String, Var)> {
+        ConvNet::named_buffers(self)
+    }
+
+    fn blend_from(&self, src: &ConvNet, eta: f32) -> Result<()> {
+        ConvNet::blend_from(self, src, eta)
+    }
+
+    /// The image (H, W, C), then the head's layer sizes.
+    fn sizes(&self) -> Vec<usize> {
+        let i = self.conv().input();
+        let mut s = vec![i.height, i.width, i.channels];
+        s.extend_from_slice(self.head().sizes());
+        s
+    }
+}
+
+pub struct TargetNet<N: Net = Mlp> {
+    pub online: N,
+    pub target: N,
     pub adam: Adam,
 }
 
-impl TargetNet {
+impl TargetNet<Mlp> {
     /// The online net initialised from `seed`, the target a copy of it.
     pub fn new(sizes: &[usize], seed: u64, lr: f64, max_grad_norm: Option<f64>) -> Result<Self> {
-        let online = Mlp::new(sizes, seed)?;
-        let target = Mlp::new(sizes, seed)?;
-        target.copy_from(&online)?;
+        TargetNet::from_nets(
+            Mlp::new(sizes, seed)?,
+            Mlp::new(sizes, seed)?,
+            lr,
+            max_grad_norm,
+        )
+    }
+}
+
+impl<N: Net> TargetNet<N> {
+    /// `target` (any net of the same architecture) becomes a copy of
+    /// `online`; Adam over `online`'s parameters.
+    pub fn from_nets(online: N, target: N, lr: f64, max_grad_norm: Option<f64>) -> Result<Self> {
+        target.blend_from(&online, 1.0)?;
+        let params = online.named_params().into_iter().map(|(_, v)| v).collect();
         let adam = Adam::new(
-            online.vars(),
+            params,
             AdamConfig {
                 lr,
                 max_grad_norm,
@@ -51,12 +186,16 @@ impl TargetNet {
         }
     }
 
-    /// Adds `{prefix}online.*`, `{prefix}target.*`, `{prefix}adam.m.*` and
-    /// `{prefix}adam.v.*` to a checkpoint's tensors.
+    /// Adds `{prefix}online.*`, `{prefix}target.*` (parameters and
+    /// buffers), `{prefix}adam.m.*` and `{prefix}adam.v.*` to a checkpoint's
+    /// tensors.
     pub fn name_into(&self, prefix: &str, named: &mut Named) {
-        named.net(&format!("{prefix}online."), &self.online);
-        named.net(&format!("{prefix}target."), &self.target);
-        let names = self.online.named_vars().map(|(n, _)| n);
+        for (which, net) in [("online", &self.online), ("target", &self.target)] {
+            for (name, var) in net.named_params().iter().chain(&net.named_buffers()) {
+                named.push(format!("{prefix}{which}.{name}"), var);
+            }
+        }
+        let names = self.online.named_params().into_iter().map(|(n, _)| n);
         for ((name, m), v) in names
             .zip(self.adam.first_moments())
             .zip(self.adam.second_moments())

@@ -44,6 +44,8 @@ pub fn check_columns(
     let cols = [
         ("obs", b.obs.len(), m * obs_dim),
         ("next_obs", b.next_obs.len(), m * obs_dim),
+        ("pixels", b.pixels.len(), m * b.pixel_len),
+        ("next_pixels", b.next_pixels.len(), m * b.pixel_len),
         ("actions", action_values, action_want),
         ("rewards", b.rewards.len(), m),
         ("terminated", b.terminated.len(), m),

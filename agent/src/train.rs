@@ -16,7 +16,7 @@ use rand_pcg::Pcg64;
 use serde_json::json;
 
 use crate::config::{Exploration, TrainConfig};
-use crate::env::{Servers, SingleEnv, VecEnv, VecStep};
+use crate::env::{Observations, Servers, SingleEnv, VecEnv, VecStep};
 use crate::eval::greedy_returns;
 use crate::learner::Learner;
 use crate::metrics::{summary, Metrics};
@@ -65,8 +65,9 @@ struct Trainer {
     run: RunDir,
     envs: VecEnv,
     eval_env: SingleEnv,
-    /// The actors' current observations, raw, `[K * obs_dim]`.
-    obs: Vec<f32>,
+    /// The actors' current observations, raw, `[K * obs_dim]` (and their
+    /// images, uint8).
+    obs: Observations,
     learner: Learner,
     state: TrainState,
     buffer: Box<dyn Replay + Send>,
@@ -117,6 +118,7 @@ impl Trainer {
             _ => None,
         };
         let kwargs = cfg.env_kwargs_json()?;
+        let observation = cfg.observation_config();
         let reset_seed = match &resumed {
             Some(c) => cfg.seed + RESUME_SEED_STRIDE * (c.state.step + 1),
             None => cfg.seed,
@@ -125,6 +127,7 @@ impl Trainer {
             &servers.clients,
             &cfg.env_id,
             &kwargs,
+            &observation,
             cfg.actors,
             reset_seed,
         )
@@ -133,6 +136,7 @@ impl Trainer {
             &servers.clients[0],
             &cfg.env_id,
             &kwargs,
+            &observation,
             EVAL_SEED_OFFSET + cfg.seed,
         )
         .await?;
@@ -142,6 +146,7 @@ impl Trainer {
             algo = cfg.algo.name(),
             actors = cfg.actors,
             obs_dim = shape.obs_dim,
+            image = ?shape.image,
             action_space = %shape.action,
             servers = servers.clients.len(),
             run_dir = %run.root.display(),
@@ -164,15 +169,24 @@ impl Trainer {
             ),
         };
         if let Some(n) = &mut state.obs_norm {
-            n.update(&obs);
+            n.update(&obs.vector);
         }
         // The buffer is not checkpointed: a resumed run refills it before learning again.
+        let layout = shape.layout();
         let buffer = replay::build(
             cfg.buffer_size,
-            shape.obs_dim,
+            layout,
             learner.action_spec(),
             &cfg.sampler_config(),
         )?;
+        if layout.pixels > 0 {
+            // obs and next_obs both stored (agent/REPLAY.md).
+            let bytes = cfg.buffer_size as f64 * 2.0 * (layout.pixels + 4 * layout.vector) as f64;
+            tracing::info!(
+                "a full replay buffer holds {:.2} GiB of observations",
+                bytes / (1u64 << 30) as f64
+            );
+        }
         let warmup = (cfg.learning_starts as usize)
             .min(cfg.buffer_size)
             .max(cfg.batch_size);
@@ -194,7 +208,7 @@ impl Trainer {
             recent,
             ep_return: vec![0.0; k],
             ep_len: vec![0; k],
-            batch: Batch::new(shape.obs_dim, learner.action_spec()),
+            batch: Batch::new(layout, learner.action_spec()),
             scratch: Vec::with_capacity(k * shape.obs_dim),
             last_eval_step: None,
             cfg,
@@ -224,9 +238,10 @@ impl Trainer {
         // Lines 4-8.
         let out = self.envs.step(&actions).await?;
         self.store(&actions, &out)?;
-        self.obs.copy_from_slice(&out.obs);
+        self.obs.vector.copy_from_slice(&out.obs.vector);
+        self.obs.pixels.copy_from_slice(&out.obs.pixels);
         if let Some(n) = &mut self.state.obs_norm {
-            n.update(&out.obs);
+            n.update(&out.obs.vector);
         }
         // Lines 9-15.
         self.train_rounds()?;
@@ -259,28 +274,35 @@ impl Trainer {
     /// One action per actor, from the normalised observations.
     fn act(&mut self, how: Exploration) -> Result<Actions> {
         self.scratch.clear();
-        self.scratch.extend_from_slice(&self.obs);
+        self.scratch.extend_from_slice(&self.obs.vector);
         if let Some(n) = &self.state.obs_norm {
             n.apply(&mut self.scratch);
         }
-        Ok(self
-            .learner
-            .explore(&self.scratch, self.cfg.actors, how, &mut self.state.rng)?)
+        Ok(self.learner.explore(
+            &self.scratch,
+            &self.obs.pixels,
+            self.cfg.actors,
+            how,
+            &mut self.state.rng,
+        )?)
     }
 
     /// Pushes each copy's real transition (never an autoreset step) under its
     /// actor's id, and records the episodes that ended.
     fn store(&mut self, actions: &Actions, out: &VecStep) -> Result<()> {
         let d = self.envs.shape.obs_dim;
+        let p = self.envs.shape.layout().pixels;
         for i in 0..self.cfg.actors {
             if out.autoreset[i] {
                 continue;
             }
             let t = Transition {
-                obs: self.obs[i * d..(i + 1) * d].to_vec(),
+                obs: self.obs.vector[i * d..(i + 1) * d].to_vec(),
                 action: actions.get(i),
                 reward: out.reward[i],
-                next_obs: out.obs[i * d..(i + 1) * d].to_vec(),
+                next_obs: out.obs.vector[i * d..(i + 1) * d].to_vec(),
+                pixels: self.obs.pixels[i * p..(i + 1) * p].to_vec(),
+                next_pixels: out.obs.pixels[i * p..(i + 1) * p].to_vec(),
                 terminated: out.terminated[i],
                 truncated: out.truncated[i],
             };

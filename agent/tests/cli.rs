@@ -291,6 +291,7 @@ fn help_explains_every_flag() {
                 "--set",
                 "--double-dqn",
                 "--obs-norm",
+                "--observation",
             ] {
                 assert!(text.contains(flag), "train --help lacks {flag}");
             }
@@ -680,5 +681,132 @@ fn ddpg_learns_pendulum_within_5000_steps() {
         "mean greedy return {} at 5000 steps",
         evals[0]
     );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// Small settings for the grasp tasks from pixels (the robotic-grasping
+/// preset's `both` observation: an 84 x 84 RGB frame beside the gripper's
+/// 4-vector): learning after 50 steps, batch 8.
+const PIXELS_FAST: &[&str] = &[
+    "--preset",
+    "robotic-grasping",
+    "--batch-size",
+    "8",
+    "--learning-starts",
+    "50",
+    "--set",
+    "train_freq=4",
+    "--set",
+    "eval_interval=150",
+    "--set",
+    "eval_episodes=1",
+    "--set",
+    "checkpoint_interval=100",
+    "--set",
+    "log_interval=50",
+];
+
+/// A pixel run's artefacts: config, metrics with episode, interval and
+/// eval lines, the learner file in the latest checkpoint, the plot; the log
+/// names the image and the buffer's memory.
+fn check_pixel_run(run: &Path, stderr: &[u8], learner_file: &str) {
+    let config =
+        TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(config.observation, agent::config::ObservationKind::Both);
+    assert_eq!((config.pixel_size, config.frame_stack), (84, 1));
+    let lines = metrics(run);
+    for kind in ["episode", "interval", "eval"] {
+        assert!(!of_kind(&lines, kind).is_empty(), "no {kind} lines");
+    }
+    let intervals = of_kind(&lines, "interval");
+    assert!(
+        intervals
+            .iter()
+            .any(|v| v["loss"].as_f64().is_some_and(f64::is_finite)),
+        "no update was logged"
+    );
+    let ckpt = latest_checkpoint(run).expect("a latest checkpoint");
+    assert!(ckpt.join(learner_file).exists());
+    assert!(ckpt.join("state.json").exists());
+    assert!(run.join("checkpoints/best").join(learner_file).exists());
+    assert!(
+        std::fs::metadata(run.join("learning_curve.png"))
+            .unwrap()
+            .len()
+            > 1000
+    );
+    let log = String::from_utf8_lossy(stderr);
+    assert!(log.contains("height: 84, width: 84, channels: 3"), "{log}");
+    assert!(log.contains("GiB of observations"), "{log}");
+}
+
+#[test]
+fn bt_dqn_learns_from_pixels_on_the_discrete_grasp_task() {
+    let dir = temp_dir("pixels-dqn");
+    let run = dir.join("run");
+    let out = run_ok(
+        agent()
+            .args([
+                "train",
+                "--env",
+                "RobotGraspDiscrete-v0",
+                "--algo",
+                "bt-dqn",
+            ])
+            .args(["--steps", "200"])
+            .args(PIXELS_FAST)
+            .arg("--run-dir")
+            .arg(&run),
+    );
+    check_pixel_run(&run, &out.stderr, "dqn.safetensors");
+    // Resume restores the conv net (BatchNorm statistics included) and goes on.
+    run_ok(
+        agent()
+            .args(["train", "--steps", "250"])
+            .arg("--resume")
+            .arg(&run),
+    );
+    assert_eq!(state(&latest_checkpoint(&run).unwrap())["step"], 250);
+    let out = run_ok(
+        agent()
+            .args(["eval", "--episodes", "1", "--json"])
+            .arg("--checkpoint")
+            .arg(&run),
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let last: Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
+    assert!(last["mean_return"].as_f64().is_some_and(f64::is_finite));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn bt_ddpg_learns_from_pixels_on_the_continuous_grasp_task() {
+    let dir = temp_dir("pixels-ddpg");
+    let run = dir.join("run");
+    let out = run_ok(
+        agent()
+            .args(["train", "--steps", "200"])
+            .args(PIXELS_FAST)
+            .arg("--run-dir")
+            .arg(&run),
+    );
+    let config =
+        TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
+    assert_eq!(
+        (config.env_id.as_str(), config.algo.name()),
+        ("RobotGrasp-v0", "bt-ddpg")
+    );
+    check_pixel_run(&run, &out.stderr, "ddpg.safetensors");
+    let intervals = metrics(&run);
+    assert!(of_kind(&intervals, "interval")
+        .iter()
+        .any(|v| v["actor_loss"].as_f64().is_some_and(f64::is_finite)));
+    let out = run_ok(
+        agent()
+            .args(["eval", "--episodes", "1", "--json"])
+            .arg("--checkpoint")
+            .arg(&run),
+    );
+    assert!(String::from_utf8_lossy(&out.stdout).contains("\"mean_return\""));
     std::fs::remove_dir_all(&dir).unwrap();
 }

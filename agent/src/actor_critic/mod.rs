@@ -9,6 +9,14 @@
 //!
 //! As in the DQN learner, the TD head runs in Rust on the critic's outputs
 //! and backprop starts from `sum(Q * dL/dQ)`.
+//!
+//! The nets are MLPs on vector observations (`ActorCritic`, i.e.
+//! `ActorCritic<Mlp>`) or Table VI's conv nets on pixels
+//! (`ActorCritic<ConvNet>`, [`ActorCritic::pixels`]): the critic takes
+//! `[action, proprio]` beside the image features. BatchNorm runs in training
+//! mode only in the online nets' recorded passes of an update (the critic's
+//! TD step, the actor inside its policy-gradient step); acting, target values
+//! and the critic inside the actor's loss run in evaluation mode.
 
 mod bounds;
 mod ddpg;
@@ -23,9 +31,10 @@ use serde::{Deserialize, Serialize};
 pub use bounds::ActionBounds;
 
 use crate::checkpoint::{self, Named};
+use crate::net::{ConvNet, ImageShape, Mlp, Output, TABLE_VII};
 use crate::noise::{Noise, NoiseConfig};
 use crate::replay::Batch;
-use crate::target_net::{layer_sizes, TargetNet};
+use crate::target_net::{layer_sizes, ConvInput, Net, TargetNet};
 use crate::td::{check_columns, Loss, TargetUpdate, UpdateStats};
 use crate::{Error, Result};
 
@@ -79,15 +88,104 @@ impl ActorCriticConfig {
     }
 }
 
+/// A net that can be a critic: its input from observations and actions.
+pub trait Critic: Net {
+    /// `rows` observations (`pixels` their images) with host actions of
+    /// `dim` values each.
+    fn with_actions(
+        &self,
+        obs: &[f32],
+        pixels: &[u8],
+        actions: &[f32],
+        dim: usize,
+        rows: usize,
+    ) -> Result<Self::Input>;
+
+    /// The actor's input with the actor's actions, feature-major `[dim,
+    /// rows]` and carrying their graph (the policy gradient flows through).
+    fn with_action_tensor(
+        &self,
+        actor_input: &Self::Input,
+        actions_t: &Tensor,
+    ) -> Result<Self::Input>;
+}
+
+/// `[rows, a_dim + b_dim]`: each row's `a` values, then its `b` values.
+fn side_by_side(a: &[f32], a_dim: usize, b: &[f32], b_dim: usize, rows: usize) -> Result<Tensor> {
+    if rows == 0 || a.len() != rows * a_dim || b.len() != rows * b_dim {
+        return Err(Error::Shape(format!(
+            "{} and {} values for {rows} rows of {a_dim} + {b_dim}",
+            a.len(),
+            b.len()
+        )));
+    }
+    let mut x = Vec::with_capacity(rows * (a_dim + b_dim));
+    for i in 0..rows {
+        x.extend_from_slice(&a[i * a_dim..(i + 1) * a_dim]);
+        x.extend_from_slice(&b[i * b_dim..(i + 1) * b_dim]);
+    }
+    Ok(Tensor::from_vec(x, (rows, a_dim + b_dim), &Device::Cpu)?)
+}
+
+impl Critic for Mlp {
+    /// `[rows, obs_dim + dim]`: each row's observation, then its action.
+    fn with_actions(
+        &self,
+        obs: &[f32],
+        _pixels: &[u8],
+        actions: &[f32],
+        ad: usize,
+        rows: usize,
+    ) -> Result<Tensor> {
+        side_by_side(obs, self.in_dim().saturating_sub(ad), actions, ad, rows)
+    }
+
+    fn with_action_tensor(&self, obs_t: &Tensor, actions_t: &Tensor) -> Result<Tensor> {
+        Ok(Tensor::cat(&[&obs_t.t()?, actions_t], 0)?.t()?)
+    }
+}
+
+impl Critic for ConvNet {
+    /// The images and `[action, proprio]` beside them.
+    fn with_actions(
+        &self,
+        obs: &[f32],
+        pixels: &[u8],
+        actions: &[f32],
+        ad: usize,
+        rows: usize,
+    ) -> Result<ConvInput> {
+        let od = self.extra_dim().saturating_sub(ad);
+        Ok(ConvInput {
+            images: crate::net::images(pixels, rows, self.conv().input())?,
+            extra: Some(side_by_side(actions, ad, obs, od, rows)?),
+        })
+    }
+
+    fn with_action_tensor(&self, actor_input: &ConvInput, actions_t: &Tensor) -> Result<ConvInput> {
+        let a = actions_t.t()?;
+        let extra = match &actor_input.extra {
+            Some(proprio) => Tensor::cat(&[&a, proprio], 1)?,
+            None => a.contiguous()?,
+        };
+        Ok(ConvInput {
+            images: actor_input.images.clone(),
+            extra: Some(extra),
+        })
+    }
+}
+
 /// The actor, the critic(s), their targets and optimizers, and the noise.
-pub struct ActorCritic {
+pub struct ActorCritic<N: Critic = Mlp> {
     variant: Variant,
     cfg: ActorCriticConfig,
     obs_dim: usize,
     bounds: ActionBounds,
-    actor: TargetNet,
+    actor: TargetNet<N>,
     /// One for DDPG, two for TD3.
-    critics: Vec<TargetNet>,
+    critics: Vec<TargetNet<N>>,
+    /// The checkpoint format.
+    format: &'static str,
     noise: Noise,
     /// Critic updates so far.
     updates: u64,
@@ -114,6 +212,13 @@ impl Variant {
         }
     }
 
+    fn conv_format(self) -> &'static str {
+        match self {
+            Variant::Ddpg => "agent.ddpg-conv.v1",
+            Variant::Td3 => "agent.td3-conv.v1",
+        }
+    }
+
     fn critics(self) -> usize {
         match self {
             Variant::Ddpg => 1,
@@ -122,7 +227,7 @@ impl Variant {
     }
 }
 
-impl ActorCritic {
+impl ActorCritic<Mlp> {
     /// A fresh learner: the actor from `seed`, critic `i` from `seed + 1 + i`,
     /// each target a copy of its net.
     pub fn new(
@@ -151,17 +256,101 @@ impl ActorCritic {
                 )
             })
             .collect::<Result<_>>()?;
-        Ok(ActorCritic {
+        let format = variant.format();
+        Ok(ActorCritic::from_nets(
+            variant, obs_dim, bounds, cfg, actor, critics, format,
+        ))
+    }
+
+    /// `mu(s)` of `rows` observations, row-major `[rows * dim]`, in the box.
+    pub fn greedy(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
+        self.greedy_on(obs, &[], rows)
+    }
+
+    /// `Q_c(s, a)` of the online critic `c`, one value per row.
+    pub fn q_values(
+        &self,
+        c: usize,
+        obs: &[f32],
+        actions: &[f32],
+        rows: usize,
+    ) -> Result<Vec<f32>> {
+        self.q_values_on(c, obs, &[], actions, rows)
+    }
+
+    /// Restores a learner saved by [`ActorCritic::save`]; `cfg` may change
+    /// hyperparameters but not layer sizes.
+    pub fn load(
+        path: &Path,
+        variant: Variant,
+        obs_dim: usize,
+        bounds: ActionBounds,
+        cfg: &ActorCriticConfig,
+    ) -> Result<ActorCritic> {
+        ActorCritic::new(variant, obs_dim, bounds, cfg, 0)?.restore(path)
+    }
+}
+
+impl ActorCritic<ConvNet> {
+    /// Table VI on pixels: the actor is Table VII's conv stack, the
+    /// `obs_dim` proprioceptive values beside its features, `actor_hidden`,
+    /// then `dim` pre-tanh outputs (the tanh is the action box's); critic
+    /// `i` the same stack with `[action, proprio]` beside the features,
+    /// `critic_hidden`, then Q. Seeds as in [`ActorCritic::new`].
+    pub fn pixels(
+        variant: Variant,
+        image: ImageShape,
+        obs_dim: usize,
+        bounds: ActionBounds,
+        cfg: &ActorCriticConfig,
+        seed: u64,
+    ) -> Result<Self> {
+        cfg.validate()?;
+        let dim = bounds.dim();
+        let net = |extra: usize, hidden: &[usize], out: usize, seed: u64| {
+            ConvNet::new(image, &TABLE_VII, extra, hidden, out, Output::Linear, seed)
+        };
+        let actor = TargetNet::from_nets(
+            net(obs_dim, &cfg.actor_hidden, dim, seed)?,
+            net(obs_dim, &cfg.actor_hidden, dim, seed)?,
+            cfg.actor_lr,
+            cfg.max_grad_norm,
+        )?;
+        let critics = (0..variant.critics() as u64)
+            .map(|i| {
+                let make = || net(dim + obs_dim, &cfg.critic_hidden, 1, seed + 1 + i);
+                TargetNet::from_nets(make()?, make()?, cfg.critic_lr, cfg.max_grad_norm)
+            })
+            .collect::<Result<_>>()?;
+        let format = variant.conv_format();
+        Ok(ActorCritic::from_nets(
+            variant, obs_dim, bounds, cfg, actor, critics, format,
+        ))
+    }
+}
+
+impl<N: Critic> ActorCritic<N> {
+    fn from_nets(
+        variant: Variant,
+        obs_dim: usize,
+        bounds: ActionBounds,
+        cfg: &ActorCriticConfig,
+        actor: TargetNet<N>,
+        critics: Vec<TargetNet<N>>,
+        format: &'static str,
+    ) -> Self {
+        ActorCritic {
             variant,
             cfg: cfg.clone(),
             obs_dim,
-            noise: Noise::new(cfg.noise, dim),
+            noise: Noise::new(cfg.noise, bounds.dim()),
             bounds,
             actor,
             critics,
+            format,
             updates: 0,
             actor_updates: 0,
-        })
+        }
     }
 
     pub fn bounds(&self) -> &ActionBounds {
@@ -177,9 +366,10 @@ impl ActorCritic {
         self.actor_updates
     }
 
-    /// `mu(s)` of `rows` observations, row-major `[rows * dim]`, in the box.
-    pub fn greedy(&self, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
-        self.policy(&self.actor.online, obs, rows)
+    /// `mu(s)` of `rows` observations (`pixels` their images, empty for the
+    /// MLP), row-major `[rows * dim]`, in the box.
+    pub fn greedy_on(&self, obs: &[f32], pixels: &[u8], rows: usize) -> Result<Vec<f32>> {
+        self.policy(&self.actor.online, obs, pixels, rows)
     }
 
     /// `mu(s)` plus noise of `sigma` half ranges, clipped to the box; row `i`
@@ -187,11 +377,12 @@ impl ActorCritic {
     pub fn explore(
         &mut self,
         obs: &[f32],
+        pixels: &[u8],
         rows: usize,
         sigma: f64,
         rng: &mut dyn Rng,
     ) -> Result<Vec<f32>> {
-        let mut actions = self.greedy(obs, rows)?;
+        let mut actions = self.greedy_on(obs, pixels, rows)?;
         let d = self.bounds.dim();
         let mut eps = vec![0f32; d];
         for (i, row) in actions.chunks_exact_mut(d).enumerate() {
@@ -220,16 +411,18 @@ impl ActorCritic {
         self.noise.reset(actor);
     }
 
-    /// `Q_c(s, a)` of the online critic `c`, one value per row.
-    pub fn q_values(
+    /// `Q_c(s, a)` of the online critic `c` (evaluation mode), one value per row.
+    pub fn q_values_on(
         &self,
         c: usize,
         obs: &[f32],
+        pixels: &[u8],
         actions: &[f32],
         rows: usize,
     ) -> Result<Vec<f32>> {
-        let x = self.critic_input(obs, actions, rows)?;
-        read(&self.critics[c].online.forward_t_no_grad(&x)?)
+        let net = &self.critics[c].online;
+        let x = net.with_actions(obs, pixels, actions, self.bounds.dim(), rows)?;
+        read(&net.forward_t_no_grad(&x)?)
     }
 
     /// One learner update on the batch: DDPG's Algorithm 1 lines 10-15, or
@@ -242,27 +435,35 @@ impl ActorCritic {
         }
     }
 
-    /// The actions of `net` (the actor or its target) for row-major `obs`.
-    fn policy(&self, net: &crate::net::Mlp, obs: &[f32], rows: usize) -> Result<Vec<f32>> {
-        let z = read(&net.forward_t_no_grad(&self.obs_tensor(obs, rows)?)?)?;
+    /// The actions of `net` (the actor or its target, evaluation mode) for
+    /// row-major `obs`.
+    fn policy(&self, net: &N, obs: &[f32], pixels: &[u8], rows: usize) -> Result<Vec<f32>> {
+        let z = read(&net.forward_t_no_grad(&net.input(obs, pixels, rows)?)?)?;
         Ok(self.bounds.scale_host(&z, rows))
     }
 
     /// `mu_target(s')`, row-major, in the box.
-    fn target_actions(&self, next_obs: &[f32], rows: usize) -> Result<Vec<f32>> {
-        self.policy(&self.actor.target, next_obs, rows)
+    fn target_actions(&self, batch: &Batch) -> Result<Vec<f32>> {
+        let rows = batch.len();
+        self.policy(
+            &self.actor.target,
+            &batch.next_obs,
+            &batch.next_pixels,
+            rows,
+        )
     }
 
     /// `Q_target_c(s', a')`, one value per row.
-    fn target_q(
-        &self,
-        c: usize,
-        next_obs: &[f32],
-        actions: &[f32],
-        rows: usize,
-    ) -> Result<Vec<f32>> {
-        let x = self.critic_input(next_obs, actions, rows)?;
-        read(&self.critics[c].target.forward_t_no_grad(&x)?)
+    fn target_q(&self, c: usize, batch: &Batch, actions: &[f32]) -> Result<Vec<f32>> {
+        let net = &self.critics[c].target;
+        let x = net.with_actions(
+            &batch.next_obs,
+            &batch.next_pixels,
+            actions,
+            self.bounds.dim(),
+            batch.len(),
+        )?;
+        read(&net.forward_t_no_grad(&x)?)
     }
 
     /// `y_i = r_i + gamma * (1 - terminated_i) * q_next_i`: truncation
@@ -281,9 +482,11 @@ impl ActorCritic {
     /// returns that loss, the mean Q and the TD errors, all before the step.
     fn critic_step(&mut self, c: usize, batch: &Batch, y: &[f32]) -> Result<(f32, f32, Vec<f32>)> {
         let rows = batch.len();
-        let (actions, _) = batch.actions.as_continuous().expect("checked");
-        let x = self.critic_input(&batch.obs, actions, rows)?;
+        let (actions, dim) = batch.actions.as_continuous().expect("checked");
         let critic = &mut self.critics[c];
+        let x = critic
+            .online
+            .with_actions(&batch.obs, &batch.pixels, actions, dim, rows)?;
         let q_t = critic.online.forward_t(&x)?;
         let q = read(&q_t)?;
         let inv_m = 1.0 / rows as f32;
@@ -313,13 +516,15 @@ impl ActorCritic {
     /// loss `-mean_i Q_0(s_i, mu(s_i))`, unweighted (Algorithm 1, line 12).
     /// The critic runs on its detached weights, so only the actor gets
     /// gradients. Returns the loss before the step.
-    fn actor_step(&mut self, obs: &[f32], rows: usize) -> Result<f32> {
-        let obs_t = self.obs_tensor(obs, rows)?;
+    fn actor_step(&mut self, batch: &Batch) -> Result<f32> {
+        let rows = batch.len();
+        let obs_t = self.actor.online.input(&batch.obs, &batch.pixels, rows)?;
         let a_t = self
             .bounds
             .scale_tensor(&self.actor.online.forward_t(&obs_t)?)?;
-        let x = Tensor::cat(&[&obs_t.t()?, &a_t], 0)?.t()?;
-        let q_t = self.critics[0].online.forward_t_no_grad(&x)?;
+        let critic = &self.critics[0].online;
+        let x = critic.with_action_tensor(&obs_t, &a_t)?;
+        let q_t = critic.forward_t_no_grad(&x)?;
         let loss = q_t.sum_all()?.affine(-1.0 / rows as f64, 0.0)?;
         let grads = loss.backward()?;
         self.actor.adam.step(&grads)?;
@@ -350,9 +555,9 @@ impl ActorCritic {
     /// saved: a resumed run starts fresh episodes, where it restarts anyway.
     pub fn save(&self, path: &Path) -> Result<()> {
         let meta = Meta {
-            format: self.variant.format().into(),
-            actor_sizes: self.actor.online.sizes().to_vec(),
-            critic_sizes: self.critics[0].online.sizes().to_vec(),
+            format: self.format.into(),
+            actor_sizes: self.actor.online.sizes(),
+            critic_sizes: self.critics[0].online.sizes(),
             updates: self.updates,
             actor_updates: self.actor_updates,
             adam_steps: std::iter::once(&self.actor)
@@ -363,24 +568,19 @@ impl ActorCritic {
         self.named().save(path, &meta)
     }
 
-    /// Restores a learner saved by [`ActorCritic::save`]; `cfg` may change
-    /// hyperparameters but not layer sizes.
-    pub fn load(
-        path: &Path,
-        variant: Variant,
-        obs_dim: usize,
-        bounds: ActionBounds,
-        cfg: &ActorCriticConfig,
-    ) -> Result<ActorCritic> {
+    /// This fresh learner with everything [`ActorCritic::save`] wrote to
+    /// `path` (BatchNorm running statistics included); the config may change
+    /// hyperparameters but not net sizes.
+    pub fn restore(self, path: &Path) -> Result<Self> {
         let (tensors, meta): (_, Meta) = checkpoint::load(path)?;
-        let mut ac = ActorCritic::new(variant, obs_dim, bounds, cfg, 0)?;
-        checkpoint::check_format(path, &meta.format, variant.format())?;
-        checkpoint::check_sizes(path, "actor", &meta.actor_sizes, ac.actor.online.sizes())?;
+        let mut ac = self;
+        checkpoint::check_format(path, &meta.format, ac.format)?;
+        checkpoint::check_sizes(path, "actor", &meta.actor_sizes, &ac.actor.online.sizes())?;
         checkpoint::check_sizes(
             path,
             "critic",
             &meta.critic_sizes,
-            ac.critics[0].online.sizes(),
+            &ac.critics[0].online.sizes(),
         )?;
         ac.named().restore(path, &tensors)?;
         let nets = std::iter::once(&mut ac.actor).chain(&mut ac.critics);
@@ -390,28 +590,6 @@ impl ActorCritic {
         ac.updates = meta.updates;
         ac.actor_updates = meta.actor_updates;
         Ok(ac)
-    }
-
-    fn obs_tensor(&self, obs: &[f32], rows: usize) -> Result<Tensor> {
-        crate::td::obs_tensor(obs, rows, self.obs_dim)
-    }
-
-    /// `[rows, obs_dim + dim]`: each row's observation, then its action.
-    fn critic_input(&self, obs: &[f32], actions: &[f32], rows: usize) -> Result<Tensor> {
-        let (od, ad) = (self.obs_dim, self.bounds.dim());
-        if rows == 0 || obs.len() != rows * od || actions.len() != rows * ad {
-            return Err(Error::Shape(format!(
-                "{} observation and {} action values for {rows} rows of {od} + {ad}",
-                obs.len(),
-                actions.len()
-            )));
-        }
-        let mut x = Vec::with_capacity(rows * (od + ad));
-        for i in 0..rows {
-            x.extend_from_slice(&obs[i * od..(i + 1) * od]);
-            x.extend_from_slice(&actions[i * ad..(i + 1) * ad]);
-        }
-        Ok(Tensor::from_vec(x, (rows, od + ad), &Device::Cpu)?)
     }
 
     fn check_batch(&self, b: &Batch) -> Result<()> {

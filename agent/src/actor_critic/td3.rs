@@ -4,7 +4,7 @@
 
 use rand::Rng;
 
-use super::ActorCritic;
+use super::{ActorCritic, Critic};
 use crate::noise::standard_normal;
 use crate::replay::Batch;
 use crate::td::UpdateStats;
@@ -15,22 +15,21 @@ use crate::Result;
 /// (noise in half action ranges). Every `policy_delay`-th update the actor
 /// steps on critic 0 and the targets follow their schedule, counted in
 /// actor updates. `td_errors` are critic 0's.
-pub(super) fn update(
-    ac: &mut ActorCritic,
+pub(super) fn update<N: Critic>(
+    ac: &mut ActorCritic<N>,
     batch: &Batch,
     rng: &mut dyn Rng,
 ) -> Result<UpdateStats> {
-    let rows = batch.len();
-    let mut next_actions = ac.target_actions(&batch.next_obs, rows)?;
+    let mut next_actions = ac.target_actions(batch)?;
     smooth(ac, &mut next_actions, rng);
-    let q1 = ac.target_q(0, &batch.next_obs, &next_actions, rows)?;
-    let q2 = ac.target_q(1, &batch.next_obs, &next_actions, rows)?;
+    let q1 = ac.target_q(0, batch, &next_actions)?;
+    let q2 = ac.target_q(1, batch, &next_actions)?;
     let y = ac.td_targets(batch, &clipped_double_q(&q1, &q2));
     let (loss, mean_q, td_errors) = ac.critic_step(0, batch, &y)?;
     let (loss2, _, _) = ac.critic_step(1, batch, &y)?;
     ac.updates += 1;
     let actor_loss = if ac.updates.is_multiple_of(ac.cfg.policy_delay) {
-        let l = ac.actor_step(&batch.obs, rows)?;
+        let l = ac.actor_step(batch)?;
         ac.follow_targets(ac.actor_updates)?;
         Some(l)
     } else {
@@ -45,7 +44,7 @@ pub(super) fn update(
 }
 
 /// Target policy smoothing, in place on row-major target actions.
-pub(super) fn smooth(ac: &ActorCritic, actions: &mut [f32], rng: &mut dyn Rng) {
+pub(super) fn smooth<N: Critic>(ac: &ActorCritic<N>, actions: &mut [f32], rng: &mut dyn Rng) {
     let (sigma, clip) = (ac.cfg.target_noise, ac.cfg.target_noise_clip);
     let half = ac.bounds.half();
     for (k, a) in actions.iter_mut().enumerate() {

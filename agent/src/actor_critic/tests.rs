@@ -80,8 +80,8 @@ fn ddpg_targets_bootstrap_through_truncation_only() {
     let mut ac = learner(Variant::Ddpg, &c);
     let b = batch(6, 1);
     let q = ac.q_values(0, &b.obs, batch_actions(&b), 6).unwrap();
-    let mu_next = ac.policy(&ac.actor.target, &b.next_obs, 6).unwrap();
-    let q_next = ac.target_q(0, &b.next_obs, &mu_next, 6).unwrap();
+    let mu_next = ac.target_actions(&b).unwrap();
+    let q_next = ac.target_q(0, &b, &mu_next).unwrap();
     let stats = ac.update(&b, &mut Pcg64::seed_from_u64(0)).unwrap();
     for i in 0..6 {
         let boot = if b.terminated[i] {
@@ -117,9 +117,9 @@ fn td3_targets_take_the_smaller_critic() {
     let mut ac = learner(Variant::Td3, &c);
     let b = batch(6, 2);
     let q = ac.q_values(0, &b.obs, batch_actions(&b), 6).unwrap();
-    let mu_next = ac.policy(&ac.actor.target, &b.next_obs, 6).unwrap();
-    let q1 = ac.target_q(0, &b.next_obs, &mu_next, 6).unwrap();
-    let q2 = ac.target_q(1, &b.next_obs, &mu_next, 6).unwrap();
+    let mu_next = ac.target_actions(&b).unwrap();
+    let q1 = ac.target_q(0, &b, &mu_next).unwrap();
+    let q2 = ac.target_q(1, &b, &mu_next).unwrap();
     assert_ne!(q1, q2, "the critics start from different seeds");
     let stats = ac.update(&b, &mut Pcg64::seed_from_u64(0)).unwrap();
     for i in 0..6 {
@@ -225,7 +225,7 @@ fn actor_step_climbs_the_critic() {
     };
     let critic0 = values(&ac.critics[0].online);
     let before = q_of_mu(&ac);
-    let loss = ac.actor_step(&b.obs, 32).unwrap();
+    let loss = ac.actor_step(&b).unwrap();
     assert!((loss + before).abs() < 1e-5, "loss is -mean Q(s, mu(s))");
     assert!(q_of_mu(&ac) > before);
     assert_eq!(
@@ -249,9 +249,9 @@ fn exploration_stays_in_the_box() {
     let mut rng = Pcg64::seed_from_u64(10);
     let b = batch(4, 11);
     let greedy = ac.greedy(&b.obs, 4).unwrap();
-    assert_eq!(ac.explore(&b.obs, 4, 0.0, &mut rng).unwrap(), greedy);
+    assert_eq!(ac.explore(&b.obs, &[], 4, 0.0, &mut rng).unwrap(), greedy);
     for _ in 0..50 {
-        let a = ac.explore(&b.obs, 4, 5.0, &mut rng).unwrap();
+        let a = ac.explore(&b.obs, &[], 4, 5.0, &mut rng).unwrap();
         let u = ac.uniform(4, &mut rng);
         for x in [a, u] {
             for (k, v) in x.iter().enumerate() {
@@ -260,7 +260,7 @@ fn exploration_stays_in_the_box() {
             }
         }
     }
-    assert_ne!(ac.explore(&b.obs, 4, 0.3, &mut rng).unwrap(), greedy);
+    assert_ne!(ac.explore(&b.obs, &[], 4, 0.3, &mut rng).unwrap(), greedy);
 }
 
 /// Save, load: the same actions and Q values, bit for bit, and the same
@@ -340,4 +340,108 @@ fn rejects_discrete_or_misshapen_batches_and_bad_configs() {
     assert!(ActorCritic::new(Variant::Td3, OBS, bounds(), &bad, 0).is_err());
     let bad = ActorCriticConfig { actor_lr: 0.0, ..c };
     assert!(ActorCritic::new(Variant::Ddpg, OBS, bounds(), &bad, 0).is_err());
+}
+
+/// DDPG and TD3 on a 36 x 36 grey image with a 3-vector beside it.
+mod pixels {
+    use super::*;
+
+    const IMAGE: ImageShape = ImageShape {
+        height: 36,
+        width: 36,
+        channels: 1,
+    };
+
+    fn pixel_batch(rows: usize, seed: u64) -> Batch {
+        let mut b = batch(rows, seed);
+        let mut rng = Pcg64::seed_from_u64(seed + 1000);
+        b.pixel_len = IMAGE.len();
+        b.pixels = (0..rows * IMAGE.len()).map(|_| rng.random()).collect();
+        b.next_pixels = (0..rows * IMAGE.len()).map(|_| rng.random()).collect();
+        b
+    }
+
+    fn buffers(net: &ConvNet) -> Vec<Vec<f32>> {
+        Net::named_buffers(net)
+            .iter()
+            .map(|(_, v)| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
+            .collect()
+    }
+
+    /// Every net's running statistics, actor first, online then target.
+    fn all_buffers(ac: &ActorCritic<ConvNet>) -> Vec<Vec<Vec<f32>>> {
+        std::iter::once(&ac.actor)
+            .chain(&ac.critics)
+            .flat_map(|n| [buffers(&n.online), buffers(&n.target)])
+            .collect()
+    }
+
+    fn conv_learner(variant: Variant) -> ActorCritic<ConvNet> {
+        let c = cfg(TargetUpdate::Soft { eta: 0.5, every: 1 });
+        ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &c, 5).unwrap()
+    }
+
+    /// Acting runs BatchNorm in evaluation mode (no statistics move); an
+    /// update moves the online actor's and critics' statistics (training
+    /// mode), and the targets' only by the blend.
+    #[test]
+    fn batch_norm_trains_only_in_updates() {
+        for variant in [Variant::Ddpg, Variant::Td3] {
+            let mut ac = conv_learner(variant);
+            let b = pixel_batch(6, 1);
+            let before = all_buffers(&ac);
+            let a = ac.greedy_on(&b.obs, &b.pixels, 6).unwrap();
+            assert_eq!(a.len(), 6 * DIM);
+            ac.explore(&b.obs, &b.pixels, 6, 0.3, &mut Pcg64::seed_from_u64(0))
+                .unwrap();
+            ac.q_values_on(0, &b.obs, &b.pixels, &a, 6).unwrap();
+            assert_eq!(all_buffers(&ac), before, "{variant:?}: acting moved them");
+
+            // TD3's second update steps the actor too (policy_delay 2).
+            let mut rng = Pcg64::seed_from_u64(0);
+            ac.update(&b, &mut rng).unwrap();
+            let stats = ac.update(&b, &mut rng).unwrap();
+            assert!(stats.actor_loss.is_some() && stats.loss.is_finite());
+            let after = all_buffers(&ac);
+            for net in (0..after.len()).step_by(2) {
+                assert_ne!(after[net], before[net], "{variant:?}: online net {net}");
+                assert_ne!(after[net + 1], before[net + 1], "{variant:?}: target {net}");
+            }
+        }
+    }
+
+    #[test]
+    fn checkpoint_round_trip_is_bit_identical() {
+        for variant in [Variant::Ddpg, Variant::Td3] {
+            let mut ac = conv_learner(variant);
+            let mut rng = Pcg64::seed_from_u64(3);
+            for k in 0..3 {
+                ac.update(&pixel_batch(6, 10 + k), &mut rng).unwrap();
+            }
+            let dir = std::env::temp_dir()
+                .join(format!("agent-ac-px-{variant:?}-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let path = dir.join("ac.safetensors");
+            ac.save(&path).unwrap();
+            let c = cfg(TargetUpdate::Soft { eta: 0.5, every: 1 });
+            let mut l = ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &c, 0)
+                .unwrap()
+                .restore(&path)
+                .unwrap();
+            assert_eq!(all_buffers(&l), all_buffers(&ac));
+            let b = pixel_batch(6, 20);
+            assert_eq!(
+                l.greedy_on(&b.obs, &b.pixels, 6).unwrap(),
+                ac.greedy_on(&b.obs, &b.pixels, 6).unwrap()
+            );
+            let mut r1 = rng.clone();
+            assert_eq!(
+                l.update(&b, &mut r1).unwrap(),
+                ac.update(&b, &mut rng).unwrap()
+            );
+            assert_eq!(all_buffers(&l), all_buffers(&ac));
+            assert!(ActorCritic::load(&path, variant, OBS, bounds(), &c).is_err());
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
+    }
 }

@@ -469,3 +469,122 @@ fn grad_norm_clipping_bounds_the_first_step() {
     // m = 0.1 * clipped g, so |m| = 0.1 * 1e-3.
     assert!((sq.sqrt() - 1e-4).abs() < 1e-6, "{}", sq.sqrt());
 }
+
+/// Pixel DQN on a 36 x 36 grey image (the smallest Table VII takes) with a
+/// 2-vector beside it.
+mod pixels {
+    use super::*;
+    use crate::net::ConvNet;
+    use crate::replay::ObsLayout;
+
+    const IMAGE: ImageShape = ImageShape {
+        height: 36,
+        width: 36,
+        channels: 1,
+    };
+    const PROPRIO: usize = 2;
+
+    fn pixel_batch(rows: usize, seed: u64) -> Batch {
+        let mut rng = Pcg64::seed_from_u64(seed);
+        let layout = ObsLayout {
+            vector: PROPRIO,
+            pixels: IMAGE.len(),
+        };
+        let mut b = Batch::new(layout, ActionSpec::Discrete);
+        for i in 0..rows {
+            b.push_random_row(i, &mut rng);
+            b.terminated.push(i % 4 == 3);
+            b.truncated.push(false);
+            b.weights.push(1.0);
+        }
+        b.actions = Actions::Discrete((0..rows).map(|i| (i % ACTS) as u32).collect());
+        b
+    }
+
+    fn buffers(net: &ConvNet) -> Vec<Vec<f32>> {
+        ConvNet::named_buffers(net)
+            .iter()
+            .map(|(_, v)| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
+            .collect()
+    }
+
+    fn soft() -> DqnConfig {
+        cfg(
+            TargetUpdate::Soft {
+                eta: 0.25,
+                every: 1,
+            },
+            true,
+            Loss::Huber,
+        )
+    }
+
+    /// Acting (and double DQN's choice of a') runs BatchNorm in evaluation
+    /// mode: running statistics stay. An update runs the online net in
+    /// training mode (its statistics move) and the target in evaluation
+    /// mode: the target's statistics move only by the soft blend.
+    #[test]
+    fn batch_norm_trains_only_in_updates() {
+        let mut d = Dqn::pixels(IMAGE, PROPRIO, ACTS, &soft(), 5).unwrap();
+        let b = pixel_batch(8, 1);
+        let (online0, target0) = (buffers(d.online()), buffers(d.target()));
+        let q0 = d.q_values_on(&b.obs, &b.pixels, 8).unwrap();
+        d.greedy_on(&b.obs, &b.pixels, 8).unwrap();
+        assert_eq!(
+            (buffers(d.online()), buffers(d.target())),
+            (online0.clone(), target0.clone()),
+            "acting moved the running statistics"
+        );
+        assert_eq!(d.q_values_on(&b.obs, &b.pixels, 8).unwrap(), q0);
+
+        let stats = d.update(&b).unwrap();
+        assert!(stats.loss.is_finite() && stats.td_errors.len() == 8);
+        let online1 = buffers(d.online());
+        assert_ne!(
+            online1, online0,
+            "the update's online pass is in training mode"
+        );
+        for ((t1, o1), t0) in buffers(d.target()).iter().zip(&online1).zip(&target0) {
+            for ((t1, o1), t0) in t1.iter().zip(o1).zip(t0) {
+                assert!(
+                    (t1 - (0.25 * o1 + 0.75 * t0)).abs() < 1e-6,
+                    "{t1} {o1} {t0}"
+                );
+            }
+        }
+        assert!(d.update(&batch(8, 1)).is_err(), "a batch without images");
+    }
+
+    /// Save, load: the same Q values bit for bit (running statistics
+    /// included) and the same next update.
+    #[test]
+    fn checkpoint_round_trip_is_bit_identical() {
+        let mut d = Dqn::pixels(IMAGE, PROPRIO, ACTS, &soft(), 5).unwrap();
+        for k in 0..3 {
+            d.update(&pixel_batch(8, 10 + k)).unwrap();
+        }
+        let dir = std::env::temp_dir().join(format!("agent-dqn-px-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("dqn.safetensors");
+        d.save(&path).unwrap();
+        let mut l = Dqn::pixels(IMAGE, PROPRIO, ACTS, &soft(), 0)
+            .unwrap()
+            .restore(&path)
+            .unwrap();
+        let b = pixel_batch(8, 20);
+        assert_eq!(
+            l.q_values_on(&b.obs, &b.pixels, 8).unwrap(),
+            d.q_values_on(&b.obs, &b.pixels, 8).unwrap()
+        );
+        assert_eq!(buffers(l.online()), buffers(d.online()));
+        assert_eq!(buffers(l.target()), buffers(d.target()));
+        assert_eq!(l.updates(), 3);
+        assert_eq!(l.update(&b).unwrap(), d.update(&b).unwrap());
+        assert_eq!(buffers(l.online()), buffers(d.online()));
+        assert!(
+            Dqn::load(&path, PROPRIO, ACTS, &soft()).is_err(),
+            "a pixel checkpoint is no MLP checkpoint"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -39,7 +39,9 @@ pub use self::config::BacktrackConfig;
 use self::groups::{kind_of, Buckets, Groups, RUNNING};
 use super::alias::AliasTable;
 use super::storage::Storage;
-use super::{check_lengths, ActionSpec, Batch, EndKind, Progress, Replay, ReplayError, Transition};
+use super::{
+    check_lengths, ActionSpec, Batch, EndKind, ObsLayout, Progress, Replay, ReplayError, Transition,
+};
 
 /// Where a stored transition stands in its episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,12 +87,12 @@ impl Mixture {
 impl BacktrackReplay {
     pub fn new(
         capacity: usize,
-        obs_dim: usize,
+        layout: impl Into<ObsLayout>,
         spec: ActionSpec,
         config: BacktrackConfig,
     ) -> Result<Self, ReplayError> {
         config.validate()?;
-        let storage = Storage::new(capacity, obs_dim, spec)?;
+        let storage = Storage::new(capacity, layout.into(), spec)?;
         Ok(BacktrackReplay {
             buckets: Buckets {
                 exact: config.exact_distances,

@@ -10,6 +10,12 @@
 //! shared between consecutive transitions: with vector autoreset the next
 //! observation of an episode's last step is not the next row's observation,
 //! and storing both keeps every row self-contained (at 2x observation memory).
+//!
+//! An observation is an f32 vector (a state task's whole observation, or the
+//! proprioceptive part beside an image) and optionally a uint8 image (HWC,
+//! frame stack in the channels): images stay uint8 in the buffer and in the
+//! batch, and become f32 in [0, 1] only on the way into the net
+//! (`net::conv::images`).
 
 /// The [`Replay`] methods every sampler forwards to its `storage` field.
 macro_rules! storage_accessors {
@@ -24,6 +30,10 @@ macro_rules! storage_accessors {
 
         fn obs_dim(&self) -> usize {
             self.storage.obs_dim()
+        }
+
+        fn pixel_len(&self) -> usize {
+            self.storage.pixel_len()
         }
 
         fn action_spec(&self) -> ActionSpec {
@@ -55,6 +65,8 @@ pub use uniform::UniformReplay;
 pub enum ReplayError {
     #[error("observation has {got} values, the buffer stores {expected}")]
     ObsDim { expected: usize, got: usize },
+    #[error("image has {got} bytes, the buffer stores {expected}")]
+    PixelLen { expected: usize, got: usize },
     #[error("action does not match the buffer's action spec {expected:?}")]
     ActionMismatch { expected: ActionSpec },
     #[error("cannot sample from an empty replay buffer")]
@@ -78,6 +90,21 @@ pub(crate) fn check_lengths(indices: &[u64], td_errors: &[f32]) -> Result<(), Re
         });
     }
     Ok(())
+}
+
+/// What the buffer stores per observation: `vector` f32 values and an
+/// image of `pixels` uint8 values (0: none).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ObsLayout {
+    pub vector: usize,
+    pub pixels: usize,
+}
+
+impl From<usize> for ObsLayout {
+    /// A vector observation of `vector` values, no image.
+    fn from(vector: usize) -> Self {
+        ObsLayout { vector, pixels: 0 }
+    }
 }
 
 /// What the buffer stores per action: one index, or `dim` floats.
@@ -221,6 +248,10 @@ pub struct Transition {
     pub action: Action,
     pub reward: f32,
     pub next_obs: Vec<f32>,
+    /// The image of `obs` (uint8, HWC), empty without one.
+    pub pixels: Vec<u8>,
+    /// The image of `next_obs`.
+    pub next_pixels: Vec<u8>,
     pub terminated: bool,
     pub truncated: bool,
 }
@@ -273,6 +304,12 @@ pub struct Batch {
     pub obs: Vec<f32>,
     /// `[M * obs_dim]`.
     pub next_obs: Vec<f32>,
+    /// uint8 bytes per image, 0 without images.
+    pub pixel_len: usize,
+    /// `[M * pixel_len]`, uint8 as stored.
+    pub pixels: Vec<u8>,
+    /// `[M * pixel_len]`.
+    pub next_pixels: Vec<u8>,
     pub actions: Actions,
     pub rewards: Vec<f32>,
     pub terminated: Vec<bool>,
@@ -282,12 +319,16 @@ pub struct Batch {
 }
 
 impl Batch {
-    pub fn new(obs_dim: usize, spec: ActionSpec) -> Self {
+    pub fn new(layout: impl Into<ObsLayout>, spec: ActionSpec) -> Self {
+        let layout = layout.into();
         Batch {
             indices: Vec::new(),
-            obs_dim,
+            obs_dim: layout.vector,
             obs: Vec::new(),
             next_obs: Vec::new(),
+            pixel_len: layout.pixels,
+            pixels: Vec::new(),
+            next_pixels: Vec::new(),
             actions: Actions::new(spec),
             rewards: Vec::new(),
             terminated: Vec::new(),
@@ -311,6 +352,11 @@ impl Batch {
         self.obs.extend_from_slice(&src.obs[i * d..(i + 1) * d]);
         self.next_obs
             .extend_from_slice(&src.next_obs[i * d..(i + 1) * d]);
+        let p = src.pixel_len;
+        self.pixels
+            .extend_from_slice(&src.pixels[i * p..(i + 1) * p]);
+        self.next_pixels
+            .extend_from_slice(&src.next_pixels[i * p..(i + 1) * p]);
         self.actions.push_row_of(&src.actions, i);
         self.rewards.push(src.rewards[i]);
         self.terminated.push(src.terminated[i]);
@@ -322,6 +368,8 @@ impl Batch {
         self.indices.clear();
         self.obs.clear();
         self.next_obs.clear();
+        self.pixels.clear();
+        self.next_pixels.clear();
         self.actions.clear();
         self.rewards.clear();
         self.terminated.clear();
@@ -333,7 +381,8 @@ impl Batch {
 #[cfg(test)]
 impl Batch {
     /// Learner tests: appends id `i` with `obs`, `next_obs` and the reward
-    /// drawn uniform in [-1, 1), in that order; the caller adds the flags,
+    /// drawn uniform in [-1, 1), in that order, then random images when the
+    /// batch has them; the caller adds the flags,
     /// the weight and the action.
     pub(crate) fn push_random_row(&mut self, i: usize, rng: &mut impl rand::RngExt) {
         let d = self.obs_dim;
@@ -343,6 +392,9 @@ impl Batch {
         self.next_obs
             .extend((0..d).map(|_| rng.random::<f32>() * 2.0 - 1.0));
         self.rewards.push(rng.random::<f32>() * 2.0 - 1.0);
+        let p = self.pixel_len;
+        self.pixels.extend((0..p).map(|_| rng.random::<u8>()));
+        self.next_pixels.extend((0..p).map(|_| rng.random::<u8>()));
     }
 }
 
@@ -374,6 +426,8 @@ pub trait Replay {
     fn len(&self) -> usize;
     fn capacity(&self) -> usize;
     fn obs_dim(&self) -> usize;
+    /// uint8 bytes of each stored image, 0 without images.
+    fn pixel_len(&self) -> usize;
     fn action_spec(&self) -> ActionSpec;
 
     fn is_empty(&self) -> bool {
@@ -387,7 +441,11 @@ pub trait Replay {
         rng: &mut dyn Rng,
         progress: Progress,
     ) -> Result<Batch, ReplayError> {
-        let mut out = Batch::new(self.obs_dim(), self.action_spec());
+        let layout = ObsLayout {
+            vector: self.obs_dim(),
+            pixels: self.pixel_len(),
+        };
+        let mut out = Batch::new(layout, self.action_spec());
         self.sample_into(batch_size, rng, progress, &mut out)?;
         Ok(out)
     }
@@ -404,17 +462,18 @@ pub enum SamplerConfig {
 /// Builds the sampler a config names over a buffer of `capacity` transitions.
 pub fn build(
     capacity: usize,
-    obs_dim: usize,
+    layout: impl Into<ObsLayout>,
     spec: ActionSpec,
     config: &SamplerConfig,
 ) -> Result<Box<dyn Replay + Send>, ReplayError> {
+    let layout = layout.into();
     Ok(match config {
-        SamplerConfig::Uniform => Box::new(UniformReplay::new(capacity, obs_dim, spec)?),
+        SamplerConfig::Uniform => Box::new(UniformReplay::new(capacity, layout, spec)?),
         SamplerConfig::Prioritized(c) => {
-            Box::new(PrioritizedReplay::new(capacity, obs_dim, spec, c.clone())?)
+            Box::new(PrioritizedReplay::new(capacity, layout, spec, c.clone())?)
         }
         SamplerConfig::Backtrack(c) => {
-            Box::new(BacktrackReplay::new(capacity, obs_dim, spec, c.clone())?)
+            Box::new(BacktrackReplay::new(capacity, layout, spec, c.clone())?)
         }
     })
 }
@@ -454,9 +513,8 @@ mod tests {
         assert!(!c.matches(&Action::Discrete(0)));
     }
 
-    #[test]
-    fn build_every_sampler() {
-        for cfg in [
+    fn every_sampler() -> [SamplerConfig; 4] {
+        [
             SamplerConfig::Uniform,
             SamplerConfig::Prioritized(PerConfig::default()),
             SamplerConfig::Backtrack(BacktrackConfig::default()),
@@ -464,13 +522,99 @@ mod tests {
                 per: Some(TdPriority::default()),
                 ..Default::default()
             }),
-        ] {
+        ]
+    }
+
+    /// Image rows go in and come out uint8, byte for byte beside their own
+    /// vector, action and reward, through every sampler (evictions included);
+    /// the net sees them only through `images`, scaled to [0, 1].
+    #[test]
+    fn pixel_rows_round_trip_through_every_sampler() {
+        let layout = ObsLayout {
+            vector: 1,
+            pixels: 6,
+        };
+        let image = |id: u64, next: u8| -> Vec<u8> {
+            (0..6)
+                .map(|k| (id as u8 * 40 + next * 20 + k) ^ 0x80)
+                .collect()
+        };
+        for cfg in every_sampler() {
+            let mut r = build(4, layout, ActionSpec::Discrete, &cfg).unwrap();
+            for id in 0..6u64 {
+                let t = Transition {
+                    obs: vec![id as f32],
+                    action: Action::Discrete(id as u32),
+                    reward: id as f32,
+                    next_obs: vec![id as f32 + 0.5],
+                    pixels: image(id, 0),
+                    next_pixels: image(id, 1),
+                    terminated: id % 3 == 2,
+                    truncated: false,
+                };
+                assert_eq!(r.push(0, &t).unwrap(), id);
+            }
+            assert_eq!(r.pixel_len(), 6);
+            let mut rng = rand_pcg::Pcg64::new(3, 4);
+            let b = r.sample(32, &mut rng, Progress::new(6, 10)).unwrap();
+            assert_eq!(
+                (b.pixel_len, b.pixels.len(), b.next_pixels.len()),
+                (6, 192, 192)
+            );
+            for i in 0..b.len() {
+                let id = b.indices[i];
+                assert!(id >= 2, "{cfg:?}: evicted transition {id} drawn");
+                assert_eq!(b.obs[i], id as f32);
+                assert_eq!(b.actions.as_discrete().unwrap()[i], id as u32);
+                assert_eq!(&b.pixels[i * 6..(i + 1) * 6], &image(id, 0)[..]);
+                assert_eq!(&b.next_pixels[i * 6..(i + 1) * 6], &image(id, 1)[..]);
+            }
+            let shape = crate::net::ImageShape {
+                height: 1,
+                width: 2,
+                channels: 3,
+            };
+            let x = crate::net::images(&b.pixels, 32, shape).unwrap();
+            let scaled: Vec<f32> = x.flatten_all().unwrap().to_vec1().unwrap();
+            for (v, &p) in scaled.iter().zip(&b.pixels) {
+                assert_eq!(*v, p as f32 / 255.0);
+            }
+            r.update_priorities(&b.indices, &[0.5; 32]).unwrap();
+
+            let mut bad = Transition {
+                obs: vec![0.0],
+                action: Action::Discrete(0),
+                reward: 0.0,
+                next_obs: vec![0.0],
+                pixels: vec![0; 5],
+                next_pixels: vec![0; 6],
+                terminated: false,
+                truncated: false,
+            };
+            assert_eq!(
+                r.push(0, &bad).unwrap_err(),
+                ReplayError::PixelLen {
+                    expected: 6,
+                    got: 5
+                }
+            );
+            bad.pixels = vec![0; 6];
+            bad.next_pixels.clear();
+            assert!(r.push(0, &bad).is_err());
+        }
+    }
+
+    #[test]
+    fn build_every_sampler() {
+        for cfg in every_sampler() {
             let mut r = build(8, 2, ActionSpec::Continuous { dim: 1 }, &cfg).unwrap();
             let t = Transition {
                 obs: vec![0.0, 1.0],
                 action: Action::Continuous(vec![0.5]),
                 reward: 1.0,
                 next_obs: vec![1.0, 2.0],
+                pixels: Vec::new(),
+                next_pixels: Vec::new(),
                 terminated: true,
                 truncated: false,
             };

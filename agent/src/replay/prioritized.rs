@@ -10,7 +10,9 @@ use rand::{Rng, RngExt};
 
 use super::storage::Storage;
 use super::sum_tree::SumTree;
-use super::{check_lengths, ActionSpec, Batch, Progress, Replay, ReplayError, Transition};
+use super::{
+    check_lengths, ActionSpec, Batch, ObsLayout, Progress, Replay, ReplayError, Transition,
+};
 
 /// How a TD error becomes a sampling priority: `q = (|delta| + epsilon)^alpha`.
 /// Shared by PER and the BT + PER variant.
@@ -112,13 +114,13 @@ pub struct PrioritizedReplay {
 impl PrioritizedReplay {
     pub fn new(
         capacity: usize,
-        obs_dim: usize,
+        layout: impl Into<ObsLayout>,
         spec: ActionSpec,
         config: PerConfig,
     ) -> Result<Self, ReplayError> {
         config.validate()?;
         Ok(PrioritizedReplay {
-            storage: Storage::new(capacity, obs_dim, spec)?,
+            storage: Storage::new(capacity, layout.into(), spec)?,
             tree: SumTree::new(capacity),
             config,
             max_raw: 1.0,

@@ -6,7 +6,7 @@
 
 use std::collections::VecDeque;
 
-use super::{ActionSpec, Actions, Batch, ReplayError, Transition};
+use super::{ActionSpec, Actions, Batch, ObsLayout, ReplayError, Transition};
 
 /// How an episode ended. Termination wins when both flags are set: the
 /// state is absorbing whatever the time limit says.
@@ -55,13 +55,18 @@ pub(crate) struct Storage {
 }
 
 impl Storage {
-    pub fn new(capacity: usize, obs_dim: usize, spec: ActionSpec) -> Result<Self, ReplayError> {
+    pub fn new(capacity: usize, layout: ObsLayout, spec: ActionSpec) -> Result<Self, ReplayError> {
         if capacity == 0 || capacity > u32::MAX as usize {
             return Err(ReplayError::Capacity(capacity));
         }
+        let mut rows = Batch::new(layout, spec);
+        // Exactly the capacity: doubling growth could reserve up to twice the
+        // frames a full buffer holds. Pages are only touched when written.
+        rows.pixels.reserve_exact(capacity * layout.pixels);
+        rows.next_pixels.reserve_exact(capacity * layout.pixels);
         Ok(Storage {
             capacity,
-            rows: Batch::new(obs_dim, spec),
+            rows,
             actors: Vec::new(),
             next_id: 0,
             episodes: Vec::new(),
@@ -79,6 +84,10 @@ impl Storage {
 
     pub fn obs_dim(&self) -> usize {
         self.rows.obs_dim
+    }
+
+    pub fn pixel_len(&self) -> usize {
+        self.rows.pixel_len
     }
 
     pub fn spec(&self) -> ActionSpec {
@@ -109,6 +118,12 @@ impl Storage {
                 return Err(ReplayError::ObsDim { expected: d, got });
             }
         }
+        let p = self.pixel_len();
+        for got in [t.pixels.len(), t.next_pixels.len()] {
+            if got != p {
+                return Err(ReplayError::PixelLen { expected: p, got });
+            }
+        }
         if !self.rows.actions.matches(&t.action) {
             return Err(ReplayError::ActionMismatch {
                 expected: self.spec(),
@@ -135,6 +150,8 @@ impl Storage {
             let r = &mut self.rows;
             r.obs[slot * d..(slot + 1) * d].copy_from_slice(&t.obs);
             r.next_obs[slot * d..(slot + 1) * d].copy_from_slice(&t.next_obs);
+            r.pixels[slot * p..(slot + 1) * p].copy_from_slice(&t.pixels);
+            r.next_pixels[slot * p..(slot + 1) * p].copy_from_slice(&t.next_pixels);
             r.rewards[slot] = t.reward;
             r.terminated[slot] = t.terminated;
             r.truncated[slot] = t.truncated;
@@ -144,6 +161,8 @@ impl Storage {
             let r = &mut self.rows;
             r.obs.extend_from_slice(&t.obs);
             r.next_obs.extend_from_slice(&t.next_obs);
+            r.pixels.extend_from_slice(&t.pixels);
+            r.next_pixels.extend_from_slice(&t.next_pixels);
             r.rewards.push(t.reward);
             r.terminated.push(t.terminated);
             r.truncated.push(t.truncated);
@@ -190,6 +209,7 @@ impl Storage {
         }
         out.clear();
         out.obs_dim = self.obs_dim();
+        out.pixel_len = self.pixel_len();
         if out.actions.spec() != self.spec() {
             out.actions = Actions::new(self.spec());
         }
@@ -209,6 +229,8 @@ pub(crate) mod tests {
             action: Action::Discrete(t as u32 % 3),
             reward: t as f32,
             next_obs: vec![actor as f32, t as f32 + 1.0],
+            pixels: Vec::new(),
+            next_pixels: Vec::new(),
             terminated,
             truncated,
         }
@@ -216,7 +238,7 @@ pub(crate) mod tests {
 
     #[test]
     fn rejects_wrong_shapes() {
-        let mut s = Storage::new(4, 2, ActionSpec::Discrete).unwrap();
+        let mut s = Storage::new(4, 2.into(), ActionSpec::Discrete).unwrap();
         let mut t = step(0, 0, false, false);
         t.obs.push(1.0);
         assert_eq!(
@@ -233,12 +255,12 @@ pub(crate) mod tests {
             Err(ReplayError::ActionMismatch { .. })
         ));
         assert_eq!(s.len(), 0);
-        assert!(Storage::new(0, 2, ActionSpec::Discrete).is_err());
+        assert!(Storage::new(0, 2.into(), ActionSpec::Discrete).is_err());
     }
 
     #[test]
     fn ring_evicts_oldest_and_ids_map_to_slots() {
-        let mut s = Storage::new(3, 2, ActionSpec::Discrete).unwrap();
+        let mut s = Storage::new(3, 2.into(), ActionSpec::Discrete).unwrap();
         for t in 0..5 {
             let p = s.push(0, &step(0, t, false, false)).unwrap();
             assert_eq!(p.id, t as u64);
@@ -258,7 +280,7 @@ pub(crate) mod tests {
 
     #[test]
     fn interleaved_actors_close_their_own_episodes() {
-        let mut s = Storage::new(16, 2, ActionSpec::Discrete).unwrap();
+        let mut s = Storage::new(16, 2.into(), ActionSpec::Discrete).unwrap();
         s.push(0, &step(0, 0, false, false)).unwrap();
         s.push(1, &step(1, 0, false, false)).unwrap();
         s.push(0, &step(0, 1, false, false)).unwrap();
@@ -278,7 +300,7 @@ pub(crate) mod tests {
 
     #[test]
     fn eviction_of_a_running_episode_keeps_its_suffix() {
-        let mut s = Storage::new(4, 2, ActionSpec::Discrete).unwrap();
+        let mut s = Storage::new(4, 2.into(), ActionSpec::Discrete).unwrap();
         for t in 0..6 {
             assert!(s
                 .push(0, &step(0, t, false, false))

@@ -3,7 +3,9 @@
 use rand::{Rng, RngExt};
 
 use super::storage::Storage;
-use super::{check_lengths, ActionSpec, Batch, Progress, Replay, ReplayError, Transition};
+use super::{
+    check_lengths, ActionSpec, Batch, ObsLayout, Progress, Replay, ReplayError, Transition,
+};
 
 #[derive(Debug)]
 pub struct UniformReplay {
@@ -11,9 +13,13 @@ pub struct UniformReplay {
 }
 
 impl UniformReplay {
-    pub fn new(capacity: usize, obs_dim: usize, spec: ActionSpec) -> Result<Self, ReplayError> {
+    pub fn new(
+        capacity: usize,
+        layout: impl Into<ObsLayout>,
+        spec: ActionSpec,
+    ) -> Result<Self, ReplayError> {
         Ok(UniformReplay {
-            storage: Storage::new(capacity, obs_dim, spec)?,
+            storage: Storage::new(capacity, layout.into(), spec)?,
         })
     }
 }
