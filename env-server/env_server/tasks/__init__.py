@@ -2,23 +2,14 @@
 
 import gymnasium
 
-gymnasium.register(
-    id="RobotGridWorld-v0",
-    entry_point="env_server.tasks.grid_world:RobotGridWorldEnv",
-    max_episode_steps=100,
+# id, entry point in env_server.tasks, time limit in steps
+TASKS = (
+    ("RobotGridWorld-v0", "grid_world:RobotGridWorldEnv", 100),
+    ("Robot2DReach-v0", "robot_arm:Robot2DReachEnv", 100),
+    ("RobotGrasp-v0", "grasp:RobotGraspEnv", 50),
+    ("RobotGraspDiscrete-v0", "grasp:RobotGraspDiscreteEnv", 50),
 )
-gymnasium.register(
-    id="Robot2DReach-v0",
-    entry_point="env_server.tasks.robot_arm:Robot2DReachEnv",
-    max_episode_steps=100,
-)
-gymnasium.register(
-    id="RobotGrasp-v0",
-    entry_point="env_server.tasks.grasp:RobotGraspEnv",
-    max_episode_steps=50,
-)
-gymnasium.register(
-    id="RobotGraspDiscrete-v0",
-    entry_point="env_server.tasks.grasp:RobotGraspDiscreteEnv",
-    max_episode_steps=50,
-)
+
+for env_id, entry_point, max_episode_steps in TASKS:
+    gymnasium.register(id=env_id, entry_point=f"env_server.tasks.{entry_point}",
+                       max_episode_steps=max_episode_steps)
