@@ -163,7 +163,11 @@ def write(lr: dict, ac: dict, args, torch_ver: str | None, load: tuple) -> None:
          "- reproduce: `.venv/bin/python scripts/bench_agent.py"
          + (f" --rounds {args.rounds}" if args.rounds != 3 else "")
          + " --torch-python /path/to/python-with-torch` (builds `cargo bench -p agent --bench learner`; "
-         "`make` targets build `target/release/agent`)", ""]
+         "`make` targets build `target/release/agent`)"]
+    if float(load[0].split()[0]) > (os.cpu_count() or 1):
+        L.append("- **The machine was loaded (load average above the core count): these figures are "
+                 "noisy, PyTorch's more than ours; rerun on a quiet machine before trusting a ratio.**")
+    L.append("")
     L += ["### Learner (one thread each, `RAYON_NUM_THREADS=1` and `torch.set_num_threads(1)`)", "",
           f"Medians over {args.rounds} interleaved rounds of each round's p50; torch {torch_ver or 'not run'}.", "",
           "| | candle (ours) | PyTorch Adam | PyTorch fused Adam | ours / PyTorch (best of the two) |",
