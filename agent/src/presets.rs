@@ -213,7 +213,7 @@ checkpoint_interval = 5000
 log_interval = 1000
 "#
         }
-        // rl-zoo's tuned DQN for LunarLander (not yet measured here).
+        // rl-zoo's tuned DQN for LunarLander; measured in docs/RESULTS.md (DQN 221 at 100k).
         "LunarLander-v3" => {
             r#"total_steps = 100000
 lr = 6.3e-4
