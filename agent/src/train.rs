@@ -84,6 +84,9 @@ struct Trainer {
     ep_len: Vec<u64>,
     batch: Batch,
     scratch: Vec<f32>,
+    /// Refilled for every stored copy, so a step allocates nothing (a pixel
+    /// transition is ~42 KB).
+    transition: Transition,
     last_eval_step: Option<u64>,
     // Dropped last: the local env-server stops with them.
     _pid_file: Option<PidFile>,
@@ -210,6 +213,16 @@ impl Trainer {
             ep_len: vec![0; k],
             batch: Batch::new(layout, learner.action_spec()),
             scratch: Vec::with_capacity(k * shape.obs_dim),
+            transition: Transition {
+                obs: Vec::new(),
+                action: replay::Action::Discrete(0),
+                reward: 0.0,
+                next_obs: Vec::new(),
+                pixels: Vec::new(),
+                next_pixels: Vec::new(),
+                terminated: false,
+                truncated: false,
+            },
             last_eval_step: None,
             cfg,
             run,
@@ -296,26 +309,26 @@ impl Trainer {
             if out.autoreset[i] {
                 continue;
             }
-            let t = Transition {
-                obs: self.obs.vector[i * d..(i + 1) * d].to_vec(),
-                action: actions.get(i),
-                reward: out.reward[i],
-                next_obs: out.obs.vector[i * d..(i + 1) * d].to_vec(),
-                pixels: self.obs.pixels[i * p..(i + 1) * p].to_vec(),
-                next_pixels: out.obs.pixels[i * p..(i + 1) * p].to_vec(),
-                terminated: out.terminated[i],
-                truncated: out.truncated[i],
-            };
-            self.buffer.push(i, &t)?;
+            let t = &mut self.transition;
+            refill(&mut t.obs, &self.obs.vector[i * d..(i + 1) * d]);
+            refill(&mut t.next_obs, &out.obs.vector[i * d..(i + 1) * d]);
+            refill(&mut t.pixels, &self.obs.pixels[i * p..(i + 1) * p]);
+            refill(&mut t.next_pixels, &out.obs.pixels[i * p..(i + 1) * p]);
+            t.action = actions.get(i);
+            t.reward = out.reward[i];
+            t.terminated = out.terminated[i];
+            t.truncated = out.truncated[i];
+            let (terminated, truncated, ends) = (t.terminated, t.truncated, t.ends_episode());
+            self.buffer.push(i, t)?;
             self.state.step += 1;
             self.ep_return[i] += out.reward[i] as f64;
             self.ep_len[i] += 1;
-            if t.ends_episode() {
+            if ends {
                 self.state.episodes += 1;
                 self.metrics.write(json!({
                     "kind": "episode", "step": self.state.step, "episode": self.state.episodes,
                     "actor": i, "return": self.ep_return[i], "length": self.ep_len[i],
-                    "terminated": t.terminated, "truncated": t.truncated,
+                    "terminated": terminated, "truncated": truncated,
                 }))?;
                 if self.recent.len() == RECENT {
                     self.recent.pop_front();
@@ -499,6 +512,11 @@ impl TrainState {
 const RECENT: usize = 20;
 
 /// The run ends at `total_steps`, or at `total_episodes` when that is set.
+fn refill<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
+    dst.clear();
+    dst.extend_from_slice(src);
+}
+
 fn done(cfg: &TrainConfig, s: &TrainState) -> bool {
     s.step >= cfg.total_steps || (cfg.total_episodes > 0 && s.episodes >= cfg.total_episodes)
 }
