@@ -47,7 +47,9 @@ experiments: setup
 	$(PY) scripts/experiments/grid_world.py
 	$(PY) scripts/experiments/bt_variants.py
 	$(PY) scripts/experiments/returns.py lunarlander --seeds 0 1 --jobs 2
-	$(PY) scripts/experiments/returns.py pendulum
+	$(PY) scripts/experiments/returns.py pendulum --jobs 2
+	$(PY) scripts/experiments/returns.py robot2d --jobs 2
+	$(PY) scripts/experiments/returns.py reacher --jobs 2
 
 # Re-pin after changing dependencies in env-server/pyproject.toml.
 lock:

@@ -345,6 +345,17 @@ impl VecEnv {
     }
 }
 
+/// One step of a [`SingleEnv`].
+pub struct SingleStep {
+    pub obs: Observations,
+    pub reward: f64,
+    pub terminated: bool,
+    pub truncated: bool,
+    /// `info["is_success"]`, where the env reports it (gymnasium-robotics' and
+    /// Stable-Baselines3's convention).
+    pub success: Option<bool>,
+}
+
 /// A single env instance: evaluation episodes, frames, Q*.
 pub struct SingleEnv {
     pub client: Client,
@@ -404,8 +415,7 @@ impl SingleEnv {
         Ok(obs)
     }
 
-    /// `(obs, reward, terminated, truncated)`.
-    pub async fn step(&self, action: &Action) -> Result<(Observations, f64, bool, bool)> {
+    pub async fn step(&self, action: &Action) -> Result<SingleStep> {
         let a = self.shape.action.value(action)?;
         let r = self
             .client
@@ -414,7 +424,16 @@ impl SingleEnv {
             .context("step the env")?;
         let mut obs = Observations::default();
         obs.extend(split(&r.observation, 1, false, self.stacked)?);
-        Ok((obs, r.reward, r.terminated, r.truncated))
+        Ok(SingleStep {
+            obs,
+            reward: r.reward,
+            terminated: r.terminated,
+            truncated: r.truncated,
+            success: r
+                .info
+                .get("is_success")
+                .and_then(serde_json::Value::as_bool),
+        })
     }
 
     pub async fn render(&self) -> Result<Tensor> {

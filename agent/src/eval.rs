@@ -16,22 +16,40 @@ use crate::run_dir::Checkpoint;
 /// No env of ours runs this long; a guard against an env without a time limit.
 const MAX_EPISODE_STEPS: usize = 1_000_000;
 
-/// Plays `episodes` greedy episodes (episode `i` reset with seed `seed + i`)
-/// and returns their returns. With `frames`, episode 0 is rendered to
-/// `frames/frame-NNNNN.png`, one PNG per observation.
-pub async fn greedy_returns(
+/// What greedy episodes gave.
+pub struct Evaluation {
+    pub returns: Vec<f64>,
+    /// Per episode, `info["is_success"]` at its last step; empty where the
+    /// env does not report it.
+    pub successes: Vec<bool>,
+}
+
+impl Evaluation {
+    /// The fraction of episodes that ended in success, where the env says.
+    pub fn success_rate(&self) -> Option<f64> {
+        let n = self.successes.len();
+        (n > 0).then(|| self.successes.iter().filter(|&&s| s).count() as f64 / n as f64)
+    }
+}
+
+/// Plays `episodes` greedy episodes (episode `i` reset with seed `seed + i`).
+/// With `frames`, episode 0 is rendered to `frames/frame-NNNNN.png`, one PNG
+/// per observation.
+pub async fn greedy_episodes(
     env: &SingleEnv,
     learner: &Learner,
     norm: Option<&ObsNorm>,
     episodes: usize,
     seed: u64,
     frames: Option<&Path>,
-) -> Result<Vec<f64>> {
+) -> Result<Evaluation> {
     let mut returns = Vec::with_capacity(episodes);
+    let mut successes = Vec::new();
     for episode in 0..episodes {
         let mut obs = env.reset(seed + episode as u64).await?;
         let dump = frames.filter(|_| episode == 0);
         let mut total = 0.0;
+        let mut success = None;
         for t in 0..MAX_EPISODE_STEPS {
             if let Some(dir) = dump {
                 write_frame(&env.render().await?, &dir.join(format!("frame-{t:05}.png")))?;
@@ -40,10 +58,11 @@ pub async fn greedy_returns(
                 n.apply(&mut obs.vector);
             }
             let action = learner.greedy(&obs.vector, &obs.pixels, 1)?.get(0);
-            let (next, reward, terminated, truncated) = env.step(&action).await?;
-            total += reward;
-            obs = next;
-            if terminated || truncated {
+            let step = env.step(&action).await?;
+            total += step.reward;
+            success = step.success;
+            obs = step.obs;
+            if step.terminated || step.truncated {
                 if let Some(dir) = dump {
                     let path = dir.join(format!("frame-{:05}.png", t + 1));
                     write_frame(&env.render().await?, &path)?;
@@ -52,8 +71,9 @@ pub async fn greedy_returns(
             }
         }
         returns.push(total);
+        successes.extend(success);
     }
-    Ok(returns)
+    Ok(Evaluation { returns, successes })
 }
 
 fn write_frame(frame: &protocol::Tensor, path: &Path) -> Result<()> {
@@ -99,7 +119,7 @@ pub async fn run(args: EvalArgs) -> Result<()> {
     )
     .await?;
     let learner = ckpt.load_learner(&env.shape, config)?;
-    let returns = greedy_returns(
+    let played = greedy_episodes(
         &env,
         &learner,
         ckpt.state.obs_norm.as_ref(),
@@ -109,14 +129,17 @@ pub async fn run(args: EvalArgs) -> Result<()> {
     )
     .await?;
     env.close().await;
-    let (mean, std, min, max) = summary(&returns);
+    let returns = &played.returns;
+    let (mean, std, min, max) = summary(returns);
+    let success_rate = played.success_rate();
     println!(
-        "{} {} from {} (step {}): mean return {mean:.2} +- {std:.2} (min {min:.2}, max {max:.2}) over {} episodes",
+        "{} {} from {} (step {}): mean return {mean:.2} +- {std:.2} (min {min:.2}, max {max:.2}) over {} episodes{}",
         config.algo.name(),
         config.env_id,
         ckpt.dir.display(),
         ckpt.state.step,
-        returns.len()
+        returns.len(),
+        success_rate.map_or(String::new(), |r| format!(", success rate {r:.2}")),
     );
     if let Some(dir) = &args.frames {
         println!("frames of episode 0 in {}", dir.display());
@@ -126,7 +149,7 @@ pub async fn run(args: EvalArgs) -> Result<()> {
             "mean_return": mean, "std_return": std, "min_return": min, "max_return": max,
             "episodes": returns.len(), "returns": returns, "env_id": config.env_id,
             "algo": config.algo.name(), "checkpoint": ckpt.dir.display().to_string(),
-            "step": ckpt.state.step,
+            "step": ckpt.state.step, "success_rate": success_rate,
         });
         println!("{out}");
     }

@@ -78,13 +78,6 @@ macro_rules! table_viii_column {
     };
 }
 
-/// Table VIII's Robot 2D column and Table IV's nets.
-macro_rules! robot_2d_values {
-    () => {
-        table_viii_column!("0.9", "1e-4", "5000", "64", "[40, 30]", "Table IV")
-    };
-}
-
 /// Table VIII's DM-Control column and Table V's nets.
 macro_rules! dm_control_values {
     () => {
@@ -124,7 +117,8 @@ total_steps = 1500000  # cap: 3000 episodes x 500 steps (CartPole-v1's limit)
 total_episodes = 3000
 total_steps = 300000  # cap: 3000 episodes x 100 steps
 "#,
-            robot_2d_values!(),
+            // Table VIII's Robot 2D column and Table IV's nets.
+            table_viii_column!("0.9", "1e-4", "5000", "64", "[40, 30]", "Table IV"),
             "# ours (not in the paper):\n",
             actor_critic_common!(),
             "learning_starts = 1000\neval_interval = 20000\ncheckpoint_interval = 20000\nlog_interval = 5000\n",
@@ -271,11 +265,27 @@ checkpoint_interval = 5000
 log_interval = 1000
 "#
         ),
-        // Table VIII's values at the budgets issue 4 asks for (not tuned here).
+        // Table VIII's gamma and batch; lr, buffer, width and observation
+        // normalisation tuned on DDPG seed 0 (docs/RESULTS.md, Robot 2D): with
+        // Table VIII's lr 1e-4, 5,000-transition buffer and 40-30 nets, no
+        // greedy episode ended within the 1 cm success radius by 50k steps.
         "Robot2DReach-v0" => concat!(
             actor_critic_common!(),
-            robot_2d_values!(),
-            "total_steps = 50000\nlearning_starts = 1000\neval_interval = 5000\ncheckpoint_interval = 5000\nlog_interval = 1000\n",
+            r#"total_steps = 50000
+gamma = 0.9
+actor_lr = 1e-3
+critic_lr = 1e-3
+actor_hidden = [256, 256]
+critic_hidden = [256, 256]
+obs_norm = true
+buffer_size = 100000
+batch_size = 64
+learning_starts = 1000
+eval_interval = 2500
+eval_episodes = 10
+checkpoint_interval = 5000
+log_interval = 1000
+"#
         ),
         "dm_control/reacher/easy" => concat!(
             actor_critic_common!(),

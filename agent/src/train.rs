@@ -17,7 +17,7 @@ use serde_json::json;
 
 use crate::config::{Exploration, TrainConfig};
 use crate::env::{Observations, Servers, SingleEnv, VecEnv, VecStep};
-use crate::eval::greedy_returns;
+use crate::eval::greedy_episodes;
 use crate::learner::Learner;
 use crate::metrics::{summary, Metrics};
 use crate::obs_norm::ObsNorm;
@@ -419,7 +419,7 @@ impl Trainer {
     async fn evaluate(&mut self) -> Result<()> {
         let (cfg, state) = (&self.cfg, &mut self.state);
         let t = Instant::now();
-        let returns = greedy_returns(
+        let played = greedy_episodes(
             &self.eval_env,
             &self.learner,
             state.obs_norm.as_ref(),
@@ -428,16 +428,22 @@ impl Trainer {
             None,
         )
         .await?;
-        let (mean, std, min, max) = summary(&returns);
-        self.metrics.write(json!({
+        let (mean, std, min, max) = summary(&played.returns);
+        let mut record = json!({
             "kind": "eval", "step": state.step, "episodes_done": state.episodes,
             "mean_return": mean, "std_return": std, "min_return": min, "max_return": max,
-            "eval_episodes": returns.len(), "seconds": t.elapsed().as_secs_f64(),
-        }))?;
+            "eval_episodes": played.returns.len(), "seconds": t.elapsed().as_secs_f64(),
+        });
+        let success_rate = played.success_rate();
+        if let Some(rate) = success_rate {
+            record["success_rate"] = json!(rate);
+        }
+        self.metrics.write(record)?;
         tracing::info!(
             step = state.step,
             mean_return = mean,
             std_return = std,
+            success_rate,
             "evaluation"
         );
         state.last_eval = Some(mean);

@@ -619,6 +619,9 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     let ret = summary["mean_return"].as_f64().unwrap();
     // Pendulum pays at most 0 and at least -16.3 per step.
     assert!((-16.3 * 200.0..=0.0).contains(&ret), "{ret}");
+    // It has no notion of success: nothing is made up.
+    assert!(summary["success_rate"].is_null(), "{summary}");
+    assert!(evals.iter().all(|e| e.get("success_rate").is_none()));
 
     let before = state(&latest);
     run_ok(
@@ -718,6 +721,11 @@ fn check_pixel_run(run: &Path, stderr: &[u8], learner_file: &str) {
     for kind in ["episode", "interval", "eval"] {
         assert!(!of_kind(&lines, kind).is_empty(), "no {kind} lines");
     }
+    // The grasp tasks report info["is_success"]: evaluation counts it.
+    for e in of_kind(&lines, "eval") {
+        let rate = e["success_rate"].as_f64();
+        assert!(rate.is_some_and(|r| (0.0..=1.0).contains(&r)), "{e}");
+    }
     let intervals = of_kind(&lines, "interval");
     assert!(
         intervals
@@ -776,6 +784,7 @@ fn bt_dqn_learns_from_pixels_on_the_discrete_grasp_task() {
     let text = String::from_utf8_lossy(&out.stdout);
     let last: Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
     assert!(last["mean_return"].as_f64().is_some_and(f64::is_finite));
+    assert!(last["success_rate"].as_f64().is_some(), "{last}");
     std::fs::remove_dir_all(&dir).unwrap();
 }
 

@@ -103,8 +103,14 @@ impl LocalServerBuilder {
         if let Some(token) = &token {
             command.args(["--token", token]);
         }
-        // Headless rendering: MuJoCo through EGL, pygame (classic control) without a display.
-        for (key, value) in [("MUJOCO_GL", "egl"), ("SDL_VIDEODRIVER", "dummy")] {
+        // Headless rendering: MuJoCo through EGL, pygame (classic control) without a
+        // display. One BLAS thread: the server's arrays are small, and OpenBLAS's
+        // idle threads spin on the cores the learner needs.
+        for (key, value) in [
+            ("MUJOCO_GL", "egl"),
+            ("SDL_VIDEODRIVER", "dummy"),
+            ("OPENBLAS_NUM_THREADS", "1"),
+        ] {
             if std::env::var_os(key).is_none() {
                 command.env(key, value);
             }

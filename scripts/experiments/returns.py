@@ -1,6 +1,8 @@
-"""Greedy evaluation return against environment steps for DQN, PER DQN and
-BT DQN over several seeds, on one of the discrete tasks (CartPole-v1,
-LunarLander-v3), with the tuned per-env defaults `agent train` picks.
+"""Greedy evaluation return (and success rate, where the env reports one)
+against environment steps over several seeds: DQN, PER DQN and BT DQN on
+CartPole-v1 and LunarLander-v3; DDPG, BT DDPG, TD3 and BT TD3 on Pendulum-v1,
+the Robot 2D arm and dm_control reacher/easy; with the tuned per-env defaults
+`agent train` picks.
 
 Runs `agent train` for every algorithm x seed (complete runs are skipped, so an
 interrupted sweep resumes), then aggregates the eval curves and writes
@@ -57,6 +59,8 @@ class Task:
     #: If set, epsilon anneals over this many steps whatever the budget.
     explore_steps: int | None = None
     algos: tuple[str, ...] = DISCRETE
+    #: The env reports info["is_success"]: plot and tabulate the eval success rate too.
+    success: bool = False
 
 
 TASKS = {
@@ -78,6 +82,16 @@ TASKS = {
         "DDPG, BT DDPG, TD3 and BT TD3 reach a mean return above -200 within 20,000 steps, with the "
         "defaults `train --algo bt-ddpg --env Pendulum-v1 --steps 20000` picks.", (10_000, 20_000),
         (-1700.0, 0.0), algos=CONTINUOUS),
+    "robot2d": Task(
+        "Robot2DReach-v0", 50_000, 2_500, 10, -4.0,
+        "success rate and return against steps for DDPG vs BT DDPG (the threshold, -4, is a mean "
+        "fingertip distance under 4 cm over the 100-step episode; success is ending within 1 cm).",
+        (25_000, 50_000), (-20.0, 0.0), algos=("ddpg", "bt-ddpg"), success=True),
+    "reacher": Task(
+        "dm_control/reacher/easy", 100_000, 10_000, 10, 900.0,
+        "the return at 100,000 steps for DDPG, BT DDPG, TD3 and BT TD3 (1,000-step episodes, reward "
+        "1 per step in the target; the threshold, 900, is ours).", (50_000, 100_000), (0.0, 1000.0),
+        algos=CONTINUOUS),
 }
 
 
@@ -97,6 +111,7 @@ def runs_for(task: Task, args) -> list[Run]:
 
 def aggregate(task: Task, args) -> dict:
     runs: dict[str, dict[int, dict[int, float]]] = {a: {} for a in args.algos}
+    success: dict[str, dict[int, dict[int, float]]] = {a: {} for a in args.algos}
     markers = []
     for run in runs_for(task, args):
         if not sweep.is_complete(run, args.out):
@@ -105,14 +120,22 @@ def aggregate(task: Task, args) -> dict:
         if args.steps not in evals:
             continue
         runs[run.algo][run.seed] = {st: r["mean_return"] for st, r in evals.items()}
+        if task.success:
+            success[run.algo][run.seed] = {st: r["success_rate"] for st, r in evals.items()}
         markers.append(sweep.marker(run, args.out))
+    reach = {a: {s: next((st for st in sorted(e) if e[st] >= task.threshold), None)
+                 for s, e in by_seed.items()} for a, by_seed in runs.items()}
+    return {"runs": runs, "curves": curves_of(runs), "reach": reach, "markers": markers,
+            "success": success, "success_curves": curves_of(success)}
+
+
+def curves_of(runs: dict[str, dict[int, dict[int, float]]]) -> dict[str, list[tuple]]:
+    """algo -> [(step, mean, sd)] over the seeds, at the steps every seed has."""
     curves = {}
     for algo, by_seed in runs.items():
         steps = sorted(set.intersection(*(set(e) for e in by_seed.values()))) if by_seed else []
         curves[algo] = [(st, *mean_sd([by_seed[s][st] for s in sorted(by_seed)])) for st in steps]
-    reach = {a: {s: next((st for st in sorted(e) if e[st] >= task.threshold), None)
-                 for s, e in by_seed.items()} for a, by_seed in runs.items()}
-    return {"runs": runs, "curves": curves, "reach": reach, "markers": markers}
+    return curves
 
 
 def mean_sd(vals: list[float]) -> tuple[float, float]:
@@ -144,18 +167,33 @@ def plot(name: str, task: Task, agg: dict, args) -> Path:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5.8), dpi=130,
-                                  gridspec_kw={"width_ratios": [3.2, 1]})
+    panels = 3 if task.success else 2
+    fig, axes = plt.subplots(1, panels, figsize=(12 + 4 * (panels - 2), 5.8), dpi=130,
+                             gridspec_kw={"width_ratios": [3.2, 1, 2.2][:panels]})
+    ax, ax2 = axes[0], axes[1]
     lo, hi = task.ylim
-    for algo in args.algos:
-        rows = agg["curves"][algo]
-        if not rows:
-            continue
-        x, m, sd = zip(*rows)
-        ax.plot(x, m, color=COLORS[algo], lw=2, marker="o", ms=3,
-                label=f"{LABELS[algo]} (n={len(agg['runs'][algo])} seeds)")
-        ax.fill_between(x, [max(lo, a - b) for a, b in zip(m, sd)], [min(hi, a + b) for a, b in zip(m, sd)],
-                        color=COLORS[algo], alpha=0.15, lw=0)
+
+    def bands(axis, curves, lo, hi, label):
+        for algo in args.algos:
+            rows = curves[algo]
+            if not rows:
+                continue
+            x, m, sd = zip(*rows)
+            axis.plot(x, m, color=COLORS[algo], lw=2, marker="o", ms=3, label=label(algo))
+            axis.fill_between(x, [max(lo, a - b) for a, b in zip(m, sd)],
+                              [min(hi, a + b) for a, b in zip(m, sd)], color=COLORS[algo], alpha=0.15, lw=0)
+
+    bands(ax, agg["curves"], lo, hi, lambda a: f"{LABELS[a]} (n={len(agg['runs'][a])} seeds)")
+    if task.success:
+        ax3 = axes[2]
+        bands(ax3, agg["success_curves"], 0.0, 1.0, lambda a: LABELS[a])
+        ax3.set_xlim(0, args.steps)
+        ax3.set_ylim(-0.02, 1.02)
+        ax3.set_xlabel("environment steps")
+        ax3.set_ylabel(f"greedy success rate ({task.eval_episodes} episodes)")
+        ax3.set_title("success rate, mean ± std over seeds")
+        ax3.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{int(v):,}"))
+        ax3.grid(alpha=0.3)
     ax.axhline(task.threshold, color="black", ls="--", lw=1, label=f"threshold {task.threshold:.0f}")
     ax.set_xlim(0, args.steps)
     ax.set_ylim(lo, hi)
@@ -220,6 +258,8 @@ def faster_line(bt_algo: str, base: str, reach: dict, thr: float, task: Task) ->
         verdict = "yes"
     elif not med_faster and faster <= slower:
         verdict = "no"
+    elif med_faster and faster > slower:
+        verdict = "not shown (faster by the median, but tied in most seeds)"
     else:
         verdict = "not shown (the median and the seed-by-seed comparison disagree)"
     b, d = LABELS[bt_algo], LABELS[base]
@@ -238,6 +278,12 @@ def reading(task: Task, agg: dict, args) -> list[str]:
         if all(any(mark in e for e in runs[a].values()) for a in algos):
             cells = "; ".join(f"{LABELS[a]} {ms([e[mark] for e in runs[a].values() if mark in e])}" for a in algos)
             out.append(f"- Return at {mark:,} steps (mean ± std over seeds): {cells}.")
+    if task.success:
+        for mark in task.marks:
+            rates = {a: [e[mark] for e in agg["success"][a].values() if mark in e] for a in algos}
+            if all(rates.values()):
+                out.append(f"- Success rate at {mark:,} steps (mean ± std over seeds): "
+                           + "; ".join(f"{LABELS[a]} {rate_ms(rates[a])}" for a in algos) + ".")
     out.append(f"- Seeds reaching {thr:.0f} within {args.steps:,} steps: " + "; ".join(
         f"{LABELS[a]} {sum(v is not None for v in reach[a].values())} of {len(reach[a])} "
         f"(median steps {fmt_steps(median_steps(reach[a]))})" for a in algos) + ".")
@@ -266,6 +312,11 @@ def reading(task: Task, agg: dict, args) -> list[str]:
 def ms(xs: list[float]) -> str:
     m, sd = mean_sd(xs)
     return f"{m:.1f} ± {sd:.1f}"
+
+
+def rate_ms(xs: list[float]) -> str:
+    m, sd = mean_sd(xs)
+    return f"{m:.2f} ± {sd:.2f}"
 
 
 def report(name: str, task: Task, agg: dict, args, sweep_res: dict | None) -> None:
@@ -314,8 +365,10 @@ def report(name: str, task: Task, agg: dict, args, sweep_res: dict | None) -> No
     if sweep_res and sweep_res.get("not_run"):
         L.append(f"- **Not run** (time budget or failure): {', '.join(sweep_res['not_run'])}.")
     L += ["", f"![{task.env} evaluation return](results/{name}.png)", "",
-          "Left: the mean over seeds of each evaluation's return, with a ± one std band. Right: each "
-          f"seed's first evaluation step with a return >= {task.threshold:.0f}.", "",
+          "Left: the mean over seeds of each evaluation's return, with a ± one std band. Middle: each "
+          f"seed's first evaluation step with a return >= {task.threshold:.0f}."
+          + (" Right: the greedy success rate (info[\"is_success\"] at each episode's last step), mean ± std."
+             if task.success else ""), "",
           "### Evaluation return, mean ± std over seeds", "",
           "| env steps | " + " | ".join(f"{LABELS[a]} (n={len(runs[a])})" for a in args.algos) + " |",
           "|---:|" + "---:|" * len(args.algos)]
@@ -324,8 +377,18 @@ def report(name: str, task: Task, agg: dict, args, sweep_res: dict | None) -> No
         cells = [f"{by_step[a][st][0]:.1f} ± {by_step[a][st][1]:.1f}" if st in by_step[a] else "—"
                  for a in args.algos]
         L.append(f"| {st:,} | " + " | ".join(cells) + " |")
-    L += ["", "(std: sample standard deviation over seeds, ddof=1.)", "",
-          f"### Per seed: first evaluation step with return >= {task.threshold:.0f}, and final return", "",
+    L += ["", "(std: sample standard deviation over seeds, ddof=1.)", ""]
+    if task.success:
+        L += ["### Evaluation success rate, mean ± std over seeds", "",
+              "| env steps | " + " | ".join(LABELS[a] for a in args.algos) + " |",
+              "|---:|" + "---:|" * len(args.algos)]
+        rates = {a: {st: (m, s) for st, m, s in agg["success_curves"][a]} for a in args.algos}
+        for st in sorted(set().union(*(set(d) for d in rates.values()))):
+            L.append(f"| {st:,} | " + " | ".join(
+                f"{rates[a][st][0]:.2f} ± {rates[a][st][1]:.2f}" if st in rates[a] else "—"
+                for a in args.algos) + " |")
+        L.append("")
+    L += [f"### Per seed: first evaluation step with return >= {task.threshold:.0f}, and final return", "",
           "| seed | " + " | ".join(f"{LABELS[a]}: steps" for a in args.algos)
           + " | " + " | ".join(f"{LABELS[a]}: final" for a in args.algos) + " |",
           "|---:|" + "---:|" * (2 * len(args.algos))]
