@@ -1,13 +1,14 @@
-"""BT DQN's own parameters, measured: backtrack-sampling variants (one
-parameter changed at a time from the defaults) on CartPole-v1 (steps to a
+"""Backtrack sampling's own parameters, measured: variants (one parameter
+changed at a time from the defaults) of BT DQN on CartPole-v1 (steps to a
 greedy return of 475, return at 50,000 steps) and on RobotGridWorld-v0 (mean
-|Q - Q*| over training), over the same seeds as the main experiments.
+|Q - Q*| over training), and of BT DDPG on the Robot 2D arm (success rate and
+return at 50,000 steps), over the same seeds as the main experiments.
 
-The default rows and the DQN reference rows are the runs of
-`returns.py cartpole` and `grid_world.py` (tuned config); run those first.
-Writes the "bt-variants" section of docs/RESULTS.md.
+The default rows and the reference rows (DQN, DDPG) are the runs of
+`returns.py cartpole`, `grid_world.py` (tuned config) and `returns.py
+robot2d`; run those first. Writes the "bt-variants" section of docs/RESULTS.md.
 
-    .venv/bin/python scripts/experiments/bt_variants.py [--tasks cartpole grid-world] [--jobs 2]
+    .venv/bin/python scripts/experiments/bt_variants.py [--tasks cartpole grid-world robot2d] [--jobs 2]
     .venv/bin/python scripts/experiments/bt_variants.py --no-run
 """
 
@@ -31,22 +32,27 @@ VARIANTS = {
     "h0_16": (("backtrack.h0=16.0",), "h0 2 -> 16 (a wider start)"),
     "lt1": (("backtrack.lambda_trunc=1.0",), "lambda_trunc 0.5 -> 1 (truncated episodes weigh as terminated)"),
 }
-TASKS = ("cartpole", "grid-world")
+TASKS = ("cartpole", "grid-world", "robot2d")
+#: The BT algorithm each task varies, and its base algorithm.
+ALGOS = {"cartpole": ("bt-dqn", "dqn"), "grid-world": ("bt-dqn", "dqn"), "robot2d": ("bt-ddpg", "ddpg")}
+#: Robot 2D's episodes all end by the time limit, so lambda_trunc scales every
+#: weight alike and cancels in P(i): that variant would repeat the defaults.
+SKIP = {"robot2d": ("lt1",)}
 DEFAULT_OUT = Path("/tmp/bt-experiments")
 SCRIPT = "scripts/experiments/bt_variants.py"
 
 
 def base_sets(task: str) -> tuple[str, ...]:
-    if task == "cartpole":
-        t = returns.TASKS["cartpole"]
+    if task in ("cartpole", "robot2d"):
+        t = returns.TASKS[task]
         return returns.sets_for(t, t.steps)
     _, config_sets, _ = grid_world.CONFIGS["tuned"]
     return (*config_sets, "log_interval=1000", "eval_interval=20000")
 
 
 def env_steps(task: str) -> tuple[str, int]:
-    if task == "cartpole":
-        t = returns.TASKS["cartpole"]
+    if task in ("cartpole", "robot2d"):
+        t = returns.TASKS[task]
         return t.env, t.steps
     return grid_world.ENV, 20_000
 
@@ -54,16 +60,27 @@ def env_steps(task: str) -> tuple[str, int]:
 def variant_runs(task: str, args) -> list[Run]:
     env, steps = env_steps(task)
     out = []
-    for name, (sets, _) in VARIANTS.items():
-        out += [Run("bt-dqn", env, s, steps, name, None, (*base_sets(task), *sets)) for s in args.seeds]
+    for name, (sets, _) in variants(task).items():
+        out += [Run(ALGOS[task][0], env, s, steps, name, None, (*base_sets(task), *sets)) for s in args.seeds]
     return out
+
+
+def seeds_run(task: str, args) -> list[int]:
+    """The seeds (of 0-9) with a complete run of some variant of `task`."""
+    tune = args.out / f"{task}-bt-variants"
+    probe = argparse.Namespace(**{**vars(args), "seeds": list(range(10))})
+    return sorted({r.seed for r in variant_runs(task, probe) if sweep.is_complete(r, tune)})
+
+
+def variants(task: str) -> dict:
+    return {k: v for k, v in VARIANTS.items() if k not in SKIP.get(task, ())}
 
 
 def reference_runs(task: str, algo: str, args) -> tuple[list[Run], Path]:
     """The main experiment's runs of `algo`, and the folder they are under."""
     env, steps = env_steps(task)
-    if task == "cartpole":
-        return [Run(algo, env, s, steps, "", None, base_sets(task)) for s in args.seeds], args.out / "cartpole"
+    if task in ("cartpole", "robot2d"):
+        return [Run(algo, env, s, steps, "", None, base_sets(task)) for s in args.seeds], args.out / task
     return ([Run(algo, env, s, steps, "tuned", None, base_sets(task)) for s in args.seeds],
             args.out / "grid-world")
 
@@ -77,27 +94,35 @@ def cartpole_scores(path: Path) -> dict:
             "final": evals[steps[-1]], "mean": statistics.fmean(evals.values())}
 
 
+def robot2d_scores(path: Path) -> dict:
+    evals = sweep.by_step(path, "eval")
+    last = evals[max(evals)]
+    return {"success": last["success_rate"], "final": last["mean_return"],
+            "mean_success": statistics.fmean(r["success_rate"] for r in evals.values())}
+
+
 def grid_scores(path: Path) -> dict:
     errs = [statistics.fmean(r["q_error"].values()) for r in sweep.records(path, "interval") if "q_error" in r]
     return {"mean": statistics.fmean(errs), "final": errs[-1]}
 
 
 def scores(task: str, runs: list[Run], out: Path) -> list[dict]:
-    score = cartpole_scores if task == "cartpole" else grid_scores
+    score = {"cartpole": cartpole_scores, "grid-world": grid_scores, "robot2d": robot2d_scores}[task]
     return [score(r.path(out)) for r in runs if sweep.is_complete(r, out)]
 
 
 # --------------------------------------------------------------------------- report
 
 def rows(task: str, args) -> list[tuple[str, str, list[dict]]]:
+    bt, base = ALGOS[task]
     out = []
-    for algo, label in (("dqn", "DQN (reference)"), ("bt-dqn", "BT DQN, defaults")):
+    for algo, label in ((base, f"{returns.LABELS[base]}, reference"), (bt, f"{returns.LABELS[bt]}, defaults")):
         runs, folder = reference_runs(task, algo, args)
         out.append((label, "", scores(task, runs, folder)))
     tune = args.out / f"{task}-bt-variants"
-    for name, (_, about) in VARIANTS.items():
+    for name, (_, about) in variants(task).items():
         runs = [r for r in variant_runs(task, args) if r.variant == name]
-        out.append((f"BT DQN, {name}", about, scores(task, runs, tune)))
+        out.append((f"{returns.LABELS[bt]}, {name}", about, scores(task, runs, tune)))
     return out
 
 
@@ -114,6 +139,16 @@ def table(task: str, args) -> list[str]:
             L.append(f"| {label} | {about} | {sum(v is not None for v in reach.values())} of {len(sc)} | "
                      f"{returns.fmt_steps(returns.median_steps(reach))} | {ms([s['final'] for s in sc])} | "
                      f"{ms([s['mean'] for s in sc])} |")
+        return L
+    if task == "robot2d":
+        L = ["| run | change | n | success rate at 50,000 | mean success rate over the run | "
+             "return at 50,000 |", "|---|---|---:|---:|---:|---:|"]
+        for label, about, sc in rows(task, args):
+            if not sc:
+                L.append(f"| {label} | {about} | 0 | | | |")
+                continue
+            L.append(f"| {label} | {about} | {len(sc)} | {returns.rate_ms([s['success'] for s in sc])} | "
+                     f"{returns.rate_ms([s['mean_success'] for s in sc])} | {ms([s['final'] for s in sc])} |")
         return L
     L = ["| run | change | n | mean \\|Q - Q*\\| over training | at 20,000 steps |", "|---|---|---:|---:|---:|"]
     for label, about, sc in rows(task, args):
@@ -134,6 +169,11 @@ def best(task: str, args) -> str:
         final = {lab: statistics.fmean(s["final"] for s in sc) for lab, sc in scored}
         return (f"Fewest median steps to 475: {min(steps, key=steps.get)}; highest mean return at "
                 f"50,000: {max(final, key=final.get)}.")
+    if task == "robot2d":
+        rate = {lab: statistics.fmean(s["success"] for s in sc) for lab, sc in scored}
+        over = {lab: statistics.fmean(s["mean_success"] for s in sc) for lab, sc in scored}
+        return (f"Highest success rate at 50,000: {max(rate, key=rate.get)}; highest over the run: "
+                f"{max(over, key=over.get)}.")
     mean = {lab: statistics.fmean(s["mean"] for s in sc) for lab, sc in scored}
     final = {lab: statistics.fmean(s["final"] for s in sc) for lab, sc in scored}
     return (f"Lowest mean error over training: {min(mean, key=mean.get)}; lowest at the end: "
@@ -141,16 +181,25 @@ def best(task: str, args) -> str:
 
 
 def report(args) -> None:
-    L = ["## BT DQN's parameters, one at a time", "",
+    L = ["## Backtrack sampling's parameters, one at a time", "",
          "Backtrack-sampling variants against the defaults (h0 2, kappa 0.5, rho 0.2, lambda_trunc 0.5, "
          f"beta0 0.4, h_max the longest episode seen), seeds {' '.join(map(str, args.seeds))}, every other "
          "setting as in the main experiment of the task (same seeds, same budget); the reference rows are "
          "that experiment's runs.", "",
-         f"- Reproduce: `.venv/bin/python {SCRIPT}` after `returns.py cartpole` and `grid_world.py`.",
+         f"- Reproduce: `.venv/bin/python {SCRIPT}` after `returns.py cartpole`, `grid_world.py` and "
+         "`returns.py robot2d` (Robot 2D's rows: `--tasks robot2d --seeds 0 1 2 --jobs 2`).",
          f"- Machine: {sweep.machine_line()}. Commit: {sweep.git_commit()}.", ""]
-    for task in args.tasks:
-        L += [f"### {'CartPole-v1 (greedy return, 20 episodes every 2,500 steps)' if task == 'cartpole' else 'RobotGridWorld-v0, tuned config (mean over the four action classes)'}",
-              "", *table(task, args), "", best(task, args), ""]
+    titles = {"cartpole": "CartPole-v1, BT DQN (greedy return, 20 episodes every 2,500 steps)",
+              "grid-world": "RobotGridWorld-v0, BT DQN, tuned config (mean over the four action classes)",
+              "robot2d": "Robot2DReach-v0, BT DDPG (greedy success rate and return, 10 episodes every 2,500 steps)"}
+    for task in TASKS:
+        # Every task with runs is reported, over the seeds its variants ran with.
+        done = seeds_run(task, args)
+        if not done:
+            continue
+        targs = argparse.Namespace(**{**vars(args), "seeds": done})
+        L += [f"### {titles[task]}", "", f"Seeds {' '.join(map(str, done))}.", "",
+              *table(task, targs), "", best(task, targs), ""]
     L.append("(mean ± std over seeds.)")
     sweep.write_section("bt-variants", SCRIPT, L)
 

@@ -291,8 +291,13 @@ def reading(task: Task, agg: dict, args) -> list[str]:
         if reach.get(bt_algo) and reach.get(base):
             out.append(faster_line(bt_algo, base, reach, thr, task))
     ranked = sorted(algos, key=lambda a: _inf(median_steps(reach[a])))
-    out.append(f"- By median steps to {thr:.0f} the order is "
-               + " < ".join(f"{LABELS[a]} ({fmt_steps(median_steps(reach[a]))})" for a in ranked) + ".")
+    order = ""
+    for i, a in enumerate(ranked):
+        if i:
+            tied = _inf(median_steps(reach[a])) == _inf(median_steps(reach[ranked[i - 1]]))
+            order += " = " if tied else " < "
+        order += f"{LABELS[a]} ({fmt_steps(median_steps(reach[a]))})"
+    out.append(f"- By median steps to {thr:.0f} the order is {order}.")
     parts = []
     for a in algos:
         h, n = map(sum, zip(*(held_fraction(e, thr) for e in runs[a].values())))
