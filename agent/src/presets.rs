@@ -266,7 +266,7 @@ log_interval = 1000
 "#
         ),
         // Table VIII's gamma and batch; lr, buffer, width and observation
-        // normalisation tuned on DDPG seed 0 (docs/RESULTS.md, Robot 2D): with
+        // normalisation tuned on DDPG seed 0 (docs/AGENT.md, Robot 2D): with
         // Table VIII's lr 1e-4, 5,000-transition buffer and 40-30 nets, no
         // greedy episode ended within the 1 cm success radius by 50k steps.
         "Robot2DReach-v0" => concat!(

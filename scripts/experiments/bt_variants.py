@@ -31,13 +31,15 @@ VARIANTS = {
     "kappa0.25": (("backtrack.kappa=0.25",), "kappa 0.5 -> 0.25 (horizon widens twice as fast)"),
     "h0_16": (("backtrack.h0=16.0",), "h0 2 -> 16 (a wider start)"),
     "lt1": (("backtrack.lambda_trunc=1.0",), "lambda_trunc 0.5 -> 1 (truncated episodes weigh as terminated)"),
+    "lt0": (("backtrack.lambda_trunc=0.0",), "lambda_trunc 0.5 -> 0 (only terminated episodes are backtracked)"),
 }
 TASKS = ("cartpole", "grid-world", "robot2d")
 #: The BT algorithm each task varies, and its base algorithm.
 ALGOS = {"cartpole": ("bt-dqn", "dqn"), "grid-world": ("bt-dqn", "dqn"), "robot2d": ("bt-ddpg", "ddpg")}
 #: Robot 2D's episodes all end by the time limit, so lambda_trunc scales every
-#: weight alike and cancels in P(i): that variant would repeat the defaults.
-SKIP = {"robot2d": ("lt1",)}
+#: weight alike and cancels in P(i) (lt1 would repeat the defaults), and at 0
+#: no weight is left: P(i) is uniform, the IS weights 1, and BT DDPG is DDPG.
+SKIP = {"robot2d": ("lt1", "lt0")}
 DEFAULT_OUT = Path("/tmp/bt-experiments")
 SCRIPT = "scripts/experiments/bt_variants.py"
 
@@ -126,37 +128,38 @@ def rows(task: str, args) -> list[tuple[str, str, list[dict]]]:
     return out
 
 
+def cartpole_cells(sc: list[dict]) -> list[str]:
+    reach = {i: s["reach"] for i, s in enumerate(sc)}
+    return [f"{sum(v is not None for v in reach.values())} of {len(sc)}",
+            returns.fmt_steps(returns.median_steps(reach)), returns.ms([s["final"] for s in sc]),
+            returns.ms([s["mean"] for s in sc])]
+
+
+def grid_cells(sc: list[dict]) -> list[str]:
+    return [str(len(sc)), grid_world.ms([s["mean"] for s in sc]), grid_world.ms([s["final"] for s in sc])]
+
+
+def robot2d_cells(sc: list[dict]) -> list[str]:
+    return [str(len(sc)), returns.rate_ms([s["success"] for s in sc]),
+            returns.rate_ms([s["mean_success"] for s in sc]), returns.ms([s["final"] for s in sc])]
+
+
+#: task -> (the table's score columns, the cells of one row's runs).
+COLUMNS = {
+    "cartpole": (("seeds reaching 475", "median steps to 475", "return at 50,000",
+                  "mean eval return over the run"), cartpole_cells),
+    "grid-world": (("n", "mean \\|Q - Q*\\| over training", "at 20,000 steps"), grid_cells),
+    "robot2d": (("n", "success rate at 50,000", "mean success rate over the run", "return at 50,000"),
+                robot2d_cells),
+}
+
+
 def table(task: str, args) -> list[str]:
-    ms = returns.ms
-    if task == "cartpole":
-        L = ["| run | change | seeds reaching 475 | median steps to 475 | return at 50,000 | "
-             "mean eval return over the run |", "|---|---|---:|---:|---:|---:|"]
-        for label, about, sc in rows(task, args):
-            if not sc:
-                L.append(f"| {label} | {about} | (no runs) | | | |")
-                continue
-            reach = {i: s["reach"] for i, s in enumerate(sc)}
-            L.append(f"| {label} | {about} | {sum(v is not None for v in reach.values())} of {len(sc)} | "
-                     f"{returns.fmt_steps(returns.median_steps(reach))} | {ms([s['final'] for s in sc])} | "
-                     f"{ms([s['mean'] for s in sc])} |")
-        return L
-    if task == "robot2d":
-        L = ["| run | change | n | success rate at 50,000 | mean success rate over the run | "
-             "return at 50,000 |", "|---|---|---:|---:|---:|---:|"]
-        for label, about, sc in rows(task, args):
-            if not sc:
-                L.append(f"| {label} | {about} | 0 | | | |")
-                continue
-            L.append(f"| {label} | {about} | {len(sc)} | {returns.rate_ms([s['success'] for s in sc])} | "
-                     f"{returns.rate_ms([s['mean_success'] for s in sc])} | {ms([s['final'] for s in sc])} |")
-        return L
-    L = ["| run | change | n | mean \\|Q - Q*\\| over training | at 20,000 steps |", "|---|---|---:|---:|---:|"]
+    head, cells = COLUMNS[task]
+    L = ["| run | change | " + " | ".join(head) + " |", "|---|---|" + "---:|" * len(head)]
     for label, about, sc in rows(task, args):
-        if not sc:
-            L.append(f"| {label} | {about} | 0 | | |")
-            continue
-        L.append(f"| {label} | {about} | {len(sc)} | {grid_world.ms([s['mean'] for s in sc])} | "
-                 f"{grid_world.ms([s['final'] for s in sc])} |")
+        row = cells(sc) if sc else ["(no runs)"] + [""] * (len(head) - 1)
+        L.append(f"| {label} | {about} | " + " | ".join(row) + " |")
     return L
 
 
