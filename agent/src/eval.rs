@@ -155,3 +155,22 @@ pub async fn run(args: EvalArgs) -> Result<()> {
     }
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Evaluation;
+
+    #[test]
+    fn success_rate_counts_only_what_the_env_reported() {
+        let played = |successes: Vec<bool>| Evaluation {
+            returns: vec![0.0; 4],
+            successes,
+        };
+        assert_eq!(
+            played(vec![true, false, true, true]).success_rate(),
+            Some(0.75)
+        );
+        assert_eq!(played(vec![false; 4]).success_rate(), Some(0.0));
+        assert_eq!(played(Vec::new()).success_rate(), None);
+    }
+}
