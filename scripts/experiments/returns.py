@@ -113,9 +113,13 @@ def aggregate(task: Task, args) -> dict:
     runs: dict[str, dict[int, dict[int, float]]] = {a: {} for a in args.algos}
     success: dict[str, dict[int, dict[int, float]]] = {a: {} for a in args.algos}
     markers = []
+    ends = [0, 0]  # training episodes that terminated, all training episodes
     for run in runs_for(task, args):
         if not sweep.is_complete(run, args.out):
             continue
+        episodes = sweep.records(run.path(args.out), "episode")
+        ends[0] += sum(bool(e["terminated"]) for e in episodes)
+        ends[1] += len(episodes)
         evals = sweep.by_step(run.path(args.out), "eval")
         if args.steps not in evals:
             continue
@@ -126,7 +130,7 @@ def aggregate(task: Task, args) -> dict:
     reach = {a: {s: next((st for st in sorted(e) if e[st] >= task.threshold), None)
                  for s, e in by_seed.items()} for a, by_seed in runs.items()}
     return {"runs": runs, "curves": curves_of(runs), "reach": reach, "markers": markers,
-            "success": success, "success_curves": curves_of(success)}
+            "success": success, "success_curves": curves_of(success), "ends": ends}
 
 
 def curves_of(runs: dict[str, dict[int, dict[int, float]]]) -> dict[str, list[tuple]]:
@@ -306,6 +310,11 @@ def reading(task: Task, agg: dict, args) -> list[str]:
     if parts:
         out.append(f"- Evaluations >= {thr:.0f} from each seed's first one on (does it stay there?): "
                    + "; ".join(parts) + ".")
+    terminated, episodes = agg["ends"]
+    out.append(f"- Training episodes that ended by termination (not the time limit), all runs together: "
+               f"{terminated:,} of {episodes:,}."
+               + (" With none, backtrack weights have no exact terminal value to start from: see "
+                  "docs/AGENT.md, \"Backtracking where episodes only truncate\"." if not terminated else ""))
     if any(len(runs[a]) < len(args.seeds) for a in args.algos):
         counts = ", ".join(f"{a}: {len(runs[a])}" for a in args.algos)
         out.append(f"- **Incomplete sweep** ({counts} of {len(args.seeds)} seeds): the numbers above "
