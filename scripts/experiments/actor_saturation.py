@@ -1,0 +1,59 @@
+"""Is a DDPG / TD3 actor stuck at its action bounds? Loads the online actor
+(an MLP) from each run's latest checkpoint, feeds it 1,000 random
+observations (standard normal, times 0.5) and prints the mean |tanh output|,
+the share of outputs past 0.99, and how many distinct sign patterns the
+actions take: one pattern means one action for every state, a policy whose
+tanh has saturated and whose gradient has vanished.
+
+    .venv/bin/python scripts/experiments/actor_saturation.py RUN_DIR [RUN_DIR ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+
+
+def load_safetensors(path: Path) -> dict[str, np.ndarray]:
+    """The f32 tensors of a safetensors file (8-byte header length, JSON header, data)."""
+    raw = path.read_bytes()
+    n = struct.unpack("<Q", raw[:8])[0]
+    header = json.loads(raw[8:8 + n])
+    out = {}
+    for name, meta in header.items():
+        if name == "__metadata__" or meta["dtype"] != "F32":
+            continue
+        start, end = meta["data_offsets"]
+        out[name] = np.frombuffer(raw[8 + n + start:8 + n + end], dtype=np.float32).reshape(meta["shape"])
+    return out
+
+
+def latest_learner(run: Path) -> Path:
+    ckpt = run / "checkpoints" / (run / "checkpoints" / "latest").read_text().strip()
+    return next(p for p in (ckpt / "ddpg.safetensors", ckpt / "td3.safetensors") if p.exists())
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("runs", type=Path, nargs="+")
+    args = ap.parse_args()
+    for run in args.runs:
+        t = load_safetensors(latest_learner(run))
+        layers = sorted({k.rsplit(".", 1)[0] for k in t if k.startswith("actor.online.")},
+                        key=lambda name: int(name.rsplit(".", 1)[1]))
+        x = np.random.default_rng(0).normal(size=(1000, t[layers[0] + ".weight"].shape[1])).astype(np.float32) * 0.5
+        for i, layer in enumerate(layers):
+            pre = x @ t[layer + ".weight"].T + t[layer + ".bias"]
+            x = np.maximum(pre, 0.0) if i < len(layers) - 1 else np.tanh(pre)
+        patterns = len({tuple(r) for r in np.sign(x).astype(int)})
+        mean = ", ".join(f"{v:+.2f}" for v in x.mean(0))
+        print(f"{run}: mean |a| {np.abs(x).mean():.3f}, |a| > 0.99 in {(np.abs(x) > 0.99).mean():.1%}, "
+              f"{patterns} distinct sign pattern(s), mean action [{mean}]")
+
+
+if __name__ == "__main__":
+    main()
