@@ -318,17 +318,16 @@ impl Trainer {
             t.reward = out.reward[i];
             t.terminated = out.terminated[i];
             t.truncated = out.truncated[i];
-            let (terminated, truncated, ends) = (t.terminated, t.truncated, t.ends_episode());
             self.buffer.push(i, t)?;
             self.state.step += 1;
             self.ep_return[i] += out.reward[i] as f64;
             self.ep_len[i] += 1;
-            if ends {
+            if t.ends_episode() {
                 self.state.episodes += 1;
                 self.metrics.write(json!({
                     "kind": "episode", "step": self.state.step, "episode": self.state.episodes,
                     "actor": i, "return": self.ep_return[i], "length": self.ep_len[i],
-                    "terminated": terminated, "truncated": truncated,
+                    "terminated": t.terminated, "truncated": t.truncated,
                 }))?;
                 if self.recent.len() == RECENT {
                     self.recent.pop_front();
