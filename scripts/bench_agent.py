@@ -11,7 +11,10 @@ docs/BENCHMARKS.md.
    one vector instance of K copies on the server `train` starts, and K copies
    spread over two server processes (`--env-url` twice); each with the learner
    off (collection only: `learning_starts` beyond the run) and with the tuned
-   CartPole learner (128 updates per 256 env steps).
+   CartPole learner: 128 updates per 256 vector steps (its default: with K
+   actors, 1/K of the updates per transition), and 128 updates per 256
+   transitions (`train_freq` = 256 / K: the same updates per transition as
+   K = 1).
 
     .venv/bin/python scripts/bench_agent.py [--rounds 3] [--torch-python PATH]
 
@@ -48,6 +51,17 @@ LINE = re.compile(r"^(update \(batch 64\)|greedy \(batch 1\))\s+p50\s+([\d.]+) u
 ACTORS = (1, 4, 16)
 #: Env steps per train run, per K (more copies step faster).
 STEPS = {1: 12_000, 4: 30_000, 16: 80_000}
+#: How the learner runs beside the actors.
+LEARNERS = ("collect", "learn per round", "learn per step")
+#: The tuned CartPole learner: this many updates every TRAIN_FREQ vector steps.
+TRAIN_FREQ, GRADIENT_STEPS = 256, 128
+
+
+def run_steps(k: int, learner: str) -> int:
+    """Env steps of one benchmark run: ten intervals, each of several training rounds."""
+    if learner == "learn per round":
+        return 40 * TRAIN_FREQ * k
+    return STEPS[k] // (4 if learner == "learn per step" else 1)
 
 
 def log(msg: str) -> None:
@@ -110,22 +124,26 @@ def start_servers(n: int) -> tuple[list[subprocess.Popen], list[str]]:
     return procs, urls
 
 
-def train_rate(k: int, learn: bool, urls: list[str], tmp: Path) -> float:
-    """Median env steps/s over the run's logging intervals (the first one, warm-up, dropped)."""
-    steps = STEPS[k] // (4 if learn else 1)
-    run_dir = tmp / f"k{k}-{'learn' if learn else 'collect'}-{len(urls)}"
+def train_rate(k: int, learner: str, urls: list[str], tmp: Path) -> float:
+    """Env steps/s over the run's logging intervals but the first (warm-up)."""
+    steps = run_steps(k, learner)
+    run_dir = tmp / f"k{k}-{learner.replace(' ', '-')}-{len(urls)}"
     cmd = [str(AGENT), "train", "--algo", "dqn", "--env", "CartPole-v1", "--actors", str(k),
            "--steps", str(steps), "--seed", "0", "--run-dir", str(run_dir),
            "--set", "eval_interval=0", "--set", "eval_episodes=1", "--set", "checkpoint_interval=0",
            "--set", f"log_interval={steps // 10}"]
-    if not learn:
+    if learner == "collect":
         cmd += ["--set", f"learning_starts={steps + 1}"]
+    elif learner == "learn per step":
+        cmd += ["--set", f"train_freq={TRAIN_FREQ // k}"]
     for u in urls:
         cmd += ["--env-url", u]
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
-    rates = [json.loads(line)["env_steps_per_s"] for line in (run_dir / "metrics.jsonl").read_text().splitlines()
-             if '"kind":"interval"' in line]
-    return statistics.median(rates[1:] or rates)
+    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()
+               if '"kind":"interval"' in line]
+    steps = [b["step"] - a["step"] for a, b in zip(records, records[1:])]
+    seconds = [n / r["env_steps_per_s"] for n, r in zip(steps, records[1:])]
+    return sum(steps) / sum(seconds)
 
 
 def actors(rounds: int) -> dict:
@@ -134,11 +152,11 @@ def actors(rounds: int) -> dict:
     try:
         with tempfile.TemporaryDirectory() as tmp:
             for r in range(rounds):
-                for learn in (False, True):
+                for learner in LEARNERS:
                     for k in ACTORS:
                         for servers in ("embedded", "two servers"):
-                            key = f"{k}|{'learn' if learn else 'collect'}|{servers}"
-                            rate = train_rate(k, learn, [] if servers == "embedded" else urls, Path(tmp))
+                            key = f"{k}|{learner}|{servers}"
+                            rate = train_rate(k, learner, [] if servers == "embedded" else urls, Path(tmp))
                             res.setdefault(key, []).append(rate)
                             log(f"round {r + 1} K={k} {key}: {rate:,.0f} steps/s")
                 shutil.rmtree(tmp, ignore_errors=True)
@@ -188,28 +206,37 @@ def write(lr: dict, ac: dict, args, torch_ver: str | None, load: tuple) -> None:
           + (f": **{'met' if update_ratio <= 0.8 else 'not met'}**." if update_ratio else "."), ""]
 
     L += ["### `agent train` env steps per second, CartPole-v1, K actors", "",
-          f"Median over {args.rounds} rounds of each run's median interval rate (`env_steps_per_s` in "
-          "metrics.jsonl, first interval dropped). *embedded*: the one server `train` starts, one vector "
-          "instance of K copies (sync). *two servers*: two `env_server serve` processes given as "
-          "`--env-url` twice, K/2 copies on each, stepped concurrently. *collect*: no learner "
-          "(`learning_starts` past the run); *learn*: the tuned CartPole learner, 128 updates per 256 "
-          "env steps. Steps per run: " + ", ".join(f"K={k}: {STEPS[k]:,} (collect) / {STEPS[k] // 4:,} (learn)"
-                                                   for k in ACTORS) + ".", "",
+          f"Median over {args.rounds} rounds of each run's rate (env steps over seconds of its "
+          "`metrics.jsonl` intervals, the first one, warm-up, dropped). *embedded*: the one server "
+          "`train` starts, one vector instance of K copies (sync). *two servers*: two `env_server serve` "
+          "processes given as `--env-url` twice, K/2 copies on each, stepped concurrently. *collect*: no "
+          "learner (`learning_starts` past the run). *learn per round*: the tuned CartPole learner as "
+          f"`train` runs it, {GRADIENT_STEPS} updates every {TRAIN_FREQ} vector steps (`train_freq` counts "
+          "steps of all K actors, as Stable-Baselines3 counts it with vector envs and as Algorithm 1's "
+          "loop adds one transition per actor between updates): with K actors the learner does 1/K of "
+          f"the updates per transition. *learn per step*: `train_freq` = {TRAIN_FREQ} / K, so "
+          f"{GRADIENT_STEPS} updates every {TRAIN_FREQ} transitions whatever K. Steps per run: "
+          + "; ".join(f"{learner}: " + ", ".join(f"K={k} {run_steps(k, learner):,}" for k in ACTORS)
+                      for learner in LEARNERS) + ".", "",
           "| learner | servers | " + " | ".join(f"K={k}" for k in ACTORS) + " | K=16 / K=1 |",
           "|---|---|" + "---:|" * (len(ACTORS) + 1)]
-    for learn in ("collect", "learn"):
+    for learner in LEARNERS:
         for servers in ("embedded", "two servers"):
-            rates = [med(ac[f"{k}|{learn}|{servers}"]) for k in ACTORS]
-            L.append(f"| {learn} | {servers} | " + " | ".join(f"{r:,.0f}" for r in rates)
+            rates = [med(ac[f"{k}|{learner}|{servers}"]) for k in ACTORS]
+            L.append(f"| {learner} | {servers} | " + " | ".join(f"{r:,.0f}" for r in rates)
                      + f" | {rates[-1] / rates[0]:.1f}x |")
-    best = max(med(ac[f"16|collect|{s}"]) / med(ac[f"1|collect|{s}"]) for s in ("embedded", "two servers"))
-    learn_best = max(med(ac[f"16|learn|{s}"]) / med(ac[f"1|learn|{s}"]) for s in ("embedded", "two servers"))
-    L += ["", f"Target: 16 actors at least 4x the steps per second of 1 actor: collection "
-          f"{best:.1f}x (**{'met' if best >= 4 else 'not met'}**); with the learner {learn_best:.1f}x "
-          f"(**{'met' if learn_best >= 4 else 'not met'}**). With the learner in the loop the update "
-          "time per env step is fixed by the config (0.5 updates per step here), so more actors only "
-          "shrink the env's share of the time (Amdahl); the learner and the actors take turns on one "
-          "thread.", "",
+
+    def best(learner: str) -> float:
+        return max(med(ac[f"16|{learner}|{s}"]) / med(ac[f"1|{learner}|{s}"]) for s in ("embedded", "two servers"))
+
+    verdict = ", ".join(f"{learner} {best(learner):.1f}x (**{'met' if best(learner) >= 4 else 'not met'}**)"
+                        for learner in LEARNERS)
+    L += ["", f"Target: 16 actors at least 4x the steps per second of 1 actor: {verdict}. As `train` "
+          "runs (per round) the learner's cost per transition falls with K, so the actors' extra "
+          "throughput reaches the run; with the updates per transition held fixed (per step) the "
+          "update time per env step is fixed too and more actors only shrink the env's share of the "
+          "time (Amdahl: the learner and the actors take turns on one thread). What per round costs in "
+          "learning is in docs/AGENT.md (\"K actors\").", "",
           "<details><summary>raw results (JSON)</summary>", "", "```json",
           json.dumps({"learner": lr, "actors": ac}, indent=1), "```", "", "</details>"]
     doc_sections.write_section(OUT_MD, "agent-bench", "scripts/bench_agent.py", L, PAGE_INTRO)

@@ -199,7 +199,9 @@ pub struct TrainConfig {
     /// No learning before this many env steps (DDPG / TD3 act uniformly at
     /// random until then).
     pub learning_starts: u64,
-    /// Env steps between training rounds.
+    /// Vector steps (one step of each of the K actors) between training
+    /// rounds, as Stable-Baselines3 counts it with vector envs and as
+    /// Algorithm 1's loop runs: K actors add K transitions per round.
     pub train_freq: u64,
     /// Learner updates per training round.
     pub gradient_steps: u64,
@@ -500,6 +502,12 @@ impl TrainConfig {
     /// Epsilon at `progress` in [0, 1] (fraction of the run done).
     pub fn epsilon(&self, progress: f64) -> f64 {
         anneal(self.eps_start, self.eps_end, progress / self.eps_fraction)
+    }
+
+    /// Env steps (transitions, over the actors) between training rounds:
+    /// `train_freq` vector steps of K transitions each.
+    pub fn train_every(&self) -> u64 {
+        self.train_freq * self.actors as u64
     }
 
     /// The exploration noise's sigma at `progress` in [0, 1].

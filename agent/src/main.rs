@@ -58,7 +58,8 @@ struct TrainCli {
     #[arg(long)]
     seed: Option<u64>,
     /// Number of actors K: one vector env instance of K copies (spread over
-    /// the servers). Default: 1.
+    /// the servers). `train_freq` counts vector steps, so K actors add K
+    /// transitions per training round where one adds one. Default: 1.
     #[arg(long)]
     actors: Option<usize>,
     /// Start from a preset of the paper (see `agent presets`): grid-world,

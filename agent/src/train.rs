@@ -341,12 +341,13 @@ impl Trainer {
         Ok(())
     }
 
-    /// `gradient_steps` updates every `train_freq` env steps once learning
-    /// starts: sample -> update (targets by their schedule) -> priorities.
+    /// `gradient_steps` updates every `train_freq` vector steps once
+    /// learning starts: sample -> update (targets by their schedule) ->
+    /// priorities.
     fn train_rounds(&mut self) -> Result<()> {
         let cfg = &self.cfg;
         while self.state.step >= self.state.next_train_at {
-            self.state.next_train_at += cfg.train_freq;
+            self.state.next_train_at += cfg.train_every();
             if self.state.step < cfg.learning_starts || self.buffer.len() < self.warmup {
                 continue;
             }
@@ -502,7 +503,7 @@ impl TrainState {
             obs_norm: cfg
                 .obs_norm
                 .then(|| ObsNorm::new(obs_dim, cfg.obs_norm_clip)),
-            next_train_at: cfg.train_freq,
+            next_train_at: cfg.train_every(),
             next_log_at: cfg.log_interval,
             next_eval_at: first(cfg.eval_interval),
             next_checkpoint_at: first(cfg.checkpoint_interval),

@@ -193,7 +193,12 @@ fn train_writes_every_artefact_and_eval_reads_them() {
         assert!(latest.join(f).exists(), "{f}");
         assert!(run.join("checkpoints/best").join(f).exists(), "best {f}");
     }
-    assert!(state(&latest)["step"].as_u64().unwrap() >= 600);
+    let done = state(&latest);
+    assert!(done["step"].as_u64().unwrap() >= 600);
+    // train_freq counts vector steps: one update per 4 steps of both actors,
+    // i.e. per 8 transitions, from step 100 to 600 (per 4 would be ~125).
+    let updates = done["updates"].as_u64().unwrap();
+    assert!((58..=68).contains(&updates), "{updates} updates");
     let png = std::fs::read(run.join("learning_curve.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 
