@@ -45,12 +45,13 @@ bench-agent: setup
 experiments: setup
 	$(PY) scripts/experiments/returns.py cartpole --seeds 0 1 2 3 4 5 6 7 8 9
 	$(PY) scripts/experiments/grid_world.py
-	$(PY) scripts/experiments/returns.py lunarlander --seeds 0 1 --jobs 2
+	$(PY) scripts/experiments/returns.py lunarlander --seeds 0 1 2 --jobs 2
 	$(PY) scripts/experiments/returns.py pendulum --jobs 2
 	$(PY) scripts/experiments/returns.py robot2d --jobs 2
 	$(PY) scripts/experiments/returns.py reacher --jobs 2
 	$(PY) scripts/experiments/bt_variants.py --tasks cartpole grid-world
 	$(PY) scripts/experiments/bt_variants.py --tasks robot2d --seeds 0 1 2 --jobs 2
+	$(PY) scripts/experiments/actors.py --seeds 0 1 2 --jobs 2
 
 # Re-pin after changing dependencies in env-server/pyproject.toml.
 lock:

@@ -219,17 +219,19 @@ def plot(name: str, task: Task, agg: dict, args) -> Path:
         ax2.scatter([i + gap * (k - (len(got) - 1) / 2) for k in range(len(got))], got,
                     color=COLORS[algo], s=28, zorder=3)
         if miss:
-            ax2.scatter([i] * miss, [args.steps * 1.04] * miss, marker="x", color=COLORS[algo],
-                        s=40, zorder=3, clip_on=False)
+            ax2.scatter([i] * miss, [args.steps * 1.05] * miss, marker="x", color=COLORS[algo],
+                        s=40, zorder=3)
         med = median_steps(reach)
         if med is not None:
             ax2.hlines(med, i - 0.3, i + 0.3, color=COLORS[algo], lw=2)
     ax2.set_xticks(range(len(args.algos)), [LABELS[a].replace(" (uniform)", "") for a in args.algos])
     ax2.set_xlim(-0.6, len(args.algos) - 0.4)
-    ax2.set_ylim(0, args.steps)
+    # Above the budget's line, inside the axes: the crosses of seeds that never got there.
+    ax2.axhline(args.steps, color="grey", ls=":", lw=1)
+    ax2.set_ylim(0, args.steps * 1.1)
     ax2.yaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{int(v):,}"))
     ax2.set_ylabel(f"first env step with eval return >= {task.threshold:.0f}")
-    ax2.set_title("per seed (bar: median)\nx above: never reached", fontsize=10)
+    ax2.set_title("per seed (bar: median)\nx above the budget: never reached", fontsize=10)
     ax2.grid(alpha=0.3, axis="y")
     fig.tight_layout()
     path = sweep.RESULTS_DIR / f"{name}.png"
