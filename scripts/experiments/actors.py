@@ -83,14 +83,17 @@ def final_state(path: Path) -> dict:
 
 
 def plot(done: dict[str, list[dict]]) -> Path:
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig, ax = plt.subplots(figsize=(8, 6))
     for setting, color in zip(SETTINGS, ("tab:green", "tab:red", "tab:orange", "tab:blue")):
         sc = done.get(setting.name)
         if not sc:
             continue
-        steps = sorted(set.intersection(*(set(s["evals"]) for s in sc)))
-        mean = [statistics.fmean(s["evals"][st] for s in sc) for st in steps]
-        sd = [statistics.pstdev([s["evals"][st] for s in sc]) for st in steps]
+        # K copies overshoot an eval mark by up to K - 1 steps: snap to the marks.
+        grid = TASK.eval_interval * setting.steps // TASK.steps
+        evals = [{round(st / grid) * grid: r for st, r in s["evals"].items()} for s in sc]
+        steps = sorted(set.intersection(*(set(e) for e in evals)))
+        mean = [statistics.fmean(e[st] for e in evals) for st in steps]
+        sd = [statistics.pstdev([e[st] for e in evals]) for st in steps]
         ax.plot(steps, mean, color=color, label=f"{setting.name}: {setting.about}")
         ax.fill_between(steps, [m - d for m, d in zip(mean, sd)], [m + d for m, d in zip(mean, sd)],
                         color=color, alpha=0.15)
@@ -100,7 +103,7 @@ def plot(done: dict[str, list[dict]]) -> Path:
     ax.set_ylabel(f"greedy eval return ({TASK.eval_episodes} episodes)")
     ax.set_ylim(*TASK.ylim)
     ax.set_title(f"BT DQN on CartPole-v1, 1 vs {K} actors (mean ± std over seeds)")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
     fig.tight_layout()
     path = sweep.RESULTS_DIR / "actors.png"
     fig.savefig(path, dpi=110)
