@@ -7,6 +7,8 @@
 //! server's `--exit-with-parent` covers a SIGKILL of the agent.
 
 use std::path::Path;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
 
 use anyhow::{bail, ensure, Context, Result};
 use protocol::local::LocalServer;
@@ -362,6 +364,9 @@ pub struct SingleEnv {
     pub id: String,
     pub shape: EnvShape,
     stacked: bool,
+    /// The server closes an instance unused this long (none: never).
+    idle_timeout: Option<Duration>,
+    last_used: Mutex<Instant>,
 }
 
 impl SingleEnv {
@@ -390,12 +395,11 @@ impl SingleEnv {
                 action: ActionSpace::from_protocol(&instance.action_space)?,
             },
             stacked: stacked(observation),
+            idle_timeout: (instance.idle_timeout_s > 0.0)
+                .then(|| Duration::from_secs_f64(instance.idle_timeout_s)),
+            last_used: Mutex::new(Instant::now()),
         };
-        let r = env
-            .client
-            .reset(&env.id, &Reset::seeded(seed))
-            .await
-            .context("reset the env")?;
+        let r = env.reset_value(seed).await?;
         let split = split(&r.observation, 1, false, env.stacked)?;
         env.shape.obs_dim = split.vector[0].len();
         env.shape.image = split.image;
@@ -405,18 +409,23 @@ impl SingleEnv {
     }
 
     pub async fn reset(&self, seed: u64) -> Result<Observations> {
-        let r = self
-            .client
-            .reset(&self.id, &Reset::seeded(seed))
-            .await
-            .context("reset the env")?;
+        let r = self.reset_value(seed).await?;
         let mut obs = Observations::default();
         obs.extend(split(&r.observation, 1, false, self.stacked)?);
         Ok(obs)
     }
 
+    async fn reset_value(&self, seed: u64) -> Result<protocol::ResetResult> {
+        self.used();
+        self.client
+            .reset(&self.id, &Reset::seeded(seed))
+            .await
+            .context("reset the env")
+    }
+
     pub async fn step(&self, action: &Action) -> Result<SingleStep> {
         let a = self.shape.action.value(action)?;
+        self.used();
         let r = self
             .client
             .step(&self.id, &a)
@@ -437,6 +446,7 @@ impl SingleEnv {
     }
 
     pub async fn render(&self) -> Result<Tensor> {
+        self.used();
         self.client
             .render(&self.id, 0)
             .await
@@ -445,6 +455,28 @@ impl SingleEnv {
 
     pub async fn close(&self) {
         let _ = self.client.close_instance(&self.id).await;
+    }
+
+    /// Touches the instance once half its idle timeout has passed unused, so
+    /// that the server does not close it between two uses far apart (the
+    /// evaluation env of a slow run).
+    pub async fn keep_alive(&self) -> Result<()> {
+        let Some(timeout) = self.idle_timeout else {
+            return Ok(());
+        };
+        if self.last_used.lock().unwrap().elapsed() < timeout / 2 {
+            return Ok(());
+        }
+        self.used();
+        self.client
+            .instance(&self.id)
+            .await
+            .context("keep the evaluation env alive")?;
+        Ok(())
+    }
+
+    fn used(&self) {
+        *self.last_used.lock().unwrap() = Instant::now();
     }
 }
 

@@ -258,6 +258,7 @@ impl Trainer {
         }
         // Lines 9-15.
         self.train_rounds()?;
+        self.eval_env.keep_alive().await?;
 
         self.bar
             .set_position(self.state.step.min(self.cfg.total_steps));

@@ -502,6 +502,35 @@ fn remote_servers_share_the_actors() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A server that closes instances idle for 0.2 s: the evaluation env, unused
+/// from the start to step 2,500, is kept alive and evaluates twice.
+#[test]
+fn the_evaluation_env_outlives_the_servers_idle_timeout() {
+    let server = protocol::local::LocalServer::builder()
+        .arg("--log-level")
+        .arg("warning")
+        .arg("--idle-timeout")
+        .arg("0.2")
+        .start()
+        .unwrap();
+    let dir = temp_dir("idle");
+    let run = dir.join("run");
+    let started = std::time::Instant::now();
+    run_ok(
+        agent()
+            .args(["train", "--algo", "dqn", "--steps", "3000"])
+            .args(["--env-url", server.url(), "--run-dir"])
+            .arg(&run)
+            .args(FAST)
+            .args(["--set", "eval_interval=2500"]),
+    );
+    // Long enough for the reaper to have closed an untouched instance.
+    assert!(started.elapsed() > std::time::Duration::from_millis(600));
+    let lines = metrics(&run);
+    assert_eq!(of_kind(&lines, "eval").len(), 2, "at 2,500 and at the end");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn bad_config_is_an_error_with_context() {
     let out = agent()
