@@ -45,6 +45,11 @@ class Setting:
     train_freq: int
     steps: int
 
+    @property
+    def eval_interval(self) -> int:
+        """The CartPole experiment's, scaled with the budget."""
+        return TASK.eval_interval * self.steps // TASK.steps
+
 
 SETTINGS = (
     Setting("k1", "1 actor (the CartPole experiment's runs)", 1, TRAIN_FREQ, TASK.steps),
@@ -62,8 +67,7 @@ def runs(setting: Setting, seeds: list[int], out: Path) -> tuple[list[Run], Path
     if setting.actors == 1:
         return [Run(ALGO, TASK.env, s, TASK.steps, "", None, returns.sets_for(TASK, TASK.steps))
                 for s in seeds], out / "cartpole"
-    scale = setting.steps // TASK.steps
-    sets = (f"eval_episodes={TASK.eval_episodes}", f"eval_interval={TASK.eval_interval * scale}",
+    sets = (f"eval_episodes={TASK.eval_episodes}", f"eval_interval={setting.eval_interval}",
             f"actors={setting.actors}", f"train_freq={setting.train_freq}")
     return [Run(ALGO, TASK.env, s, setting.steps, setting.name, None, sets) for s in seeds], out / "cartpole-actors"
 
@@ -89,11 +93,11 @@ def plot(done: dict[str, list[dict]]) -> Path:
         if not sc:
             continue
         # K copies overshoot an eval mark by up to K - 1 steps: snap to the marks.
-        grid = TASK.eval_interval * setting.steps // TASK.steps
+        grid = setting.eval_interval
         evals = [{round(st / grid) * grid: r for st, r in s["evals"].items()} for s in sc]
         steps = sorted(set.intersection(*(set(e) for e in evals)))
         mean = [statistics.fmean(e[st] for e in evals) for st in steps]
-        sd = [statistics.pstdev([e[st] for e in evals]) for st in steps]
+        sd = [statistics.stdev([e[st] for e in evals]) if len(evals) > 1 else 0.0 for st in steps]
         ax.plot(steps, mean, color=color, label=f"{setting.name}: {setting.about}")
         ax.fill_between(steps, [m - d for m, d in zip(mean, sd)], [m + d for m, d in zip(mean, sd)],
                         color=color, alpha=0.15)
