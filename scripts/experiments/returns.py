@@ -61,7 +61,13 @@ class Task:
     algos: tuple[str, ...] = DISCRETE
     #: The env reports info["is_success"]: plot and tabulate the eval success rate too.
     success: bool = False
+    preset: str | None = None
+    #: `--set`s of every run of the task, beside the eval protocol's.
+    sets: tuple[str, ...] = ()
 
+
+GRASP_SETS = ("pixel_size=64", "batch_size=32", "buffer_size=50000",
+              "env_kwargs={ observe_block = false, block_range = 0.05 }")
 
 TASKS = {
     "cartpole": Task(
@@ -92,11 +98,25 @@ TASKS = {
         "the return at 100,000 steps for DDPG, BT DDPG, TD3 and BT TD3 (1,000-step episodes, reward "
         "1 per step in the target; the threshold, 900, is ours).", (50_000, 100_000), (0.0, 1000.0),
         algos=CONTINUOUS),
+    # The project's grasp task from 64x64 RGB frames beside the gripper's
+    # 4-vector, the block within 5 cm of the centre: the light configuration
+    # of docs/AGENT.md ("Can it learn here?"); 42x42 cannot locate the block.
+    "grasp-dqn": Task(
+        "RobotGraspDiscrete-v0", 40_000, 5_000, 10, -10.0,
+        "success rate against steps for BT DQN (discrete actions) from pixels (the threshold, -10, "
+        "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
+        algos=("bt-dqn",), success=True, preset="robotic-grasping", sets=GRASP_SETS
+        + ("eps_fraction=0.2", "eps_end=0.05")),
+    "grasp-ddpg": Task(
+        "RobotGrasp-v0", 40_000, 5_000, 10, -10.0,
+        "success rate against steps for BT DDPG (continuous actions) from pixels (the threshold, -10, "
+        "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
+        algos=("bt-ddpg",), success=True, preset="robotic-grasping", sets=GRASP_SETS),
 }
 
 
 def sets_for(task: Task, steps: int) -> tuple[str, ...]:
-    sets = (f"eval_episodes={task.eval_episodes}", f"eval_interval={task.eval_interval}")
+    sets = (f"eval_episodes={task.eval_episodes}", f"eval_interval={task.eval_interval}", *task.sets)
     if task.explore_steps:
         sets += (f"eps_fraction={task.explore_steps / steps}",)
     return sets
@@ -104,7 +124,8 @@ def sets_for(task: Task, steps: int) -> tuple[str, ...]:
 
 def runs_for(task: Task, args) -> list[Run]:
     sets = sets_for(task, args.steps)
-    return [Run(a, task.env, s, args.steps, sets=sets) for s in args.seeds for a in args.algos]
+    return [Run(a, task.env, s, args.steps, preset=task.preset, sets=sets)
+            for s in args.seeds for a in args.algos]
 
 
 # --------------------------------------------------------------------------- aggregation
@@ -359,11 +380,14 @@ def report(name: str, task: Task, agg: dict, args, sweep_res: dict | None) -> No
     L = [f"## {task.env}: " + " vs ".join(LABELS[a] for a in args.algos), "",
          f"Greedy evaluation return (mean over {task.eval_episodes} episodes, every {task.eval_interval:,} "
          f"env steps) against environment steps; {args.steps:,} steps per run, seeds "
-         f"{' '.join(map(str, args.seeds))}, one actor, the tuned `{task.env}` defaults of `agent presets` "
-         f"(no `--preset`). The issue asks for: {task.target}", "",
+         f"{' '.join(map(str, args.seeds))}, one actor, "
+         + (f"the `{task.preset}` preset with the `--set`s below" if task.preset else
+            f"the tuned `{task.env}` defaults of `agent presets` (no `--preset`)")
+         + f". The issue asks for: {task.target}", "",
          f"- Reproduce: `{cmd}` (from the repository root; build first with `cargo build --release -p agent`; "
          "complete runs are skipped, so the command resumes a cut-short sweep; `--no-run` only re-aggregates). "
          f"Each run is `agent train --algo <ALGO> --env {task.env} --steps {args.steps} --seed <S>"
+         + (f" --preset {task.preset}" if task.preset else "")
          + "".join(f" --set {s}" for s in sets_for(task, args.steps)) + "`.",
          f"- Machine: {sweep.machine_line()}.",
          f"- Date: {_dt.date.today().isoformat()}{sweep.run_dates(agg['markers'])}. "
