@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import datetime as _dt
 import math
+import shlex
 import shutil
 import statistics
 import sys
@@ -388,7 +389,7 @@ def report(name: str, task: Task, agg: dict, args, sweep_res: dict | None) -> No
          "complete runs are skipped, so the command resumes a cut-short sweep; `--no-run` only re-aggregates). "
          f"Each run is `agent train --algo <ALGO> --env {task.env} --steps {args.steps} --seed <S>"
          + (f" --preset {task.preset}" if task.preset else "")
-         + "".join(f" --set {s}" for s in sets_for(task, args.steps)) + "`.",
+         + "".join(f" --set {shlex.quote(s)}" for s in sets_for(task, args.steps)) + "`.",
          f"- Machine: {sweep.machine_line()}.",
          f"- Date: {_dt.date.today().isoformat()}{sweep.run_dates(agg['markers'])}. "
          f"Commit: {sweep.git_commit()}.",
