@@ -17,6 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
+import sweep
+
 
 def load_safetensors(path: Path) -> dict[str, np.ndarray]:
     """The f32 tensors of a safetensors file (8-byte header length, JSON header, data)."""
@@ -33,7 +35,7 @@ def load_safetensors(path: Path) -> dict[str, np.ndarray]:
 
 
 def latest_learner(run: Path) -> Path:
-    ckpt = run / "checkpoints" / (run / "checkpoints" / "latest").read_text().strip()
+    ckpt = sweep.latest_checkpoint(run)
     return next(p for p in (ckpt / "ddpg.safetensors", ckpt / "td3.safetensors") if p.exists())
 
 

@@ -82,8 +82,7 @@ def scores(path: Path) -> dict:
 
 
 def final_state(path: Path) -> dict:
-    latest = (path / "checkpoints" / "latest").read_text().strip()
-    return json.loads((path / "checkpoints" / latest / "state.json").read_text())
+    return json.loads((sweep.latest_checkpoint(path) / "state.json").read_text())
 
 
 def plot(done: dict[str, list[dict]]) -> Path:

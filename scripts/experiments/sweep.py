@@ -120,6 +120,12 @@ def by_step(path: Path, kind: str) -> dict[int, dict]:
     return {int(r["step"]): r for r in records(path, kind)}
 
 
+def latest_checkpoint(run_dir: Path) -> Path:
+    """The checkpoint directory a run's `checkpoints/latest` names."""
+    checkpoints = run_dir / "checkpoints"
+    return checkpoints / (checkpoints / "latest").read_text().strip()
+
+
 def marker(run: Run, out: Path) -> dict:
     return json.loads((run.path(out) / DONE_MARKER).read_text())
 
