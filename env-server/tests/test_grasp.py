@@ -169,6 +169,20 @@ def test_lifting_with_open_fingers_leaves_the_block():
     assert reward < -2 / 3
 
 
+def test_closed_fingers_pressed_on_the_blocks_top_are_no_grasp():
+    # What BT DDPG learned before holds were defined: close, come down on the block, stay.
+    env = RobotGraspEnv(block_range=0.05)
+    obs, _ = env.reset(seed=2)
+    for _ in range(15):
+        over = np.clip(obs[7:9] / grasp.MOVE, -1, 1)
+        obs, reward, _, _, info = env.step(np.array([*over, -1, -1], np.float32))
+    touching = {g1 + g2 - env._block for g1, g2 in zip(env.data.contact.geom1, env.data.contact.geom2)
+                if env._block in (g1, g2)}
+    assert env._fingers <= touching  # both fingers on the block ...
+    assert not info["grasped"]  # ... but from above
+    assert reward == pytest.approx((1 - np.tanh(10 * info["distance"])) / 3 - 1)
+
+
 def test_time_limit_truncates_at_50_steps():
     env = gymnasium.make("RobotGraspDiscrete-v0")
     env.reset(seed=0)

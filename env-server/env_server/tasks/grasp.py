@@ -26,7 +26,9 @@ at a uniform (x, y) in [-block_range, block_range]^2.
 
 Reward, in [-1, 0]: ``(reach + grasp + lift) / 3 - 1`` with
 ``reach = 1 - tanh(10 * distance(grip point, block centre))``,
-``grasp`` 1 while both fingers touch the block, and ``lift`` the block's rise
+``grasp`` 1 while the block is held (both fingers touch it, their tips at
+least ``HOLD_DEPTH`` below its top: the block between the fingers, not
+under them), and ``lift`` the block's rise
 over its resting height divided by ``lift_height`` (clipped to [0, 1]) while
 grasped. Success (``info["is_success"]``, which terminates) is a grasped
 block risen at least ``lift_height``. The reward is never positive so that
@@ -57,6 +59,10 @@ FRAME_SKIP = 25  # 25 x 2 ms = 0.05 s a step
 MOVE = 0.02  # m of grip-point target motion per unit of action
 START = (0.0, 0.0, 0.15)
 BLOCK_HALF = 0.025
+# How far below the block's top the fingertips must reach for a touch to be a
+# hold. Without it, closed fingers pressed down on the block's top touch it with
+# both and earned the grasp term: a resting point policies learned to stay in.
+HOLD_DEPTH = 0.01
 ACTIONS = ("+x", "-x", "+y", "-y", "+z", "-z", "open", "close")
 
 
@@ -77,6 +83,9 @@ class RobotGraspEnv(MujocoEnv):
         self._camera = None  # made at the first render: state-only runs never make a GL context
         self._low, self._high = self.model.actuator_ctrlrange.T
         self._fingers = {self.model.geom(name).id for name in ("left_finger", "right_finger")}
+        finger = self.model.geom("left_finger")
+        # The fingertips' height below the grip point (both fingers are alike).
+        self._tip_below_grip = self.model.site("grip").pos[2] - (finger.pos[2] - finger.size[2])
         self._block = self.model.geom("block").id
         self._block_qpos = self.model.joint("block").qposadr[0]
 
@@ -114,7 +123,9 @@ class RobotGraspEnv(MujocoEnv):
     def _grasped(self):
         touching = {g1 + g2 - self._block for g1, g2 in zip(self.data.contact.geom1, self.data.contact.geom2)
                     if self._block in (g1, g2)}
-        return self._fingers <= touching
+        grip, block = self._positions()
+        tips_low = grip[2] - self._tip_below_grip <= block[2] + BLOCK_HALF - HOLD_DEPTH
+        return self._fingers <= touching and tips_low
 
     def _get_reset_info(self):  # MujocoEnv's hook for reset's info
         return self._evaluate()[1]
