@@ -212,7 +212,7 @@ def report(all_cur: dict, args, sweeps: list[dict]) -> None:
          "for every config (`--steps` ends the run first; epsilon = 1 - step/total runs over the budget): "
          "at one update per step the full 7,000 episodes would take several times longer, for 15 runs.",
          f"- Machine: {sweep.machine_line()}.",
-         f"- Date: {_dt.date.today().isoformat()}{sweep.run_dates(markers)}. Commit: {sweep.git_commit()}.",
+         f"- Date: {_dt.date.today().isoformat()}{sweep.run_dates(markers)}. Commits: {sweep.commits(markers)}.",
          ]
     if walls:
         L.append(f"- Wall time per run: {min(walls):.0f}-{max(walls):.0f} s "

@@ -16,6 +16,7 @@ Also a command line for ad-hoc sweeps (tuning), for example
 from __future__ import annotations
 
 import argparse
+import collections
 import datetime as _dt
 import json
 import os
@@ -137,6 +138,7 @@ def _one(run: Run, out: Path, label: str) -> str | None:
     path.parent.mkdir(parents=True, exist_ok=True)
     cmd = run.command(out)
     log(f"{label} {shlex.join(cmd)}")
+    commit = git_commit()  # at the start: the code the run is made with
     t0 = time.monotonic()
     with open(path.parent / f"{path.name}.log", "w") as logf:
         rc = subprocess.run(cmd, cwd=ROOT, stdout=logf, stderr=subprocess.STDOUT).returncode
@@ -146,7 +148,7 @@ def _one(run: Run, out: Path, label: str) -> str | None:
         return str(path.relative_to(out))
     (path / DONE_MARKER).write_text(json.dumps(
         {"algo": run.algo, "seed": run.seed, "steps": run.steps, "variant": run.variant,
-         "wall_s": round(wall, 1),
+         "wall_s": round(wall, 1), "commit": commit,
          "finished": _dt.datetime.now().astimezone().isoformat(timespec="seconds")}) + "\n")
     log(f"{label} done in {wall:.0f} s")
     return None
@@ -205,6 +207,13 @@ def git_commit() -> str:
                 + ", ".join(f"`{d}`" for d in dirty[:6]) + more)
     except (OSError, subprocess.CalledProcessError):
         return "`unknown`"
+
+
+def commits(markers: list[dict]) -> str:
+    """The commits the runs were made with (as their markers say), and the one aggregating them."""
+    made = collections.Counter(m.get("commit", "not recorded") for m in markers)
+    runs = "; ".join(f"{c} ({n} run{'s' if n > 1 else ''})" for c, n in made.most_common())
+    return f"runs made at {runs}; aggregated at {git_commit()}"
 
 
 def run_dates(markers: list[dict]) -> str:
