@@ -1,8 +1,10 @@
 """Greedy evaluation return (and success rate, where the env reports one)
 against environment steps over several seeds: DQN, PER DQN and BT DQN on
 CartPole-v1 and LunarLander-v3; DDPG, BT DDPG, TD3 and BT TD3 on Pendulum-v1,
-the Robot 2D arm and dm_control reacher/easy; with the tuned per-env defaults
-`agent train` picks.
+the Robot 2D arm, dm_control reacher/easy and BipedalWalker-v3, with the tuned
+per-env defaults `agent train` picks; BT DQN and BT DDPG on the project's grasp
+task from pixels, and DDPG vs BT DDPG on it from the state (the
+`robotic-grasping` preset with the task's `--set`s).
 
 Runs `agent train` for every algorithm x seed (complete runs are skipped, so an
 interrupted sweep resumes), then aggregates the eval curves and writes
@@ -99,6 +101,11 @@ TASKS = {
         "the return at 100,000 steps for DDPG, BT DDPG, TD3 and BT TD3 (1,000-step episodes, reward "
         "1 per step in the target; the threshold, 900, is ours).", (50_000, 100_000), (0.0, 1000.0),
         algos=CONTINUOUS),
+    "bipedal": Task(
+        "BipedalWalker-v3", 300_000, 20_000, 5, 300.0,
+        "the return at 300,000 steps, as far as the machine allows (Stable-Baselines3's tuned TD3 is "
+        "reported at 306 after 1,000,000 steps and DDPG at 198; 300 is \"solved\").",
+        (100_000, 200_000, 300_000), (-150.0, 350.0), algos=CONTINUOUS),
     # The project's grasp task from 64x64 RGB frames beside the gripper's
     # 4-vector, the block within 5 cm of the centre: the light configuration
     # of docs/AGENT.md ("Can it learn here?"); 42x42 cannot locate the block.
@@ -113,6 +120,15 @@ TASKS = {
         "success rate against steps for BT DDPG (continuous actions) from pixels (the threshold, -10, "
         "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
         algos=("bt-ddpg",), success=True, preset="robotic-grasping", sets=GRASP_SETS),
+    # The same task from the state (block position observed), where a run
+    # takes minutes: DDPG beside BT DDPG on a task whose episodes terminate.
+    "grasp-state": Task(
+        "RobotGrasp-v0", 40_000, 5_000, 10, -10.0,
+        "(ours, beside the pixel runs) success rate against steps for DDPG vs BT DDPG from the "
+        "state: the 10-vector with the block's position.", (20_000, 40_000), (-50.0, 0.0),
+        algos=("ddpg", "bt-ddpg"), success=True, preset="robotic-grasping",
+        sets=("observation=state", "batch_size=32", "buffer_size=50000",
+              "env_kwargs={ observe_block = true, block_range = 0.05 }")),
 }
 
 
@@ -392,7 +408,7 @@ def report(name: str, task: Task, agg: dict, args, sweep_res: dict | None) -> No
          + "".join(f" --set {shlex.quote(s)}" for s in sets_for(task, args.steps)) + "`.",
          f"- Machine: {sweep.machine_line()}.",
          f"- Date: {_dt.date.today().isoformat()}{sweep.run_dates(agg['markers'])}. "
-         f"Commit: {sweep.git_commit()}.",
+         f"Commits: {sweep.commits(agg['markers'])}.",
          f"- Plot: [results/{name}.png](results/{name}.png). Resolved configs (lowest seed): "
          + ", ".join(f"[results/{name}-{a}.toml](results/{name}-{a}.toml)" for a in done) + "."]
     if diff:
