@@ -77,8 +77,16 @@ class Run:
         want = {"algo": self.algo, "env_id": self.env, "seed": self.seed, "total_steps": self.steps}
         for s in self.sets:
             key, value = s.split("=", 1)
-            want[key.strip()] = tomllib.loads(f"v = {value}")["v"]
+            want[key.strip()] = set_value(value)
         return want
+
+
+def set_value(value: str):
+    """A `--set` value as the agent reads it: TOML if it parses as one, else the bare string."""
+    try:
+        return tomllib.loads(f"v = {value}")["v"]
+    except tomllib.TOMLDecodeError:
+        return value
 
 
 def lookup(cfg: dict, dotted: str):
