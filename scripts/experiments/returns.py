@@ -119,14 +119,17 @@ TASKS = {
         "RobotGrasp-v0", 40_000, 5_000, 10, -10.0,
         "success rate against steps for BT DDPG (continuous actions) from pixels (the threshold, -10, "
         "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
-        algos=("bt-ddpg",), success=True, preset="robotic-grasping", sets=GRASP_SETS),
+        algos=("bt-ddpg",), success=True, preset="robotic-grasping",
+        # At Table VIII's 1e-3 the pixel actor saturates at a corner within the
+        # first few hundred updates and never leaves it (docs/AGENT.md).
+        sets=GRASP_SETS + ("actor_lr=1e-4",)),
     # The same task from the state (block position observed), where a run
-    # takes minutes: DDPG beside BT DDPG on a task whose episodes terminate.
+    # takes minutes: BT beside its base algorithm on a task whose episodes terminate.
     "grasp-state": Task(
         "RobotGrasp-v0", 40_000, 5_000, 10, -10.0,
-        "(ours, beside the pixel runs) success rate against steps for DDPG vs BT DDPG from the "
-        "state: the 10-vector with the block's position.", (20_000, 40_000), (-50.0, 0.0),
-        algos=("ddpg", "bt-ddpg"), success=True, preset="robotic-grasping",
+        "(ours, beside the pixel runs) success rate against steps for DDPG, BT DDPG, TD3 and "
+        "BT TD3 from the state: the 10-vector with the block's position.", (20_000, 40_000),
+        (-50.0, 0.0), algos=CONTINUOUS, success=True, preset="robotic-grasping",
         sets=("observation=state", "batch_size=32", "buffer_size=50000",
               "env_kwargs={ observe_block = true, block_range = 0.05 }")),
 }
