@@ -249,6 +249,9 @@ pub struct TrainConfig {
     pub target_noise: f64,
     /// TD3: the smoothing noise is clipped to +-this (half action ranges).
     pub target_noise_clip: f64,
+    /// DDPG / TD3: weight of the actor's penalty on its squared tanh outputs
+    /// (0, Algorithm 1: none).
+    pub action_l2: f64,
     /// Normalise observations by running mean and std (stored raw, normalised
     /// when fed to the net).
     pub obs_norm: bool,
@@ -313,6 +316,7 @@ impl Default for TrainConfig {
             policy_delay: 2,
             target_noise: 0.2,
             target_noise_clip: 0.5,
+            action_l2: 0.0,
             obs_norm: false,
             obs_norm_clip: 10.0,
             per: PerParams {
@@ -465,6 +469,7 @@ impl TrainConfig {
             ("noise_sigma_final", self.noise_sigma_final),
             ("target_noise", self.target_noise),
             ("target_noise_clip", self.target_noise_clip),
+            ("action_l2", self.action_l2),
         ] {
             if !(v >= 0.0 && v.is_finite()) {
                 bail!("{name} must be >= 0, got {v}");
@@ -550,6 +555,7 @@ impl TrainConfig {
             policy_delay: self.policy_delay,
             target_noise: self.target_noise,
             target_noise_clip: self.target_noise_clip,
+            action_l2: self.action_l2,
         }
     }
 

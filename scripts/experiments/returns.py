@@ -120,9 +120,9 @@ TASKS = {
         "success rate against steps for BT DDPG (continuous actions) from pixels (the threshold, -10, "
         "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
         algos=("bt-ddpg",), success=True, preset="robotic-grasping",
-        # At Table VIII's 1e-3 the pixel actor saturates at a corner within the
-        # first few hundred updates and never leaves it (docs/AGENT.md).
-        sets=GRASP_SETS + ("actor_lr=1e-4",)),
+        # Without the action penalty the pixel actor saturates at a corner
+        # within its first few hundred updates and never leaves it (docs/AGENT.md).
+        sets=GRASP_SETS + ("action_l2=1.0",)),
     # The same task from the state (block position observed), where a run
     # takes minutes: BT beside its base algorithm on a task whose episodes terminate.
     "grasp-state": Task(

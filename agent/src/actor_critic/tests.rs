@@ -31,6 +31,7 @@ fn cfg(target: TargetUpdate) -> ActorCriticConfig {
         policy_delay: 2,
         target_noise: 0.2,
         target_noise_clip: 0.5,
+        action_l2: 0.0,
     }
 }
 
@@ -233,6 +234,39 @@ fn actor_step_climbs_the_critic() {
         critic0,
         "the critic is untouched"
     );
+}
+
+/// The action penalty pulls the actor's outputs toward the box's centre,
+/// against a critic that pays nothing for any action.
+#[test]
+fn the_action_penalty_pulls_actions_to_the_centre() {
+    let b = batch(32, 9);
+    let spread = |action_l2: f64| {
+        let c = ActorCriticConfig {
+            action_l2,
+            ..cfg(FROZEN)
+        };
+        let mut ac = learner(Variant::Ddpg, &c);
+        for (_, v) in ac.critics[0].online.named_vars() {
+            v.set(&v.as_tensor().zeros_like().unwrap()).unwrap();
+        }
+        let first = ac.actor_step(&b).unwrap();
+        for _ in 0..50 {
+            ac.actor_step(&b).unwrap();
+        }
+        let (low, half) = (ac.bounds.low().to_vec(), ac.bounds.half().to_vec());
+        let mu = ac.greedy(&b.obs, 32).unwrap();
+        // The mean square of the tanh outputs behind the greedy actions.
+        let tanh_sq = mu
+            .chunks(DIM)
+            .flat_map(|a| (0..DIM).map(|j| ((a[j] - low[j]) / half[j] - 1.0).powi(2)));
+        (first, tanh_sq.sum::<f32>() / (32 * DIM) as f32)
+    };
+    let (loss0, free) = spread(0.0);
+    let (loss1, penalised) = spread(1.0);
+    assert_eq!(loss0, 0.0, "a critic of zeros gives the plain loss nothing");
+    assert!(loss1 > 0.0, "the penalty is in the loss");
+    assert!(penalised < 0.5 * free, "{penalised} vs {free}");
 }
 
 #[test]
