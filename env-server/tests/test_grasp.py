@@ -176,9 +176,7 @@ def test_closed_fingers_pressed_on_the_blocks_top_are_no_grasp():
     for _ in range(15):
         over = np.clip(obs[7:9] / grasp.MOVE, -1, 1)
         obs, reward, _, _, info = env.step(np.array([*over, -1, -1], np.float32))
-    touching = {g1 + g2 - env._block for g1, g2 in zip(env.data.contact.geom1, env.data.contact.geom2)
-                if env._block in (g1, g2)}
-    assert env._fingers <= touching  # both fingers on the block ...
+    assert env._fingers <= env._touching_block()  # both fingers on the block ...
     assert not info["grasped"]  # ... but from above
     assert reward == pytest.approx((1 - np.tanh(10 * info["distance"])) / 3 - 1)
 

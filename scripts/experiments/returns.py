@@ -3,7 +3,7 @@ against environment steps over several seeds: DQN, PER DQN and BT DQN on
 CartPole-v1 and LunarLander-v3; DDPG, BT DDPG, TD3 and BT TD3 on Pendulum-v1,
 the Robot 2D arm, dm_control reacher/easy and BipedalWalker-v3, with the tuned
 per-env defaults `agent train` picks; BT DQN and BT DDPG on the project's grasp
-task from pixels, and DDPG vs BT DDPG on it from the state (the
+task from pixels, and DDPG, BT DDPG, TD3 and BT TD3 on it from the state (the
 `robotic-grasping` preset with the task's `--set`s).
 
 Runs `agent train` for every algorithm x seed (complete runs are skipped, so an
@@ -69,8 +69,9 @@ class Task:
     sets: tuple[str, ...] = ()
 
 
-GRASP_SETS = ("pixel_size=64", "batch_size=32", "buffer_size=50000",
-              "env_kwargs={ observe_block = false, block_range = 0.05 }")
+#: The light grasp configuration of docs/AGENT.md, from the state or from pixels.
+GRASP_LIGHT = ("batch_size=32", "buffer_size=50000")
+GRASP_SETS = ("pixel_size=64", *GRASP_LIGHT, "env_kwargs={ observe_block = false, block_range = 0.05 }")
 
 TASKS = {
     "cartpole": Task(
@@ -120,8 +121,8 @@ TASKS = {
         "success rate against steps for BT DDPG (continuous actions) from pixels (the threshold, -10, "
         "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
         algos=("bt-ddpg",), success=True, preset="robotic-grasping",
-        # Without the action penalty the pixel actor saturates at a corner
-        # within its first few hundred updates and never leaves it (docs/AGENT.md).
+        # Without the action penalty the pixel actor drives to one place at the
+        # workspace's edge within its first few hundred updates and stays (docs/AGENT.md).
         sets=GRASP_SETS + ("action_l2=1.0",)),
     # The same task from the state (block position observed), where a run
     # takes minutes: BT beside its base algorithm on a task whose episodes terminate.
@@ -130,8 +131,7 @@ TASKS = {
         "(ours, beside the pixel runs) success rate against steps for DDPG, BT DDPG, TD3 and "
         "BT TD3 from the state: the 10-vector with the block's position.", (20_000, 40_000),
         (-50.0, 0.0), algos=CONTINUOUS, success=True, preset="robotic-grasping",
-        sets=("observation=state", "batch_size=32", "buffer_size=50000",
-              "env_kwargs={ observe_block = true, block_range = 0.05 }")),
+        sets=("observation=state", *GRASP_LIGHT, "env_kwargs={ observe_block = true, block_range = 0.05 }")),
 }
 
 

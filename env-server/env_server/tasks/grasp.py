@@ -120,12 +120,14 @@ class RobotGraspEnv(MujocoEnv):
         parts = [grip, [gap], block, block - grip] if self.observe_block else [grip, [gap]]
         return np.concatenate(parts).astype(np.float32)
 
-    def _grasped(self):
-        touching = {g1 + g2 - self._block for g1, g2 in zip(self.data.contact.geom1, self.data.contact.geom2)
-                    if self._block in (g1, g2)}
-        grip, block = self._positions()
-        tips_low = grip[2] - self._tip_below_grip <= block[2] + BLOCK_HALF - HOLD_DEPTH
-        return self._fingers <= touching and tips_low
+    def _touching_block(self):
+        """The geoms in contact with the block."""
+        return {g1 + g2 - self._block for g1, g2 in zip(self.data.contact.geom1, self.data.contact.geom2)
+                if self._block in (g1, g2)}
+
+    def _grasped(self, grip, block):
+        tips_low = bool(grip[2] - self._tip_below_grip <= block[2] + BLOCK_HALF - HOLD_DEPTH)
+        return tips_low and self._fingers <= self._touching_block()
 
     def _get_reset_info(self):  # MujocoEnv's hook for reset's info
         return self._evaluate()[1]
@@ -134,7 +136,7 @@ class RobotGraspEnv(MujocoEnv):
         """The reward of the current state and the info: its terms and the success flag."""
         grip, block = self._positions()
         distance = float(np.linalg.norm(block - grip))
-        grasped = self._grasped()
+        grasped = self._grasped(grip, block)
         rise = float(block[2] - BLOCK_HALF)
         lift = float(np.clip(rise / self.lift_height, 0.0, 1.0)) if grasped else 0.0
         reach = 1.0 - float(np.tanh(10.0 * distance))
