@@ -252,6 +252,9 @@ pub struct TrainConfig {
     /// DDPG / TD3: weight of the actor's penalty on its squared tanh outputs
     /// (0, Algorithm 1: none).
     pub action_l2: f64,
+    /// DDPG / TD3 on pixels: the actor is a head on critic 0's conv features,
+    /// which only the critic trains (false, Table VI: its own conv stack).
+    pub shared_encoder: bool,
     /// Normalise observations by running mean and std (stored raw, normalised
     /// when fed to the net).
     pub obs_norm: bool,
@@ -317,6 +320,7 @@ impl Default for TrainConfig {
             target_noise: 0.2,
             target_noise_clip: 0.5,
             action_l2: 0.0,
+            shared_encoder: false,
             obs_norm: false,
             obs_norm_clip: 10.0,
             per: PerParams {
@@ -556,6 +560,7 @@ impl TrainConfig {
             target_noise: self.target_noise,
             target_noise_clip: self.target_noise_clip,
             action_l2: self.action_l2,
+            shared_encoder: self.shared_encoder,
         }
     }
 

@@ -122,8 +122,9 @@ TASKS = {
         "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
         algos=("bt-ddpg",), success=True, preset="robotic-grasping",
         # Without the action penalty the pixel actor drives to one place at the
-        # workspace's edge within its first few hundred updates and stays (docs/AGENT.md).
-        sets=GRASP_SETS + ("action_l2=1.0",)),
+        # workspace's edge within its first few hundred updates and stays; with
+        # it but its own conv stack it had not grasped by 40,000 steps (docs/AGENT.md).
+        sets=GRASP_SETS + ("action_l2=1.0", "shared_encoder=true")),
     # The same task from the state (block position observed), where a run
     # takes minutes: BT beside its base algorithm on a task whose episodes terminate.
     "grasp-state": Task(

@@ -72,6 +72,10 @@ pub struct ActorCriticConfig {
     /// (0: Algorithm 1's loss). Keeps the tanh off its bounds, where its
     /// gradient vanishes.
     pub action_l2: f64,
+    /// Pixels: the actor is a head on critic 0's conv features, detached,
+    /// so that only the critic's TD loss trains the encoder (SAC-AE's and
+    /// DrQ's actor); false is Table VI's actor with its own conv stack.
+    pub shared_encoder: bool,
 }
 
 impl ActorCriticConfig {
@@ -219,10 +223,13 @@ impl Variant {
         }
     }
 
-    fn conv_format(self) -> &'static str {
-        match self {
-            Variant::Ddpg => "agent.ddpg-conv.v1",
-            Variant::Td3 => "agent.td3-conv.v1",
+    /// A shared-encoder actor has no conv tensors of its own.
+    fn conv_format(self, shared_encoder: bool) -> &'static str {
+        match (self, shared_encoder) {
+            (Variant::Ddpg, false) => "agent.ddpg-conv.v1",
+            (Variant::Td3, false) => "agent.td3-conv.v1",
+            (Variant::Ddpg, true) => "agent.ddpg-conv-shared.v1",
+            (Variant::Td3, true) => "agent.td3-conv-shared.v1",
         }
     }
 
@@ -245,6 +252,11 @@ impl ActorCritic<Mlp> {
         seed: u64,
     ) -> Result<ActorCritic> {
         cfg.validate()?;
+        if cfg.shared_encoder {
+            return Err(Error::Config(
+                "shared_encoder needs pixel observations (a conv encoder to share)".into(),
+            ));
+        }
         let dim = bounds.dim();
         let actor = TargetNet::new(
             &layer_sizes(obs_dim, &cfg.actor_hidden, dim),
@@ -303,7 +315,9 @@ impl ActorCritic<ConvNet> {
     /// `obs_dim` proprioceptive values beside its features, `actor_hidden`,
     /// then `dim` pre-tanh outputs (the tanh is the action box's); critic
     /// `i` the same stack with `[action, proprio]` beside the features,
-    /// `critic_hidden`, then Q. Seeds as in [`ActorCritic::new`].
+    /// `critic_hidden`, then Q. With `shared_encoder` the actor's stack is
+    /// critic 0's (its target actor's the target critic's). Seeds as in
+    /// [`ActorCritic::new`].
     pub fn pixels(
         variant: Variant,
         image: ImageShape,
@@ -317,19 +331,30 @@ impl ActorCritic<ConvNet> {
         let net = |extra: usize, hidden: &[usize], out: usize, seed: u64| {
             ConvNet::new(image, &TABLE_VII, extra, hidden, out, Output::Linear, seed)
         };
-        let actor = TargetNet::from_nets(
-            net(obs_dim, &cfg.actor_hidden, dim, seed)?,
-            net(obs_dim, &cfg.actor_hidden, dim, seed)?,
-            cfg.actor_lr,
-            cfg.max_grad_norm,
-        )?;
-        let critics = (0..variant.critics() as u64)
+        let critics: Vec<TargetNet<ConvNet>> = (0..variant.critics() as u64)
             .map(|i| {
                 let make = || net(dim + obs_dim, &cfg.critic_hidden, 1, seed + 1 + i);
                 TargetNet::from_nets(make()?, make()?, cfg.critic_lr, cfg.max_grad_norm)
             })
             .collect::<Result<_>>()?;
-        let format = variant.conv_format();
+        let actor_net = |encoder: &ConvNet| match cfg.shared_encoder {
+            true => ConvNet::on_encoder(
+                encoder.conv(),
+                obs_dim,
+                &cfg.actor_hidden,
+                dim,
+                Output::Linear,
+                seed,
+            ),
+            false => net(obs_dim, &cfg.actor_hidden, dim, seed),
+        };
+        let actor = TargetNet::from_nets(
+            actor_net(&critics[0].online)?,
+            actor_net(&critics[0].target)?,
+            cfg.actor_lr,
+            cfg.max_grad_norm,
+        )?;
+        let format = variant.conv_format(cfg.shared_encoder);
         Ok(ActorCritic::from_nets(
             variant, obs_dim, bounds, cfg, actor, critics, format,
         ))

@@ -32,6 +32,7 @@ fn cfg(target: TargetUpdate) -> ActorCriticConfig {
         target_noise: 0.2,
         target_noise_clip: 0.5,
         action_l2: 0.0,
+        shared_encoder: false,
     }
 }
 
@@ -410,9 +411,69 @@ mod pixels {
             .collect()
     }
 
-    fn conv_learner(variant: Variant) -> ActorCritic<ConvNet> {
-        let c = cfg(TargetUpdate::Soft { eta: 0.5, every: 1 });
-        ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &c, 5).unwrap()
+    fn conv_cfg(shared_encoder: bool) -> ActorCriticConfig {
+        ActorCriticConfig {
+            shared_encoder,
+            ..cfg(TargetUpdate::Soft { eta: 0.5, every: 1 })
+        }
+    }
+
+    fn conv_learner(variant: Variant, shared_encoder: bool) -> ActorCritic<ConvNet> {
+        ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &conv_cfg(shared_encoder), 5).unwrap()
+    }
+
+    fn values(vars: Vec<(String, candle_core::Var)>) -> Vec<Vec<f32>> {
+        vars.iter()
+            .map(|(_, v)| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
+            .collect()
+    }
+
+    /// With `shared_encoder` the actor's update moves its head only; the
+    /// encoder moves by critic 0's TD step, and the actor (online and
+    /// target) runs critic 0's (online and target) stack.
+    #[test]
+    fn a_shared_encoder_is_trained_by_the_critic_alone() {
+        for variant in [Variant::Ddpg, Variant::Td3] {
+            let mut ac = conv_learner(variant, true);
+            let own = conv_learner(variant, false);
+            let actor_head = ac.actor.online.named_params().len();
+            assert_eq!(actor_head, own.actor.online.head().named_vars().count());
+
+            let b = pixel_batch(6, 1);
+            let conv = |ac: &ActorCritic<ConvNet>| values(ac.critics[0].online.conv().named_vars());
+            let before = conv(&ac);
+            let y = ac.td_targets(&b, &vec![0.0; 6]);
+            ac.critic_step(0, &b, &y).unwrap();
+            let after_critic = conv(&ac);
+            assert_ne!(
+                after_critic, before,
+                "{variant:?}: the TD step trains the encoder"
+            );
+            ac.actor_step(&b).unwrap();
+            assert_eq!(
+                conv(&ac),
+                after_critic,
+                "{variant:?}: the actor trained the encoder"
+            );
+
+            assert_eq!(
+                values(ac.actor.online.conv().named_vars()),
+                conv(&ac),
+                "{variant:?}: the actor runs critic 0's stack"
+            );
+            assert_eq!(
+                values(ac.actor.target.conv().named_vars()),
+                values(ac.critics[0].target.conv().named_vars()),
+            );
+        }
+        let mlp = ActorCriticConfig {
+            shared_encoder: true,
+            ..cfg(FROZEN)
+        };
+        assert!(matches!(
+            ActorCritic::new(Variant::Ddpg, OBS, bounds(), &mlp, 0),
+            Err(Error::Config(_))
+        ));
     }
 
     /// Acting runs BatchNorm in evaluation mode (no statistics move); an
@@ -421,7 +482,7 @@ mod pixels {
     #[test]
     fn batch_norm_trains_only_in_updates() {
         for variant in [Variant::Ddpg, Variant::Td3] {
-            let mut ac = conv_learner(variant);
+            let mut ac = conv_learner(variant, false);
             let b = pixel_batch(6, 1);
             let before = all_buffers(&ac);
             let a = ac.greedy_on(&b.obs, &b.pixels, 6).unwrap();
@@ -444,20 +505,27 @@ mod pixels {
         }
     }
 
+    /// Both actors, their own stack or critic 0's; a checkpoint of one
+    /// does not load into the other.
     #[test]
     fn checkpoint_round_trip_is_bit_identical() {
-        for variant in [Variant::Ddpg, Variant::Td3] {
-            let mut ac = conv_learner(variant);
+        for (variant, shared) in [Variant::Ddpg, Variant::Td3]
+            .into_iter()
+            .flat_map(|v| [(v, false), (v, true)])
+        {
+            let mut ac = conv_learner(variant, shared);
             let mut rng = Pcg64::seed_from_u64(3);
             for k in 0..3 {
                 ac.update(&pixel_batch(6, 10 + k), &mut rng).unwrap();
             }
-            let dir = std::env::temp_dir()
-                .join(format!("agent-ac-px-{variant:?}-{}", std::process::id()));
+            let dir = std::env::temp_dir().join(format!(
+                "agent-ac-px-{variant:?}-{shared}-{}",
+                std::process::id()
+            ));
             std::fs::create_dir_all(&dir).unwrap();
             let path = dir.join("ac.safetensors");
             ac.save(&path).unwrap();
-            let c = cfg(TargetUpdate::Soft { eta: 0.5, every: 1 });
+            let c = conv_cfg(shared);
             let mut l = ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &c, 0)
                 .unwrap()
                 .restore(&path)
@@ -474,7 +542,12 @@ mod pixels {
                 ac.update(&b, &mut rng).unwrap()
             );
             assert_eq!(all_buffers(&l), all_buffers(&ac));
-            assert!(ActorCritic::load(&path, variant, OBS, bounds(), &c).is_err());
+            assert!(ActorCritic::load(&path, variant, OBS, bounds(), &cfg(FROZEN)).is_err());
+            let other = ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &conv_cfg(!shared), 0);
+            assert!(
+                other.unwrap().restore(&path).is_err(),
+                "{variant:?} shared {shared}"
+            );
             std::fs::remove_dir_all(&dir).unwrap();
         }
     }

@@ -33,6 +33,7 @@ pub enum Mode {
     Eval,
 }
 
+#[derive(Clone)]
 pub struct BatchNorm2d {
     channels: usize,
     eps: f64,

@@ -135,6 +135,7 @@ pub fn images(pixels: &[u8], rows: usize, shape: ImageShape) -> Result<Tensor> {
     )?)
 }
 
+#[derive(Clone)]
 struct Block {
     layer: ConvLayer,
     weight: Var,
@@ -142,6 +143,8 @@ struct Block {
 }
 
 /// The image feature extractor: `[rows, H, W, C] -> [rows, features]`.
+/// A clone shares the weights and running statistics (candle's `Var`s).
+#[derive(Clone)]
 pub struct ConvStack {
     input: ImageShape,
     blocks: Vec<Block>,
@@ -267,9 +270,20 @@ fn candle_conv2d(x: &Tensor, w: &Tensor, stride: usize) -> Result<Tensor> {
         .contiguous()?)
 }
 
+/// Whose conv stack a [`ConvNet`] runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Encoder {
+    /// Its own: trained, saved and blended with the head.
+    Own,
+    /// Another net's: run detached in evaluation mode; the owner trains,
+    /// saves and blends it.
+    Borrowed,
+}
+
 /// A conv stack, optionally a vector beside its features, and an MLP head.
 pub struct ConvNet {
     conv: ConvStack,
+    encoder: Encoder,
     head: Mlp,
     extra: usize,
     output: Output,
@@ -340,13 +354,40 @@ impl ConvNet {
     ) -> Result<ConvNet> {
         let mut rng = Pcg64::seed_from_u64(seed);
         let conv = ConvStack::new(image, layers, &mut rng)?;
+        ConvNet::with_conv(conv, Encoder::Own, extra, hidden, out, output, rng.random())
+    }
+
+    /// A head on `conv`'s features, sharing its weights but not training
+    /// them: its gradients stop at the features, its parameters and
+    /// checkpoint tensors are the head's alone.
+    pub fn on_encoder(
+        conv: &ConvStack,
+        extra: usize,
+        hidden: &[usize],
+        out: usize,
+        output: Output,
+        seed: u64,
+    ) -> Result<ConvNet> {
+        let conv = conv.clone();
+        ConvNet::with_conv(conv, Encoder::Borrowed, extra, hidden, out, output, seed)
+    }
+
+    fn with_conv(
+        conv: ConvStack,
+        encoder: Encoder,
+        extra: usize,
+        hidden: &[usize],
+        out: usize,
+        output: Output,
+        head_seed: u64,
+    ) -> Result<ConvNet> {
         let mut sizes = vec![conv.features() + extra];
         sizes.extend_from_slice(hidden);
         sizes.push(out);
-        let head = Mlp::new(&sizes, rng.random::<u64>())?;
         Ok(ConvNet {
+            head: Mlp::new(&sizes, head_seed)?,
             conv,
-            head,
+            encoder,
             extra,
             output,
         })
@@ -377,7 +418,11 @@ impl ConvNet {
     /// `images [rows, H, W, C]` (see [`images`]) and `extra [rows, extra_dim]`
     /// -> `[rows, out]`, recorded for backprop.
     pub fn forward(&self, images: &Tensor, extra: Option<&Tensor>, mode: Mode) -> Result<Tensor> {
-        let x = self.head_input(self.conv.forward(images, mode)?, extra)?;
+        let features = match self.encoder {
+            Encoder::Own => self.conv.forward(images, mode)?,
+            Encoder::Borrowed => self.conv.forward_no_grad(images)?,
+        };
+        let x = self.head_input(features, extra)?;
         self.finish(self.head.forward(&x)?)
     }
 
@@ -409,9 +454,13 @@ impl ConvNet {
         })
     }
 
-    /// Trained parameters: the conv stack's, then the head's (`head.` prefix).
+    /// Trained parameters: the conv stack's (unless borrowed), then the
+    /// head's (`head.` prefix).
     pub fn named_vars(&self) -> Vec<(String, Var)> {
-        let mut out = self.conv.named_vars();
+        let mut out = match self.encoder {
+            Encoder::Own => self.conv.named_vars(),
+            Encoder::Borrowed => Vec::new(),
+        };
         out.extend(
             self.head
                 .named_vars()
@@ -425,10 +474,13 @@ impl ConvNet {
         self.named_vars().into_iter().map(|(_, v)| v).collect()
     }
 
-    /// BatchNorm running statistics: saved, restored and target-updated,
-    /// never trained.
+    /// BatchNorm running statistics (none if the stack is borrowed): saved,
+    /// restored and target-updated, never trained.
     pub fn named_buffers(&self) -> Vec<(String, Var)> {
-        self.conv.named_buffers()
+        match self.encoder {
+            Encoder::Own => self.conv.named_buffers(),
+            Encoder::Borrowed => Vec::new(),
+        }
     }
 
     /// Everything a checkpoint holds: [`ConvNet::named_vars`] then
@@ -547,6 +599,45 @@ mod tests {
         assert!(
             ConvNet::q_net(IMAGE, 2, 0).is_err(),
             "Table VII needs at least 36x36"
+        );
+    }
+
+    /// A head on another net's stack runs that stack's weights (a change to
+    /// the owner shows in its output), sends no gradient into them, and
+    /// names only its head for Adam, checkpoints and blends.
+    #[test]
+    fn a_borrowed_stack_is_shared_but_not_trained_or_saved() {
+        let owner = ConvNet::new(IMAGE, &SMALL, 0, &[8], 1, Output::Linear, 1).unwrap();
+        let head = ConvNet::on_encoder(owner.conv(), 2, &[8], 3, Output::Tanh, 2).unwrap();
+        let names: Vec<String> = head.named_state().into_iter().map(|(n, _)| n).collect();
+        assert!(
+            !names.is_empty() && names.iter().all(|n| n.starts_with("head.")),
+            "{names:?}"
+        );
+        assert_eq!(head.head().sizes()[0], owner.conv().features() + 2);
+
+        let x = images(&pixels(4, IMAGE, 3), 4, IMAGE).unwrap();
+        let extra = Tensor::ones((4, 2), DType::F32, &Device::Cpu).unwrap();
+        let y = head.forward(&x, Some(&extra), Mode::Train).unwrap();
+        let grads = y.sum_all().unwrap().backward().unwrap();
+        for (name, var) in owner.conv().named_vars() {
+            assert!(
+                grads.get(var.as_tensor()).is_none(),
+                "{name} got a gradient"
+            );
+        }
+        assert!(head
+            .vars()
+            .iter()
+            .all(|v| grads.get(v.as_tensor()).is_some()));
+
+        let w = &owner.conv().named_vars()[0].1;
+        w.set(&w.as_tensor().affine(2.0, 0.1).unwrap()).unwrap();
+        let moved = head.forward_no_grad(&x, Some(&extra)).unwrap();
+        assert_ne!(
+            vals(&moved),
+            vals(&y),
+            "the head does not see its owner's weights"
         );
     }
 
