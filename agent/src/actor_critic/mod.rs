@@ -31,7 +31,7 @@ use serde::{Deserialize, Serialize};
 pub use bounds::ActionBounds;
 
 use crate::checkpoint::{self, Named};
-use crate::net::{ConvNet, ImageShape, Mlp, Output, TABLE_VII};
+use crate::net::{ConvNet, HeadShape, ImageShape, Mlp, Output, TABLE_VII};
 use crate::noise::{Noise, NoiseConfig};
 use crate::replay::Batch;
 use crate::target_net::{layer_sizes, ConvInput, Net, TargetNet};
@@ -338,14 +338,15 @@ impl ActorCritic<ConvNet> {
             })
             .collect::<Result<_>>()?;
         let actor_net = |encoder: &ConvNet| match cfg.shared_encoder {
-            true => ConvNet::on_encoder(
-                encoder.conv(),
-                obs_dim,
-                &cfg.actor_hidden,
-                dim,
-                Output::Linear,
-                seed,
-            ),
+            true => {
+                let head = HeadShape {
+                    extra: obs_dim,
+                    hidden: &cfg.actor_hidden,
+                    out: dim,
+                    output: Output::Linear,
+                };
+                ConvNet::on_encoder(encoder.conv(), head, seed)
+            }
             false => net(obs_dim, &cfg.actor_hidden, dim, seed),
         };
         let actor = TargetNet::from_nets(

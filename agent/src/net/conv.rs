@@ -270,6 +270,16 @@ fn candle_conv2d(x: &Tensor, w: &Tensor, stride: usize) -> Result<Tensor> {
         .contiguous()?)
 }
 
+/// A [`ConvNet`]'s head: `extra` values beside the conv features, the
+/// `hidden` layers, then `out` values through `output`.
+#[derive(Debug, Clone, Copy)]
+pub struct HeadShape<'a> {
+    pub extra: usize,
+    pub hidden: &'a [usize],
+    pub out: usize,
+    pub output: Output,
+}
+
 /// Whose conv stack a [`ConvNet`] runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Encoder {
@@ -354,42 +364,32 @@ impl ConvNet {
     ) -> Result<ConvNet> {
         let mut rng = Pcg64::seed_from_u64(seed);
         let conv = ConvStack::new(image, layers, &mut rng)?;
-        ConvNet::with_conv(conv, Encoder::Own, extra, hidden, out, output, rng.random())
+        let head = HeadShape {
+            extra,
+            hidden,
+            out,
+            output,
+        };
+        ConvNet::with_conv(conv, Encoder::Own, head, rng.random())
     }
 
     /// A head on `conv`'s features, sharing its weights but not training
     /// them: its gradients stop at the features, its parameters and
     /// checkpoint tensors are the head's alone.
-    pub fn on_encoder(
-        conv: &ConvStack,
-        extra: usize,
-        hidden: &[usize],
-        out: usize,
-        output: Output,
-        seed: u64,
-    ) -> Result<ConvNet> {
-        let conv = conv.clone();
-        ConvNet::with_conv(conv, Encoder::Borrowed, extra, hidden, out, output, seed)
+    pub fn on_encoder(conv: &ConvStack, head: HeadShape, seed: u64) -> Result<ConvNet> {
+        ConvNet::with_conv(conv.clone(), Encoder::Borrowed, head, seed)
     }
 
-    fn with_conv(
-        conv: ConvStack,
-        encoder: Encoder,
-        extra: usize,
-        hidden: &[usize],
-        out: usize,
-        output: Output,
-        head_seed: u64,
-    ) -> Result<ConvNet> {
-        let mut sizes = vec![conv.features() + extra];
-        sizes.extend_from_slice(hidden);
-        sizes.push(out);
+    fn with_conv(conv: ConvStack, encoder: Encoder, h: HeadShape, seed: u64) -> Result<ConvNet> {
+        let mut sizes = vec![conv.features() + h.extra];
+        sizes.extend_from_slice(h.hidden);
+        sizes.push(h.out);
         Ok(ConvNet {
-            head: Mlp::new(&sizes, head_seed)?,
+            head: Mlp::new(&sizes, seed)?,
             conv,
             encoder,
-            extra,
-            output,
+            extra: h.extra,
+            output: h.output,
         })
     }
 
@@ -608,7 +608,13 @@ mod tests {
     #[test]
     fn a_borrowed_stack_is_shared_but_not_trained_or_saved() {
         let owner = ConvNet::new(IMAGE, &SMALL, 0, &[8], 1, Output::Linear, 1).unwrap();
-        let head = ConvNet::on_encoder(owner.conv(), 2, &[8], 3, Output::Tanh, 2).unwrap();
+        let shape = HeadShape {
+            extra: 2,
+            hidden: &[8],
+            out: 3,
+            output: Output::Tanh,
+        };
+        let head = ConvNet::on_encoder(owner.conv(), shape, 2).unwrap();
         let names: Vec<String> = head.named_state().into_iter().map(|(n, _)| n).collect();
         assert!(
             !names.is_empty() && names.iter().all(|n| n.starts_with("head.")),

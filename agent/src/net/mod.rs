@@ -8,7 +8,9 @@ pub mod im2col;
 pub mod mlp;
 
 pub use batch_norm::{BatchNorm2d, Mode};
-pub use conv::{images, ConvKernel, ConvLayer, ConvNet, ConvStack, ImageShape, Output, TABLE_VII};
+pub use conv::{
+    images, ConvKernel, ConvLayer, ConvNet, ConvStack, HeadShape, ImageShape, Output, TABLE_VII,
+};
 pub use mlp::Mlp;
 
 use candle_core::{Storage, Tensor};
