@@ -13,7 +13,8 @@
 //! The nets are MLPs on vector observations (`ActorCritic`, i.e.
 //! `ActorCritic<Mlp>`) or Table VI's conv nets on pixels
 //! (`ActorCritic<ConvNet>`, [`ActorCritic::pixels`]): the critic takes
-//! `[action, proprio]` beside the image features. BatchNorm runs in training
+//! `[action, proprio]` beside the image features; with `shared_encoder`
+//! the actor is a head on critic 0's stack. BatchNorm runs in training
 //! mode only in the online nets' recorded passes of an update (the critic's
 //! TD step, the actor inside its policy-gradient step); acting, target values
 //! and the critic inside the actor's loss run in evaluation mode.
