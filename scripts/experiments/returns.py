@@ -106,7 +106,7 @@ TASKS = {
         "BipedalWalker-v3", 300_000, 20_000, 5, 300.0,
         "the return at 300,000 steps, as far as the machine allows (Stable-Baselines3's tuned TD3 is "
         "reported at 306 after 1,000,000 steps and DDPG at 198; 300 is \"solved\").",
-        (100_000, 200_000, 300_000), (-150.0, 350.0), algos=CONTINUOUS),
+        (100_000, 200_000, 300_000), (-200.0, 350.0), algos=CONTINUOUS),
     # The project's grasp task from 64x64 RGB frames beside the gripper's
     # 4-vector, the block within 5 cm of the centre: the light configuration
     # of docs/AGENT.md ("Can it learn here?"); 42x42 cannot locate the block.
