@@ -338,17 +338,18 @@ impl ActorCritic<ConvNet> {
                 TargetNet::from_nets(make()?, make()?, cfg.critic_lr, cfg.max_grad_norm)
             })
             .collect::<Result<_>>()?;
-        let actor_net = |encoder: &ConvNet| match cfg.shared_encoder {
-            true => {
-                let head = HeadShape {
-                    extra: obs_dim,
-                    hidden: &cfg.actor_hidden,
-                    out: dim,
-                    output: Output::Linear,
-                };
-                ConvNet::on_encoder(encoder.conv(), head, seed)
+        let head = HeadShape {
+            extra: obs_dim,
+            hidden: &cfg.actor_hidden,
+            out: dim,
+            output: Output::Linear,
+        };
+        let actor_net = |critic: &ConvNet| {
+            if cfg.shared_encoder {
+                ConvNet::on_encoder(critic.conv(), head, seed)
+            } else {
+                net(obs_dim, &cfg.actor_hidden, dim, seed)
             }
-            false => net(obs_dim, &cfg.actor_hidden, dim, seed),
         };
         let actor = TargetNet::from_nets(
             actor_net(&critics[0].online)?,

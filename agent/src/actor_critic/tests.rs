@@ -397,10 +397,7 @@ mod pixels {
     }
 
     fn buffers(net: &ConvNet) -> Vec<Vec<f32>> {
-        Net::named_buffers(net)
-            .iter()
-            .map(|(_, v)| v.as_tensor().flatten_all().unwrap().to_vec1().unwrap())
-            .collect()
+        values(Net::named_buffers(net))
     }
 
     /// Every net's running statistics, actor first, online then target.
