@@ -255,6 +255,11 @@ pub struct TrainConfig {
     /// DDPG / TD3 on pixels: the actor is a head on critic 0's conv features,
     /// which only the critic trains (false, Table VI: its own conv stack).
     pub shared_encoder: bool,
+    /// Pixels: the learner's images are shifted by up to this many pixels
+    /// each way, each image by its own draw (DrQ's random shift; 0: none, as
+    /// the paper).
+    #[serde(default)]
+    pub random_shift: usize,
     /// Normalise observations by running mean and std (stored raw, normalised
     /// when fed to the net).
     pub obs_norm: bool,
@@ -321,6 +326,7 @@ impl Default for TrainConfig {
             target_noise_clip: 0.5,
             action_l2: 0.0,
             shared_encoder: false,
+            random_shift: 0,
             obs_norm: false,
             obs_norm_clip: 10.0,
             per: PerParams {

@@ -4,6 +4,7 @@
 
 pub mod actor_critic;
 pub mod adam;
+pub mod augment;
 pub mod checkpoint;
 pub mod config;
 pub mod dqn;

@@ -15,6 +15,7 @@ use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use serde_json::json;
 
+use crate::augment::RandomShift;
 use crate::config::{Exploration, TrainConfig};
 use crate::env::{Observations, Servers, SingleEnv, VecEnv, VecStep};
 use crate::eval::greedy_episodes;
@@ -83,6 +84,8 @@ struct Trainer {
     ep_return: Vec<f64>,
     ep_len: Vec<u64>,
     batch: Batch,
+    /// `random_shift`'s augmentation of the batch's images.
+    augment: Option<RandomShift>,
     scratch: Vec<f32>,
     /// Refilled for every stored copy, so a step allocates nothing (a pixel
     /// transition is ~42 KB).
@@ -202,6 +205,13 @@ impl Trainer {
         for &(_, r) in metrics.episodes.iter().rev().take(RECENT).rev() {
             recent.push_back(r);
         }
+        let augment = match (cfg.random_shift, shape.image) {
+            (0, _) => None,
+            (pad, Some(image)) => Some(RandomShift::new(pad, image)?),
+            (_, None) => anyhow::bail!(
+                "random_shift needs image observations (observation = pixels or both)"
+            ),
+        };
         let k = cfg.actors;
         Ok(Trainer {
             bar: progress::start(cfg.total_steps, state.step),
@@ -212,6 +222,7 @@ impl Trainer {
             ep_return: vec![0.0; k],
             ep_len: vec![0; k],
             batch: Batch::new(layout, learner.action_spec()),
+            augment,
             scratch: Vec::with_capacity(k * shape.obs_dim),
             transition: Transition {
                 obs: Vec::new(),
@@ -363,6 +374,10 @@ impl Trainer {
                 if let Some(n) = &self.state.obs_norm {
                     n.apply(&mut self.batch.obs);
                     n.apply(&mut self.batch.next_obs);
+                }
+                if let Some(a) = &mut self.augment {
+                    a.apply(&mut self.batch.pixels, &mut self.state.rng);
+                    a.apply(&mut self.batch.next_pixels, &mut self.state.rng);
                 }
                 let stats = self.learner.update(&self.batch, &mut self.state.rng)?;
                 self.buffer

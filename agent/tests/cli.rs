@@ -693,6 +693,24 @@ fn algo_must_fit_the_action_space() {
     }
 }
 
+#[test]
+fn random_shift_needs_images() {
+    let dir = temp_dir("shift-no-images");
+    let out = agent()
+        .args(["train", "--env", "Pendulum-v1", "--steps", "10"])
+        .args(["--set", "random_shift=4", "--run-dir"])
+        .arg(dir.join("run"))
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("random_shift needs image observations"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 /// DDPG with Pendulum-v1's tuned defaults, seed 0, learns to swing up and
 /// hold within 5,000 steps: mean greedy return above -300 over 5 episodes
 /// (a random policy scores about -1200; measured here: -164 at 5,000 steps).
@@ -830,14 +848,19 @@ fn bt_ddpg_learns_from_pixels_on_the_continuous_grasp_task() {
         agent()
             .args(["train", "--steps", "200"])
             .args(PIXELS_FAST)
+            .args(["--set", "random_shift=4"])
             .arg("--run-dir")
             .arg(&run),
     );
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
     assert_eq!(
-        (config.env_id.as_str(), config.algo.name()),
-        ("RobotGrasp-v0", "bt-ddpg")
+        (
+            config.env_id.as_str(),
+            config.algo.name(),
+            config.random_shift
+        ),
+        ("RobotGrasp-v0", "bt-ddpg", 4)
     );
     check_pixel_run(&run, &out.stderr, "ddpg.safetensors");
     let intervals = metrics(&run);
