@@ -255,6 +255,10 @@ pub struct TrainConfig {
     /// DDPG / TD3 on pixels: the actor is a head on critic 0's conv features,
     /// which only the critic trains (false, Table VI: its own conv stack).
     pub shared_encoder: bool,
+    /// DDPG / TD3 on pixels: every head's first hidden layer is LayerNorm
+    /// then tanh (SAC-AE's and DrQ's encoder output; false, Table VI: ReLU).
+    #[serde(default)]
+    pub head_norm: bool,
     /// Pixels: the learner's images are shifted by up to this many pixels
     /// each way, each image by its own draw (DrQ's random shift; 0: none, as
     /// the paper).
@@ -327,6 +331,7 @@ impl Default for TrainConfig {
             action_l2: 0.0,
             shared_encoder: false,
             random_shift: 0,
+            head_norm: false,
             obs_norm: false,
             obs_norm_clip: 10.0,
             per: PerParams {
@@ -485,6 +490,12 @@ impl TrainConfig {
                 bail!("{name} must be >= 0, got {v}");
             }
         }
+        if self.algo.learner() == LearnerKind::Dqn && (self.shared_encoder || self.head_norm) {
+            bail!(
+                "shared_encoder and head_norm are DDPG / TD3 settings; {} has one net",
+                self.algo.name()
+            );
+        }
         if !(self.noise_fraction > 0.0 && self.noise_fraction <= 1.0) {
             bail!(
                 "noise_fraction must be in (0, 1], got {}",
@@ -567,6 +578,7 @@ impl TrainConfig {
             target_noise_clip: self.target_noise_clip,
             action_l2: self.action_l2,
             shared_encoder: self.shared_encoder,
+            head_norm: self.head_norm,
         }
     }
 
@@ -812,6 +824,12 @@ mod tests {
         assert!(c.set("policy_delay=0").is_err());
         assert!(c.set("ou_theta=-1").is_err());
         assert!(c.set("noise=pink").is_err());
+        assert!(c.set("head_norm=true").unwrap().head_norm);
+        let err = dqn.set("head_norm=true").unwrap_err();
+        assert!(
+            format!("{err:#}").contains("DDPG / TD3 settings"),
+            "{err:#}"
+        );
         assert_eq!(Algo::PerDdpg.sampler(), SamplerKind::Prioritized);
         assert_eq!(Algo::Ddpg.learner(), LearnerKind::Ddpg);
     }

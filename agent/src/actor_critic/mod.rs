@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 pub use bounds::ActionBounds;
 
 use crate::checkpoint::{self, Named};
-use crate::net::{ConvNet, HeadShape, ImageShape, Mlp, Output, TABLE_VII};
+use crate::net::{ConvNet, FirstHidden, HeadShape, ImageShape, Mlp, Output, TABLE_VII};
 use crate::noise::{Noise, NoiseConfig};
 use crate::replay::Batch;
 use crate::target_net::{layer_sizes, ConvInput, Net, TargetNet};
@@ -77,6 +77,9 @@ pub struct ActorCriticConfig {
     /// so that only the critic's TD loss trains the encoder (SAC-AE's and
     /// DrQ's actor); false is Table VI's actor with its own conv stack.
     pub shared_encoder: bool,
+    /// Pixels: every head's first hidden layer is LayerNorm then tanh
+    /// ([`FirstHidden::NormTanh`]); false is Table VI's ReLU.
+    pub head_norm: bool,
 }
 
 impl ActorCriticConfig {
@@ -224,13 +227,18 @@ impl Variant {
         }
     }
 
-    /// A shared-encoder actor has no conv tensors of its own.
-    fn conv_format(self, shared_encoder: bool) -> &'static str {
-        match (self, shared_encoder) {
-            (Variant::Ddpg, false) => "agent.ddpg-conv.v1",
-            (Variant::Td3, false) => "agent.td3-conv.v1",
-            (Variant::Ddpg, true) => "agent.ddpg-conv-shared.v1",
-            (Variant::Td3, true) => "agent.td3-conv-shared.v1",
+    /// A shared-encoder actor has no conv tensors of its own; normalised
+    /// heads hold the same tensors as ReLU ones but compute another function.
+    fn conv_format(self, cfg: &ActorCriticConfig) -> &'static str {
+        match (self, cfg.shared_encoder, cfg.head_norm) {
+            (Variant::Ddpg, false, false) => "agent.ddpg-conv.v1",
+            (Variant::Td3, false, false) => "agent.td3-conv.v1",
+            (Variant::Ddpg, true, false) => "agent.ddpg-conv-shared.v1",
+            (Variant::Td3, true, false) => "agent.td3-conv-shared.v1",
+            (Variant::Ddpg, false, true) => "agent.ddpg-conv-norm.v1",
+            (Variant::Td3, false, true) => "agent.td3-conv-norm.v1",
+            (Variant::Ddpg, true, true) => "agent.ddpg-conv-shared-norm.v1",
+            (Variant::Td3, true, true) => "agent.td3-conv-shared-norm.v1",
         }
     }
 
@@ -253,9 +261,9 @@ impl ActorCritic<Mlp> {
         seed: u64,
     ) -> Result<ActorCritic> {
         cfg.validate()?;
-        if cfg.shared_encoder {
+        if cfg.shared_encoder || cfg.head_norm {
             return Err(Error::Config(
-                "shared_encoder needs pixel observations (a conv encoder to share)".into(),
+                "shared_encoder and head_norm need pixel observations (a conv encoder)".into(),
             ));
         }
         let dim = bounds.dim();
@@ -329,8 +337,15 @@ impl ActorCritic<ConvNet> {
     ) -> Result<Self> {
         cfg.validate()?;
         let dim = bounds.dim();
-        let net = |extra: usize, hidden: &[usize], out: usize, seed: u64| {
-            ConvNet::new(image, &TABLE_VII, extra, hidden, out, Output::Linear, seed)
+        let first = match cfg.head_norm {
+            true => FirstHidden::NormTanh,
+            false => FirstHidden::Relu,
+        };
+        let net = |extra: usize, hidden: &[usize], out: usize, seed: u64| -> Result<ConvNet> {
+            Ok(
+                ConvNet::new(image, &TABLE_VII, extra, hidden, out, Output::Linear, seed)?
+                    .with_first_hidden(first),
+            )
         };
         let critics: Vec<TargetNet<ConvNet>> = (0..variant.critics() as u64)
             .map(|i| {
@@ -344,9 +359,9 @@ impl ActorCritic<ConvNet> {
             out: dim,
             output: Output::Linear,
         };
-        let actor_net = |critic: &ConvNet| {
+        let actor_net = |critic: &ConvNet| -> Result<ConvNet> {
             if cfg.shared_encoder {
-                ConvNet::on_encoder(critic.conv(), head, seed)
+                Ok(ConvNet::on_encoder(critic.conv(), head, seed)?.with_first_hidden(first))
             } else {
                 net(obs_dim, &cfg.actor_hidden, dim, seed)
             }
@@ -357,7 +372,7 @@ impl ActorCritic<ConvNet> {
             cfg.actor_lr,
             cfg.max_grad_norm,
         )?;
-        let format = variant.conv_format(cfg.shared_encoder);
+        let format = variant.conv_format(cfg);
         Ok(ActorCritic::from_nets(
             variant, obs_dim, bounds, cfg, actor, critics, format,
         ))

@@ -33,6 +33,7 @@ fn cfg(target: TargetUpdate) -> ActorCriticConfig {
         target_noise_clip: 0.5,
         action_l2: 0.0,
         shared_encoder: false,
+        head_norm: false,
     }
 }
 
@@ -465,6 +466,68 @@ mod pixels {
         }
         let mlp = ActorCriticConfig {
             shared_encoder: true,
+            ..cfg(FROZEN)
+        };
+        assert!(matches!(
+            ActorCritic::new(Variant::Ddpg, OBS, bounds(), &mlp, 0),
+            Err(Error::Config(_))
+        ));
+    }
+
+    /// `head_norm` makes every head's first hidden layer LayerNorm + tanh,
+    /// online and target, actor and critics, with either actor; its
+    /// checkpoints round-trip and load into no ReLU learner, nor theirs
+    /// into it. An MLP learner refuses it.
+    #[test]
+    fn head_norm_reaches_every_head_and_has_its_own_format() {
+        use crate::net::FirstHidden;
+        for (variant, shared) in [(Variant::Ddpg, true), (Variant::Td3, false)] {
+            let make = |head_norm: bool| {
+                let c = ActorCriticConfig {
+                    head_norm,
+                    ..conv_cfg(shared)
+                };
+                ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &c, 5).unwrap()
+            };
+            let firsts = |ac: &ActorCritic<ConvNet>| -> Vec<FirstHidden> {
+                std::iter::once(&ac.actor)
+                    .chain(&ac.critics)
+                    .flat_map(|n| {
+                        [
+                            n.online.head().first_hidden(),
+                            n.target.head().first_hidden(),
+                        ]
+                    })
+                    .collect()
+            };
+            let (mut normed, relu) = (make(true), make(false));
+            assert!(firsts(&normed).iter().all(|&f| f == FirstHidden::NormTanh));
+            assert!(firsts(&relu).iter().all(|&f| f == FirstHidden::Relu));
+            let b = pixel_batch(6, 1);
+            assert_ne!(
+                normed.greedy_on(&b.obs, &b.pixels, 6).unwrap(),
+                relu.greedy_on(&b.obs, &b.pixels, 6).unwrap(),
+                "{variant:?}: the same weights, another function"
+            );
+            normed.update(&b, &mut Pcg64::seed_from_u64(0)).unwrap();
+            let dir = std::env::temp_dir()
+                .join(format!("agent-ac-norm-{variant:?}-{}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let (norm_path, relu_path) =
+                (dir.join("norm.safetensors"), dir.join("relu.safetensors"));
+            normed.save(&norm_path).unwrap();
+            relu.save(&relu_path).unwrap();
+            let back = make(true).restore(&norm_path).unwrap();
+            assert_eq!(
+                back.greedy_on(&b.obs, &b.pixels, 6).unwrap(),
+                normed.greedy_on(&b.obs, &b.pixels, 6).unwrap()
+            );
+            assert!(make(false).restore(&norm_path).is_err());
+            assert!(make(true).restore(&relu_path).is_err());
+            std::fs::remove_dir_all(&dir).unwrap();
+        }
+        let mlp = ActorCriticConfig {
+            head_norm: true,
             ..cfg(FROZEN)
         };
         assert!(matches!(

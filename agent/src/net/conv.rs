@@ -51,7 +51,7 @@ use rand_pcg::Pcg64;
 
 use super::batch_norm::{BatchNorm2d, Mode};
 use super::im2col;
-use super::mlp::{uniform, Blend, Mlp};
+use super::mlp::{uniform, Blend, FirstHidden, Mlp};
 use crate::{Error, Result};
 
 /// One observation's image, height x width x channels (HWC).
@@ -391,6 +391,12 @@ impl ConvNet {
             extra: h.extra,
             output: h.output,
         })
+    }
+
+    /// The same net with its head's first hidden layer going through `first`.
+    pub fn with_first_hidden(mut self, first: FirstHidden) -> ConvNet {
+        self.head = self.head.with_first_hidden(first);
+        self
     }
 
     /// The same net running `kernel`'s convolution.

@@ -16,9 +16,25 @@ use rand_pcg::Pcg64;
 
 use crate::{inplace, Error, Result};
 
+/// What the first hidden layer's values go through.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum FirstHidden {
+    /// A ReLU, as every other hidden layer (Tables I, IV-VII).
+    #[default]
+    Relu,
+    /// LayerNorm over the layer's units (no learned gain or bias), then tanh:
+    /// SAC-AE's and DrQ's encoder output. Wide all-positive inputs (a conv
+    /// stack's ReLU features) let one Adam step move a unit's value alike
+    /// for every input; a ReLU unit pushed below zero for all of them never
+    /// comes back, where the normalised layer keeps zero mean and unit
+    /// variance in every row.
+    NormTanh,
+}
+
 /// A ReLU MLP whose layer sizes are `sizes[0] -> ... -> sizes[last]`.
 pub struct Mlp {
     sizes: Vec<usize>,
+    first: FirstHidden,
     varmap: VarMap,
     /// `(name, var)` in layer order: weight then bias of layer 0, then layer 1, ...
     params: Vec<(String, Var)>,
@@ -75,11 +91,22 @@ impl Mlp {
             .collect();
         Ok(Mlp {
             sizes: sizes.to_vec(),
+            first: FirstHidden::Relu,
             varmap,
             params,
             layers,
             detached,
         })
+    }
+
+    /// The same net with its first hidden layer going through `first`.
+    pub fn with_first_hidden(mut self, first: FirstHidden) -> Mlp {
+        self.first = first;
+        self
+    }
+
+    pub fn first_hidden(&self) -> FirstHidden {
+        self.first
     }
 
     pub fn sizes(&self) -> &[usize] {
@@ -128,12 +155,12 @@ impl Mlp {
     /// Forward pass recorded for backprop, output feature-major:
     /// `[rows, in] -> [out, rows]`, contiguous.
     pub fn forward_t(&self, x: &Tensor) -> Result<Tensor> {
-        run_t(&self.layers, x)
+        run_t(&self.layers, self.first, x)
     }
 
     /// [`Mlp::forward_t`] without a graph.
     pub fn forward_t_no_grad(&self, x: &Tensor) -> Result<Tensor> {
-        run_t(&self.detached, x)
+        run_t(&self.detached, self.first, x)
     }
 
     /// Copies every parameter of `src` (same sizes) into this network.
@@ -163,18 +190,28 @@ impl Mlp {
 /// gradient; feature-major, the bias gradient is a contiguous last-dim sum and
 /// the weight gradient comes out as `[out, in]` directly. About 25% off a
 /// batch-64 forward and backward.
-fn run_t(layers: &[Linear], x: &Tensor) -> Result<Tensor> {
+fn run_t(layers: &[Linear], first: FirstHidden, x: &Tensor) -> Result<Tensor> {
     let mut h = x.t()?;
     for (i, layer) in layers.iter().enumerate() {
-        if i > 0 {
-            h = h.relu()?;
-        }
+        h = match (i, first) {
+            (0, _) => h,
+            (1, FirstHidden::NormTanh) => layer_norm_t(&h)?.tanh()?,
+            _ => h.relu()?,
+        };
         h = layer.weight().matmul(&h)?;
         if let Some(b) = layer.bias() {
             h = h.broadcast_add(&b.unsqueeze(1)?)?;
         }
     }
     Ok(h)
+}
+
+/// Each column of feature-major `h: [units, rows]` to zero mean and unit
+/// variance (PyTorch's `LayerNorm` without its affine part, eps 1e-5).
+fn layer_norm_t(h: &Tensor) -> Result<Tensor> {
+    let centred = h.broadcast_sub(&h.mean_keepdim(0)?)?;
+    let var = centred.sqr()?.mean_keepdim(0)?;
+    Ok(centred.broadcast_div(&(var + 1e-5)?.sqrt()?)?)
 }
 
 /// Values drawn from `U(-bound, bound)` in order from `rng` (the conv nets share it).
@@ -304,6 +341,66 @@ mod tests {
         {
             assert!((a - b).abs() < 1e-6);
         }
+    }
+
+    #[test]
+    fn a_norm_tanh_first_layer_is_layer_norm_then_tanh_by_hand() {
+        let m = Mlp::new(&[3, 5, 4, 2], 1)
+            .unwrap()
+            .with_first_hidden(FirstHidden::NormTanh);
+        let xs = [[1f32, -2.0, 0.5], [0.0, 1.0, -1.0]];
+        let x = Tensor::from_slice(xs.as_flattened(), (2, 3), &Device::Cpu).unwrap();
+        let got: Vec<Vec<f32>> = m.forward(&x).unwrap().to_vec2().unwrap();
+        let p = values(&m);
+        let dense = |w: &[f32], b: &[f32], h: &[f32]| -> Vec<f32> {
+            b.iter()
+                .enumerate()
+                .map(|(j, bj)| {
+                    bj + h
+                        .iter()
+                        .enumerate()
+                        .map(|(k, hk)| w[j * h.len() + k] * hk)
+                        .sum::<f32>()
+                })
+                .collect()
+        };
+        for (r, x) in xs.iter().enumerate() {
+            let h = dense(&p[0], &p[1], x);
+            let mean = h.iter().sum::<f32>() / 5.0;
+            let var = h.iter().map(|v| (v - mean).powi(2)).sum::<f32>() / 5.0;
+            let h: Vec<f32> = h
+                .iter()
+                .map(|v| ((v - mean) / (var + 1e-5).sqrt()).tanh())
+                .collect();
+            let h: Vec<f32> = dense(&p[2], &p[3], &h).iter().map(|v| v.max(0.0)).collect();
+            let want = dense(&p[4], &p[5], &h);
+            for a in 0..2 {
+                assert!(
+                    (got[r][a] - want[a]).abs() < 1e-5,
+                    "{} vs {}",
+                    got[r][a],
+                    want[a]
+                );
+            }
+        }
+        let detached: Vec<Vec<f32>> = m.forward_no_grad(&x).unwrap().to_vec2().unwrap();
+        assert_eq!(detached, got);
+        // A first layer that is negative for every input kills a ReLU net's
+        // output; the normalised layer still passes the input on.
+        let dead = Mlp::new(&[3, 5, 2], 2).unwrap();
+        dead.params[1]
+            .1
+            .set(&Tensor::full(-100f32, 5, &Device::Cpu).unwrap())
+            .unwrap();
+        let rows = |m: &Mlp| m.forward(&x).unwrap().to_vec2::<f32>().unwrap();
+        let out = rows(&dead);
+        assert_eq!(
+            out[0], out[1],
+            "a dead first layer: the same output for every input"
+        );
+        let normed = dead.with_first_hidden(FirstHidden::NormTanh);
+        let out = rows(&normed);
+        assert_ne!(out[0], out[1]);
     }
 
     #[test]

@@ -11,7 +11,7 @@ pub use batch_norm::{BatchNorm2d, Mode};
 pub use conv::{
     images, ConvKernel, ConvLayer, ConvNet, ConvStack, HeadShape, ImageShape, Output, TABLE_VII,
 };
-pub use mlp::Mlp;
+pub use mlp::{FirstHidden, Mlp};
 
 use candle_core::{Storage, Tensor};
 
