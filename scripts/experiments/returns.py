@@ -117,15 +117,16 @@ TASKS = {
         algos=("bt-dqn",), success=True, preset="robotic-grasping", sets=GRASP_SETS
         + ("eps_fraction=0.2", "eps_end=0.05")),
     "grasp-ddpg": Task(
-        "RobotGrasp-v0", 80_000, 5_000, 10, -10.0,
+        "RobotGrasp-v0", 40_000, 5_000, 10, -10.0,
         "success rate against steps for BT DDPG (continuous actions) from pixels (the threshold, -10, "
-        "is ours: a grasp and lift within about 15 of the 50 steps).", (40_000, 80_000), (-50.0, 0.0),
+        "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
         algos=("bt-ddpg",), success=True, preset="robotic-grasping",
-        # Without the action penalty the pixel actor drives to one place at the
-        # workspace's edge within its first few hundred updates and stays; with
-        # it but its own conv stack it had not grasped by 40,000 steps (docs/AGENT.md).
-        # 80,000 steps: about 70 minutes a run here.
-        sets=GRASP_SETS + ("action_l2=1.0", "shared_encoder=true")),
+        # Table VI's heads die or saturate on the conv features within the
+        # first thousand updates (docs/AGENT.md, "Dead heads"): the actor on
+        # the critic's encoder, normalised heads and DrQ-v2's shift, slower
+        # actor and wide early noise.
+        sets=GRASP_SETS + ("shared_encoder=true", "head_norm=true", "random_shift=4", "actor_lr=1e-4",
+                           "noise_sigma=1.0", "noise_sigma_final=0.1", "noise_fraction=0.25")),
     # The same task from the state (block position observed), where a run
     # takes minutes: BT beside its base algorithm on a task whose episodes terminate.
     "grasp-state": Task(
