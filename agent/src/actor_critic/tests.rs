@@ -464,20 +464,12 @@ mod pixels {
                 values(ac.critics[0].target.conv().named_vars()),
             );
         }
-        let mlp = ActorCriticConfig {
-            shared_encoder: true,
-            ..cfg(FROZEN)
-        };
-        assert!(matches!(
-            ActorCritic::new(Variant::Ddpg, OBS, bounds(), &mlp, 0),
-            Err(Error::Config(_))
-        ));
     }
 
     /// `head_norm` makes every head's first hidden layer LayerNorm + tanh,
     /// online and target, actor and critics, with either actor; its
     /// checkpoints round-trip and load into no ReLU learner, nor theirs
-    /// into it. An MLP learner refuses it.
+    /// into it.
     #[test]
     fn head_norm_reaches_every_head_and_has_its_own_format() {
         use crate::net::FirstHidden;
@@ -526,14 +518,25 @@ mod pixels {
             assert!(make(true).restore(&relu_path).is_err());
             std::fs::remove_dir_all(&dir).unwrap();
         }
-        let mlp = ActorCriticConfig {
+    }
+
+    /// `shared_encoder` and `head_norm` need a conv encoder.
+    #[test]
+    fn an_mlp_learner_refuses_the_pixel_settings() {
+        let shared = ActorCriticConfig {
+            shared_encoder: true,
+            ..cfg(FROZEN)
+        };
+        let normed = ActorCriticConfig {
             head_norm: true,
             ..cfg(FROZEN)
         };
-        assert!(matches!(
-            ActorCritic::new(Variant::Ddpg, OBS, bounds(), &mlp, 0),
-            Err(Error::Config(_))
-        ));
+        for c in [shared, normed] {
+            assert!(matches!(
+                ActorCritic::new(Variant::Ddpg, OBS, bounds(), &c, 0),
+                Err(Error::Config(_))
+            ));
+        }
     }
 
     /// Acting runs BatchNorm in evaluation mode (no statistics move); an
