@@ -337,9 +337,10 @@ impl ActorCritic<ConvNet> {
     ) -> Result<Self> {
         cfg.validate()?;
         let dim = bounds.dim();
-        let first = match cfg.head_norm {
-            true => FirstHidden::NormTanh,
-            false => FirstHidden::Relu,
+        let first = if cfg.head_norm {
+            FirstHidden::NormTanh
+        } else {
+            FirstHidden::Relu
         };
         let net = |extra: usize, hidden: &[usize], out: usize, seed: u64| -> Result<ConvNet> {
             Ok(
