@@ -34,6 +34,23 @@ def load_safetensors(path: Path) -> dict[str, np.ndarray]:
     return out
 
 
+def layer_norm(h: np.ndarray) -> np.ndarray:
+    """Each row to zero mean and unit variance (the agent's `head_norm` layer, eps 1e-5)."""
+    return (h - h.mean(1, keepdims=True)) / np.sqrt(h.var(1, keepdims=True) + 1e-5)
+
+
+def actor_actions(t: dict[str, np.ndarray], prefix: str, x: np.ndarray, norm: bool = False) -> np.ndarray:
+    """The tanh actions of the MLP `{prefix}.layers.{i}` for the rows of `x`: ReLU
+    between layers, the first hidden layer LayerNorm then tanh with `norm`."""
+    n = sum(1 for k in t if k.startswith(f"{prefix}.layers.") and k.endswith(".weight"))
+    for i in range(n):
+        x = x @ t[f"{prefix}.layers.{i}.weight"].T + t[f"{prefix}.layers.{i}.bias"]
+        if i == n - 1:
+            return np.tanh(x)
+        x = np.tanh(layer_norm(x)) if i == 0 and norm else np.maximum(x, 0.0)
+    raise ValueError(f"no layers under {prefix}")
+
+
 def latest_learner(run: Path) -> Path:
     ckpt = sweep.latest_checkpoint(run)
     return next(p for p in (ckpt / "ddpg.safetensors", ckpt / "td3.safetensors") if p.exists())
@@ -45,12 +62,9 @@ def main() -> None:
     args = ap.parse_args()
     for run in args.runs:
         t = load_safetensors(latest_learner(run))
-        layers = sorted({k.rsplit(".", 1)[0] for k in t if k.startswith("actor.online.")},
-                        key=lambda name: int(name.rsplit(".", 1)[1]))
-        x = np.random.default_rng(0).normal(size=(1000, t[layers[0] + ".weight"].shape[1])).astype(np.float32) * 0.5
-        for i, layer in enumerate(layers):
-            pre = x @ t[layer + ".weight"].T + t[layer + ".bias"]
-            x = np.maximum(pre, 0.0) if i < len(layers) - 1 else np.tanh(pre)
+        width = t["actor.online.layers.0.weight"].shape[1]
+        obs = np.random.default_rng(0).normal(size=(1000, width)).astype(np.float32) * 0.5
+        x = actor_actions(t, "actor.online", obs)
         patterns = len({tuple(r) for r in np.sign(x).astype(int)})
         mean = ", ".join(f"{v:+.2f}" for v in x.mean(0))
         print(f"{run}: mean |a| {np.abs(x).mean():.3f}, |a| > 0.99 in {(np.abs(x) > 0.99).mean():.1%}, "

@@ -22,7 +22,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 import sweep  # noqa: E402
-from actor_saturation import latest_learner, load_safetensors  # noqa: E402
+from actor_saturation import actor_actions, latest_learner, layer_norm, load_safetensors  # noqa: E402
 
 sys.path.insert(0, str(sweep.ROOT / "env-server"))
 from env_server.tasks.grasp import RobotGraspEnv  # noqa: E402
@@ -55,20 +55,7 @@ def features(t: dict, net: str, frame: np.ndarray) -> np.ndarray:
 def first_layer(t: dict, net: str, x: np.ndarray, norm: bool) -> np.ndarray:
     """The head's first hidden layer's values, before its ReLU (or after its LayerNorm)."""
     h = x @ t[f"{net}.head.layers.0.weight"].T + t[f"{net}.head.layers.0.bias"]
-    if norm:
-        h = (h - h.mean(1, keepdims=True)) / np.sqrt(h.var(1, keepdims=True) + 1e-5)
-    return h
-
-
-def actions(t: dict, x: np.ndarray, norm: bool) -> np.ndarray:
-    h = first_layer(t, "actor.online", x, norm)
-    h = np.tanh(h) if norm else np.maximum(h, 0.0)
-    layer = 1
-    while f"actor.online.head.layers.{layer + 1}.weight" in t:
-        h = np.maximum(h @ t[f"actor.online.head.layers.{layer}.weight"].T
-                       + t[f"actor.online.head.layers.{layer}.bias"], 0.0)
-        layer += 1
-    return np.tanh(h @ t[f"actor.online.head.layers.{layer}.weight"].T + t[f"actor.online.head.layers.{layer}.bias"])
+    return layer_norm(h) if norm else h
 
 
 def main() -> None:
@@ -95,7 +82,7 @@ def main() -> None:
         f_actor = np.stack([features(t, "actor.online" if own else "critic0.online", f) for f in frames])
         f_critic = f_actor if not own else np.stack([features(t, "critic0.online", f) for f in frames])
         x_actor = np.concatenate([f_actor, np.stack(proprio)], 1)
-        a = actions(t, x_actor, norm)
+        a = actor_actions(t, "actor.online.head", x_actor, norm)
         # The critic's input: features, the action, the proprioceptive vector.
         x_critic = np.concatenate([f_critic, a, np.stack(proprio)], 1)
         alive = {name: int((first_layer(t, name, x, norm) > 0).any(0).sum())
