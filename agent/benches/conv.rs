@@ -14,8 +14,6 @@
 
 mod common;
 
-use std::time::Instant;
-
 use agent::adam::{Adam, AdamConfig};
 use agent::net::{images, ConvKernel, ConvNet, ImageShape, Mode};
 use candle_core::{Device, Tensor};
@@ -80,52 +78,6 @@ fn train_step(net: &ConvNet, adam: &mut Adam, b: &Batch) -> f32 {
     loss
 }
 
-fn report(name: &str, (wall, cpu): (Vec<f64>, Vec<f64>)) {
-    let stats = |mut ms: Vec<f64>| {
-        ms.sort_by(f64::total_cmp);
-        let p = |q: f64| ms[((ms.len() - 1) as f64 * q) as usize];
-        (p(0.5), ms.iter().sum::<f64>() / ms.len() as f64, p(0.9))
-    };
-    let n = wall.len();
-    let ((p50, mean, p90), (c50, cmean, _)) = (stats(wall), stats(cpu));
-    println!(
-        "{name:<36} p50 {p50:>8.2} ms  mean {mean:>8.2} ms  p90 {p90:>8.2} ms  \
-         cpu p50 {c50:>8.2} ms  cpu mean {cmean:>8.2} ms  (n = {n})"
-    );
-}
-
-/// Nanoseconds the process's threads have spent on a CPU.
-fn cpu_ns() -> f64 {
-    let tasks = std::fs::read_dir("/proc/self/task").expect("/proc/self/task");
-    tasks
-        .map(|task| {
-            let path = task.expect("task").path().join("schedstat");
-            let s = std::fs::read_to_string(path).expect("schedstat");
-            let ns: u64 = s
-                .split_whitespace()
-                .next()
-                .and_then(|v| v.parse().ok())
-                .expect("schedstat field");
-            ns as f64
-        })
-        .sum()
-}
-
-/// Wall-clock and on-CPU milliseconds of each call after a warm-up.
-fn time(iters: usize, mut f: impl FnMut(usize)) -> (Vec<f64>, Vec<f64>) {
-    let warmup = iters / 10 + 3;
-    let (mut wall, mut cpu) = (Vec::with_capacity(iters), Vec::with_capacity(iters));
-    for i in 0..warmup + iters {
-        let (t, c) = (Instant::now(), cpu_ns());
-        f(i);
-        if i >= warmup {
-            wall.push(t.elapsed().as_secs_f64() * 1e3);
-            cpu.push((cpu_ns() - c) * 1e-6);
-        }
-    }
-    (wall, cpu)
-}
-
 fn main() {
     let iters = common::setup(50);
     println!(
@@ -134,7 +86,7 @@ fn main() {
     );
     let mut rng = Pcg64::seed_from_u64(1);
     let batches: Vec<Batch> = (0..4).map(|_| batch(&mut rng)).collect();
-    let only: Option<String> = std::env::args().skip(1).find(|a| !a.starts_with('-'));
+    let only = common::only();
     for (kernel, name) in [
         (ConvKernel::Candle, "candle conv2d"),
         (ConvKernel::Im2col, "im2col"),
@@ -150,15 +102,15 @@ fn main() {
             ..Default::default()
         };
         let mut adam = Adam::new(net.vars(), cfg).expect("adam");
-        let ms = time(iters, |i| {
+        let ms = common::time(iters, |i| {
             std::hint::black_box(train_step(&net, &mut adam, &batches[i % batches.len()]));
         });
-        report(&format!("train step (batch 32), {name}"), ms);
-        let ms = time(iters, |i| {
+        common::report(&format!("train step (batch 32), {name}"), ms);
+        let ms = common::time(iters, |i| {
             let b = &batches[i % batches.len()];
             let x = images(&b.pixels, BATCH, IMAGE).expect("images");
             std::hint::black_box(net.forward_no_grad(&x, None).expect("forward"));
         });
-        report(&format!("eval forward (batch 32), {name}"), ms);
+        common::report(&format!("eval forward (batch 32), {name}"), ms);
     }
 }

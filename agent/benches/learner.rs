@@ -6,6 +6,7 @@
 //! (default 1 here, to compare with `torch.set_num_threads(1)`), iterations
 //! from `BENCH_ITERS`.
 
+#[allow(dead_code)] // the timing helpers are the other benches'
 mod common;
 
 use std::time::Instant;

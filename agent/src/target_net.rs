@@ -90,6 +90,17 @@ impl Net for Mlp {
 pub struct ConvInput {
     pub images: Tensor,
     pub extra: Option<Tensor>,
+    /// The images' features where a net on a borrowed stack built this
+    /// input: the stack's owner, fed it, does not run the stack again.
+    pub features: Option<conv::Features>,
+}
+
+impl ConvNet {
+    /// `[out, rows]`, contiguous: `Some(mode)` recorded, `None` detached.
+    fn forward_input(&self, x: &ConvInput, mode: Option<Mode>) -> Result<Tensor> {
+        let y = self.forward_known(&x.images, x.features.as_ref(), x.extra.as_ref(), mode)?;
+        Ok(y.t()?.contiguous()?)
+    }
 }
 
 impl Net for ConvNet {
@@ -102,20 +113,25 @@ impl Net for ConvNet {
             0 => None,
             d => Some(crate::td::obs_tensor(vector, rows, d)?),
         };
+        let images = conv::images(pixels, rows, self.conv().input())?;
+        let features = if self.borrows_encoder() {
+            Some(self.conv().encode(&images)?)
+        } else {
+            None
+        };
         Ok(ConvInput {
-            images: conv::images(pixels, rows, self.conv().input())?,
+            images,
             extra,
+            features,
         })
     }
 
     fn forward_t(&self, x: &ConvInput) -> Result<Tensor> {
-        let y = self.forward(&x.images, x.extra.as_ref(), Mode::Train)?;
-        Ok(y.t()?.contiguous()?)
+        self.forward_input(x, Some(Mode::Train))
     }
 
     fn forward_t_no_grad(&self, x: &ConvInput) -> Result<Tensor> {
-        let y = self.forward_no_grad(&x.images, x.extra.as_ref())?;
-        Ok(y.t()?.contiguous()?)
+        self.forward_input(x, None)
     }
 
     fn named_params(&self) -> Vec<(String, Var)> {

@@ -10,8 +10,8 @@ use crate::Result;
 /// Q'(s', mu'(s'))`, the actor's policy-gradient step on the same batch,
 /// then the soft target update when `value_update_interval` says so.
 pub(super) fn update<N: Critic>(ac: &mut ActorCritic<N>, batch: &Batch) -> Result<UpdateStats> {
-    let next_actions = ac.target_actions(batch)?;
-    let q_next = ac.target_q(0, batch, &next_actions)?;
+    let (next_actions, next_input) = ac.target_actions(batch)?;
+    let q_next = ac.target_q(0, batch, &next_actions, &next_input)?;
     let y = ac.td_targets(batch, &q_next);
     let (loss, mean_q, td_errors) = ac.critic_step(0, batch, &y)?;
     let actor_loss = ac.actor_step(batch)?;

@@ -123,6 +123,10 @@ pub trait Critic: Net {
         actor_input: &Self::Input,
         actions_t: &Tensor,
     ) -> Result<Self::Input>;
+
+    /// `x` (this critic's input) with what the actor's input for the same
+    /// observations already computed: a shared encoder's features.
+    fn reusing(&self, x: Self::Input, actor_input: &Self::Input) -> Self::Input;
 }
 
 /// `[rows, a_dim + b_dim]`: each row's `a` values, then its `b` values.
@@ -158,6 +162,11 @@ impl Critic for Mlp {
     fn with_action_tensor(&self, obs_t: &Tensor, actions_t: &Tensor) -> Result<Tensor> {
         Ok(Tensor::cat(&[&obs_t.t()?, actions_t], 0)?.t()?)
     }
+
+    /// An MLP has nothing to share.
+    fn reusing(&self, x: Tensor, _actor_input: &Tensor) -> Tensor {
+        x
+    }
 }
 
 impl Critic for ConvNet {
@@ -174,6 +183,7 @@ impl Critic for ConvNet {
         Ok(ConvInput {
             images: crate::net::images(pixels, rows, self.conv().input())?,
             extra: Some(side_by_side(actions, ad, obs, od, rows)?),
+            features: None,
         })
     }
 
@@ -186,7 +196,16 @@ impl Critic for ConvNet {
         Ok(ConvInput {
             images: actor_input.images.clone(),
             extra: Some(extra),
+            features: actor_input.features.clone(),
         })
+    }
+
+    /// The features are taken only by the stack that computed them.
+    fn reusing(&self, x: ConvInput, actor_input: &ConvInput) -> ConvInput {
+        ConvInput {
+            features: actor_input.features.clone(),
+            ..x
+        }
     }
 }
 
@@ -489,23 +508,31 @@ impl<N: Critic> ActorCritic<N> {
     /// The actions of `net` (the actor or its target, evaluation mode) for
     /// row-major `obs`.
     fn policy(&self, net: &N, obs: &[f32], pixels: &[u8], rows: usize) -> Result<Vec<f32>> {
-        let z = read(&net.forward_t_no_grad(&net.input(obs, pixels, rows)?)?)?;
+        self.policy_on(net, &net.input(obs, pixels, rows)?, rows)
+    }
+
+    fn policy_on(&self, net: &N, x: &N::Input, rows: usize) -> Result<Vec<f32>> {
+        let z = read(&net.forward_t_no_grad(x)?)?;
         Ok(self.bounds.scale_host(&z, rows))
     }
 
-    /// `mu_target(s')`, row-major, in the box.
-    fn target_actions(&self, batch: &Batch) -> Result<Vec<f32>> {
-        let rows = batch.len();
-        self.policy(
-            &self.actor.target,
-            &batch.next_obs,
-            &batch.next_pixels,
-            rows,
-        )
+    /// `mu_target(s')`, row-major, in the box, and the target actor's input
+    /// (for [`ActorCritic::target_q`]).
+    fn target_actions(&self, batch: &Batch) -> Result<(Vec<f32>, N::Input)> {
+        let net = &self.actor.target;
+        let x = net.input(&batch.next_obs, &batch.next_pixels, batch.len())?;
+        Ok((self.policy_on(net, &x, batch.len())?, x))
     }
 
-    /// `Q_target_c(s', a')`, one value per row.
-    fn target_q(&self, c: usize, batch: &Batch, actions: &[f32]) -> Result<Vec<f32>> {
+    /// `Q_target_c(s', a')`, one value per row; `actor_input` is
+    /// [`ActorCritic::target_actions`]'.
+    fn target_q(
+        &self,
+        c: usize,
+        batch: &Batch,
+        actions: &[f32],
+        actor_input: &N::Input,
+    ) -> Result<Vec<f32>> {
         let net = &self.critics[c].target;
         let x = net.with_actions(
             &batch.next_obs,
@@ -514,7 +541,7 @@ impl<N: Critic> ActorCritic<N> {
             self.bounds.dim(),
             batch.len(),
         )?;
-        read(&net.forward_t_no_grad(&x)?)
+        read(&net.forward_t_no_grad(&net.reusing(x, actor_input))?)
     }
 
     /// `y_i = r_i + gamma * (1 - terminated_i) * q_next_i`: truncation

@@ -20,10 +20,10 @@ pub(super) fn update<N: Critic>(
     batch: &Batch,
     rng: &mut dyn Rng,
 ) -> Result<UpdateStats> {
-    let mut next_actions = ac.target_actions(batch)?;
+    let (mut next_actions, next_input) = ac.target_actions(batch)?;
     smooth(ac, &mut next_actions, rng);
-    let q1 = ac.target_q(0, batch, &next_actions)?;
-    let q2 = ac.target_q(1, batch, &next_actions)?;
+    let q1 = ac.target_q(0, batch, &next_actions, &next_input)?;
+    let q2 = ac.target_q(1, batch, &next_actions, &next_input)?;
     let y = ac.td_targets(batch, &clipped_double_q(&q1, &q2));
     let (loss, mean_q, td_errors) = ac.critic_step(0, batch, &y)?;
     let (loss2, _, _) = ac.critic_step(1, batch, &y)?;

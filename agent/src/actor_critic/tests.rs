@@ -83,8 +83,8 @@ fn ddpg_targets_bootstrap_through_truncation_only() {
     let mut ac = learner(Variant::Ddpg, &c);
     let b = batch(6, 1);
     let q = ac.q_values(0, &b.obs, batch_actions(&b), 6).unwrap();
-    let mu_next = ac.target_actions(&b).unwrap();
-    let q_next = ac.target_q(0, &b, &mu_next).unwrap();
+    let (mu_next, next_input) = ac.target_actions(&b).unwrap();
+    let q_next = ac.target_q(0, &b, &mu_next, &next_input).unwrap();
     let stats = ac.update(&b, &mut Pcg64::seed_from_u64(0)).unwrap();
     for i in 0..6 {
         let boot = if b.terminated[i] {
@@ -120,9 +120,9 @@ fn td3_targets_take_the_smaller_critic() {
     let mut ac = learner(Variant::Td3, &c);
     let b = batch(6, 2);
     let q = ac.q_values(0, &b.obs, batch_actions(&b), 6).unwrap();
-    let mu_next = ac.target_actions(&b).unwrap();
-    let q1 = ac.target_q(0, &b, &mu_next).unwrap();
-    let q2 = ac.target_q(1, &b, &mu_next).unwrap();
+    let (mu_next, next_input) = ac.target_actions(&b).unwrap();
+    let q1 = ac.target_q(0, &b, &mu_next, &next_input).unwrap();
+    let q2 = ac.target_q(1, &b, &mu_next, &next_input).unwrap();
     assert_ne!(q1, q2, "the critics start from different seeds");
     let stats = ac.update(&b, &mut Pcg64::seed_from_u64(0)).unwrap();
     for i in 0..6 {
@@ -440,7 +440,7 @@ mod pixels {
             let b = pixel_batch(6, 1);
             let conv = |ac: &ActorCritic<ConvNet>| values(ac.critics[0].online.conv().named_vars());
             let before = conv(&ac);
-            let y = ac.td_targets(&b, &vec![0.0; 6]);
+            let y = ac.td_targets(&b, &[0.0; 6]);
             ac.critic_step(0, &b, &y).unwrap();
             let after_critic = conv(&ac);
             assert_ne!(

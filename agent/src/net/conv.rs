@@ -13,6 +13,8 @@
 //! ConvNet::new(shape, &TABLE_VII, extra_dim, &hidden, out_dim, Output, seed)  // any other head
 //! net.forward(&images, extra: Option<&Tensor>, Mode::Train | Mode::Eval) -> [rows, out]  // recorded for backprop
 //! net.forward_no_grad(&images, extra) -> [rows, out]   // Mode::Eval, no graph: acting, target values
+//! net.conv().encode(&images) -> Features      // the stack's detached features, marked as its own
+//! net.forward_known(&images, Some(&features), extra, mode: Option<Mode>)   // either pass, reusing them
 //! net.vars()                 // trained parameters, for Adam
 //! net.named_vars() / net.named_buffers() / net.named_state()   // checkpoint names (buffers: BatchNorm running stats)
 //! net.copy_from(&src) / net.blend_from(&src, eta)   // target updates (parameters and running stats)
@@ -32,6 +34,10 @@
 //!   acting; target nets only `forward_no_grad`. `forward(.., Mode::Eval)`
 //!   records a graph with the running statistics (e.g. the critic inside the
 //!   actor's loss, if the caller wants it fixed).
+//! - **Features** computed once serve every detached pass of a net on the
+//!   same stack (the stack's weights name it): a shared-encoder actor's
+//!   input carries them to critic 0 inside the actor's loss and, for the
+//!   targets, from the target actor to the target critic.
 //! - **Outputs**: Tables II and VI put a ReLU on the Q and critic outputs;
 //!   as in `Mlp`, we leave them linear (a ReLU clamps values at 0). The actor's
 //!   output is tanh, in [-1, 1], to be rescaled to the action bounds.
@@ -45,7 +51,7 @@
 //!   `named_state()` is every tensor a checkpoint needs (vars then buffers);
 //!   restore with `var.set(&tensor)` on each.
 
-use candle_core::{DType, Device, Tensor, Var};
+use candle_core::{DType, Device, Tensor, TensorId, Var};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -209,6 +215,19 @@ impl ConvStack {
         self.run(x, None)
     }
 
+    /// [`ConvStack::forward_no_grad`], marked as this stack's.
+    pub fn encode(&self, x: &Tensor) -> Result<Features> {
+        Ok(Features {
+            stack: self.id(),
+            values: self.forward_no_grad(x)?,
+        })
+    }
+
+    /// Names the weights; a clone (a borrowed stack) has the same.
+    fn id(&self) -> TensorId {
+        self.blocks[0].weight.id()
+    }
+
     /// `mode: None` is the detached evaluation pass.
     fn run(&self, x: &Tensor, mode: Option<Mode>) -> Result<Tensor> {
         let s = self.input;
@@ -278,6 +297,15 @@ pub struct HeadShape<'a> {
     pub hidden: &'a [usize],
     pub out: usize,
     pub output: Output,
+}
+
+/// Images' features from a stack's detached evaluation pass, marked with
+/// the stack that ran it, so that a pass of another net on the same stack
+/// can take them instead of running it again.
+#[derive(Clone)]
+pub struct Features {
+    stack: TensorId,
+    values: Tensor,
 }
 
 /// Whose conv stack a [`ConvNet`] runs.
@@ -424,18 +452,42 @@ impl ConvNet {
     /// `images [rows, H, W, C]` (see [`images`]) and `extra [rows, extra_dim]`
     /// -> `[rows, out]`, recorded for backprop.
     pub fn forward(&self, images: &Tensor, extra: Option<&Tensor>, mode: Mode) -> Result<Tensor> {
-        let features = match self.encoder {
-            Encoder::Own => self.conv.forward(images, mode)?,
-            Encoder::Borrowed => self.conv.forward_no_grad(images)?,
-        };
-        let x = self.head_input(features, extra)?;
-        self.finish(self.head.forward(&x)?)
+        self.forward_known(images, None, extra, Some(mode))
     }
 
     /// Evaluation mode, no graph (acting, target values).
     pub fn forward_no_grad(&self, images: &Tensor, extra: Option<&Tensor>) -> Result<Tensor> {
-        let x = self.head_input(self.conv.forward_no_grad(images)?, extra)?;
-        self.finish(self.head.forward_no_grad(&x)?)
+        self.forward_known(images, None, extra, None)
+    }
+
+    /// [`ConvNet::forward`] in `Some(mode)`, [`ConvNet::forward_no_grad`]
+    /// for `None`, taking the images' features from `known` where this
+    /// net's stack computed them and the pass runs the stack detached.
+    pub fn forward_known(
+        &self,
+        images: &Tensor,
+        known: Option<&Features>,
+        extra: Option<&Tensor>,
+        mode: Option<Mode>,
+    ) -> Result<Tensor> {
+        let features = match (mode, self.encoder) {
+            (Some(mode), Encoder::Own) => self.conv.forward(images, mode)?,
+            _ => match known {
+                Some(f) if f.stack == self.conv.id() => f.values.clone(),
+                _ => self.conv.forward_no_grad(images)?,
+            },
+        };
+        let x = self.head_input(features, extra)?;
+        let y = match mode {
+            Some(_) => self.head.forward(&x)?,
+            None => self.head.forward_no_grad(&x)?,
+        };
+        self.finish(y)
+    }
+
+    /// Whether the stack is another net's (see [`ConvNet::on_encoder`]).
+    pub fn borrows_encoder(&self) -> bool {
+        self.encoder == Encoder::Borrowed
     }
 
     fn head_input(&self, features: Tensor, extra: Option<&Tensor>) -> Result<Tensor> {
@@ -651,6 +703,48 @@ mod tests {
             vals(&y),
             "the head does not see its owner's weights"
         );
+    }
+
+    /// Features a stack computed serve the detached passes of any net on
+    /// that stack, bit for bit, and nothing else: another stack's net and a
+    /// recorded pass of the owner run their own.
+    #[test]
+    fn known_features_serve_only_their_stack_and_detached_passes() {
+        let owner = ConvNet::new(IMAGE, &SMALL, 0, &[8], 1, Output::Linear, 1).unwrap();
+        let other = ConvNet::new(IMAGE, &SMALL, 0, &[8], 1, Output::Linear, 2).unwrap();
+        let shape = HeadShape {
+            extra: 0,
+            hidden: &[8],
+            out: 3,
+            output: Output::Tanh,
+        };
+        let head = ConvNet::on_encoder(owner.conv(), shape, 3).unwrap();
+        let x = images(&pixels(4, IMAGE, 3), 4, IMAGE).unwrap();
+        let known = head.conv().encode(&x).unwrap();
+        for net in [&owner, &head, &other] {
+            let with = net.forward_known(&x, Some(&known), None, None).unwrap();
+            assert_eq!(vals(&with), vals(&net.forward_no_grad(&x, None).unwrap()));
+        }
+        // Had `other` taken them, its output would be its head on the owner's features.
+        let like_other = HeadShape {
+            out: 1,
+            output: Output::Linear,
+            ..shape
+        };
+        let borrowed = ConvNet::on_encoder(owner.conv(), like_other, 0).unwrap();
+        borrowed.head().copy_from(other.head()).unwrap();
+        assert_ne!(
+            vals(&other.forward_no_grad(&x, None).unwrap()),
+            vals(&borrowed.forward_no_grad(&x, None).unwrap())
+        );
+
+        let y = owner
+            .forward_known(&x, Some(&known), None, Some(Mode::Train))
+            .unwrap();
+        let grads = y.sum_all().unwrap().backward().unwrap();
+        for (name, var) in owner.conv().named_vars() {
+            assert!(grads.get(var.as_tensor()).is_some(), "{name}: no gradient");
+        }
     }
 
     #[test]

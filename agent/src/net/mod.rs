@@ -9,7 +9,8 @@ pub mod mlp;
 
 pub use batch_norm::{BatchNorm2d, Mode};
 pub use conv::{
-    images, ConvKernel, ConvLayer, ConvNet, ConvStack, HeadShape, ImageShape, Output, TABLE_VII,
+    images, ConvKernel, ConvLayer, ConvNet, ConvStack, Features, HeadShape, ImageShape, Output,
+    TABLE_VII,
 };
 pub use mlp::{FirstHidden, Mlp};
 
