@@ -249,8 +249,8 @@ pub struct TrainConfig {
     pub target_noise: f64,
     /// TD3: the smoothing noise is clipped to +-this (half action ranges).
     pub target_noise_clip: f64,
-    /// DDPG / TD3: weight of the actor's penalty on its squared tanh outputs
-    /// (0, Algorithm 1: none).
+    /// DDPG / TD3: weight of the actor's penalty on its squared pre-tanh
+    /// outputs (0, Algorithm 1: none).
     pub action_l2: f64,
     /// DDPG / TD3 on pixels: the actor is a head on critic 0's conv features,
     /// which only the critic trains (false, Table VI: its own conv stack).

@@ -69,9 +69,11 @@ pub struct ActorCriticConfig {
     /// TD3: smoothing noise std and clip, in half action ranges.
     pub target_noise: f64,
     pub target_noise_clip: f64,
-    /// Weight of the actor's action penalty, `action_l2 * mean(tanh output^2)`
-    /// (0: Algorithm 1's loss). Keeps the tanh off its bounds, where its
-    /// gradient vanishes.
+    /// Weight of the actor's penalty on its pre-tanh outputs `z`,
+    /// `action_l2 * mean(z^2)` (0: Algorithm 1's loss). Keeps the tanh off
+    /// its bounds, where its gradient vanishes: the actor settles where the
+    /// critic's pull through `tanh'(z)` meets the penalty's `2 action_l2 z`,
+    /// so a large weight keeps the actions from the box's edges too.
     pub action_l2: f64,
     /// Pixels: the actor is a head on critic 0's conv features, detached,
     /// so that only the critic's TD loss trains the encoder (SAC-AE's and
@@ -592,20 +594,20 @@ impl<N: Critic> ActorCritic<N> {
 
     /// One Adam step of the actor up the deterministic policy gradient:
     /// loss `-mean_i Q_0(s_i, mu(s_i))`, unweighted (Algorithm 1, line 12),
-    /// plus `action_l2` times the mean square of the tanh outputs.
+    /// plus `action_l2` times the mean square of the pre-tanh outputs.
     /// The critic runs on its detached weights, so only the actor gets
     /// gradients. Returns the loss before the step.
     fn actor_step(&mut self, batch: &Batch) -> Result<f32> {
         let rows = batch.len();
         let obs_t = self.actor.online.input(&batch.obs, &batch.pixels, rows)?;
-        let tanh_t = self.actor.online.forward_t(&obs_t)?;
-        let a_t = self.bounds.scale_tensor(&tanh_t)?;
+        let z_t = self.actor.online.forward_t(&obs_t)?;
+        let a_t = self.bounds.scale_tensor(&z_t)?;
         let critic = &self.critics[0].online;
         let x = critic.with_action_tensor(&obs_t, &a_t)?;
         let q_t = critic.forward_t_no_grad(&x)?;
         let mut loss = q_t.sum_all()?.affine(-1.0 / rows as f64, 0.0)?;
         if self.cfg.action_l2 > 0.0 {
-            let penalty = tanh_t.sqr()?.mean_all()?.affine(self.cfg.action_l2, 0.0)?;
+            let penalty = z_t.sqr()?.mean_all()?.affine(self.cfg.action_l2, 0.0)?;
             loss = (loss + penalty)?;
         }
         let grads = loss.backward()?;

@@ -238,8 +238,9 @@ fn actor_step_climbs_the_critic() {
     );
 }
 
-/// The action penalty pulls the actor's outputs toward the box's centre,
-/// against a critic that pays nothing for any action.
+/// The action penalty is the mean square of the actor's pre-tanh outputs,
+/// and it pulls them toward the box's centre, against a critic that pays
+/// nothing for any action.
 #[test]
 fn the_action_penalty_pulls_actions_to_the_centre() {
     let b = batch(32, 9);
@@ -252,7 +253,18 @@ fn the_action_penalty_pulls_actions_to_the_centre() {
         for (_, v) in ac.critics[0].online.named_vars() {
             v.set(&v.as_tensor().zeros_like().unwrap()).unwrap();
         }
+        let actor = &ac.actor.online;
+        let z = actor.forward_t_no_grad(&actor.input(&b.obs, &[], 32).unwrap());
+        let z: Vec<f32> = z.unwrap().flatten_all().unwrap().to_vec1().unwrap();
+        let mean_sq =
+            |f: fn(f32) -> f32| z.iter().map(|&v| f(v).powi(2)).sum::<f32>() / (32 * DIM) as f32;
+        let (z_sq, tanh_sq) = (mean_sq(|v| v), mean_sq(f32::tanh));
+        assert!((z_sq - tanh_sq).abs() > 1e-3 * z_sq, "{z_sq} {tanh_sq}");
         let first = ac.actor_step(&b).unwrap();
+        assert!(
+            (first - action_l2 as f32 * z_sq).abs() <= 1e-6 * z_sq,
+            "{first} vs {z_sq}"
+        );
         for _ in 0..50 {
             ac.actor_step(&b).unwrap();
         }
