@@ -15,8 +15,16 @@ use agent::{env, eval, presets, progress, run_dir::RunDir, train};
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
+/// The crate's version and the commit the binary was built from (`build.rs`).
+const VERSION: &str = concat!(
+    env!("CARGO_PKG_VERSION"),
+    " (commit ",
+    env!("AGENT_COMMIT"),
+    ")"
+);
+
 #[derive(Parser)]
-#[command(name = "agent", version, about = "DQN / DDPG / TD3 learners with uniform, prioritized and backtrack (BT) replay, for the env-server", long_about = None)]
+#[command(name = "agent", version = VERSION, about = "DQN / DDPG / TD3 learners with uniform, prioritized and backtrack (BT) replay, for the env-server", long_about = None)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -194,6 +202,7 @@ fn run_async(work: impl std::future::Future<Output = Result<()>>) -> Result<()> 
 }
 
 async fn train_command(t: TrainCli) -> Result<()> {
+    tracing::info!("agent {VERSION}");
     let (config, run_dir, resume) = resolve(&t)?;
     println!("run directory: {}", run_dir.display());
     let summary = train::run(train::TrainArgs {

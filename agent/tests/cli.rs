@@ -252,6 +252,31 @@ fn presets_lists_the_paper_presets() {
     }
 }
 
+/// `--version` names the commit the binary was built from (`build.rs`).
+#[test]
+fn version_names_the_commit() {
+    let out = run_ok(agent().arg("--version"));
+    let text = String::from_utf8_lossy(&out.stdout).trim().to_string();
+    let prefix = format!("agent {} (commit ", env!("CARGO_PKG_VERSION"));
+    let commit = text
+        .strip_prefix(&prefix)
+        .and_then(|t| t.strip_suffix(')'))
+        .unwrap_or_else(|| panic!("{text:?}"));
+    let head = Command::new("git")
+        .args(["rev-parse", "--short", "HEAD"])
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .ok()
+        .filter(|h| h.status.success());
+    if let Some(head) = head {
+        let head = String::from_utf8_lossy(&head.stdout).trim().to_string();
+        assert!(
+            commit == head || commit == format!("{head}+changes"),
+            "{commit:?} vs HEAD {head:?}"
+        );
+    }
+}
+
 /// Every flag of every subcommand's `--help` has a description.
 #[test]
 fn help_explains_every_flag() {

@@ -67,11 +67,21 @@ class Task:
     preset: str | None = None
     #: `--set`s of every run of the task, beside the eval protocol's.
     sets: tuple[str, ...] = ()
+    #: What sets this task apart from another on the same env and algos, for its heading.
+    variant: str = ""
 
 
 #: The light grasp configuration of docs/AGENT.md, from the state or from pixels.
 GRASP_LIGHT = ("batch_size=32", "buffer_size=50000")
 GRASP_SETS = ("pixel_size=64", *GRASP_LIGHT, "env_kwargs={ observe_block = false, block_range = 0.05 }")
+#: BT DDPG from pixels: Table VI's heads die or saturate on the conv features
+#: within the first thousand updates (docs/AGENT.md, "Dead heads"): the actor
+#: on the critic's encoder, normalised heads and DrQ-v2's shift, slower actor
+#: and wide early noise.
+GRASP_DDPG_SETS = GRASP_SETS + ("shared_encoder=true", "head_norm=true", "random_shift=4", "actor_lr=1e-4",
+                                "noise_sigma=1.0", "noise_sigma_final=0.1", "noise_fraction=0.25")
+GRASP_DDPG_TARGET = ("success rate against steps for BT DDPG (continuous actions) from pixels (the threshold, "
+                     "-10, is ours: a grasp and lift within about 15 of the 50 steps).")
 
 TASKS = {
     "cartpole": Task(
@@ -117,16 +127,14 @@ TASKS = {
         algos=("bt-dqn",), success=True, preset="robotic-grasping", sets=GRASP_SETS
         + ("eps_fraction=0.2", "eps_end=0.05")),
     "grasp-ddpg": Task(
-        "RobotGrasp-v0", 40_000, 5_000, 10, -10.0,
-        "success rate against steps for BT DDPG (continuous actions) from pixels (the threshold, -10, "
-        "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
-        algos=("bt-ddpg",), success=True, preset="robotic-grasping",
-        # Table VI's heads die or saturate on the conv features within the
-        # first thousand updates (docs/AGENT.md, "Dead heads"): the actor on
-        # the critic's encoder, normalised heads and DrQ-v2's shift, slower
-        # actor and wide early noise.
-        sets=GRASP_SETS + ("shared_encoder=true", "head_norm=true", "random_shift=4", "actor_lr=1e-4",
-                           "noise_sigma=1.0", "noise_sigma_final=0.1", "noise_fraction=0.25")),
+        "RobotGrasp-v0", 40_000, 5_000, 10, -10.0, GRASP_DDPG_TARGET, (20_000, 40_000), (-50.0, 0.0),
+        algos=("bt-ddpg",), success=True, preset="robotic-grasping", sets=GRASP_DDPG_SETS),
+    # The same with a light penalty on the actor's pre-tanh outputs, against
+    # the tanh saturating at a corner of the box (docs/AGENT.md, "Dead heads").
+    "grasp-ddpg-l2": Task(
+        "RobotGrasp-v0", 40_000, 5_000, 10, -10.0, GRASP_DDPG_TARGET, (20_000, 40_000), (-50.0, 0.0),
+        algos=("bt-ddpg",), success=True, preset="robotic-grasping", sets=GRASP_DDPG_SETS + ("action_l2=0.01",),
+        variant="action_l2 = 0.01"),
     # The same task from the state (block position observed), where a run
     # takes minutes: BT beside its base algorithm on a task whose episodes terminate.
     "grasp-state": Task(
@@ -400,7 +408,8 @@ def report(name: str, task: Task, agg: dict, args, sweep_res: dict | None) -> No
         paths.append(src)
     diff = sweep.config_diff(paths)
     walls = [m["wall_s"] for m in agg["markers"]]
-    L = [f"## {task.env}: " + " vs ".join(LABELS[a] for a in args.algos), "",
+    L = [f"## {task.env}: " + " vs ".join(LABELS[a] for a in args.algos)
+         + (f" ({task.variant})" if task.variant else ""), "",
          f"Greedy evaluation return (mean over {task.eval_episodes} episodes, every {task.eval_interval:,} "
          f"env steps) against environment steps; {args.steps:,} steps per run, seeds "
          f"{' '.join(map(str, args.seeds))}, one actor, "

@@ -146,7 +146,7 @@ def _one(run: Run, out: Path, label: str) -> str | None:
     path.parent.mkdir(parents=True, exist_ok=True)
     cmd = run.command(out)
     log(f"{label} {shlex.join(cmd)}")
-    commit = git_commit()  # at the start: the code the run is made with
+    commit, binary = git_commit(), agent_version()  # at the start: the code the run is made with
     t0 = time.monotonic()
     with open(path.parent / f"{path.name}.log", "w") as logf:
         rc = subprocess.run(cmd, cwd=ROOT, stdout=logf, stderr=subprocess.STDOUT).returncode
@@ -156,7 +156,7 @@ def _one(run: Run, out: Path, label: str) -> str | None:
         return str(path.relative_to(out))
     (path / DONE_MARKER).write_text(json.dumps(
         {"algo": run.algo, "seed": run.seed, "steps": run.steps, "variant": run.variant,
-         "wall_s": round(wall, 1), "commit": commit,
+         "wall_s": round(wall, 1), "commit": commit, "binary": binary,
          "finished": _dt.datetime.now().astimezone().isoformat(timespec="seconds")}) + "\n")
     log(f"{label} done in {wall:.0f} s")
     return None
@@ -217,9 +217,21 @@ def git_commit() -> str:
         return "`unknown`"
 
 
+def agent_version() -> str:
+    """`agent --version` of the binary the runs use: since build.rs, the commit it was built from."""
+    try:
+        out = subprocess.run([str(AGENT), "--version"], capture_output=True, text=True, check=True)
+        return f"`{out.stdout.strip()}`"
+    except (OSError, subprocess.CalledProcessError):
+        return "`unknown`"
+
+
 def commits(markers: list[dict]) -> str:
-    """The commits the runs were made with (as their markers say), and the one aggregating them."""
-    made = collections.Counter(m.get("commit", "not recorded") for m in markers)
+    """The binaries the runs were made with and the work tree's commit then (as their markers
+    say; older markers have the work tree's only), and the commit aggregating them."""
+    made = collections.Counter(
+        f"{m['binary']} from a work tree at {m.get('commit', 'not recorded')}" if m.get("binary")
+        else m.get("commit", "not recorded") for m in markers)
     runs = "; ".join(f"{c} ({n} run{'s' if n > 1 else ''})" for c, n in made.most_common())
     return f"runs made at {runs}; aggregated at {git_commit()}"
 
