@@ -39,16 +39,22 @@ def layer_norm(h: np.ndarray) -> np.ndarray:
     return (h - h.mean(1, keepdims=True)) / np.sqrt(h.var(1, keepdims=True) + 1e-5)
 
 
-def actor_actions(t: dict[str, np.ndarray], prefix: str, x: np.ndarray, norm: bool = False) -> np.ndarray:
-    """The tanh actions of the MLP `{prefix}.layers.{i}` for the rows of `x`: ReLU
+def mlp(t: dict[str, np.ndarray], prefix: str, x: np.ndarray, norm: bool = False) -> np.ndarray:
+    """The linear outputs of the MLP `{prefix}.layers.{i}` for the rows of `x`: ReLU
     between layers, the first hidden layer LayerNorm then tanh with `norm`."""
     n = sum(1 for k in t if k.startswith(f"{prefix}.layers.") and k.endswith(".weight"))
+    if not n:
+        raise ValueError(f"no layers under {prefix}")
     for i in range(n):
         x = x @ t[f"{prefix}.layers.{i}.weight"].T + t[f"{prefix}.layers.{i}.bias"]
-        if i == n - 1:
-            return np.tanh(x)
-        x = np.tanh(layer_norm(x)) if i == 0 and norm else np.maximum(x, 0.0)
-    raise ValueError(f"no layers under {prefix}")
+        if i < n - 1:
+            x = np.tanh(layer_norm(x)) if i == 0 and norm else np.maximum(x, 0.0)
+    return x
+
+
+def actor_actions(t: dict[str, np.ndarray], prefix: str, x: np.ndarray, norm: bool = False) -> np.ndarray:
+    """The tanh actions of the actor MLP `{prefix}` (see `mlp`)."""
+    return np.tanh(mlp(t, prefix, x, norm))
 
 
 def latest_learner(run: Path) -> Path:

@@ -5,7 +5,10 @@ and the heads of the online actor and critic 0 in numpy, and prints, per
 head, how many first-layer units are positive on at least one frame, and
 how many distinct actions the actor gives. A ReLU unit negative on every
 frame gets no gradient again; an actor whose first layer is all dead gives
-one action for every frame.
+one action for every frame. It also prints the actor's pre-tanh outputs
+`z` (mean |z|, max |z|: past about 3 the tanh has no slope left) and the
+critic's slope in the action at the actor's actions, mean |dQ/da| (central
+differences of 0.01), the pull that `action_l2` must balance.
 
     .venv/bin/python scripts/experiments/dead_units.py RUN_DIR [RUN_DIR ...]
 """
@@ -22,7 +25,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
 
 import sweep  # noqa: E402
-from actor_saturation import actor_actions, latest_learner, layer_norm, load_safetensors  # noqa: E402
+from actor_saturation import latest_learner, layer_norm, load_safetensors, mlp  # noqa: E402
 
 sys.path.insert(0, str(sweep.ROOT / "env-server"))
 from env_server.tasks.grasp import RobotGraspEnv  # noqa: E402
@@ -82,16 +85,24 @@ def main() -> None:
         f_actor = np.stack([features(t, "actor.online" if own else "critic0.online", f) for f in frames])
         f_critic = f_actor if not own else np.stack([features(t, "critic0.online", f) for f in frames])
         x_actor = np.concatenate([f_actor, np.stack(proprio)], 1)
-        a = actor_actions(t, "actor.online.head", x_actor, norm)
-        # The critic's input: features, the action, the proprioceptive vector.
-        x_critic = np.concatenate([f_critic, a, np.stack(proprio)], 1)
+        z = mlp(t, "actor.online.head", x_actor, norm)
+        a = np.tanh(z)
+
+        def critic_input(a: np.ndarray) -> np.ndarray:  # features, the action, the proprioceptive vector
+            return np.concatenate([f_critic, a, np.stack(proprio)], 1)
+
+        x_critic = critic_input(a)
+        slope = np.stack([mlp(t, "critic0.online.head", critic_input(a + e), norm)
+                          - mlp(t, "critic0.online.head", critic_input(a - e), norm)
+                          for e in np.eye(a.shape[1]) * 0.01], 1) / 0.02
         alive = {name: int((first_layer(t, name, x, norm) > 0).any(0).sum())
                  for name, x in (("actor.online", x_actor), ("critic0.online", x_critic))}
         width = t["actor.online.head.layers.0.bias"].shape[0]
         print(f"{run}: first-layer units positive on some frame: actor {alive['actor.online']} of {width}, "
               f"critic {alive['critic0.online']} of {t['critic0.online.head.layers.0.bias'].shape[0]}; "
               f"{len({tuple(r) for r in np.round(a, 2)})} distinct actions over {FRAMES} frames "
-              f"(head_norm {norm})")
+              f"(head_norm {norm}); actor pre-tanh mean |z| {np.abs(z).mean():.2f}, max {np.abs(z).max():.2f}; "
+              f"critic mean |dQ/da| {np.abs(slope).mean():.3f}")
 
 
 if __name__ == "__main__":
