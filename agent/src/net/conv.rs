@@ -660,19 +660,23 @@ mod tests {
         );
     }
 
+    /// `extra` values beside the features, 8 hidden, 3 tanh outputs.
+    fn tanh_head(extra: usize) -> HeadShape<'static> {
+        HeadShape {
+            extra,
+            hidden: &[8],
+            out: 3,
+            output: Output::Tanh,
+        }
+    }
+
     /// A head on another net's stack runs that stack's weights (a change to
     /// the owner shows in its output), sends no gradient into them, and
     /// names only its head for Adam, checkpoints and blends.
     #[test]
     fn a_borrowed_stack_is_shared_but_not_trained_or_saved() {
         let owner = ConvNet::new(IMAGE, &SMALL, 0, &[8], 1, Output::Linear, 1).unwrap();
-        let shape = HeadShape {
-            extra: 2,
-            hidden: &[8],
-            out: 3,
-            output: Output::Tanh,
-        };
-        let head = ConvNet::on_encoder(owner.conv(), shape, 2).unwrap();
+        let head = ConvNet::on_encoder(owner.conv(), tanh_head(2), 2).unwrap();
         let names: Vec<String> = head.named_state().into_iter().map(|(n, _)| n).collect();
         assert!(
             !names.is_empty() && names.iter().all(|n| n.starts_with("head.")),
@@ -712,13 +716,7 @@ mod tests {
     fn known_features_serve_only_their_stack_and_detached_passes() {
         let owner = ConvNet::new(IMAGE, &SMALL, 0, &[8], 1, Output::Linear, 1).unwrap();
         let other = ConvNet::new(IMAGE, &SMALL, 0, &[8], 1, Output::Linear, 2).unwrap();
-        let shape = HeadShape {
-            extra: 0,
-            hidden: &[8],
-            out: 3,
-            output: Output::Tanh,
-        };
-        let head = ConvNet::on_encoder(owner.conv(), shape, 3).unwrap();
+        let head = ConvNet::on_encoder(owner.conv(), tanh_head(0), 3).unwrap();
         let x = images(&pixels(4, IMAGE, 3), 4, IMAGE).unwrap();
         let known = head.conv().encode(&x).unwrap();
         for net in [&owner, &head, &other] {
@@ -729,7 +727,7 @@ mod tests {
         let like_other = HeadShape {
             out: 1,
             output: Output::Linear,
-            ..shape
+            ..tanh_head(0)
         };
         let borrowed = ConvNet::on_encoder(owner.conv(), like_other, 0).unwrap();
         borrowed.head().copy_from(other.head()).unwrap();
