@@ -72,7 +72,7 @@ pub struct ActorCriticConfig {
     /// Weight of the actor's penalty on its pre-tanh outputs `z`,
     /// `action_l2 * mean(z^2)` (0: Algorithm 1's loss). Keeps the tanh off
     /// its bounds, where its gradient vanishes: the actor settles where the
-    /// critic's pull through `tanh'(z)` meets the penalty's `2 action_l2 z`,
+    /// critic's pull through `tanh'(z)` meets the penalty's `2 action_l2 z / dim`,
     /// so a large weight keeps the actions from the box's edges too.
     pub action_l2: f64,
     /// Pixels: the actor is a head on critic 0's conv features, detached,
