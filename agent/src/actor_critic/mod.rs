@@ -127,7 +127,8 @@ pub trait Critic: Net {
     ) -> Result<Self::Input>;
 
     /// `x` (this critic's input) with what the actor's input for the same
-    /// observations already computed: a shared encoder's features.
+    /// observations already computed: a shared encoder's features (with the
+    /// images they are of).
     fn reusing(&self, x: Self::Input, actor_input: &Self::Input) -> Self::Input;
 }
 
@@ -205,6 +206,7 @@ impl Critic for ConvNet {
     /// The features are taken only by the stack that computed them.
     fn reusing(&self, x: ConvInput, actor_input: &ConvInput) -> ConvInput {
         ConvInput {
+            images: actor_input.images.clone(),
             features: actor_input.features.clone(),
             ..x
         }

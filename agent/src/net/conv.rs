@@ -215,10 +215,11 @@ impl ConvStack {
         self.run(x, None)
     }
 
-    /// [`ConvStack::forward_no_grad`], marked as this stack's.
+    /// [`ConvStack::forward_no_grad`], marked as this stack's on these images.
     pub fn encode(&self, x: &Tensor) -> Result<Features> {
         Ok(Features {
             stack: self.id(),
+            images: x.id(),
             values: self.forward_no_grad(x)?,
         })
     }
@@ -300,11 +301,13 @@ pub struct HeadShape<'a> {
 }
 
 /// Images' features from a stack's detached evaluation pass, marked with
-/// the stack that ran it, so that a pass of another net on the same stack
-/// can take them instead of running it again.
+/// the stack that ran it and the images tensor it ran on, so that a pass of
+/// another net on the same stack and images can take them instead of
+/// running it again.
 #[derive(Clone)]
 pub struct Features {
     stack: TensorId,
+    images: TensorId,
     values: Tensor,
 }
 
@@ -462,7 +465,8 @@ impl ConvNet {
 
     /// [`ConvNet::forward`] in `Some(mode)`, [`ConvNet::forward_no_grad`]
     /// for `None`, taking the images' features from `known` where this
-    /// net's stack computed them and the pass runs the stack detached.
+    /// net's stack computed them from these `images` and the pass runs the
+    /// stack detached.
     pub fn forward_known(
         &self,
         images: &Tensor,
@@ -473,7 +477,7 @@ impl ConvNet {
         let features = match (mode, self.encoder) {
             (Some(mode), Encoder::Own) => self.conv.forward(images, mode)?,
             _ => match known {
-                Some(f) if f.stack == self.conv.id() => f.values.clone(),
+                Some(f) if f.stack == self.conv.id() && f.images == images.id() => f.values.clone(),
                 _ => self.conv.forward_no_grad(images)?,
             },
         };
@@ -710,8 +714,9 @@ mod tests {
     }
 
     /// Features a stack computed serve the detached passes of any net on
-    /// that stack, bit for bit, and nothing else: another stack's net and a
-    /// recorded pass of the owner run their own.
+    /// that stack and the same images, bit for bit, and nothing else:
+    /// another stack's net, other images and a recorded pass of the owner
+    /// run their own.
     #[test]
     fn known_features_serve_only_their_stack_and_detached_passes() {
         let owner = ConvNet::new(IMAGE, &SMALL, 0, &[8], 1, Output::Linear, 1).unwrap();
@@ -719,9 +724,15 @@ mod tests {
         let head = ConvNet::on_encoder(owner.conv(), tanh_head(0), 3).unwrap();
         let x = images(&pixels(4, IMAGE, 3), 4, IMAGE).unwrap();
         let known = head.conv().encode(&x).unwrap();
+        let y = images(&pixels(4, IMAGE, 4), 4, IMAGE).unwrap();
         for net in [&owner, &head, &other] {
-            let with = net.forward_known(&x, Some(&known), None, None).unwrap();
-            assert_eq!(vals(&with), vals(&net.forward_no_grad(&x, None).unwrap()));
+            for images in [&x, &y] {
+                let with = net.forward_known(images, Some(&known), None, None).unwrap();
+                assert_eq!(
+                    vals(&with),
+                    vals(&net.forward_no_grad(images, None).unwrap())
+                );
+            }
         }
         // Had `other` taken them, its output would be its head on the owner's features.
         let like_other = HeadShape {
