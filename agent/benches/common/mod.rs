@@ -22,6 +22,7 @@ pub fn only() -> Option<String> {
     std::env::args().skip(1).find(|a| !a.starts_with('-'))
 }
 
+/// One line per case: wall-clock and on-CPU p50 and mean per call, and the wall p90.
 pub fn report(name: &str, (wall, cpu): (Vec<f64>, Vec<f64>)) {
     let stats = |mut ms: Vec<f64>| {
         ms.sort_by(f64::total_cmp);
@@ -37,7 +38,7 @@ pub fn report(name: &str, (wall, cpu): (Vec<f64>, Vec<f64>)) {
 }
 
 /// Nanoseconds the process's threads have spent on a CPU.
-pub fn cpu_ns() -> f64 {
+fn cpu_ns() -> f64 {
     let tasks = std::fs::read_dir("/proc/self/task").expect("/proc/self/task");
     tasks
         .map(|task| {
