@@ -255,7 +255,8 @@ def plot(name: str, task: Task, agg: dict, args) -> Path:
     ax.set_ylim(lo, hi)
     ax.set_xlabel("environment steps")
     ax.set_ylabel(f"greedy evaluation return (mean of {task.eval_episodes} episodes)")
-    ax.set_title(f"{task.env}: mean ± std over seeds {', '.join(map(str, args.seeds))}")
+    variant = f" ({task.variant})" if task.variant else ""
+    ax.set_title(f"{task.env}{variant}: mean ± std over seeds {', '.join(map(str, args.seeds))}")
     ax.xaxis.set_major_formatter(matplotlib.ticker.FuncFormatter(lambda v, _: f"{int(v):,}"))
     ax.grid(alpha=0.3)
     ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.11), ncol=4, frameon=False)
