@@ -30,7 +30,7 @@ import shlex
 import shutil
 import statistics
 import sys
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import sweep
@@ -78,10 +78,13 @@ GRASP_SETS = ("pixel_size=64", *GRASP_LIGHT, "env_kwargs={ observe_block = false
 #: within the first thousand updates (docs/AGENT.md, "Dead heads"): the actor
 #: on the critic's encoder, normalised heads and DrQ-v2's shift, slower actor
 #: and wide early noise.
-GRASP_DDPG_SETS = GRASP_SETS + ("shared_encoder=true", "head_norm=true", "random_shift=4", "actor_lr=1e-4",
-                                "noise_sigma=1.0", "noise_sigma_final=0.1", "noise_fraction=0.25")
-GRASP_DDPG_TARGET = ("success rate against steps for BT DDPG (continuous actions) from pixels (the threshold, "
-                     "-10, is ours: a grasp and lift within about 15 of the 50 steps).")
+GRASP_DDPG = Task(
+    "RobotGrasp-v0", 40_000, 5_000, 10, -10.0,
+    "success rate against steps for BT DDPG (continuous actions) from pixels (the threshold, -10, "
+    "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
+    algos=("bt-ddpg",), success=True, preset="robotic-grasping",
+    sets=GRASP_SETS + ("shared_encoder=true", "head_norm=true", "random_shift=4", "actor_lr=1e-4",
+                       "noise_sigma=1.0", "noise_sigma_final=0.1", "noise_fraction=0.25"))
 
 TASKS = {
     "cartpole": Task(
@@ -126,15 +129,10 @@ TASKS = {
         "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
         algos=("bt-dqn",), success=True, preset="robotic-grasping", sets=GRASP_SETS
         + ("eps_fraction=0.2", "eps_end=0.05")),
-    "grasp-ddpg": Task(
-        "RobotGrasp-v0", 40_000, 5_000, 10, -10.0, GRASP_DDPG_TARGET, (20_000, 40_000), (-50.0, 0.0),
-        algos=("bt-ddpg",), success=True, preset="robotic-grasping", sets=GRASP_DDPG_SETS),
+    "grasp-ddpg": GRASP_DDPG,
     # The same with a light penalty on the actor's pre-tanh outputs, against
-    # the tanh saturating at a corner of the box (docs/AGENT.md, "Dead heads").
-    "grasp-ddpg-l2": Task(
-        "RobotGrasp-v0", 40_000, 5_000, 10, -10.0, GRASP_DDPG_TARGET, (20_000, 40_000), (-50.0, 0.0),
-        algos=("bt-ddpg",), success=True, preset="robotic-grasping", sets=GRASP_DDPG_SETS + ("action_l2=0.01",),
-        variant="action_l2 = 0.01"),
+    # the tanh saturating at a corner of the box (docs/AGENT.md, "Bang-bang actors").
+    "grasp-ddpg-l2": replace(GRASP_DDPG, sets=GRASP_DDPG.sets + ("action_l2=0.01",), variant="action_l2 = 0.01"),
     # The same task from the state (block position observed), where a run
     # takes minutes: BT beside its base algorithm on a task whose episodes terminate.
     "grasp-state": Task(

@@ -126,10 +126,17 @@ pub trait Critic: Net {
         actions_t: &Tensor,
     ) -> Result<Self::Input>;
 
-    /// `x` (this critic's input) with what the actor's input for the same
-    /// observations already computed: a shared encoder's features (with the
-    /// images they are of).
-    fn reusing(&self, x: Self::Input, actor_input: &Self::Input) -> Self::Input;
+    /// The actor's input for the same `rows` observations (`obs` their
+    /// vectors) with host actions of `dim` values each: what that input
+    /// holds (the images, a shared encoder's features) is not built again.
+    fn beside_actor(
+        &self,
+        actor_input: &Self::Input,
+        obs: &[f32],
+        actions: &[f32],
+        dim: usize,
+        rows: usize,
+    ) -> Result<Self::Input>;
 }
 
 /// `[rows, a_dim + b_dim]`: each row's `a` values, then its `b` values.
@@ -166,9 +173,16 @@ impl Critic for Mlp {
         Ok(Tensor::cat(&[&obs_t.t()?, actions_t], 0)?.t()?)
     }
 
-    /// An MLP has nothing to share.
-    fn reusing(&self, x: Tensor, _actor_input: &Tensor) -> Tensor {
-        x
+    /// An MLP's input is the vectors alone: nothing to share.
+    fn beside_actor(
+        &self,
+        _actor_input: &Tensor,
+        obs: &[f32],
+        actions: &[f32],
+        ad: usize,
+        rows: usize,
+    ) -> Result<Tensor> {
+        self.with_actions(obs, &[], actions, ad, rows)
     }
 }
 
@@ -182,10 +196,9 @@ impl Critic for ConvNet {
         ad: usize,
         rows: usize,
     ) -> Result<ConvInput> {
-        let od = self.extra_dim().saturating_sub(ad);
         Ok(ConvInput {
             images: crate::net::images(pixels, rows, self.conv().input())?,
-            extra: Some(side_by_side(actions, ad, obs, od, rows)?),
+            extra: Some(actions_then_proprio(self, obs, actions, ad, rows)?),
             features: None,
         })
     }
@@ -204,13 +217,32 @@ impl Critic for ConvNet {
     }
 
     /// The features are taken only by the stack that computed them.
-    fn reusing(&self, x: ConvInput, actor_input: &ConvInput) -> ConvInput {
-        ConvInput {
+    fn beside_actor(
+        &self,
+        actor_input: &ConvInput,
+        obs: &[f32],
+        actions: &[f32],
+        ad: usize,
+        rows: usize,
+    ) -> Result<ConvInput> {
+        Ok(ConvInput {
             images: actor_input.images.clone(),
+            extra: Some(actions_then_proprio(self, obs, actions, ad, rows)?),
             features: actor_input.features.clone(),
-            ..x
-        }
+        })
     }
+}
+
+/// `[rows, ad + proprio]`: a conv critic's vector beside its features.
+fn actions_then_proprio(
+    net: &ConvNet,
+    obs: &[f32],
+    actions: &[f32],
+    ad: usize,
+    rows: usize,
+) -> Result<Tensor> {
+    let od = net.extra_dim().saturating_sub(ad);
+    side_by_side(actions, ad, obs, od, rows)
 }
 
 /// The actor, the critic(s), their targets and optimizers, and the noise.
@@ -538,14 +570,9 @@ impl<N: Critic> ActorCritic<N> {
         actor_input: &N::Input,
     ) -> Result<Vec<f32>> {
         let net = &self.critics[c].target;
-        let x = net.with_actions(
-            &batch.next_obs,
-            &batch.next_pixels,
-            actions,
-            self.bounds.dim(),
-            batch.len(),
-        )?;
-        read(&net.forward_t_no_grad(&net.reusing(x, actor_input))?)
+        let (obs, dim, rows) = (&batch.next_obs, self.bounds.dim(), batch.len());
+        let x = net.beside_actor(actor_input, obs, actions, dim, rows)?;
+        read(&net.forward_t_no_grad(&x)?)
     }
 
     /// `y_i = r_i + gamma * (1 - terminated_i) * q_next_i`: truncation
