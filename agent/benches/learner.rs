@@ -13,6 +13,7 @@ use std::time::Instant;
 
 use agent::dqn::{Dqn, DqnConfig};
 use agent::replay::{ActionSpec, Actions, Batch};
+use agent::td::TdConfig;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -63,9 +64,13 @@ fn main() {
         "candle learner bench: threads {}, batch {BATCH}, {OBS}-256-256-{ACTIONS}, Adam",
         candle_core::utils::get_num_threads()
     );
-    // The default is the setup above: 256-256, Huber, soft update every step.
-    let cfg = DqnConfig::default();
-    let mut dqn = Dqn::new(OBS, ACTIONS, &cfg, 0).expect("learner");
+    // The defaults are the setup above: 256-256, Huber, soft update every
+    // step; no gradient clip.
+    let td = TdConfig {
+        max_grad_norm: None,
+        ..TdConfig::default()
+    };
+    let mut dqn = Dqn::new(OBS, ACTIONS, &td, &DqnConfig::default(), 0).expect("learner");
     let mut rng = Pcg64::seed_from_u64(1);
     let batches: Vec<Batch> = (0..16).map(|_| batch(&mut rng)).collect();
 

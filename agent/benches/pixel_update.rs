@@ -79,11 +79,11 @@ fn main() {
         if only.as_ref().is_some_and(|o| !name.contains(o.as_str())) {
             continue;
         }
-        let mut cfg = base.actor_critic_config();
+        let mut cfg = base.actor_critic.clone();
         cfg.shared_encoder = shared;
         cfg.head_norm = shared;
-        let mut ac =
-            ActorCritic::pixels(variant, IMAGE, PROPRIO, bounds.clone(), &cfg, 0).expect("learner");
+        let (b, td) = (bounds.clone(), &base.td);
+        let mut ac = ActorCritic::pixels(variant, IMAGE, PROPRIO, b, td, &cfg, 0).expect("learner");
         let ms = common::time(iters, |i| {
             let stats = ac.update(&batches[i % batches.len()], &mut rng);
             std::hint::black_box(stats.expect("update"));

@@ -18,7 +18,7 @@ use std::path::{Path, PathBuf};
 
 use candle_core::{Device, Tensor, Var};
 use serde::de::DeserializeOwned;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use crate::{Error, Result};
 
@@ -126,12 +126,86 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(written?)
 }
 
-/// A learner file's `format` must be the one its loader reads.
-pub fn check_format(path: &Path, got: &str, want: &str) -> Result<()> {
-    if got != want {
+/// What a learner file holds: the learner family and the options that
+/// change its tensors or what they compute. The header records it; files
+/// written before it existed carry a `format` string instead
+/// ([`Kind::from_format`]).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Kind {
+    /// The registry's name: `dqn`, `ddpg`, `td3`, `sac`.
+    pub learner: String,
+    pub net: NetKind,
+    /// Pixels: the actor is a head on critic 0's conv stack.
+    #[serde(default)]
+    pub shared_encoder: bool,
+    /// Pixels: the heads' first hidden layer is LayerNorm then tanh.
+    #[serde(default)]
+    pub head_norm: bool,
+}
+
+/// An MLP on vectors, or Table VII's conv stack under an MLP head.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NetKind {
+    Mlp,
+    Conv,
+}
+
+impl Kind {
+    pub fn new(learner: &str, net: NetKind) -> Kind {
+        Kind {
+            learner: learner.into(),
+            net,
+            shared_encoder: false,
+            head_norm: false,
+        }
+    }
+
+    /// The kind an old `agent.<learner>[-conv[-shared][-norm]].v1` format
+    /// string names.
+    pub fn from_format(format: &str) -> Option<Kind> {
+        let name = format.strip_prefix("agent.")?.strip_suffix(".v1")?;
+        let mut parts = name.split('-');
+        let learner = parts.next()?;
+        if !["dqn", "ddpg", "td3"].contains(&learner) {
+            return None;
+        }
+        let mut kind = Kind::new(learner, NetKind::Mlp);
+        let rest: Vec<&str> = parts.collect();
+        match rest.split_first() {
+            None => return Some(kind),
+            Some((&"conv", options)) => {
+                kind.net = NetKind::Conv;
+                for option in options {
+                    match *option {
+                        "shared" if !kind.shared_encoder => kind.shared_encoder = true,
+                        "norm" if !kind.head_norm => kind.head_norm = true,
+                        _ => return None,
+                    }
+                }
+            }
+            Some(_) => return None,
+        }
+        (learner != "dqn" || !(kind.shared_encoder || kind.head_norm)).then_some(kind)
+    }
+}
+
+/// The kind a header names: its `kind`, else its old `format` string.
+pub fn saved_kind(path: &Path, kind: &Option<Kind>, format: &Option<String>) -> Result<Kind> {
+    match (kind, format) {
+        (Some(k), _) => Ok(k.clone()),
+        (None, Some(f)) => Kind::from_format(f)
+            .ok_or_else(|| checkpoint_error(path, format!("unknown format {f:?}"))),
+        (None, None) => Err(checkpoint_error(path, "the header names no learner".into())),
+    }
+}
+
+/// A learner file must hold the kind of learner the config builds.
+pub fn check_kind(path: &Path, saved: &Kind, want: &Kind) -> Result<()> {
+    if saved != want {
         return Err(checkpoint_error(
             path,
-            format!("format {got:?}, expected {want:?}"),
+            format!("holds {saved:?}, the config builds {want:?}"),
         ));
     }
     Ok(())
@@ -190,6 +264,43 @@ mod tests {
             .collect();
         assert_eq!(left, ["a.safetensors"]);
         fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn old_format_strings_name_their_kind() {
+        let conv = |learner: &str, shared_encoder, head_norm| Kind {
+            net: NetKind::Conv,
+            shared_encoder,
+            head_norm,
+            ..Kind::new(learner, NetKind::Mlp)
+        };
+        let cases = [
+            ("agent.dqn.v1", Kind::new("dqn", NetKind::Mlp)),
+            ("agent.dqn-conv.v1", conv("dqn", false, false)),
+            ("agent.ddpg.v1", Kind::new("ddpg", NetKind::Mlp)),
+            ("agent.td3.v1", Kind::new("td3", NetKind::Mlp)),
+            ("agent.ddpg-conv.v1", conv("ddpg", false, false)),
+            ("agent.td3-conv.v1", conv("td3", false, false)),
+            ("agent.ddpg-conv-shared.v1", conv("ddpg", true, false)),
+            ("agent.td3-conv-shared.v1", conv("td3", true, false)),
+            ("agent.ddpg-conv-norm.v1", conv("ddpg", false, true)),
+            ("agent.td3-conv-norm.v1", conv("td3", false, true)),
+            ("agent.ddpg-conv-shared-norm.v1", conv("ddpg", true, true)),
+            ("agent.td3-conv-shared-norm.v1", conv("td3", true, true)),
+        ];
+        for (format, kind) in cases {
+            assert_eq!(Kind::from_format(format), Some(kind), "{format}");
+        }
+        for bad in [
+            "agent.sac.v1",
+            "agent.dqn-conv-shared.v1",
+            "agent.td3-shared.v1",
+            "agent.td3-conv-norm-norm.v1",
+            "agent.td3.v2",
+            "td3",
+        ] {
+            assert_eq!(Kind::from_format(bad), None, "{bad}");
+        }
     }
 
     #[test]

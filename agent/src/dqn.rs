@@ -18,61 +18,105 @@ use std::path::Path;
 
 use candle_core::backprop::GradStore;
 use candle_core::{Device, Tensor};
+use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
-use crate::checkpoint::{self, Named};
+use crate::checkpoint::{self, Kind, Named, NetKind};
+use crate::learner::{self, Exploration, Family, Learner, Rows, RunPoint, Setup};
 use crate::net::{ConvNet, ImageShape, Mlp, Output, TABLE_VII};
-use crate::replay::Batch;
+use crate::replay::{ActionSpec, Actions, Batch};
+use crate::schedule::linear;
 use crate::target_net::{Net, TargetNet};
-use crate::td::check_columns;
-pub use crate::td::{Loss, TargetUpdate, UpdateStats};
+use crate::td::{check_columns, TargetUpdate, TdConfig, UpdateStats};
 use crate::{Error, Result};
 
+/// DQN as the registry lists it: the MLP on vectors, Table II's conv net
+/// where the observation has an image.
+pub const DQN: Family = Family {
+    name: "dqn",
+    about: "DQN: one Q net and its target (discrete actions)",
+    continuous: false,
+    build: |s| make(s, None),
+    load: |s, path| make(s, Some(path)),
+};
+
+/// A fresh learner (`from` None, initialised from `seed`) or one restored
+/// from its checkpoint file.
+fn make(s: &Setup, from: Option<&Path>) -> Result<Box<dyn Learner>> {
+    let (n, d) = (s.n_actions()?, s.shape.obs_dim);
+    let seed = if from.is_some() { 0 } else { s.seed };
+    match s.shape.image {
+        None => restored(Dqn::new(d, n, s.td, s.dqn, seed)?, from),
+        Some(image) => restored(Dqn::pixels(image, d, n, s.td, s.dqn, seed)?, from),
+    }
+}
+
+fn restored<N: Net + Send + 'static>(d: Dqn<N>, from: Option<&Path>) -> Result<Box<dyn Learner>> {
+    Ok(Box::new(match from {
+        Some(path) => d.restore(path)?,
+        None => d,
+    }))
+}
+
+/// The DQN learner's own settings (the config's `lr`, `hidden`,
+/// `double_dqn` and `eps_*` fields); the TD settings are [`TdConfig`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DqnConfig {
-    pub gamma: f64,
+    /// Adam's learning rate.
     pub lr: f64,
-    /// Hidden layer widths (Table I: `[256, 256]`).
+    /// Hidden layer widths of the MLP (Table I: `[256, 256]`); the conv net
+    /// on pixels has Table II's instead.
     pub hidden: Vec<usize>,
     /// Pick `a'` with the online net, value it with the target net.
     pub double_dqn: bool,
-    pub loss: Loss,
-    pub target: TargetUpdate,
-    /// Global gradient-norm clip, `None` for none.
-    pub max_grad_norm: Option<f64>,
+    pub eps_start: f64,
+    pub eps_end: f64,
+    /// Fraction of the run over which epsilon goes linearly from start to end.
+    pub eps_fraction: f64,
 }
 
 impl Default for DqnConfig {
-    /// Tables I and III for classic control (gamma 0.99, lr 1e-4, 256-256);
-    /// the target schedule is not in the paper: a soft update with
-    /// eta = 0.005 every step. `presets.rs` owns the per-env choices.
+    /// Tables I and III for classic control (lr 1e-4, 256-256, epsilon 1
+    /// to 0 over the run).
     fn default() -> Self {
         DqnConfig {
-            gamma: 0.99,
             lr: 1e-4,
             hidden: vec![256, 256],
             double_dqn: false,
-            loss: Loss::Huber,
-            target: TargetUpdate::Soft {
-                eta: 0.005,
-                every: 1,
-            },
-            max_grad_norm: None,
+            eps_start: 1.0,
+            eps_end: 0.0,
+            eps_fraction: 1.0,
         }
     }
 }
 
 impl DqnConfig {
-    fn validate(&self) -> Result<()> {
+    pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config(m));
-        if !(0.0..=1.0).contains(&self.gamma) {
-            return bad(format!("gamma must be in [0, 1], got {}", self.gamma));
-        }
         if !(self.lr.is_finite() && self.lr > 0.0) {
-            return bad(format!("lr must be positive, got {}", self.lr));
+            return bad(format!("lr must be > 0, got {}", self.lr));
         }
-        self.target.validate()
+        if self.hidden.is_empty() || self.hidden.contains(&0) {
+            return bad("hidden must list at least one non-zero width".into());
+        }
+        for (name, v) in [("eps_start", self.eps_start), ("eps_end", self.eps_end)] {
+            if !(0.0..=1.0).contains(&v) {
+                return bad(format!("{name} must be in [0, 1], got {v}"));
+            }
+        }
+        if !(self.eps_fraction > 0.0 && self.eps_fraction <= 1.0) {
+            return bad(format!(
+                "eps_fraction must be in (0, 1], got {}",
+                self.eps_fraction
+            ));
+        }
+        Ok(())
+    }
+
+    /// Epsilon at `progress` in [0, 1] (fraction of the run done).
+    pub fn epsilon(&self, progress: f64) -> f64 {
+        linear(self.eps_start, self.eps_end, progress / self.eps_fraction)
     }
 }
 
@@ -80,10 +124,11 @@ impl DqnConfig {
 pub struct Dqn<N: Net = Mlp> {
     obs_dim: usize,
     n_actions: usize,
+    td: TdConfig,
+    target: TargetUpdate,
     cfg: DqnConfig,
     q: TargetNet<N>,
-    /// The checkpoint format this kind of net writes.
-    format: &'static str,
+    net: NetKind,
     updates: u64,
     /// Reused buffers: network outputs and dL/dQ.
     scratch: Scratch,
@@ -97,26 +142,34 @@ struct Scratch {
     dq: Vec<f32>,
 }
 
-/// Header metadata of a DQN checkpoint (see `checkpoint.rs`).
+/// Header metadata of a DQN checkpoint (see `checkpoint.rs`); files written
+/// before `kind` existed have `format` instead.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct DqnMeta {
-    format: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    kind: Option<Kind>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    format: Option<String>,
     sizes: Vec<usize>,
     updates: u64,
     adam_steps: u64,
 }
 
-const FORMAT: &str = "agent.dqn.v1";
-const CONV_FORMAT: &str = "agent.dqn-conv.v1";
-
 impl Dqn<Mlp> {
     /// A fresh learner; the target starts as a copy of the online net, whose
     /// initialisation is a function of `seed` alone.
-    pub fn new(obs_dim: usize, n_actions: usize, cfg: &DqnConfig, seed: u64) -> Result<Dqn> {
+    pub fn new(
+        obs_dim: usize,
+        n_actions: usize,
+        td: &TdConfig,
+        cfg: &DqnConfig,
+        seed: u64,
+    ) -> Result<Dqn> {
+        td.validate()?;
         cfg.validate()?;
         let sizes = crate::target_net::layer_sizes(obs_dim, &cfg.hidden, n_actions);
-        let q = TargetNet::new(&sizes, seed, cfg.lr, cfg.max_grad_norm)?;
-        Ok(Dqn::from_nets(obs_dim, n_actions, cfg, q, FORMAT))
+        let q = TargetNet::new(&sizes, seed, cfg.lr, td.max_grad_norm)?;
+        Ok(Dqn::from_nets(obs_dim, n_actions, td, cfg, q, NetKind::Mlp))
     }
 
     /// Online Q values of `rows` observations: `rows * n_actions`, row-major.
@@ -140,8 +193,14 @@ impl Dqn<Mlp> {
 
     /// Restores a learner saved by [`Dqn::save`]; `cfg` may change the
     /// hyperparameters but not the layer sizes.
-    pub fn load(path: &Path, obs_dim: usize, n_actions: usize, cfg: &DqnConfig) -> Result<Dqn> {
-        Dqn::new(obs_dim, n_actions, cfg, 0)?.restore(path)
+    pub fn load(
+        path: &Path,
+        obs_dim: usize,
+        n_actions: usize,
+        td: &TdConfig,
+        cfg: &DqnConfig,
+    ) -> Result<Dqn> {
+        Dqn::new(obs_dim, n_actions, td, cfg, 0)?.restore(path)
     }
 }
 
@@ -153,9 +212,11 @@ impl Dqn<ConvNet> {
         image: ImageShape,
         obs_dim: usize,
         n_actions: usize,
+        td: &TdConfig,
         cfg: &DqnConfig,
         seed: u64,
     ) -> Result<Self> {
+        td.validate()?;
         cfg.validate()?;
         let net = |seed| {
             ConvNet::new(
@@ -168,8 +229,15 @@ impl Dqn<ConvNet> {
                 seed,
             )
         };
-        let q = TargetNet::from_nets(net(seed)?, net(seed)?, cfg.lr, cfg.max_grad_norm)?;
-        Ok(Dqn::from_nets(obs_dim, n_actions, cfg, q, CONV_FORMAT))
+        let q = TargetNet::from_nets(net(seed)?, net(seed)?, cfg.lr, td.max_grad_norm)?;
+        Ok(Dqn::from_nets(
+            obs_dim,
+            n_actions,
+            td,
+            cfg,
+            q,
+            NetKind::Conv,
+        ))
     }
 }
 
@@ -177,16 +245,19 @@ impl<N: Net> Dqn<N> {
     fn from_nets(
         obs_dim: usize,
         n_actions: usize,
+        td: &TdConfig,
         cfg: &DqnConfig,
         q: TargetNet<N>,
-        format: &'static str,
+        net: NetKind,
     ) -> Self {
         Dqn {
             obs_dim,
             n_actions,
+            td: td.clone(),
+            target: td.target(),
             cfg: cfg.clone(),
             q,
-            format,
+            net,
             updates: 0,
             scratch: Scratch::default(),
         }
@@ -241,7 +312,7 @@ impl<N: Net> Dqn<N> {
         let (grads, stats) = self.gradients(batch)?;
         self.q.adam.step(&grads)?;
         self.updates += 1;
-        self.q.follow(&self.cfg.target, self.updates)?;
+        self.q.follow(&self.target, self.updates)?;
         Ok(stats)
     }
 
@@ -272,7 +343,7 @@ impl<N: Net> Dqn<N> {
         let q_t = self.q.online.forward_t(&obs)?;
         read_into(&q_t, &mut s.q)?;
 
-        let gamma = self.cfg.gamma as f32;
+        let gamma = self.td.gamma as f32;
         let inv_m = 1.0 / rows as f32;
         let mut td_errors = Vec::with_capacity(rows);
         let (mut loss, mut sum_q) = (0f64, 0f64);
@@ -295,7 +366,7 @@ impl<N: Net> Dqn<N> {
             let td = y - q_sa;
             let w = batch.weights[i];
             // dL/dQ(s_i, a_i) = -(w_i / M) * dloss/dtd.
-            let (l, dl) = self.cfg.loss.value_and_slope(td);
+            let (l, dl) = self.td.loss.value_and_slope(td);
             loss += (w * l) as f64;
             sum_q += q_sa as f64;
             s.dq[k] = -w * inv_m * dl;
@@ -313,6 +384,11 @@ impl<N: Net> Dqn<N> {
         Ok((grads, stats))
     }
 
+    /// What this learner's checkpoint holds.
+    fn kind(&self) -> Kind {
+        Kind::new("dqn", self.net)
+    }
+
     /// The checkpoint names of everything `save` writes.
     fn named(&self) -> Named {
         let mut named = Named::default();
@@ -324,7 +400,8 @@ impl<N: Net> Dqn<N> {
     /// safetensors file, atomically.
     pub fn save(&self, path: &Path) -> Result<()> {
         let meta = DqnMeta {
-            format: self.format.into(),
+            kind: Some(self.kind()),
+            format: None,
             sizes: self.q.online.sizes(),
             updates: self.updates,
             adam_steps: self.q.adam.steps(),
@@ -337,7 +414,8 @@ impl<N: Net> Dqn<N> {
     /// hyperparameters but not the net's sizes.
     pub fn restore(mut self, path: &Path) -> Result<Self> {
         let (tensors, meta): (_, DqnMeta) = checkpoint::load(path)?;
-        checkpoint::check_format(path, &meta.format, self.format)?;
+        let saved = checkpoint::saved_kind(path, &meta.kind, &meta.format)?;
+        checkpoint::check_kind(path, &saved, &self.kind())?;
         checkpoint::check_sizes(path, "layer", &meta.sizes, &self.q.online.sizes())?;
         self.named().restore(path, &tensors)?;
         self.updates = meta.updates;
@@ -359,6 +437,59 @@ impl<N: Net> Dqn<N> {
             )));
         }
         Ok(actions)
+    }
+}
+
+impl<N: Net + Send + 'static> Learner for Dqn<N> {
+    fn action_spec(&self) -> ActionSpec {
+        ActionSpec::Discrete
+    }
+
+    fn exploration(&self, at: RunPoint) -> Exploration {
+        Exploration::Epsilon(self.cfg.epsilon(at.progress))
+    }
+
+    fn greedy(&self, obs: Rows) -> Result<Actions> {
+        Ok(Actions::Discrete(
+            self.greedy_on(obs.vector, obs.pixels, obs.rows)?,
+        ))
+    }
+
+    /// Per actor, a uniform action with probability `eps`, else the greedy
+    /// one (one forward pass for all greedy rows; none when every actor
+    /// explores).
+    fn explore(&mut self, obs: Rows, how: Exploration, rng: &mut dyn Rng) -> Result<Actions> {
+        let Exploration::Epsilon(eps) = how else {
+            return Err(learner::unfit(how));
+        };
+        let explore: Vec<bool> = (0..obs.rows).map(|_| rng.random::<f64>() < eps).collect();
+        let mut actions = if explore.iter().any(|e| !e) {
+            self.greedy_on(obs.vector, obs.pixels, obs.rows)?
+        } else {
+            vec![0; obs.rows]
+        };
+        for (a, &e) in actions.iter_mut().zip(&explore) {
+            if e {
+                *a = rng.random_range(0..self.n_actions as u32);
+            }
+        }
+        Ok(Actions::Discrete(actions))
+    }
+
+    fn update(&mut self, batch: &Batch, _rng: &mut dyn Rng) -> Result<UpdateStats> {
+        Dqn::update(self, batch)
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn save(&self, path: &Path) -> Result<()> {
+        Dqn::save(self, path)
+    }
+
+    fn q_values(&self, obs: &[f32], rows: usize) -> Option<Result<Vec<f32>>> {
+        Some(self.q_values_on(obs, &[], rows))
     }
 }
 

@@ -8,7 +8,7 @@ use anyhow::{ensure, Context, Result};
 use serde_json::json;
 
 use crate::env::{Servers, SingleEnv};
-use crate::learner::Learner;
+use crate::learner::{Learner, Rows};
 use crate::metrics::summary;
 use crate::obs_norm::ObsNorm;
 use crate::run_dir::Checkpoint;
@@ -37,7 +37,7 @@ impl Evaluation {
 /// per observation.
 pub async fn greedy_episodes(
     env: &SingleEnv,
-    learner: &Learner,
+    learner: &dyn Learner,
     norm: Option<&ObsNorm>,
     episodes: usize,
     seed: u64,
@@ -57,7 +57,12 @@ pub async fn greedy_episodes(
             if let Some(n) = norm {
                 n.apply(&mut obs.vector);
             }
-            let action = learner.greedy(&obs.vector, &obs.pixels, 1)?.get(0);
+            let rows = Rows {
+                vector: &obs.vector,
+                pixels: &obs.pixels,
+                rows: 1,
+            };
+            let action = learner.greedy(rows)?.get(0);
             let step = env.step(&action).await?;
             total += step.reward;
             success = step.success;
@@ -121,7 +126,7 @@ pub async fn run(args: EvalArgs) -> Result<()> {
     let learner = ckpt.load_learner(&env.shape, config)?;
     let played = greedy_episodes(
         &env,
-        &learner,
+        learner.as_ref(),
         ckpt.state.obs_norm.as_ref(),
         args.episodes,
         args.seed,
@@ -134,7 +139,7 @@ pub async fn run(args: EvalArgs) -> Result<()> {
     let success_rate = played.success_rate();
     println!(
         "{} {} from {} (step {}): mean return {mean:.2} +- {std:.2} (min {min:.2}, max {max:.2}) over {} episodes{}",
-        config.algo.name(),
+        config.algo(),
         config.env_id,
         ckpt.dir.display(),
         ckpt.state.step,
@@ -148,7 +153,7 @@ pub async fn run(args: EvalArgs) -> Result<()> {
         let out = json!({
             "mean_return": mean, "std_return": std, "min_return": min, "max_return": max,
             "episodes": returns.len(), "returns": returns, "env_id": config.env_id,
-            "algo": config.algo.name(), "checkpoint": ckpt.dir.display().to_string(),
+            "algo": config.algo().to_string(), "checkpoint": ckpt.dir.display().to_string(),
             "step": ckpt.state.step, "success_rate": success_rate,
         });
         println!("{out}");

@@ -1,6 +1,8 @@
-//! The learner's library: replay buffers, the DQN family (DQN, PER DQN,
-//! BT DQN) and the actor-critics (DDPG, PER DDPG, BT DDPG, TD3, BT TD3),
-//! the training loop and its run directory.
+//! The learner's library: an algorithm is a learner family (`learner/`,
+//! listed in `learner/registry.rs`: DQN, DDPG, TD3) times a sampler
+//! (`replay/`: uniform, PER, backtrack, backtrack x PER); around them the
+//! nets (`net/`, `policy/`), the env client (`env/`), the training loop and
+//! its run directory.
 
 pub mod actor_critic;
 pub mod adam;
@@ -18,11 +20,13 @@ pub mod net;
 pub mod noise;
 pub mod obs_norm;
 pub mod plot;
+pub mod policy;
 pub mod presets;
 pub mod progress;
 pub mod q_error;
 pub mod replay;
 pub mod run_dir;
+pub mod schedule;
 pub mod target_net;
 pub mod td;
 pub mod train;

@@ -1,6 +1,7 @@
-//! `agent`: train and evaluate DQN, PER DQN, BT DQN and DDPG, PER DDPG,
-//! BT DDPG, TD3, BT TD3 against the project's env-server (started here on a free loopback port unless `--env-url` names
-//! servers to use).
+//! `agent`: train and evaluate a learner (DQN, DDPG, TD3) with a sampler
+//! (uniform, PER, backtrack, backtrack x PER) against the project's
+//! env-server (started here on a free loopback port unless `--env-url`
+//! names servers to use).
 
 use std::io::IsTerminal;
 use std::path::PathBuf;
@@ -24,7 +25,7 @@ const VERSION: &str = concat!(
 );
 
 #[derive(Parser)]
-#[command(name = "agent", version = VERSION, about = "DQN / DDPG / TD3 learners with uniform, prioritized and backtrack (BT) replay, for the env-server", long_about = None)]
+#[command(name = "agent", version = VERSION, about = "Off-policy learners with uniform, prioritized and backtrack (BT) replay, for the env-server", long_about = None)]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -42,13 +43,13 @@ enum Command {
 
 #[derive(Args)]
 struct TrainCli {
-    /// Algorithm = learner x sampler. Discrete actions: dqn (uniform replay),
-    /// per-dqn (prioritized), bt-dqn (backtrack sampling), bt-per-dqn
-    /// (backtrack x TD priority). Box actions: ddpg, per-ddpg, bt-ddpg
-    /// (Algorithm 1), td3, bt-td3. Default: bt-dqn, or bt-ddpg where the env's
-    /// tuned defaults say so (Pendulum-v1, Robot2DReach-v0,
-    /// dm_control/reacher/easy, BipedalWalker-v3).
-    #[arg(long, value_enum)]
+    /// Algorithm = learner x sampler, named [bt-][per-]LEARNER: the sampler
+    /// is uniform replay (no prefix), per- (prioritized by TD error), bt-
+    /// (backtrack sampling) or bt-per- (backtrack x TD priority); dqn acts
+    /// in Discrete action spaces, the others in Box spaces. Default: bt-dqn,
+    /// or bt-ddpg where the env's tuned defaults say so (Pendulum-v1,
+    /// Robot2DReach-v0, dm_control/reacher/easy, BipedalWalker-v3).
+    #[arg(long, value_parser = algo_names())]
     algo: Option<Algo>,
     /// Env id as the server names it (CartPole-v1, RobotGridWorld-v0,
     /// Pendulum-v1, Robot2DReach-v0, dm_control/reacher/easy, ...). Picks the
@@ -128,7 +129,7 @@ struct TrainCli {
 #[derive(Args)]
 struct EvalCli {
     /// A checkpoint directory (RUN/checkpoints/best, RUN/checkpoints/step-N), its
-    /// learner file (dqn, ddpg or td3.safetensors), or a run directory (its best
+    /// learner file (<learner>.safetensors), or a run directory (its best
     /// checkpoint, else its latest).
     #[arg(long, value_name = "PATH")]
     checkpoint: PathBuf,
@@ -224,6 +225,14 @@ async fn train_command(t: TrainCli) -> Result<()> {
     Ok(())
 }
 
+/// `--algo`'s values, every learner in the registry with every sampler.
+fn algo_names() -> impl clap::builder::TypedValueParser<Value = Algo> {
+    use clap::builder::TypedValueParser;
+    let names: Vec<String> = Algo::all().iter().map(Algo::to_string).collect();
+    clap::builder::PossibleValuesParser::new(names)
+        .map(|name| name.parse::<Algo>().expect("a listed name parses"))
+}
+
 fn fmt_opt(x: Option<f64>) -> String {
     x.map_or("-".into(), |v| format!("{v:.2}"))
 }
@@ -272,7 +281,7 @@ fn resolve(t: &TrainCli) -> Result<(TrainConfig, PathBuf, bool)> {
             .with_context(|| format!("apply {}", t.config.as_ref().unwrap().display()))?;
     }
     if let Some(v) = t.algo {
-        config.algo = v;
+        config.set_algo(v);
     }
     if let Some(v) = &t.env {
         if resume && *v != config.env_id {
@@ -281,8 +290,8 @@ fn resolve(t: &TrainCli) -> Result<(TrainConfig, PathBuf, bool)> {
         config.env_id = v.clone();
     }
     macro_rules! flag {
-        ($($field:ident <- $value:expr),* $(,)?) => {
-            $(if let Some(v) = $value { config.$field = v; })*
+        ($($($field:ident).+ <- $value:expr),* $(,)?) => {
+            $(if let Some(v) = $value { config.$($field).+ = v; })*
         };
     }
     flag!(
@@ -290,17 +299,18 @@ fn resolve(t: &TrainCli) -> Result<(TrainConfig, PathBuf, bool)> {
         total_episodes <- t.episodes,
         seed <- t.seed,
         actors <- t.actors,
-        gamma <- t.gamma,
+        td.gamma <- t.gamma,
         batch_size <- t.batch_size,
         buffer_size <- t.buffer_size,
         learning_starts <- t.learning_starts,
         observation <- t.observation,
     );
     if let Some(lr) = t.lr {
-        (config.lr, config.actor_lr, config.critic_lr) = (lr, lr, lr);
+        let ac = &mut config.actor_critic;
+        (config.dqn.lr, ac.actor_lr, ac.critic_lr) = (lr, lr, lr);
     }
     if t.double_dqn {
-        config.double_dqn = true;
+        config.dqn.double_dqn = true;
     }
     if t.obs_norm {
         config.obs_norm = true;
@@ -324,7 +334,7 @@ fn default_run_dir(c: &TrainConfig) -> PathBuf {
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_secs());
     let env = c.env_id.replace(['/', ' '], "_");
-    PathBuf::from("runs").join(format!("{env}-{}-seed{}-{now}", c.algo.name(), c.seed))
+    PathBuf::from("runs").join(format!("{env}-{}-seed{}-{now}", c.algo(), c.seed))
 }
 
 struct EvalArgs(eval::EvalArgs);

@@ -6,17 +6,87 @@
 //! can anneal it (`noise_sigma` -> `noise_sigma_final`).
 
 use rand::{Rng, RngExt};
+use serde::{Deserialize, Serialize};
 
-use crate::config::NoiseKind;
+use crate::schedule::linear;
+use crate::{Error, Result};
 
-/// The noise's fixed parameters; sigma comes with each draw.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// Exploration noise of DDPG and TD3.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum NoiseKind {
+    /// Independent `N(0, sigma^2)` per step.
+    Gaussian,
+    /// Ornstein-Uhlenbeck, temporally correlated, reset at each episode start.
+    Ou,
+}
+
+/// The exploration noise and its schedule (the config's `noise*` and `ou_*`
+/// fields).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct NoiseConfig {
-    pub kind: NoiseKind,
-    /// OU mean reversion rate.
-    pub theta: f64,
-    /// OU time step.
-    pub dt: f64,
+    /// `gaussian` or `ou`.
+    pub noise: NoiseKind,
+    /// Noise std (Gaussian) or diffusion (OU) at the start, in units of half
+    /// the action range.
+    pub noise_sigma: f64,
+    /// The sigma the noise anneals to (linearly).
+    pub noise_sigma_final: f64,
+    /// Fraction of the run over which sigma anneals.
+    pub noise_fraction: f64,
+    /// OU mean reversion rate theta.
+    pub ou_theta: f64,
+    /// OU time step dt.
+    pub ou_dt: f64,
+}
+
+impl Default for NoiseConfig {
+    fn default() -> Self {
+        NoiseConfig {
+            noise: NoiseKind::Gaussian,
+            noise_sigma: 0.1,
+            noise_sigma_final: 0.1,
+            noise_fraction: 1.0,
+            ou_theta: 0.15,
+            ou_dt: 1e-2,
+        }
+    }
+}
+
+impl NoiseConfig {
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Config(m));
+        for (name, v) in [
+            ("noise_sigma", self.noise_sigma),
+            ("noise_sigma_final", self.noise_sigma_final),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(format!("{name} must be >= 0, got {v}"));
+            }
+        }
+        if !(self.noise_fraction > 0.0 && self.noise_fraction <= 1.0) {
+            return bad(format!(
+                "noise_fraction must be in (0, 1], got {}",
+                self.noise_fraction
+            ));
+        }
+        if !(self.ou_theta > 0.0 && self.ou_dt > 0.0 && self.ou_theta * self.ou_dt <= 1.0) {
+            return bad(format!(
+                "ou_theta and ou_dt must be > 0 with theta * dt <= 1, got {} and {}",
+                self.ou_theta, self.ou_dt
+            ));
+        }
+        Ok(())
+    }
+
+    /// The noise's sigma at `progress` in [0, 1] of the run.
+    pub fn sigma_at(&self, progress: f64) -> f64 {
+        linear(
+            self.noise_sigma,
+            self.noise_sigma_final,
+            progress / self.noise_fraction,
+        )
+    }
 }
 
 pub struct Noise {
@@ -38,7 +108,7 @@ impl Noise {
     /// Writes actor `actor`'s next noise vector (`dim` values) into `out`.
     /// OU: `x <- x - theta x dt + sigma sqrt(dt) N(0, 1)`, mean 0.
     pub fn sample(&mut self, actor: usize, sigma: f64, rng: &mut dyn Rng, out: &mut [f32]) {
-        match self.cfg.kind {
+        match self.cfg.noise {
             NoiseKind::Gaussian => {
                 for o in out.iter_mut() {
                     *o = (sigma * standard_normal(rng)) as f32;
@@ -49,7 +119,7 @@ impl Noise {
                 if self.state.len() < need {
                     self.state.resize(need, 0.0);
                 }
-                let (theta, dt) = (self.cfg.theta, self.cfg.dt);
+                let (theta, dt) = (self.cfg.ou_theta, self.cfg.ou_dt);
                 let x = &mut self.state[actor * self.dim..need];
                 for (xi, o) in x.iter_mut().zip(out.iter_mut()) {
                     let next =
@@ -102,11 +172,7 @@ mod tests {
 
     #[test]
     fn gaussian_noise_has_sigma() {
-        let cfg = NoiseConfig {
-            kind: NoiseKind::Gaussian,
-            theta: 0.15,
-            dt: 0.01,
-        };
+        let cfg = NoiseConfig::default();
         let mut noise = Noise::new(cfg, 2);
         let mut rng = Pcg64::seed_from_u64(2);
         let mut xs = Vec::new();
@@ -128,9 +194,10 @@ mod tests {
     fn ou_reverts_to_zero_with_the_predicted_spread() {
         let (theta, dt, sigma, n, actors) = (0.5, 0.1, 0.3, 20, 4000);
         let cfg = NoiseConfig {
-            kind: NoiseKind::Ou,
-            theta,
-            dt,
+            noise: NoiseKind::Ou,
+            ou_theta: theta,
+            ou_dt: dt,
+            ..NoiseConfig::default()
         };
         let mut noise = Noise::new(cfg, 1);
         let mut rng = Pcg64::seed_from_u64(3);

@@ -335,15 +335,18 @@ mod tests {
                 .merged(&p.table())
                 .unwrap();
             assert_eq!(c.batch_size, 64, "{}", p.name);
-            assert_eq!(c.lr, 1e-4);
+            assert_eq!(c.dqn.lr, 1e-4);
             assert_eq!(c.buffer_size, 10_000);
-            assert_eq!((c.eps_start, c.eps_end, c.eps_fraction), (1.0, 0.0, 1.0));
+            assert_eq!(
+                (c.dqn.eps_start, c.dqn.eps_end, c.dqn.eps_fraction),
+                (1.0, 0.0, 1.0)
+            );
         }
         let gw = defaults_for("CartPole-v1")
             .unwrap()
             .merged(&find("grid-world").unwrap().table())
             .unwrap();
-        assert_eq!((gw.gamma, gw.total_episodes), (0.9, 7000));
+        assert_eq!((gw.td.gamma, gw.total_episodes), (0.9, 7000));
         assert_eq!(gw.env_id, "RobotGridWorld-v0");
         let cc = find("classic-control").unwrap().table();
         assert_eq!(cc["total_episodes"].as_integer(), Some(3000));
@@ -357,7 +360,7 @@ mod tests {
         }
         let cp = defaults_for("CartPole-v1").unwrap();
         assert_eq!(
-            (cp.lr, cp.train_freq, cp.gradient_steps),
+            (cp.dqn.lr, cp.train_freq, cp.gradient_steps),
             (2.3e-3, 256, 128)
         );
         assert!(find("nope").is_err());
@@ -369,24 +372,32 @@ mod tests {
         let r2 = base.merged(&find("robot-2d").unwrap().table()).unwrap();
         assert_eq!(r2.env_id, "Robot2DReach-v0");
         assert_eq!(
-            (r2.gamma, r2.total_episodes, r2.actor_lr, r2.critic_lr),
+            (
+                r2.td.gamma,
+                r2.total_episodes,
+                r2.actor_critic.actor_lr,
+                r2.actor_critic.critic_lr
+            ),
             (0.9, 3000, 1e-4, 1e-4)
         );
         assert_eq!((r2.buffer_size, r2.batch_size), (5000, 64));
         assert_eq!(
-            (r2.actor_hidden.clone(), r2.critic_hidden.clone()),
+            (
+                r2.actor_critic.actor_hidden.clone(),
+                r2.actor_critic.critic_hidden.clone()
+            ),
             (vec![40, 30], vec![40, 30])
         );
         let dm = base.merged(&find("dm-control").unwrap().table()).unwrap();
         assert_eq!(dm.env_id, "dm_control/reacher/easy");
         assert_eq!(
-            (dm.gamma, dm.total_episodes, dm.actor_lr),
+            (dm.td.gamma, dm.total_episodes, dm.actor_critic.actor_lr),
             (0.99, 3000, 1e-3)
         );
         assert_eq!((dm.buffer_size, dm.batch_size), (1_000_000, 100));
-        assert_eq!(dm.critic_hidden, vec![256, 256]);
+        assert_eq!(dm.actor_critic.critic_hidden, vec![256, 256]);
         for c in [&r2, &dm, &base] {
-            assert!(c.algo.learner().continuous(), "{}", c.env_id);
+            assert!(c.learner.family().continuous, "{}", c.env_id);
         }
         for env in TUNED_ENVS {
             assert_eq!(defaults_for(env).unwrap().env_id, *env);
@@ -401,16 +412,16 @@ mod tests {
             .merged(&find("robotic-grasping").unwrap().table())
             .unwrap();
         assert_eq!(
-            (g.env_id.as_str(), g.algo.name()),
+            (g.env_id.as_str(), g.algo().to_string().as_str()),
             ("RobotGrasp-v0", "bt-ddpg")
         );
         assert_eq!(
             (
-                g.gamma,
+                g.td.gamma,
                 g.total_episodes,
-                g.lr,
-                g.actor_lr,
-                g.critic_lr,
+                g.dqn.lr,
+                g.actor_critic.actor_lr,
+                g.actor_critic.critic_lr,
                 g.batch_size
             ),
             (0.99, 5000, 1e-3, 1e-3, 1e-3, 100)

@@ -5,7 +5,7 @@
 use anyhow::{ensure, Context, Result};
 use protocol::QStar;
 
-use crate::dqn::Dqn;
+use crate::learner::Learner;
 use crate::obs_norm::ObsNorm;
 
 /// Q* of one layout, kept for repeated comparisons.
@@ -54,16 +54,22 @@ impl QTable {
         })
     }
 
-    /// Mean |Q - Q*| per action, in action order.
-    pub fn errors(&self, dqn: &Dqn, norm: Option<&ObsNorm>) -> Result<Vec<f64>> {
+    /// Mean |Q - Q*| per action, in action order; `None` for a learner
+    /// without Q values of states alone (the actor-critics).
+    pub fn errors(
+        &self,
+        learner: &dyn Learner,
+        norm: Option<&ObsNorm>,
+    ) -> Option<Result<Vec<f64>>> {
         let mut obs = self.obs.clone();
         if let Some(n) = norm {
             n.apply(&mut obs);
         }
-        let q = dqn
-            .q_values(&obs, self.rows)
-            .context("Q values of the Q* cells")?;
-        Ok(abs_errors(&q, &self.q, self.actions.len()))
+        let q = learner.q_values(&obs, self.rows)?;
+        Some(
+            q.context("Q values of the Q* cells")
+                .map(|q| abs_errors(&q, &self.q, self.actions.len())),
+        )
     }
 }
 

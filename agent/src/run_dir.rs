@@ -6,7 +6,7 @@
 //! RUN/learning_curve.png       redrawn at every evaluation
 //! RUN/env-server.log           the local env-server's stderr
 //! RUN/env-server.pid           pid and URL of the local env-server while it runs
-//! RUN/checkpoints/step-N/      the learner (dqn, ddpg or td3.safetensors), state.json, config.toml
+//! RUN/checkpoints/step-N/      the learner (<learner>.safetensors), state.json, config.toml
 //! RUN/checkpoints/latest       name of the newest complete step-N
 //! RUN/checkpoints/best/        the best checkpoint by greedy evaluation
 //! ```
@@ -110,7 +110,7 @@ impl RunDir {
     /// Writes `step-N`, points `latest` at it and removes older step dirs.
     pub fn save_latest(
         &self,
-        learner: &Learner,
+        learner: &dyn Learner,
         state: &TrainState,
         config: &TrainConfig,
     ) -> Result<()> {
@@ -131,7 +131,7 @@ impl RunDir {
     /// Replaces `best/` (written beside it first, then swapped in).
     pub fn save_best(
         &self,
-        learner: &Learner,
+        learner: &dyn Learner,
         state: &TrainState,
         config: &TrainConfig,
     ) -> Result<()> {
@@ -146,13 +146,13 @@ impl RunDir {
 
 fn write_checkpoint(
     dir: &Path,
-    learner: &Learner,
+    learner: &dyn Learner,
     state: &TrainState,
     config: &TrainConfig,
 ) -> Result<()> {
     std::fs::create_dir_all(dir)?;
     learner
-        .save(&dir.join(Learner::file_name(config.algo.learner())))
+        .save(&dir.join(config.learner.file_name()))
         .with_context(|| format!("save the learner to {}", dir.display()))?;
     checkpoint::save_json(&dir.join(STATE_FILE), state)?;
     checkpoint::write_atomic(&dir.join(CONFIG_FILE), config.to_toml()?.as_bytes())?;
@@ -196,11 +196,9 @@ impl Checkpoint {
 
     /// The learner saved here, for an env of `shape` (the checkpoint's own
     /// config names the file; `config` gives the hyperparameters).
-    pub fn load_learner(&self, shape: &EnvShape, config: &TrainConfig) -> Result<Learner> {
-        let file = self
-            .dir
-            .join(Learner::file_name(self.config.algo.learner()));
-        Learner::load(&file, config, shape)
+    pub fn load_learner(&self, shape: &EnvShape, config: &TrainConfig) -> Result<Box<dyn Learner>> {
+        let file = self.dir.join(self.config.learner.file_name());
+        (self.config.learner.family().load)(&config.setup(shape, 0), &file)
             .with_context(|| format!("load the learner from {}", self.dir.display()))
     }
 }

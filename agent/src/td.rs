@@ -1,5 +1,6 @@
-//! What every learner's TD step shares: the per-sample loss and the target
-//! network schedule.
+//! What every learner's TD step shares: its config (discount, loss, target
+//! schedule, gradient clip), the per-sample loss and the target network
+//! schedule.
 
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
@@ -86,9 +87,86 @@ impl Loss {
     }
 }
 
-/// How a target network follows its online one.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+/// The TD settings every learner shares: the config's `gamma`, `loss`,
+/// `target_update`, `target_eta`, `target_every` and `max_grad_norm`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TdConfig {
+    pub gamma: f64,
+    pub loss: Loss,
+    pub target_update: TargetKind,
+    /// Soft-update rate eta; ignored by hard updates.
+    pub target_eta: f64,
+    /// Learner updates between target updates (Algorithm 1's
+    /// `value_update_interval`; TD3 counts its delayed actor updates).
+    pub target_every: u64,
+    /// Gradient clipping by global norm; absent: none.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub max_grad_norm: Option<f64>,
+}
+
+impl Default for TdConfig {
+    /// Table III's gamma; a soft target with eta 0.005 every update (not in
+    /// the paper); Huber loss; gradients clipped at norm 10.
+    fn default() -> Self {
+        TdConfig {
+            gamma: 0.99,
+            loss: Loss::Huber,
+            target_update: TargetKind::Soft,
+            target_eta: 0.005,
+            target_every: 1,
+            max_grad_norm: Some(10.0),
+        }
+    }
+}
+
+impl TdConfig {
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Config(m));
+        if !(0.0..1.0).contains(&self.gamma) {
+            return bad(format!("gamma must be in [0, 1), got {}", self.gamma));
+        }
+        if !(self.target_eta > 0.0 && self.target_eta <= 1.0) {
+            return bad(format!(
+                "target_eta must be in (0, 1], got {}",
+                self.target_eta
+            ));
+        }
+        if self.target_every == 0 {
+            return bad("target_every must be at least 1".into());
+        }
+        if let Some(n) = self.max_grad_norm {
+            if !(n > 0.0 && n.is_finite()) {
+                return bad(format!("max_grad_norm must be > 0, got {n}"));
+            }
+        }
+        Ok(())
+    }
+
+    /// The target schedule these settings name.
+    pub fn target(&self) -> TargetUpdate {
+        match self.target_update {
+            TargetKind::Soft => TargetUpdate::Soft {
+                eta: self.target_eta,
+                every: self.target_every,
+            },
+            TargetKind::Hard => TargetUpdate::Hard {
+                every: self.target_every,
+            },
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
+pub enum TargetKind {
+    /// `theta- <- eta theta + (1 - eta) theta-` every `target_every` updates.
+    Soft,
+    /// Copy every `target_every` updates.
+    Hard,
+}
+
+/// How a target network follows its online one.
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum TargetUpdate {
     /// `theta_target <- eta theta + (1 - eta) theta_target` every `every` updates
     /// (Algorithm 1, lines 13-14: `every` is its `value_update_interval`).
@@ -98,25 +176,6 @@ pub enum TargetUpdate {
 }
 
 impl TargetUpdate {
-    pub fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(Error::Config(m));
-        match *self {
-            TargetUpdate::Soft { eta, every } => {
-                if !(eta > 0.0 && eta <= 1.0) {
-                    return bad(format!("soft target eta must be in (0, 1], got {eta}"));
-                }
-                if every == 0 {
-                    return bad("target update interval must be at least 1".into());
-                }
-            }
-            TargetUpdate::Hard { every: 0 } => {
-                return bad("target update interval must be at least 1".into())
-            }
-            TargetUpdate::Hard { .. } => {}
-        }
-        Ok(())
-    }
-
     /// The blend rate to apply after the `count`-th update (1 = copy), or
     /// `None` when this update is not on the schedule.
     pub fn due(&self, count: u64) -> Option<f32> {
@@ -152,9 +211,33 @@ mod tests {
         assert_eq!((soft.due(1), soft.due(4)), (None, Some(0.5)));
         let hard = TargetUpdate::Hard { every: 3 };
         assert_eq!((hard.due(2), hard.due(3)), (None, Some(1.0)));
-        assert!(TargetUpdate::Soft { eta: 0.0, every: 1 }
-            .validate()
-            .is_err());
-        assert!(TargetUpdate::Hard { every: 0 }.validate().is_err());
+        let td = TdConfig::default();
+        assert_eq!(
+            td.target(),
+            TargetUpdate::Soft {
+                eta: 0.005,
+                every: 1
+            }
+        );
+        for bad in [
+            TdConfig {
+                target_eta: 0.0,
+                ..td.clone()
+            },
+            TdConfig {
+                target_every: 0,
+                ..td.clone()
+            },
+            TdConfig {
+                gamma: 1.0,
+                ..td.clone()
+            },
+            TdConfig {
+                max_grad_norm: Some(0.0),
+                ..td.clone()
+            },
+        ] {
+            assert!(bad.validate().is_err(), "{bad:?}");
+        }
     }
 }

@@ -16,10 +16,10 @@ use rand_pcg::Pcg64;
 use serde_json::json;
 
 use crate::augment::RandomShift;
-use crate::config::{Exploration, TrainConfig};
-use crate::env::{Observations, Servers, SingleEnv, VecEnv, VecStep};
+use crate::config::TrainConfig;
+use crate::env::{EnvShape, Observations, Servers, SingleEnv, VecEnv, VecStep};
 use crate::eval::greedy_episodes;
-use crate::learner::Learner;
+use crate::learner::{Exploration, Learner, Rows, RunPoint};
 use crate::metrics::{summary, Metrics};
 use crate::obs_norm::ObsNorm;
 use crate::plot::{self, Curves};
@@ -69,7 +69,7 @@ struct Trainer {
     /// The actors' current observations, raw, `[K * obs_dim]` (and their
     /// images, uint8).
     obs: Observations,
-    learner: Learner,
+    learner: Box<dyn Learner>,
     state: TrainState,
     buffer: Box<dyn Replay + Send>,
     /// Learning waits until the buffer holds this many transitions.
@@ -149,7 +149,7 @@ impl Trainer {
         let shape = envs.shape.clone();
         tracing::info!(
             env = cfg.env_id,
-            algo = cfg.algo.name(),
+            algo = %cfg.algo(),
             actors = cfg.actors,
             obs_dim = shape.obs_dim,
             image = ?shape.image,
@@ -170,7 +170,7 @@ impl Trainer {
                 (c.load_learner(&shape, &cfg)?, c.state.clone())
             }
             None => (
-                Learner::new(&cfg, &shape).context("build the learner")?,
+                build_learner(&cfg, &shape)?,
                 TrainState::fresh(&cfg, shape.obs_dim),
             ),
         };
@@ -183,7 +183,9 @@ impl Trainer {
             cfg.buffer_size,
             layout,
             learner.action_spec(),
-            &cfg.sampler_config(),
+            cfg.sampler,
+            &cfg.per,
+            &cfg.backtrack,
         )?;
         if layout.pixels > 0 {
             // obs and next_obs both stored (agent/REPLAY.md).
@@ -196,9 +198,10 @@ impl Trainer {
         let warmup = (cfg.learning_starts as usize)
             .min(cfg.buffer_size)
             .max(cfg.batch_size);
-        let q_table = match learner.dqn() {
-            Some(_) => q_table_for(&eval_env, &cfg).await?,
-            None => None,
+        // The Q error is of vector observations only (the grid world's cells).
+        let q_table = match shape.image {
+            None => q_table_for(&eval_env, &cfg).await?,
+            Some(_) => None,
         };
         let metrics = Metrics::open(&run.metrics(), resumed.as_ref().map(|c| c.state.step))?;
         let mut recent: VecDeque<f64> = VecDeque::with_capacity(RECENT);
@@ -255,9 +258,10 @@ impl Trainer {
     /// rounds, the interval log, an evaluation, a checkpoint.
     async fn iteration(&mut self) -> Result<()> {
         // Algorithm 1, line 3.
-        let how = self
-            .cfg
-            .exploration(self.state.step, fraction(&self.cfg, &self.state));
+        let how = self.learner.exploration(RunPoint {
+            progress: fraction(&self.cfg, &self.state),
+            learning: self.state.step >= self.cfg.learning_starts,
+        });
         let actions = self.act(how)?;
         // Lines 4-8.
         let out = self.envs.step(&actions).await?;
@@ -291,7 +295,8 @@ impl Trainer {
             }
             let mut snapshot = self.state.clone();
             snapshot.elapsed_s += self.started.elapsed().as_secs_f64();
-            self.run.save_latest(&self.learner, &snapshot, &self.cfg)?;
+            self.run
+                .save_latest(self.learner.as_ref(), &snapshot, &self.cfg)?;
         }
         Ok(())
     }
@@ -303,13 +308,12 @@ impl Trainer {
         if let Some(n) = &self.state.obs_norm {
             n.apply(&mut self.scratch);
         }
-        Ok(self.learner.explore(
-            &self.scratch,
-            &self.obs.pixels,
-            self.cfg.actors,
-            how,
-            &mut self.state.rng,
-        )?)
+        let obs = Rows {
+            vector: &self.scratch,
+            pixels: &self.obs.pixels,
+            rows: self.cfg.actors,
+        };
+        Ok(self.learner.explore(obs, how, &mut self.state.rng)?)
     }
 
     /// Pushes each copy's real transition (never an autoreset step) under its
@@ -394,8 +398,12 @@ impl Trainer {
     fn log(&mut self, how: Exploration) -> Result<()> {
         let state = &self.state;
         let mut record = self.window.record(state, how);
-        if let (Some(table), Some(dqn)) = (&self.q_table, self.learner.dqn()) {
-            let errors = table.errors(dqn, state.obs_norm.as_ref())?;
+        let errors = self
+            .q_table
+            .as_ref()
+            .and_then(|t| t.errors(self.learner.as_ref(), state.obs_norm.as_ref()));
+        if let (Some(table), Some(errors)) = (&self.q_table, errors) {
+            let errors = errors?;
             let by_action: serde_json::Map<_, _> = table
                 .actions
                 .iter()
@@ -437,7 +445,7 @@ impl Trainer {
         let t = Instant::now();
         let played = greedy_episodes(
             &self.eval_env,
-            &self.learner,
+            self.learner.as_ref(),
             state.obs_norm.as_ref(),
             cfg.eval_episodes,
             EVAL_SEED_OFFSET + cfg.seed,
@@ -465,9 +473,9 @@ impl Trainer {
         state.last_eval = Some(mean);
         if state.best_eval.is_none_or(|b| mean > b) {
             state.best_eval = Some(mean);
-            self.run.save_best(&self.learner, state, cfg)?;
+            self.run.save_best(self.learner.as_ref(), state, cfg)?;
         }
-        let title = format!("{} on {}", cfg.algo.name(), cfg.env_id);
+        let title = format!("{} on {}", cfg.algo(), cfg.env_id);
         let curves = Curves {
             title: &title,
             episodes: &self.metrics.episodes,
@@ -489,7 +497,7 @@ impl Trainer {
         let seconds = self.started.elapsed().as_secs_f64();
         self.state.elapsed_s += seconds;
         self.run
-            .save_latest(&self.learner, &self.state, &self.cfg)?;
+            .save_latest(self.learner.as_ref(), &self.state, &self.cfg)?;
         progress::finish();
         self.envs.close().await;
         self.eval_env.close().await;
@@ -533,12 +541,33 @@ impl TrainState {
 /// Episodes over which the bar's and the log's recent return is averaged.
 const RECENT: usize = 20;
 
-/// The run ends at `total_steps`, or at `total_episodes` when that is set.
+/// A fresh learner of the config's family, for an env of `shape`; a family
+/// that does not fit the env's action space is an error naming both.
+fn build_learner(cfg: &TrainConfig, shape: &EnvShape) -> Result<Box<dyn Learner>> {
+    let family = cfg.learner.family();
+    if !cfg.learner.fits(&shape.action) {
+        let wants = if family.continuous {
+            "a continuous (Box)"
+        } else {
+            "a Discrete"
+        };
+        anyhow::bail!(
+            "{} needs {wants} action space, but {} has {}",
+            cfg.algo(),
+            cfg.env_id,
+            shape.action
+        );
+    }
+    (family.build)(&cfg.setup(shape, cfg.seed)).context("build the learner")
+}
+
+/// `dst` becomes a copy of `src`, keeping its allocation.
 fn refill<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
     dst.clear();
     dst.extend_from_slice(src);
 }
 
+/// The run ends at `total_steps`, or at `total_episodes` when that is set.
 fn done(cfg: &TrainConfig, s: &TrainState) -> bool {
     s.step >= cfg.total_steps || (cfg.total_episodes > 0 && s.episodes >= cfg.total_episodes)
 }
@@ -581,7 +610,7 @@ async fn q_table_for(env: &SingleEnv, cfg: &TrainConfig) -> Result<Option<QTable
     }
     let q_star = env
         .client
-        .q_star(&env.id, cfg.gamma)
+        .q_star(&env.id, cfg.td.gamma)
         .await
         .context("fetch Q* for the Q-error metric")?;
     Ok(Some(QTable::new(&q_star)?))
@@ -636,7 +665,7 @@ impl Window {
         });
         match how {
             Exploration::Epsilon(eps) => r["epsilon"] = json!(eps),
-            Exploration::Uniform | Exploration::Noise(_) => {
+            Exploration::Uniform | Exploration::Noise(_) | Exploration::Policy => {
                 r["critic_loss"] = r["loss"].clone();
                 r["actor_loss"] = json!(avg(self.actor_loss, self.actor_n));
                 r["noise_scale"] = match how {

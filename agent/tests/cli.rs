@@ -152,7 +152,7 @@ fn train_writes_every_artefact_and_eval_reads_them() {
         (config.total_steps, config.actors, config.seed),
         (600, 2, 3)
     );
-    assert_eq!(config.hidden, vec![32, 32]);
+    assert_eq!(config.dqn.hidden, vec![32, 32]);
 
     let lines = metrics(&run);
     let episodes = of_kind(&lines, "episode");
@@ -461,7 +461,7 @@ fn grid_world_logs_the_four_q_error_classes() {
     assert_eq!(config.env_id, "RobotGridWorld-v0");
     assert_eq!((config.total_episodes, config.total_steps), (7000, 400));
     assert_eq!(
-        (config.gamma, config.backtrack.rho, config.log_interval),
+        (config.td.gamma, config.backtrack.rho, config.log_interval),
         (0.8, 0.3, 100)
     );
     let lines = metrics(&run);
@@ -626,9 +626,9 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
-    assert_eq!(config.algo.name(), "bt-ddpg");
+    assert_eq!(config.algo().to_string(), "bt-ddpg");
     assert_eq!(
-        (config.actor_hidden.clone(), config.batch_size),
+        (config.actor_critic.actor_hidden.clone(), config.batch_size),
         (vec![32, 32], 32)
     );
 
@@ -882,7 +882,7 @@ fn bt_ddpg_learns_from_pixels_on_the_continuous_grasp_task() {
     assert_eq!(
         (
             config.env_id.as_str(),
-            config.algo.name(),
+            config.algo().to_string().as_str(),
             config.random_shift
         ),
         ("RobotGrasp-v0", "bt-ddpg", 4)

@@ -2,6 +2,7 @@
 //! noisy actions clipped back into it.
 
 use candle_core::{Device, Tensor};
+use rand::{Rng, RngExt};
 
 use crate::Result;
 
@@ -78,6 +79,18 @@ impl ActionBounds {
         let mid = Tensor::from_slice(&self.mid, (d, 1), &Device::Cpu)?;
         let half = Tensor::from_slice(&self.half, (d, 1), &Device::Cpu)?;
         Ok(z.tanh()?.broadcast_mul(&half)?.broadcast_add(&mid)?)
+    }
+
+    /// `rows` uniform actions over the box, row-major (the actor-critics
+    /// act so before learning starts).
+    pub fn uniform(&self, rows: usize, rng: &mut dyn Rng) -> Vec<f32> {
+        let d = self.dim();
+        (0..rows * d)
+            .map(|k| {
+                let j = k % d;
+                self.low[j] + rng.random::<f32>() * (self.high[j] - self.low[j])
+            })
+            .collect()
     }
 
     /// Clips row-major actions into the box.

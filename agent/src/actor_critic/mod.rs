@@ -1,43 +1,89 @@
-//! DDPG and TD3, the continuous-action learners. What they share lives
-//! here: the actor `mu(s)` (an MLP whose tanh output is rescaled to the
-//! action box) and the critics `Q(s, a)` (MLPs on `[obs, action]`), each
+//! DDPG and TD3, the deterministic actor-critics: the actor `mu(s)` (its
+//! tanh output rescaled to the action box) and the critics `Q(s, a)`, each
 //! with its target copy and its Adam; acting with exploration noise; the
 //! critic's TD step with IS weights (the backtrack TD loss when the batch
 //! comes from the backtrack sampler); the deterministic policy gradient
-//! step; checkpoints. What differs, the target and the schedule of the
-//! actor and target updates, is in `ddpg.rs` (Algorithm 1) and `td3.rs`.
+//! step; checkpoints. The update is one function for both (`update.rs`):
+//! DDPG is TD3 with one critic, no policy delay and no target smoothing, as
+//! in Stable-Baselines3.
 //!
 //! As in the DQN learner, the TD head runs in Rust on the critic's outputs
 //! and backprop starts from `sum(Q * dL/dQ)`.
 //!
-//! The nets are MLPs on vector observations (`ActorCritic`, i.e.
+//! The nets (`policy`) are MLPs on vector observations (`ActorCritic`, i.e.
 //! `ActorCritic<Mlp>`) or Table VI's conv nets on pixels
-//! (`ActorCritic<ConvNet>`, [`ActorCritic::pixels`]): the critic takes
-//! `[action, proprio]` beside the image features; with `shared_encoder`
-//! the actor is a head on critic 0's stack. BatchNorm runs in training
-//! mode only in the online nets' recorded passes of an update (the critic's
-//! TD step, the actor inside its policy-gradient step); acting, target values
-//! and the critic inside the actor's loss run in evaluation mode.
+//! (`ActorCritic<ConvNet>`, [`ActorCritic::pixels`]). BatchNorm runs in
+//! training mode only in the online nets' recorded passes of an update (the
+//! critic's TD step, the actor inside its policy-gradient step); acting,
+//! target values and the critic inside the actor's loss run in evaluation
+//! mode.
 
 mod bounds;
-mod ddpg;
-mod td3;
+mod update;
 
 use std::path::Path;
 
 use candle_core::{Device, Tensor};
-use rand::{Rng, RngExt};
+use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 pub use bounds::ActionBounds;
 
-use crate::checkpoint::{self, Named};
-use crate::net::{ConvNet, FirstHidden, HeadShape, ImageShape, Mlp, Output, TABLE_VII};
+use crate::checkpoint::{self, Kind, Named, NetKind};
+use crate::learner::{self, Exploration, Family, Learner, Rows, RunPoint, Setup};
+use crate::net::{ConvNet, Mlp};
 use crate::noise::{Noise, NoiseConfig};
-use crate::replay::Batch;
-use crate::target_net::{layer_sizes, ConvInput, Net, TargetNet};
-use crate::td::{check_columns, Loss, TargetUpdate, UpdateStats};
+use crate::policy::{Critic, NetSpec, Nets};
+use crate::replay::{ActionSpec, Actions, Batch};
+use crate::target_net::TargetNet;
+use crate::td::{check_columns, TargetUpdate, TdConfig, UpdateStats};
 use crate::{Error, Result};
+
+/// DDPG as the registry lists it.
+pub const DDPG: Family = family(
+    "ddpg",
+    "DDPG (Algorithm 1 of the BT paper): one critic, actor and targets every update",
+);
+
+/// TD3 as the registry lists it.
+pub const TD3: Family = family(
+    "td3",
+    "TD3: clipped double Q, target smoothing, the actor every policy_delay updates",
+);
+
+const fn family(name: &'static str, about: &'static str) -> Family {
+    Family {
+        name,
+        about,
+        continuous: true,
+        build: |s| make(Variant::of(s.learner), s, None),
+        load: |s, path| make(Variant::of(s.learner), s, Some(path)),
+    }
+}
+
+/// A fresh learner (`from` None, initialised from `seed`) or one restored
+/// from its checkpoint file.
+fn make(variant: Variant, s: &Setup, from: Option<&Path>) -> Result<Box<dyn Learner>> {
+    let (bounds, dim, td, cfg) = (s.bounds()?, s.shape.obs_dim, s.td, s.actor_critic);
+    let seed = if from.is_some() { 0 } else { s.seed };
+    match s.shape.image {
+        None => restored(ActorCritic::new(variant, dim, bounds, td, cfg, seed)?, from),
+        Some(image) => {
+            let fresh = ActorCritic::pixels(variant, image, dim, bounds, td, cfg, seed)?;
+            restored(fresh, from)
+        }
+    }
+}
+
+fn restored<N: Critic + Send + 'static>(
+    ac: ActorCritic<N>,
+    from: Option<&Path>,
+) -> Result<Box<dyn Learner>> {
+    Ok(Box::new(match from {
+        Some(path) => ac.restore(path)?,
+        None => ac,
+    }))
+}
 
 /// Which actor-critic.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -49,25 +95,64 @@ pub enum Variant {
     Td3,
 }
 
-#[derive(Debug, Clone, PartialEq)]
+impl Variant {
+    /// The variant a family name stands for.
+    fn of(learner: &str) -> Variant {
+        if learner == TD3.name {
+            Variant::Td3
+        } else {
+            Variant::Ddpg
+        }
+    }
+
+    fn name(self) -> &'static str {
+        match self {
+            Variant::Ddpg => DDPG.name,
+            Variant::Td3 => TD3.name,
+        }
+    }
+
+    fn critics(self) -> usize {
+        match self {
+            Variant::Ddpg => 1,
+            Variant::Td3 => 2,
+        }
+    }
+
+    /// Critic updates per actor update: DDPG steps the actor every time.
+    fn policy_delay(self, cfg: &ActorCriticConfig) -> u64 {
+        match self {
+            Variant::Ddpg => 1,
+            Variant::Td3 => cfg.policy_delay,
+        }
+    }
+
+    /// Whether the target actions get smoothing noise (TD3 only).
+    fn smooths(self) -> bool {
+        self == Variant::Td3
+    }
+}
+
+/// The actor-critics' own settings (the config's `actor_*`, `critic_*`,
+/// noise, TD3 and pixel-head fields); the TD settings are [`TdConfig`].
+/// SAC reads the learning rates and widths too.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActorCriticConfig {
-    pub gamma: f64,
+    /// Adam's learning rate for the actor (`--lr` sets it too).
     pub actor_lr: f64,
+    /// Adam's learning rate for the critic(s) (`--lr` sets it too).
     pub critic_lr: f64,
+    /// The actor's hidden widths (Table IV: [40, 30]; Table V: [256, 256]).
     pub actor_hidden: Vec<usize>,
+    /// The critic's hidden widths; its input is [obs, action].
     pub critic_hidden: Vec<usize>,
-    /// The critic's per-sample TD loss.
-    pub loss: Loss,
-    /// Target schedule, counted in critic updates (DDPG) or in actor
-    /// updates (TD3).
-    pub target: TargetUpdate,
-    /// Global gradient-norm clip of each optimizer, `None` for none.
-    pub max_grad_norm: Option<f64>,
+    #[serde(flatten)]
     pub noise: NoiseConfig,
-    /// TD3: critic updates per actor update.
+    /// TD3: critic updates per actor (and target) update.
     pub policy_delay: u64,
-    /// TD3: smoothing noise std and clip, in half action ranges.
+    /// TD3: std of the target policy smoothing noise, in half action ranges.
     pub target_noise: f64,
+    /// TD3: the smoothing noise is clipped to +-this (half action ranges).
     pub target_noise_clip: f64,
     /// Weight of the actor's penalty on its pre-tanh outputs `z`,
     /// `action_l2 * mean(z^2)` (0: Algorithm 1's loss). Keeps the tanh off
@@ -80,192 +165,89 @@ pub struct ActorCriticConfig {
     /// DrQ's actor); false is Table VI's actor with its own conv stack.
     pub shared_encoder: bool,
     /// Pixels: every head's first hidden layer is LayerNorm then tanh
-    /// ([`FirstHidden::NormTanh`]); false is Table VI's ReLU.
+    /// (`FirstHidden::NormTanh`); false is Table VI's ReLU.
+    #[serde(default)]
     pub head_norm: bool,
 }
 
-impl ActorCriticConfig {
-    fn validate(&self) -> Result<()> {
-        let bad = |m: String| Err(Error::Config(m));
-        if !(0.0..=1.0).contains(&self.gamma) {
-            return bad(format!("gamma must be in [0, 1], got {}", self.gamma));
+impl Default for ActorCriticConfig {
+    /// Table V's widths, TD3's paper values for its own fields.
+    fn default() -> Self {
+        ActorCriticConfig {
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            actor_hidden: vec![256, 256],
+            critic_hidden: vec![256, 256],
+            noise: NoiseConfig::default(),
+            policy_delay: 2,
+            target_noise: 0.2,
+            target_noise_clip: 0.5,
+            action_l2: 0.0,
+            shared_encoder: false,
+            head_norm: false,
         }
+    }
+}
+
+impl ActorCriticConfig {
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Config(m));
         for (name, lr) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr)] {
             if !(lr.is_finite() && lr > 0.0) {
-                return bad(format!("{name} must be positive, got {lr}"));
+                return bad(format!("{name} must be > 0, got {lr}"));
+            }
+        }
+        for (name, widths) in [
+            ("actor_hidden", &self.actor_hidden),
+            ("critic_hidden", &self.critic_hidden),
+        ] {
+            if widths.is_empty() || widths.contains(&0) {
+                return bad(format!("{name} must list at least one non-zero width"));
             }
         }
         if self.policy_delay == 0 {
             return bad("policy_delay must be at least 1".into());
         }
-        if !(self.action_l2 >= 0.0 && self.action_l2.is_finite()) {
-            return bad(format!("action_l2 must be >= 0, got {}", self.action_l2));
+        for (name, v) in [
+            ("target_noise", self.target_noise),
+            ("target_noise_clip", self.target_noise_clip),
+            ("action_l2", self.action_l2),
+        ] {
+            if !(v >= 0.0 && v.is_finite()) {
+                return bad(format!("{name} must be >= 0, got {v}"));
+            }
         }
-        self.target.validate()
+        self.noise.validate()
     }
-}
-
-/// A net that can be a critic: its input from observations and actions.
-pub trait Critic: Net {
-    /// `rows` observations (`pixels` their images) with host actions of
-    /// `dim` values each.
-    fn with_actions(
-        &self,
-        obs: &[f32],
-        pixels: &[u8],
-        actions: &[f32],
-        dim: usize,
-        rows: usize,
-    ) -> Result<Self::Input>;
-
-    /// The actor's input with the actor's actions, feature-major `[dim,
-    /// rows]` and carrying their graph (the policy gradient flows through).
-    fn with_action_tensor(
-        &self,
-        actor_input: &Self::Input,
-        actions_t: &Tensor,
-    ) -> Result<Self::Input>;
-
-    /// The actor's input for the same `rows` observations (`obs` their
-    /// vectors) with host actions of `dim` values each: what that input
-    /// holds (the images, a shared encoder's features) is not built again.
-    fn beside_actor(
-        &self,
-        actor_input: &Self::Input,
-        obs: &[f32],
-        actions: &[f32],
-        dim: usize,
-        rows: usize,
-    ) -> Result<Self::Input>;
-}
-
-/// `[rows, a_dim + b_dim]`: each row's `a` values, then its `b` values.
-fn side_by_side(a: &[f32], a_dim: usize, b: &[f32], b_dim: usize, rows: usize) -> Result<Tensor> {
-    if rows == 0 || a.len() != rows * a_dim || b.len() != rows * b_dim {
-        return Err(Error::Shape(format!(
-            "{} and {} values for {rows} rows of {a_dim} + {b_dim}",
-            a.len(),
-            b.len()
-        )));
-    }
-    let mut x = Vec::with_capacity(rows * (a_dim + b_dim));
-    for i in 0..rows {
-        x.extend_from_slice(&a[i * a_dim..(i + 1) * a_dim]);
-        x.extend_from_slice(&b[i * b_dim..(i + 1) * b_dim]);
-    }
-    Ok(Tensor::from_vec(x, (rows, a_dim + b_dim), &Device::Cpu)?)
-}
-
-impl Critic for Mlp {
-    /// `[rows, obs_dim + dim]`: each row's observation, then its action.
-    fn with_actions(
-        &self,
-        obs: &[f32],
-        _pixels: &[u8],
-        actions: &[f32],
-        ad: usize,
-        rows: usize,
-    ) -> Result<Tensor> {
-        side_by_side(obs, self.in_dim().saturating_sub(ad), actions, ad, rows)
-    }
-
-    fn with_action_tensor(&self, obs_t: &Tensor, actions_t: &Tensor) -> Result<Tensor> {
-        Ok(Tensor::cat(&[&obs_t.t()?, actions_t], 0)?.t()?)
-    }
-
-    /// An MLP's input is the vectors alone: nothing to share.
-    fn beside_actor(
-        &self,
-        _actor_input: &Tensor,
-        obs: &[f32],
-        actions: &[f32],
-        ad: usize,
-        rows: usize,
-    ) -> Result<Tensor> {
-        self.with_actions(obs, &[], actions, ad, rows)
-    }
-}
-
-impl Critic for ConvNet {
-    /// The images and `[action, proprio]` beside them.
-    fn with_actions(
-        &self,
-        obs: &[f32],
-        pixels: &[u8],
-        actions: &[f32],
-        ad: usize,
-        rows: usize,
-    ) -> Result<ConvInput> {
-        Ok(ConvInput {
-            images: crate::net::images(pixels, rows, self.conv().input())?,
-            extra: Some(actions_then_proprio(self, obs, actions, ad, rows)?),
-            features: None,
-        })
-    }
-
-    fn with_action_tensor(&self, actor_input: &ConvInput, actions_t: &Tensor) -> Result<ConvInput> {
-        let a = actions_t.t()?;
-        let extra = match &actor_input.extra {
-            Some(proprio) => Tensor::cat(&[&a, proprio], 1)?,
-            None => a.contiguous()?,
-        };
-        Ok(ConvInput {
-            images: actor_input.images.clone(),
-            extra: Some(extra),
-            features: actor_input.features.clone(),
-        })
-    }
-
-    /// The features are taken only by the stack that computed them.
-    fn beside_actor(
-        &self,
-        actor_input: &ConvInput,
-        obs: &[f32],
-        actions: &[f32],
-        ad: usize,
-        rows: usize,
-    ) -> Result<ConvInput> {
-        Ok(ConvInput {
-            images: actor_input.images.clone(),
-            extra: Some(actions_then_proprio(self, obs, actions, ad, rows)?),
-            features: actor_input.features.clone(),
-        })
-    }
-}
-
-/// `[rows, ad + proprio]`: a conv critic's vector beside its features.
-fn actions_then_proprio(
-    net: &ConvNet,
-    obs: &[f32],
-    actions: &[f32],
-    ad: usize,
-    rows: usize,
-) -> Result<Tensor> {
-    let od = net.extra_dim().saturating_sub(ad);
-    side_by_side(actions, ad, obs, od, rows)
 }
 
 /// The actor, the critic(s), their targets and optimizers, and the noise.
 pub struct ActorCritic<N: Critic = Mlp> {
     variant: Variant,
+    td: TdConfig,
+    /// Counted in actor updates (DDPG: every critic update).
+    target: TargetUpdate,
     cfg: ActorCriticConfig,
     obs_dim: usize,
     bounds: ActionBounds,
     actor: TargetNet<N>,
     /// One for DDPG, two for TD3.
     critics: Vec<TargetNet<N>>,
-    /// The checkpoint format.
-    format: &'static str,
+    net: NetKind,
     noise: Noise,
     /// Critic updates so far.
     updates: u64,
     actor_updates: u64,
 }
 
-/// Header metadata of an actor-critic checkpoint.
+/// Header metadata of an actor-critic checkpoint; files written before
+/// `kind` existed have `format` instead.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 struct Meta {
-    format: String,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    kind: Option<Kind>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    format: Option<String>,
     actor_sizes: Vec<usize>,
     critic_sizes: Vec<usize>,
     updates: u64,
@@ -274,34 +256,28 @@ struct Meta {
     adam_steps: Vec<u64>,
 }
 
-impl Variant {
-    fn format(self) -> &'static str {
-        match self {
-            Variant::Ddpg => "agent.ddpg.v1",
-            Variant::Td3 => "agent.td3.v1",
-        }
-    }
-
-    /// A shared-encoder actor has no conv tensors of its own; normalised
-    /// heads hold the same tensors as ReLU ones but compute another function.
-    fn conv_format(self, cfg: &ActorCriticConfig) -> &'static str {
-        match (self, cfg.shared_encoder, cfg.head_norm) {
-            (Variant::Ddpg, false, false) => "agent.ddpg-conv.v1",
-            (Variant::Td3, false, false) => "agent.td3-conv.v1",
-            (Variant::Ddpg, true, false) => "agent.ddpg-conv-shared.v1",
-            (Variant::Td3, true, false) => "agent.td3-conv-shared.v1",
-            (Variant::Ddpg, false, true) => "agent.ddpg-conv-norm.v1",
-            (Variant::Td3, false, true) => "agent.td3-conv-norm.v1",
-            (Variant::Ddpg, true, true) => "agent.ddpg-conv-shared-norm.v1",
-            (Variant::Td3, true, true) => "agent.td3-conv-shared-norm.v1",
-        }
-    }
-
-    fn critics(self) -> usize {
-        match self {
-            Variant::Ddpg => 1,
-            Variant::Td3 => 2,
-        }
+/// The nets' sizes, optimizers and seeds for `variant` on `cfg`.
+fn net_spec<'a>(
+    variant: Variant,
+    obs_dim: usize,
+    dim: usize,
+    td: &TdConfig,
+    cfg: &'a ActorCriticConfig,
+    seed: u64,
+) -> NetSpec<'a> {
+    NetSpec {
+        obs_dim,
+        action_dim: dim,
+        actor_out: dim,
+        critics: variant.critics(),
+        actor_hidden: &cfg.actor_hidden,
+        critic_hidden: &cfg.critic_hidden,
+        actor_lr: cfg.actor_lr,
+        critic_lr: cfg.critic_lr,
+        max_grad_norm: td.max_grad_norm,
+        shared_encoder: cfg.shared_encoder,
+        head_norm: cfg.head_norm,
+        seed,
     }
 }
 
@@ -312,37 +288,25 @@ impl ActorCritic<Mlp> {
         variant: Variant,
         obs_dim: usize,
         bounds: ActionBounds,
+        td: &TdConfig,
         cfg: &ActorCriticConfig,
         seed: u64,
     ) -> Result<ActorCritic> {
-        cfg.validate()?;
         if cfg.shared_encoder || cfg.head_norm {
             return Err(Error::Config(
                 "shared_encoder and head_norm need pixel observations (a conv encoder)".into(),
             ));
         }
-        let dim = bounds.dim();
-        let actor = TargetNet::new(
-            &layer_sizes(obs_dim, &cfg.actor_hidden, dim),
+        Self::with(
+            variant,
+            obs_dim,
+            bounds,
+            td,
+            cfg,
             seed,
-            cfg.actor_lr,
-            cfg.max_grad_norm,
-        )?;
-        let critic_sizes = layer_sizes(obs_dim + dim, &cfg.critic_hidden, 1);
-        let critics = (0..variant.critics() as u64)
-            .map(|i| {
-                TargetNet::new(
-                    &critic_sizes,
-                    seed + 1 + i,
-                    cfg.critic_lr,
-                    cfg.max_grad_norm,
-                )
-            })
-            .collect::<Result<_>>()?;
-        let format = variant.format();
-        Ok(ActorCritic::from_nets(
-            variant, obs_dim, bounds, cfg, actor, critics, format,
-        ))
+            Nets::mlp,
+            NetKind::Mlp,
+        )
     }
 
     /// `mu(s)` of `rows` observations, row-major `[rows * dim]`, in the box.
@@ -368,95 +332,59 @@ impl ActorCritic<Mlp> {
         variant: Variant,
         obs_dim: usize,
         bounds: ActionBounds,
+        td: &TdConfig,
         cfg: &ActorCriticConfig,
     ) -> Result<ActorCritic> {
-        ActorCritic::new(variant, obs_dim, bounds, cfg, 0)?.restore(path)
+        ActorCritic::new(variant, obs_dim, bounds, td, cfg, 0)?.restore(path)
     }
 }
 
 impl ActorCritic<ConvNet> {
-    /// Table VI on pixels: the actor is Table VII's conv stack, the
-    /// `obs_dim` proprioceptive values beside its features, `actor_hidden`,
-    /// then `dim` pre-tanh outputs (the tanh is the action box's); critic
-    /// `i` the same stack with `[action, proprio]` beside the features,
-    /// `critic_hidden`, then Q. With `shared_encoder` the actor's stack is
-    /// critic 0's (its target actor's the target critic's). Seeds as in
-    /// [`ActorCritic::new`].
+    /// Table VI on pixels ([`Nets::conv`]); seeds as in [`ActorCritic::new`].
     pub fn pixels(
         variant: Variant,
-        image: ImageShape,
+        image: crate::net::ImageShape,
         obs_dim: usize,
         bounds: ActionBounds,
+        td: &TdConfig,
         cfg: &ActorCriticConfig,
         seed: u64,
     ) -> Result<Self> {
-        cfg.validate()?;
-        let dim = bounds.dim();
-        let first = if cfg.head_norm {
-            FirstHidden::NormTanh
-        } else {
-            FirstHidden::Relu
-        };
-        let net = |extra: usize, hidden: &[usize], out: usize, seed: u64| -> Result<ConvNet> {
-            Ok(
-                ConvNet::new(image, &TABLE_VII, extra, hidden, out, Output::Linear, seed)?
-                    .with_first_hidden(first),
-            )
-        };
-        let critics: Vec<TargetNet<ConvNet>> = (0..variant.critics() as u64)
-            .map(|i| {
-                let make = || net(dim + obs_dim, &cfg.critic_hidden, 1, seed + 1 + i);
-                TargetNet::from_nets(make()?, make()?, cfg.critic_lr, cfg.max_grad_norm)
-            })
-            .collect::<Result<_>>()?;
-        let head = HeadShape {
-            extra: obs_dim,
-            hidden: &cfg.actor_hidden,
-            out: dim,
-            output: Output::Linear,
-        };
-        let actor_net = |critic: &ConvNet| -> Result<ConvNet> {
-            if cfg.shared_encoder {
-                Ok(ConvNet::on_encoder(critic.conv(), head, seed)?.with_first_hidden(first))
-            } else {
-                net(obs_dim, &cfg.actor_hidden, dim, seed)
-            }
-        };
-        let actor = TargetNet::from_nets(
-            actor_net(&critics[0].online)?,
-            actor_net(&critics[0].target)?,
-            cfg.actor_lr,
-            cfg.max_grad_norm,
-        )?;
-        let format = variant.conv_format(cfg);
-        Ok(ActorCritic::from_nets(
-            variant, obs_dim, bounds, cfg, actor, critics, format,
-        ))
+        let conv = |spec: &NetSpec| Nets::conv(spec, image);
+        Self::with(variant, obs_dim, bounds, td, cfg, seed, conv, NetKind::Conv)
     }
 }
 
 impl<N: Critic> ActorCritic<N> {
-    fn from_nets(
+    /// The learner on the nets `nets` builds from the config's spec.
+    #[allow(clippy::too_many_arguments)]
+    fn with(
         variant: Variant,
         obs_dim: usize,
         bounds: ActionBounds,
+        td: &TdConfig,
         cfg: &ActorCriticConfig,
-        actor: TargetNet<N>,
-        critics: Vec<TargetNet<N>>,
-        format: &'static str,
-    ) -> Self {
-        ActorCritic {
+        seed: u64,
+        nets: impl FnOnce(&NetSpec) -> Result<Nets<N>>,
+        net: NetKind,
+    ) -> Result<Self> {
+        td.validate()?;
+        cfg.validate()?;
+        let nets = nets(&net_spec(variant, obs_dim, bounds.dim(), td, cfg, seed))?;
+        Ok(ActorCritic {
             variant,
+            td: td.clone(),
+            target: td.target(),
             cfg: cfg.clone(),
             obs_dim,
             noise: Noise::new(cfg.noise, bounds.dim()),
             bounds,
-            actor,
-            critics,
-            format,
+            actor: nets.actor,
+            critics: nets.critics,
+            net,
             updates: 0,
             actor_updates: 0,
-        }
+        })
     }
 
     pub fn bounds(&self) -> &ActionBounds {
@@ -501,17 +429,6 @@ impl<N: Critic> ActorCritic<N> {
         Ok(actions)
     }
 
-    /// Uniform actions over the box (before learning starts).
-    pub fn uniform(&self, rows: usize, rng: &mut dyn Rng) -> Vec<f32> {
-        let (low, high) = (self.bounds.low(), self.bounds.high());
-        (0..rows * low.len())
-            .map(|k| {
-                let j = k % low.len();
-                low[j] + rng.random::<f32>() * (high[j] - low[j])
-            })
-            .collect()
-    }
-
     /// Actor `actor`'s episode ended: its OU process restarts.
     pub fn end_episode(&mut self, actor: usize) {
         self.noise.reset(actor);
@@ -531,14 +448,11 @@ impl<N: Critic> ActorCritic<N> {
         read(&net.forward_t_no_grad(&x)?)
     }
 
-    /// One learner update on the batch: DDPG's Algorithm 1 lines 10-15, or
-    /// TD3's. `rng` draws TD3's smoothing noise.
+    /// One learner update on the batch (`update.rs`): DDPG's Algorithm 1
+    /// lines 10-15, or TD3's. `rng` draws TD3's smoothing noise.
     pub fn update(&mut self, batch: &Batch, rng: &mut dyn Rng) -> Result<UpdateStats> {
         self.check_batch(batch)?;
-        match self.variant {
-            Variant::Ddpg => ddpg::update(self, batch),
-            Variant::Td3 => td3::update(self, batch, rng),
-        }
+        update::update(self, batch, rng)
     }
 
     /// The actions of `net` (the actor or its target, evaluation mode) for
@@ -578,7 +492,7 @@ impl<N: Critic> ActorCritic<N> {
     /// `y_i = r_i + gamma * (1 - terminated_i) * q_next_i`: truncation
     /// bootstraps, only termination stops it.
     fn td_targets(&self, batch: &Batch, q_next: &[f32]) -> Vec<f32> {
-        let gamma = self.cfg.gamma as f32;
+        let gamma = self.td.gamma as f32;
         (0..batch.len())
             .map(|i| {
                 let boot = if batch.terminated[i] { 0.0 } else { q_next[i] };
@@ -605,7 +519,7 @@ impl<N: Critic> ActorCritic<N> {
         for i in 0..rows {
             let td = y[i] - q[i];
             let w = batch.weights[i];
-            let (l, slope) = self.cfg.loss.value_and_slope(td);
+            let (l, slope) = self.td.loss.value_and_slope(td);
             loss += (w * l) as f64;
             sum_q += q[i] as f64;
             dq.push(-w * inv_m * slope);
@@ -647,11 +561,20 @@ impl<N: Critic> ActorCritic<N> {
 
     /// Every target follows its net by the schedule, at update `count`.
     fn follow_targets(&self, count: u64) -> Result<()> {
-        self.actor.follow(&self.cfg.target, count)?;
+        self.actor.follow(&self.target, count)?;
         for c in &self.critics {
-            c.follow(&self.cfg.target, count)?;
+            c.follow(&self.target, count)?;
         }
         Ok(())
+    }
+
+    /// What this learner's checkpoint holds.
+    fn kind(&self) -> Kind {
+        Kind {
+            shared_encoder: self.cfg.shared_encoder,
+            head_norm: self.cfg.head_norm,
+            ..Kind::new(self.variant.name(), self.net)
+        }
     }
 
     fn named(&self) -> Named {
@@ -668,7 +591,8 @@ impl<N: Critic> ActorCritic<N> {
     /// saved: a resumed run starts fresh episodes, where it restarts anyway.
     pub fn save(&self, path: &Path) -> Result<()> {
         let meta = Meta {
-            format: self.format.into(),
+            kind: Some(self.kind()),
+            format: None,
             actor_sizes: self.actor.online.sizes(),
             critic_sizes: self.critics[0].online.sizes(),
             updates: self.updates,
@@ -687,7 +611,8 @@ impl<N: Critic> ActorCritic<N> {
     pub fn restore(self, path: &Path) -> Result<Self> {
         let (tensors, meta): (_, Meta) = checkpoint::load(path)?;
         let mut ac = self;
-        checkpoint::check_format(path, &meta.format, ac.format)?;
+        let saved = checkpoint::saved_kind(path, &meta.kind, &meta.format)?;
+        checkpoint::check_kind(path, &saved, &ac.kind())?;
         checkpoint::check_sizes(path, "actor", &meta.actor_sizes, &ac.actor.online.sizes())?;
         checkpoint::check_sizes(
             path,
@@ -717,6 +642,56 @@ impl<N: Critic> ActorCritic<N> {
             )));
         }
         check_columns(b, self.obs_dim, values.len(), b.len() * d)
+    }
+}
+
+impl<N: Critic + Send + 'static> Learner for ActorCritic<N> {
+    fn action_spec(&self) -> ActionSpec {
+        ActionSpec::Continuous {
+            dim: self.bounds.dim(),
+        }
+    }
+
+    /// Uniform until learning starts, then the actor plus annealed noise.
+    fn exploration(&self, at: RunPoint) -> Exploration {
+        if at.learning {
+            Exploration::Noise(self.cfg.noise.sigma_at(at.progress))
+        } else {
+            Exploration::Uniform
+        }
+    }
+
+    fn greedy(&self, obs: Rows) -> Result<Actions> {
+        let a = self.greedy_on(obs.vector, obs.pixels, obs.rows)?;
+        Ok(learner::continuous(&self.bounds, a))
+    }
+
+    fn explore(&mut self, obs: Rows, how: Exploration, rng: &mut dyn Rng) -> Result<Actions> {
+        let (vector, pixels, rows) = (obs.vector, obs.pixels, obs.rows);
+        let a = match how {
+            Exploration::Uniform => self.bounds.uniform(rows, rng),
+            Exploration::Noise(sigma) => {
+                ActorCritic::explore(self, vector, pixels, rows, sigma, rng)?
+            }
+            other => return Err(learner::unfit(other)),
+        };
+        Ok(learner::continuous(&self.bounds, a))
+    }
+
+    fn end_episode(&mut self, actor: usize) {
+        ActorCritic::end_episode(self, actor)
+    }
+
+    fn update(&mut self, batch: &Batch, rng: &mut dyn Rng) -> Result<UpdateStats> {
+        ActorCritic::update(self, batch, rng)
+    }
+
+    fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    fn save(&self, path: &Path) -> Result<()> {
+        ActorCritic::save(self, path)
     }
 }
 

@@ -2,8 +2,11 @@
 //! and smoothing, target schedules, the policy gradient and checkpoints.
 
 use super::*;
-use crate::config::NoiseKind;
+use crate::net::ImageShape;
+use crate::noise::NoiseKind;
 use crate::replay::{ActionSpec, Actions};
+use crate::target_net::Net;
+use crate::td::{Loss, TargetKind};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 
@@ -13,27 +16,28 @@ const DIM: usize = 2;
 /// Never updates the targets within a test, so they differ from the nets.
 const FROZEN: TargetUpdate = TargetUpdate::Hard { every: 1_000_000 };
 
-fn cfg(target: TargetUpdate) -> ActorCriticConfig {
-    ActorCriticConfig {
+/// gamma 0.9, MSE, no gradient clip, and `target`.
+fn td(target: TargetUpdate) -> TdConfig {
+    let (target_update, target_eta, target_every) = match target {
+        TargetUpdate::Soft { eta, every } => (TargetKind::Soft, eta, every),
+        TargetUpdate::Hard { every } => (TargetKind::Hard, 1.0, every),
+    };
+    TdConfig {
         gamma: 0.9,
-        actor_lr: 1e-3,
-        critic_lr: 1e-3,
+        loss: Loss::Mse,
+        target_update,
+        target_eta,
+        target_every,
+        max_grad_norm: None,
+    }
+}
+
+/// Small nets; the defaults for everything else.
+fn cfg() -> ActorCriticConfig {
+    ActorCriticConfig {
         actor_hidden: vec![16, 16],
         critic_hidden: vec![16, 16],
-        loss: Loss::Mse,
-        target,
-        max_grad_norm: None,
-        noise: NoiseConfig {
-            kind: NoiseKind::Gaussian,
-            theta: 0.15,
-            dt: 0.01,
-        },
-        policy_delay: 2,
-        target_noise: 0.2,
-        target_noise_clip: 0.5,
-        action_l2: 0.0,
-        shared_encoder: false,
-        head_norm: false,
+        ..ActorCriticConfig::default()
     }
 }
 
@@ -42,7 +46,11 @@ fn bounds() -> ActionBounds {
 }
 
 fn learner(variant: Variant, c: &ActorCriticConfig) -> ActorCritic {
-    ActorCritic::new(variant, OBS, bounds(), c, 5).unwrap()
+    learner_td(variant, c, &td(FROZEN))
+}
+
+fn learner_td(variant: Variant, c: &ActorCriticConfig, td: &TdConfig) -> ActorCritic {
+    ActorCritic::new(variant, OBS, bounds(), td, c, 5).unwrap()
 }
 
 fn batch(rows: usize, seed: u64) -> Batch {
@@ -79,7 +87,7 @@ fn batch_actions(b: &Batch) -> &[f32] {
 /// terminated one does not.
 #[test]
 fn ddpg_targets_bootstrap_through_truncation_only() {
-    let c = cfg(FROZEN);
+    let c = cfg();
     let mut ac = learner(Variant::Ddpg, &c);
     let b = batch(6, 1);
     let q = ac.q_values(0, &b.obs, batch_actions(&b), 6).unwrap();
@@ -115,7 +123,7 @@ fn ddpg_targets_bootstrap_through_truncation_only() {
 fn td3_targets_take_the_smaller_critic() {
     let c = ActorCriticConfig {
         target_noise: 0.0,
-        ..cfg(FROZEN)
+        ..cfg()
     };
     let mut ac = learner(Variant::Td3, &c);
     let b = batch(6, 2);
@@ -135,7 +143,7 @@ fn td3_targets_take_the_smaller_critic() {
         assert!((stats.td_errors[i] - want).abs() < 1e-5, "row {i}");
     }
     assert_eq!(
-        td3::clipped_double_q(&[1.0, -2.0], &[0.5, 3.0]),
+        update::clipped_double_q(&[1.0, -2.0], &[0.5, 3.0]),
         [0.5, -2.0]
     );
 }
@@ -147,13 +155,13 @@ fn td3_smoothing_noise_is_clipped() {
     let c = ActorCriticConfig {
         target_noise: 100.0,
         target_noise_clip: 0.25,
-        ..cfg(FROZEN)
+        ..cfg()
     };
     let ac = learner(Variant::Td3, &c);
     let mut rng = Pcg64::seed_from_u64(3);
     let centre = [0.0f32, 0.5].repeat(500);
     let mut a = centre.clone();
-    td3::smooth(&ac, &mut a, &mut rng);
+    update::smooth(&ac, &mut a, &mut rng);
     let half = [2.0f32, 0.5];
     let mut at_clip = 0;
     for (k, (x, c)) in a.iter().zip(&centre).enumerate() {
@@ -166,15 +174,15 @@ fn td3_smoothing_noise_is_clipped() {
     assert!(at_clip > 990, "{at_clip}");
     // Near a bound, the box clip wins.
     let mut edge = vec![2.0f32, 1.0];
-    td3::smooth(&ac, &mut edge, &mut rng);
+    update::smooth(&ac, &mut edge, &mut rng);
     assert!(edge[0] <= 2.0 && edge[1] <= 1.0);
 }
 
 /// TD3 steps the actor and the targets on every second update only.
 #[test]
 fn td3_delays_the_actor_and_the_targets() {
-    let c = cfg(TargetUpdate::Soft { eta: 0.5, every: 1 });
-    let mut ac = learner(Variant::Td3, &c);
+    let (c, t) = (cfg(), td(TargetUpdate::Soft { eta: 0.5, every: 1 }));
+    let mut ac = learner_td(Variant::Td3, &c, &t);
     let mut rng = Pcg64::seed_from_u64(4);
     let (actor0, target0) = (values(&ac.actor.online), values(&ac.critics[0].target));
     let s1 = ac.update(&batch(8, 5), &mut rng).unwrap();
@@ -197,8 +205,8 @@ fn td3_delays_the_actor_and_the_targets() {
 /// parameter is `0.1 * online + 0.9 * old target`, computed here by hand.
 #[test]
 fn soft_target_update_is_the_hand_computed_blend() {
-    let c = cfg(TargetUpdate::Soft { eta: 0.1, every: 2 });
-    let mut ac = learner(Variant::Ddpg, &c);
+    let (c, t) = (cfg(), td(TargetUpdate::Soft { eta: 0.1, every: 2 }));
+    let mut ac = learner_td(Variant::Ddpg, &c, &t);
     let mut rng = Pcg64::seed_from_u64(0);
     let (actor_t0, critic_t0) = (values(&ac.actor.target), values(&ac.critics[0].target));
     ac.update(&batch(8, 7), &mut rng).unwrap();
@@ -218,7 +226,7 @@ fn soft_target_update_is_the_hand_computed_blend() {
 /// actor's actions on the batch it stepped on.
 #[test]
 fn actor_step_climbs_the_critic() {
-    let c = cfg(FROZEN);
+    let c = cfg();
     let mut ac = learner(Variant::Ddpg, &c);
     let b = batch(32, 9);
     let q_of_mu = |ac: &ActorCritic| {
@@ -245,10 +253,7 @@ fn actor_step_climbs_the_critic() {
 fn the_action_penalty_pulls_actions_to_the_centre() {
     let b = batch(32, 9);
     let spread = |action_l2: f64| {
-        let c = ActorCriticConfig {
-            action_l2,
-            ..cfg(FROZEN)
-        };
+        let c = ActorCriticConfig { action_l2, ..cfg() };
         let mut ac = learner(Variant::Ddpg, &c);
         for (_, v) in ac.critics[0].online.named_vars() {
             v.set(&v.as_tensor().zeros_like().unwrap()).unwrap();
@@ -287,11 +292,10 @@ fn the_action_penalty_pulls_actions_to_the_centre() {
 fn exploration_stays_in_the_box() {
     let c = ActorCriticConfig {
         noise: NoiseConfig {
-            kind: NoiseKind::Ou,
-            theta: 0.15,
-            dt: 0.01,
+            noise: NoiseKind::Ou,
+            ..NoiseConfig::default()
         },
-        ..cfg(FROZEN)
+        ..cfg()
     };
     let mut ac = learner(Variant::Ddpg, &c);
     let mut rng = Pcg64::seed_from_u64(10);
@@ -300,7 +304,7 @@ fn exploration_stays_in_the_box() {
     assert_eq!(ac.explore(&b.obs, &[], 4, 0.0, &mut rng).unwrap(), greedy);
     for _ in 0..50 {
         let a = ac.explore(&b.obs, &[], 4, 5.0, &mut rng).unwrap();
-        let u = ac.uniform(4, &mut rng);
+        let u = ac.bounds().uniform(4, &mut rng);
         for x in [a, u] {
             for (k, v) in x.iter().enumerate() {
                 let (lo, hi) = [(-2.0, 2.0), (0.0, 1.0)][k % 2];
@@ -315,11 +319,14 @@ fn exploration_stays_in_the_box() {
 /// next update (TD3, so both critics, the delay counter and Adam's steps).
 #[test]
 fn checkpoint_round_trip_is_bit_identical() {
-    let c = cfg(TargetUpdate::Soft {
-        eta: 0.05,
-        every: 1,
-    });
-    let mut a = learner(Variant::Td3, &c);
+    let (c, t) = (
+        cfg(),
+        td(TargetUpdate::Soft {
+            eta: 0.05,
+            every: 1,
+        }),
+    );
+    let mut a = learner_td(Variant::Td3, &c, &t);
     let mut rng = Pcg64::seed_from_u64(12);
     for k in 0..5 {
         a.update(&batch(16, 20 + k), &mut rng).unwrap();
@@ -328,7 +335,7 @@ fn checkpoint_round_trip_is_bit_identical() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("td3.safetensors");
     a.save(&path).unwrap();
-    let mut b = ActorCritic::load(&path, Variant::Td3, OBS, bounds(), &c).unwrap();
+    let mut b = ActorCritic::load(&path, Variant::Td3, OBS, bounds(), &t, &c).unwrap();
     assert_eq!((b.updates(), b.actor_updates()), (5, 2));
     let probe = batch(10, 40);
     assert_eq!(
@@ -358,20 +365,20 @@ fn checkpoint_round_trip_is_bit_identical() {
 
     // DDPG cannot read a TD3 file, and the sizes must match the config.
     assert!(matches!(
-        ActorCritic::load(&path, Variant::Ddpg, OBS, bounds(), &c),
+        ActorCritic::load(&path, Variant::Ddpg, OBS, bounds(), &t, &c),
         Err(Error::Checkpoint { .. })
     ));
     let wider = ActorCriticConfig {
         critic_hidden: vec![32, 16],
         ..c.clone()
     };
-    assert!(ActorCritic::load(&path, Variant::Td3, OBS, bounds(), &wider).is_err());
+    assert!(ActorCritic::load(&path, Variant::Td3, OBS, bounds(), &t, &wider).is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn rejects_discrete_or_misshapen_batches_and_bad_configs() {
-    let c = cfg(FROZEN);
+    let c = cfg();
     let mut ac = learner(Variant::Ddpg, &c);
     let mut rng = Pcg64::seed_from_u64(0);
     let mut b = batch(4, 1);
@@ -385,9 +392,9 @@ fn rejects_discrete_or_misshapen_batches_and_bad_configs() {
         policy_delay: 0,
         ..c.clone()
     };
-    assert!(ActorCritic::new(Variant::Td3, OBS, bounds(), &bad, 0).is_err());
+    assert!(ActorCritic::new(Variant::Td3, OBS, bounds(), &td(FROZEN), &bad, 0).is_err());
     let bad = ActorCriticConfig { actor_lr: 0.0, ..c };
-    assert!(ActorCritic::new(Variant::Ddpg, OBS, bounds(), &bad, 0).is_err());
+    assert!(ActorCritic::new(Variant::Ddpg, OBS, bounds(), &td(FROZEN), &bad, 0).is_err());
 }
 
 /// DDPG and TD3 on a 36 x 36 grey image with a 3-vector beside it.
@@ -421,15 +428,28 @@ mod pixels {
             .collect()
     }
 
+    fn conv_td() -> TdConfig {
+        td(TargetUpdate::Soft { eta: 0.5, every: 1 })
+    }
+
     fn conv_cfg(shared_encoder: bool) -> ActorCriticConfig {
         ActorCriticConfig {
             shared_encoder,
-            ..cfg(TargetUpdate::Soft { eta: 0.5, every: 1 })
+            ..cfg()
         }
     }
 
     fn conv_learner(variant: Variant, shared_encoder: bool) -> ActorCritic<ConvNet> {
-        ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &conv_cfg(shared_encoder), 5).unwrap()
+        ActorCritic::pixels(
+            variant,
+            IMAGE,
+            OBS,
+            bounds(),
+            &conv_td(),
+            &conv_cfg(shared_encoder),
+            5,
+        )
+        .unwrap()
     }
 
     fn values(vars: Vec<(String, candle_core::Var)>) -> Vec<Vec<f32>> {
@@ -491,7 +511,7 @@ mod pixels {
                     head_norm,
                     ..conv_cfg(shared)
                 };
-                ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &c, 5).unwrap()
+                ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &conv_td(), &c, 5).unwrap()
             };
             let firsts = |ac: &ActorCritic<ConvNet>| -> Vec<FirstHidden> {
                 std::iter::once(&ac.actor)
@@ -537,15 +557,15 @@ mod pixels {
     fn an_mlp_learner_refuses_the_pixel_settings() {
         let shared = ActorCriticConfig {
             shared_encoder: true,
-            ..cfg(FROZEN)
+            ..cfg()
         };
         let normed = ActorCriticConfig {
             head_norm: true,
-            ..cfg(FROZEN)
+            ..cfg()
         };
         for c in [shared, normed] {
             assert!(matches!(
-                ActorCritic::new(Variant::Ddpg, OBS, bounds(), &c, 0),
+                ActorCritic::new(Variant::Ddpg, OBS, bounds(), &conv_td(), &c, 0),
                 Err(Error::Config(_))
             ));
         }
@@ -601,7 +621,7 @@ mod pixels {
             let path = dir.join("ac.safetensors");
             ac.save(&path).unwrap();
             let c = conv_cfg(shared);
-            let mut l = ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &c, 0)
+            let mut l = ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &conv_td(), &c, 0)
                 .unwrap()
                 .restore(&path)
                 .unwrap();
@@ -617,8 +637,16 @@ mod pixels {
                 ac.update(&b, &mut rng).unwrap()
             );
             assert_eq!(all_buffers(&l), all_buffers(&ac));
-            assert!(ActorCritic::load(&path, variant, OBS, bounds(), &cfg(FROZEN)).is_err());
-            let other = ActorCritic::pixels(variant, IMAGE, OBS, bounds(), &conv_cfg(!shared), 0);
+            assert!(ActorCritic::load(&path, variant, OBS, bounds(), &conv_td(), &cfg()).is_err());
+            let other = ActorCritic::pixels(
+                variant,
+                IMAGE,
+                OBS,
+                bounds(),
+                &conv_td(),
+                &conv_cfg(!shared),
+                0,
+            );
             assert!(
                 other.unwrap().restore(&path).is_err(),
                 "{variant:?} shared {shared}"

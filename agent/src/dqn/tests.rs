@@ -2,6 +2,7 @@
 
 use super::*;
 use crate::replay::{ActionSpec, Actions};
+use crate::td::{Loss, TargetKind};
 use candle_core::Var;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
@@ -9,16 +10,38 @@ use rand_pcg::Pcg64;
 const OBS: usize = 3;
 const ACTS: usize = 3;
 
-fn cfg(target: TargetUpdate, double_dqn: bool, loss: Loss) -> DqnConfig {
-    DqnConfig {
-        gamma: 0.9,
-        lr: 1e-3,
-        hidden: vec![16, 16],
-        double_dqn,
-        loss,
-        target,
-        max_grad_norm: None,
+/// A learner's two configs: the TD settings and the DQN's own.
+#[derive(Debug, Clone, Default)]
+struct Cfg {
+    td: TdConfig,
+    dqn: DqnConfig,
+}
+
+fn cfg(target: TargetUpdate, double_dqn: bool, loss: Loss) -> Cfg {
+    let (target_update, target_eta, target_every) = match target {
+        TargetUpdate::Soft { eta, every } => (TargetKind::Soft, eta, every),
+        TargetUpdate::Hard { every } => (TargetKind::Hard, 1.0, every),
+    };
+    Cfg {
+        td: TdConfig {
+            gamma: 0.9,
+            loss,
+            target_update,
+            target_eta,
+            target_every,
+            max_grad_norm: None,
+        },
+        dqn: DqnConfig {
+            lr: 1e-3,
+            hidden: vec![16, 16],
+            double_dqn,
+            ..DqnConfig::default()
+        },
     }
+}
+
+fn new(c: &Cfg, seed: u64) -> Result<Dqn> {
+    Dqn::new(OBS, ACTS, &c.td, &c.dqn, seed)
 }
 
 /// Never updates the target within a test, so target and online differ.
@@ -38,8 +61,8 @@ fn batch(rows: usize, seed: u64) -> Batch {
 }
 
 /// A learner whose online net has moved away from its target.
-fn trained(c: &DqnConfig, steps: usize) -> Dqn {
-    let mut d = Dqn::new(OBS, ACTS, c, 11).unwrap();
+fn trained(c: &Cfg, steps: usize) -> Dqn {
+    let mut d = new(c, 11).unwrap();
     for k in 0..steps {
         d.update(&batch(32, 100 + k as u64)).unwrap();
     }
@@ -229,7 +252,7 @@ fn soft_update_blends_every_n_updates() {
         false,
         Loss::Huber,
     );
-    let mut d = Dqn::new(OBS, ACTS, &c, 3).unwrap();
+    let mut d = new(&c, 3).unwrap();
     let t0 = values(&d.q.target);
     assert_eq!(t0, values(&d.q.online), "the target starts as a copy");
     d.update(&batch(32, 1)).unwrap();
@@ -254,7 +277,7 @@ fn soft_update_blends_every_n_updates() {
 #[test]
 fn hard_update_copies_every_n_updates() {
     let c = cfg(TargetUpdate::Hard { every: 3 }, false, Loss::Huber);
-    let mut d = Dqn::new(OBS, ACTS, &c, 3).unwrap();
+    let mut d = new(&c, 3).unwrap();
     let t0 = values(&d.q.target);
     for k in 1..=2 {
         d.update(&batch(32, k)).unwrap();
@@ -281,7 +304,7 @@ fn checkpoint_round_trip_restores_values_and_the_next_update() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("learner.safetensors");
     a.save(&path).unwrap();
-    let mut b = Dqn::load(&path, OBS, ACTS, &c).unwrap();
+    let mut b = Dqn::load(&path, OBS, ACTS, &c.td, &c.dqn).unwrap();
     assert_eq!(b.updates(), 7);
     assert_eq!(b.q.adam.steps(), 7);
     let probe = batch(10, 77);
@@ -311,7 +334,7 @@ fn checkpoint_round_trip_restores_values_and_the_next_update() {
     };
     assert_eq!(moments(&a), moments(&b));
     // A fresh learner from the same seed differs: the load did the work.
-    let fresh = Dqn::new(OBS, ACTS, &c, 11).unwrap();
+    let fresh = new(&c, 11).unwrap();
     assert_ne!(
         fresh.q_values(&probe.obs, 10).unwrap(),
         b.q_values(&probe.obs, 10).unwrap()
@@ -320,13 +343,13 @@ fn checkpoint_round_trip_restores_values_and_the_next_update() {
     // The layer sizes must match the config.
     let wider = DqnConfig {
         hidden: vec![32, 16],
-        ..c.clone()
+        ..c.dqn.clone()
     };
     assert!(matches!(
-        Dqn::load(&path, OBS, ACTS, &wider),
+        Dqn::load(&path, OBS, ACTS, &c.td, &wider),
         Err(Error::Checkpoint { .. })
     ));
-    assert!(Dqn::load(&path, OBS + 1, ACTS, &c).is_err());
+    assert!(Dqn::load(&path, OBS + 1, ACTS, &c.td, &c.dqn).is_err());
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
@@ -338,19 +361,14 @@ fn the_learner_can_move_to_another_thread() {
 
 #[test]
 fn init_is_deterministic_from_the_seed() {
-    let c = DqnConfig::default();
+    let c = Cfg::default();
     let probe = batch(8, 4).obs;
-    let q = |seed| {
-        Dqn::new(OBS, ACTS, &c, seed)
-            .unwrap()
-            .q_values(&probe, 8)
-            .unwrap()
-    };
+    let q = |seed| new(&c, seed).unwrap().q_values(&probe, 8).unwrap();
     assert_eq!(q(42), q(42));
     assert_ne!(q(42), q(43));
     // And so is training.
     let run = || {
-        let mut d = Dqn::new(OBS, ACTS, &c, 42).unwrap();
+        let mut d = new(&c, 42).unwrap();
         (0..3)
             .map(|k| d.update(&batch(64, k)).unwrap().loss)
             .collect::<Vec<_>>()
@@ -369,7 +387,7 @@ fn loss_decreases_on_a_fixed_regression_batch() {
         false,
         Loss::Mse,
     );
-    let mut d = Dqn::new(OBS, ACTS, &c, 5).unwrap();
+    let mut d = new(&c, 5).unwrap();
     let mut b = batch(64, 8);
     b.terminated = vec![true; 64];
     b.rewards = b.obs.chunks(OBS).map(|o| o[0] - 0.5 * o[1] + 0.3).collect();
@@ -398,7 +416,7 @@ fn greedy_is_the_row_argmax_for_any_number_of_rows() {
 
 #[test]
 fn rejects_bad_batches_and_configs() {
-    let mut d = Dqn::new(OBS, ACTS, &DqnConfig::default(), 0).unwrap();
+    let mut d = new(&Cfg::default(), 0).unwrap();
     let good = batch(4, 1);
     let mut b = good.clone();
     b.weights.pop();
@@ -415,30 +433,35 @@ fn rejects_bad_batches_and_configs() {
     assert!(d.update(&Batch::new(OBS, ActionSpec::Discrete)).is_err());
     assert_eq!(d.updates(), 0, "failed updates do not count");
 
-    let base = DqnConfig::default();
+    let base = Cfg::default();
+    let td = |td: TdConfig| Cfg { td, ..base.clone() };
     for bad in [
-        DqnConfig {
+        td(TdConfig {
             gamma: 1.5,
+            ..base.td.clone()
+        }),
+        Cfg {
+            dqn: DqnConfig {
+                lr: 0.0,
+                ..base.dqn.clone()
+            },
             ..base.clone()
         },
-        DqnConfig {
-            lr: 0.0,
-            ..base.clone()
-        },
-        DqnConfig {
-            target: TargetUpdate::Soft { eta: 0.0, every: 1 },
-            ..base.clone()
-        },
-        DqnConfig {
-            target: TargetUpdate::Hard { every: 0 },
-            ..base.clone()
-        },
-        DqnConfig {
+        td(TdConfig {
+            target_eta: 0.0,
+            ..base.td.clone()
+        }),
+        td(TdConfig {
+            target_update: TargetKind::Hard,
+            target_every: 0,
+            ..base.td.clone()
+        }),
+        td(TdConfig {
             max_grad_norm: Some(-1.0),
-            ..base.clone()
-        },
+            ..base.td.clone()
+        }),
     ] {
-        assert!(Dqn::new(OBS, ACTS, &bad, 0).is_err(), "{bad:?}");
+        assert!(new(&bad, 0).is_err(), "{bad:?}");
     }
 }
 
@@ -447,8 +470,8 @@ fn grad_norm_clipping_bounds_the_first_step() {
     // With a tiny clip the first Adam step is unchanged in size (Adam is scale
     // invariant) but the moments see the clipped gradient.
     let mut c = cfg(FROZEN, false, Loss::Mse);
-    c.max_grad_norm = Some(1e-3);
-    let mut d = Dqn::new(OBS, ACTS, &c, 1).unwrap();
+    c.td.max_grad_norm = Some(1e-3);
+    let mut d = new(&c, 1).unwrap();
     let mut b = batch(32, 2);
     b.rewards = vec![10.0; 32];
     d.update(&b).unwrap();
@@ -508,7 +531,7 @@ mod pixels {
             .collect()
     }
 
-    fn soft() -> DqnConfig {
+    fn soft() -> Cfg {
         cfg(
             TargetUpdate::Soft {
                 eta: 0.25,
@@ -525,7 +548,7 @@ mod pixels {
     /// mode: the target's statistics move only by the soft blend.
     #[test]
     fn batch_norm_trains_only_in_updates() {
-        let mut d = Dqn::pixels(IMAGE, PROPRIO, ACTS, &soft(), 5).unwrap();
+        let mut d = Dqn::pixels(IMAGE, PROPRIO, ACTS, &soft().td, &soft().dqn, 5).unwrap();
         let b = pixel_batch(8, 1);
         let (online0, target0) = (buffers(d.online()), buffers(d.target()));
         let q0 = d.q_values_on(&b.obs, &b.pixels, 8).unwrap();
@@ -559,7 +582,7 @@ mod pixels {
     /// included) and the same next update.
     #[test]
     fn checkpoint_round_trip_is_bit_identical() {
-        let mut d = Dqn::pixels(IMAGE, PROPRIO, ACTS, &soft(), 5).unwrap();
+        let mut d = Dqn::pixels(IMAGE, PROPRIO, ACTS, &soft().td, &soft().dqn, 5).unwrap();
         for k in 0..3 {
             d.update(&pixel_batch(8, 10 + k)).unwrap();
         }
@@ -567,7 +590,7 @@ mod pixels {
         std::fs::create_dir_all(&dir).unwrap();
         let path = dir.join("dqn.safetensors");
         d.save(&path).unwrap();
-        let mut l = Dqn::pixels(IMAGE, PROPRIO, ACTS, &soft(), 0)
+        let mut l = Dqn::pixels(IMAGE, PROPRIO, ACTS, &soft().td, &soft().dqn, 0)
             .unwrap()
             .restore(&path)
             .unwrap();
@@ -582,7 +605,7 @@ mod pixels {
         assert_eq!(l.update(&b).unwrap(), d.update(&b).unwrap());
         assert_eq!(buffers(l.online()), buffers(d.online()));
         assert!(
-            Dqn::load(&path, PROPRIO, ACTS, &soft()).is_err(),
+            Dqn::load(&path, PROPRIO, ACTS, &soft().td, &soft().dqn).is_err(),
             "a pixel checkpoint is no MLP checkpoint"
         );
         std::fs::remove_dir_all(&dir).unwrap();

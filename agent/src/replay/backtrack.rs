@@ -1,5 +1,4 @@
-//! Backtrack sampling (BT DQN / BT DDPG), as defined in
-//! `shared/reference/backtrack-sampling.md`:
+//! Backtrack sampling (BT DQN / BT DDPG), as defined in `docs/BACKTRACK.md`:
 //!
 //! - when an episode ends, each of its stored transitions gets its backtrack
 //!   distance `d_i = T_e - t_i` and the end kind;
@@ -40,7 +39,8 @@ use self::groups::{kind_of, Buckets, Groups, RUNNING};
 use super::alias::AliasTable;
 use super::storage::Storage;
 use super::{
-    check_lengths, ActionSpec, Batch, EndKind, ObsLayout, Progress, Replay, ReplayError, Transition,
+    check_lengths, ActionSpec, Batch, EndKind, ObsLayout, Progress, Replay, ReplayError,
+    TdPriority, Transition,
 };
 
 /// Where a stored transition stands in its episode.
@@ -54,6 +54,8 @@ pub enum EpisodeState {
 pub struct BacktrackReplay {
     storage: Storage,
     config: BacktrackConfig,
+    /// BT + PER: each backtrack weight times the TD-error priority.
+    per: Option<TdPriority>,
     buckets: Buckets,
     groups: Groups,
     /// Largest raw TD priority seen (BT + PER), given to new transitions.
@@ -90,17 +92,22 @@ impl BacktrackReplay {
         layout: impl Into<ObsLayout>,
         spec: ActionSpec,
         config: BacktrackConfig,
+        per: Option<TdPriority>,
     ) -> Result<Self, ReplayError> {
         config.validate()?;
+        if let Some(p) = &per {
+            p.validate()?;
+        }
         let storage = Storage::new(capacity, layout.into(), spec)?;
         Ok(BacktrackReplay {
             buckets: Buckets {
                 exact: config.exact_distances,
                 per_octave: config.buckets_per_octave,
             },
-            groups: Groups::new(capacity, config.per.is_some()),
+            groups: Groups::new(capacity, per.is_some()),
             storage,
             config,
+            per,
             max_raw: 1.0,
             alias: AliasTable::default(),
             masses: Vec::new(),
@@ -195,7 +202,7 @@ impl Replay for BacktrackReplay {
         if pushed.evicted {
             self.groups.remove(pushed.slot);
         }
-        let priority = match &self.config.per {
+        let priority = match &self.per {
             Some(p) => self.max_raw.powf(p.alpha),
             None => 1.0,
         };
@@ -224,7 +231,7 @@ impl Replay for BacktrackReplay {
         let mix = self.mixture(self.horizon(progress));
         let beta = progress.beta(self.config.beta0);
         let p_min = self.min_probability(&mix);
-        let prioritized = self.config.per.is_some();
+        let prioritized = self.per.is_some();
         if mix.rho < 1.0 {
             self.masses.clear();
             self.masses.extend(
@@ -261,7 +268,7 @@ impl Replay for BacktrackReplay {
 
     /// BT + PER: O(k log N) for k ids. Pure backtrack: checks lengths only.
     fn update_priorities(&mut self, indices: &[u64], td_errors: &[f32]) -> Result<(), ReplayError> {
-        let Some(per) = self.config.per else {
+        let Some(per) = self.per else {
             return check_lengths(indices, td_errors);
         };
         per.check(indices, td_errors)?;

@@ -451,29 +451,61 @@ pub trait Replay {
     }
 }
 
-/// Which sampler a run uses: DQN, PER DQN, or BT DQN (with or without PER).
-#[derive(Debug, Clone, PartialEq)]
-pub enum SamplerConfig {
+/// The sampler half of an algorithm: which transitions the learner sees.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+pub enum SamplerKind {
+    /// Uniform over the buffer.
+    #[serde(rename = "uniform")]
     Uniform,
-    Prioritized(PerConfig),
-    Backtrack(BacktrackConfig),
+    /// Prioritized by TD error (PER).
+    #[serde(rename = "per")]
+    Per,
+    /// Backtrack sampling: weights by distance to the episode's end.
+    #[serde(rename = "bt")]
+    Bt,
+    /// Backtrack weights times TD-error priorities.
+    #[serde(rename = "bt+per")]
+    BtPer,
 }
 
-/// Builds the sampler a config names over a buffer of `capacity` transitions.
+impl SamplerKind {
+    pub const ALL: [SamplerKind; 4] = [
+        SamplerKind::Uniform,
+        SamplerKind::Per,
+        SamplerKind::Bt,
+        SamplerKind::BtPer,
+    ];
+
+    /// The config's name for it.
+    pub fn name(self) -> &'static str {
+        match self {
+            SamplerKind::Uniform => "uniform",
+            SamplerKind::Per => "per",
+            SamplerKind::Bt => "bt",
+            SamplerKind::BtPer => "bt+per",
+        }
+    }
+}
+
+/// Builds the sampler `kind` over a buffer of `capacity` transitions, with
+/// the PER and backtrack parameters it uses.
 pub fn build(
     capacity: usize,
     layout: impl Into<ObsLayout>,
     spec: ActionSpec,
-    config: &SamplerConfig,
+    kind: SamplerKind,
+    per: &PerConfig,
+    backtrack: &BacktrackConfig,
 ) -> Result<Box<dyn Replay + Send>, ReplayError> {
     let layout = layout.into();
-    Ok(match config {
-        SamplerConfig::Uniform => Box::new(UniformReplay::new(capacity, layout, spec)?),
-        SamplerConfig::Prioritized(c) => {
-            Box::new(PrioritizedReplay::new(capacity, layout, spec, c.clone())?)
-        }
-        SamplerConfig::Backtrack(c) => {
-            Box::new(BacktrackReplay::new(capacity, layout, spec, c.clone())?)
+    let bt = |p| BacktrackReplay::new(capacity, layout, spec, backtrack.clone(), p);
+    Ok(match kind {
+        SamplerKind::Uniform => Box::new(UniformReplay::new(capacity, layout, spec)?),
+        SamplerKind::Per => Box::new(PrioritizedReplay::new(capacity, layout, spec, per.clone())?),
+        SamplerKind::Bt => Box::new(bt(None)?),
+        SamplerKind::BtPer => {
+            per.validate()?;
+            Box::new(bt(Some(per.priority()))?)
         }
     })
 }
@@ -513,18 +545,6 @@ mod tests {
         assert!(!c.matches(&Action::Discrete(0)));
     }
 
-    fn every_sampler() -> [SamplerConfig; 4] {
-        [
-            SamplerConfig::Uniform,
-            SamplerConfig::Prioritized(PerConfig::default()),
-            SamplerConfig::Backtrack(BacktrackConfig::default()),
-            SamplerConfig::Backtrack(BacktrackConfig {
-                per: Some(TdPriority::default()),
-                ..Default::default()
-            }),
-        ]
-    }
-
     /// Image rows go in and come out uint8, byte for byte beside their own
     /// vector, action and reward, through every sampler (evictions included);
     /// the net sees them only through `images`, scaled to [0, 1].
@@ -539,8 +559,9 @@ mod tests {
                 .map(|k| (id as u8 * 40 + next * 20 + k) ^ 0x80)
                 .collect()
         };
-        for cfg in every_sampler() {
-            let mut r = build(4, layout, ActionSpec::Discrete, &cfg).unwrap();
+        for kind in SamplerKind::ALL {
+            let (per, bt) = (PerConfig::default(), BacktrackConfig::default());
+            let mut r = build(4, layout, ActionSpec::Discrete, kind, &per, &bt).unwrap();
             for id in 0..6u64 {
                 let t = Transition {
                     obs: vec![id as f32],
@@ -563,7 +584,7 @@ mod tests {
             );
             for i in 0..b.len() {
                 let id = b.indices[i];
-                assert!(id >= 2, "{cfg:?}: evicted transition {id} drawn");
+                assert!(id >= 2, "{kind:?}: evicted transition {id} drawn");
                 assert_eq!(b.obs[i], id as f32);
                 assert_eq!(b.actions.as_discrete().unwrap()[i], id as u32);
                 assert_eq!(&b.pixels[i * 6..(i + 1) * 6], &image(id, 0)[..]);
@@ -606,8 +627,9 @@ mod tests {
 
     #[test]
     fn build_every_sampler() {
-        for cfg in every_sampler() {
-            let mut r = build(8, 2, ActionSpec::Continuous { dim: 1 }, &cfg).unwrap();
+        for kind in SamplerKind::ALL {
+            let (per, bt) = (PerConfig::default(), BacktrackConfig::default());
+            let mut r = build(8, 2, ActionSpec::Continuous { dim: 1 }, kind, &per, &bt).unwrap();
             let t = Transition {
                 obs: vec![0.0, 1.0],
                 action: Action::Continuous(vec![0.5]),

@@ -64,7 +64,9 @@ impl TdPriority {
 }
 
 /// PER parameters; the defaults are the paper's proportional variant.
-#[derive(Debug, Clone, PartialEq)]
+/// The config's `[per]` table (also the TD-priority part of BT + PER).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PerConfig {
     /// Default 0.6.
     pub alpha: f64,

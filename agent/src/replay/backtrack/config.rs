@@ -1,18 +1,23 @@
-//! Parameters of backtrack sampling (shared/reference/backtrack-sampling.md).
+//! Parameters of backtrack sampling (docs/BACKTRACK.md), the config's
+//! `[backtrack]` table.
 //!
 //! The defaults follow the reference's intent (start next to the episode end,
 //! widen backwards, never starve anything); none of them is measured yet and
 //! each must be tuned on the grid world and CartPole before it is trusted.
 
-use crate::replay::{Progress, ReplayError, TdPriority};
+use serde::{Deserialize, Serialize};
 
-#[derive(Debug, Clone, PartialEq)]
+use crate::replay::{Progress, ReplayError};
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct BacktrackConfig {
     /// Horizon at the start of training, in steps. Default 2: most of the
     /// backtrack mass on the last few steps, whose targets are exact.
     pub h0: f64,
     /// Horizon once the curriculum is done. `None` (default): the length of
     /// the longest episode that has ended so far (h0 until one has).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
     pub h_max: Option<f64>,
     /// Fraction of training over which `h` moves from `h0` to `h_max`.
     /// Default 0.5: the second half trains at the full horizon.
@@ -25,9 +30,6 @@ pub struct BacktrackConfig {
     pub lambda_trunc: f64,
     /// IS exponent at the start, annealed linearly to 1. Default 0.4 (PER's).
     pub beta0: f64,
-    /// BT + PER: multiply each backtrack weight by the transition's TD-error
-    /// priority. Default `None` (pure backtrack).
-    pub per: Option<TdPriority>,
     /// Distances below this get a group each (exact weights). Default 64.
     pub exact_distances: u32,
     /// Beyond `exact_distances`, groups are log-spaced with this many per
@@ -46,7 +48,6 @@ impl Default for BacktrackConfig {
             rho: 0.2,
             lambda_trunc: 0.5,
             beta0: 0.4,
-            per: None,
             exact_distances: 64,
             buckets_per_octave: 16,
         }
@@ -81,10 +82,7 @@ impl BacktrackConfig {
         if self.exact_distances == 0 || self.buckets_per_octave == 0 {
             return bad("exact_distances and buckets_per_octave must be >= 1");
         }
-        match &self.per {
-            Some(p) => p.validate(),
-            None => Ok(()),
-        }
+        Ok(())
     }
 
     /// `h(l) = h0 + (h_max - h0) * min(1, l / (kappa L))`, with `longest`

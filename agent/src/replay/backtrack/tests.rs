@@ -12,7 +12,15 @@ use crate::replay::storage::tests::step;
 use crate::replay::TdPriority;
 
 fn replay(capacity: usize, config: BacktrackConfig) -> BacktrackReplay {
-    BacktrackReplay::new(capacity, 2, ActionSpec::Discrete, config).unwrap()
+    BacktrackReplay::new(capacity, 2, ActionSpec::Discrete, config, None).unwrap()
+}
+
+fn replay_per(
+    capacity: usize,
+    config: BacktrackConfig,
+    per: Option<TdPriority>,
+) -> BacktrackReplay {
+    BacktrackReplay::new(capacity, 2, ActionSpec::Discrete, config, per).unwrap()
 }
 
 fn config(h0: f64, rho: f64, lambda_trunc: f64) -> BacktrackConfig {
@@ -216,13 +224,7 @@ fn distances_after_eviction() {
 #[test]
 fn model_check_under_eviction() {
     for per in [None, Some(TdPriority::default())] {
-        let mut r = replay(
-            50,
-            BacktrackConfig {
-                per,
-                ..Default::default()
-            },
-        );
+        let mut r = replay_per(50, BacktrackConfig::default(), per);
         let mut rng = Pcg64::seed_from_u64(17);
         let mut current: Vec<Vec<u64>> = vec![Vec::new(); 3];
         let mut expected = HashMap::new();
@@ -528,7 +530,7 @@ fn horizon_follows_the_curriculum() {
             ..Default::default()
         },
     ] {
-        assert!(BacktrackReplay::new(4, 2, ActionSpec::Discrete, bad).is_err());
+        assert!(BacktrackReplay::new(4, 2, ActionSpec::Discrete, bad, None).is_err());
     }
 }
 
@@ -540,15 +542,15 @@ fn bt_per_matches_its_definition() {
         alpha: 0.7,
         epsilon: 0.01,
     };
-    let mut r = replay(
+    let mut r = replay_per(
         200,
         BacktrackConfig {
             h0: 4.0,
             h_max: Some(4.0),
             rho: 0.2,
-            per: Some(per),
             ..Default::default()
         },
+        Some(per),
     );
     for (i, len) in [20, 8, 35, 12].into_iter().enumerate() {
         episode(

@@ -1,0 +1,160 @@
+use super::*;
+use crate::learner::{Exploration, Learner, RunPoint};
+
+#[test]
+fn toml_round_trip() {
+    let mut c = TrainConfig::default();
+    c.env_kwargs.insert("rows".into(), toml::Value::Integer(5));
+    c.backtrack.h_max = Some(50.0);
+    let back = TrainConfig::from_toml(&c.to_toml().unwrap()).unwrap();
+    assert_eq!(back, c);
+}
+
+#[test]
+fn set_reaches_nested_and_typed_fields() {
+    let c = TrainConfig::default();
+    let c = c.set("backtrack.rho=0.1").unwrap();
+    assert_eq!(c.backtrack.rho, 0.1);
+    let c = c.set("algo=per-dqn").unwrap();
+    assert_eq!(c.algo().to_string(), "per-dqn");
+    let c = c.set("hidden=[64, 32]").unwrap();
+    assert_eq!(c.dqn.hidden, vec![64, 32]);
+    let c = c.set("lr=1").unwrap();
+    assert_eq!(c.dqn.lr, 1.0);
+    let c = c.set("max_grad_norm=none").unwrap();
+    assert_eq!(c.td.max_grad_norm, None);
+    let c = c.set("backtrack.h_max=20").unwrap();
+    assert_eq!(c.backtrack.h_max, Some(20.0));
+    let c = c.set("sampler=bt+per").unwrap().set("learner=td3").unwrap();
+    assert_eq!(c.algo().to_string(), "bt-per-td3");
+    for bad in [
+        "no_such_field=1",
+        "gamma=2",
+        "gamma=1",
+        "per.nope=1",
+        "backtrack.nope=1",
+        "batch_size",
+        "algo=sac-bt",
+        "learner=a2c",
+        "sampler=bt-per",
+    ] {
+        assert!(c.set(bad).is_err(), "{bad}");
+    }
+    let err = format!("{:#}", c.set("no_such_field=1").unwrap_err());
+    assert!(
+        err.contains("no_such_field") && err.contains("gamma"),
+        "{err}"
+    );
+}
+
+/// Configs written with one `algo` field (every run directory, preset and
+/// result before the learner and sampler were apart) read as the pair.
+#[test]
+fn algo_is_an_alias_for_the_pair() {
+    let mut table = TrainConfig::default().to_table().unwrap();
+    table.remove("learner");
+    table.remove("sampler");
+    table.insert("algo".into(), "bt-td3".into());
+    let c = TrainConfig::from_table(table.clone()).unwrap();
+    assert_eq!((c.learner.name(), c.sampler), ("td3", SamplerKind::Bt));
+    let text = c.to_toml().unwrap();
+    assert!(text.contains("learner = \"td3\"") && text.contains("sampler = \"bt\""));
+    assert!(!text.contains("algo"), "{text}");
+    // A layer's algo replaces both halves of the config under it.
+    let layer: toml::Table = "algo = \"dqn\"".parse().unwrap();
+    assert_eq!(c.merged(&layer).unwrap().algo().to_string(), "dqn");
+    // One layer naming the algorithm twice is refused.
+    table.insert("learner".into(), "dqn".into());
+    assert!(TrainConfig::from_table(table).is_err());
+}
+
+#[test]
+fn merge_is_partial() {
+    let c = TrainConfig::default();
+    let layer: toml::Table = "gamma = 0.9\n[backtrack]\nrho = 0.5\n".parse().unwrap();
+    let m = c.merged(&layer).unwrap();
+    assert_eq!(m.td.gamma, 0.9);
+    assert_eq!(m.backtrack.rho, 0.5);
+    assert_eq!(m.backtrack.h0, c.backtrack.h0);
+    assert_eq!(m.dqn.lr, c.dqn.lr);
+}
+
+#[test]
+fn epsilon_schedule() {
+    let c = TrainConfig::default().dqn;
+    assert_eq!(c.epsilon(0.0), 1.0);
+    assert!((c.epsilon(0.25) - 0.75).abs() < 1e-12);
+    let c = DqnConfig {
+        eps_end: 0.04,
+        eps_fraction: 0.16,
+        ..c
+    };
+    assert!((c.epsilon(0.08) - 0.52).abs() < 1e-12);
+    assert!((c.epsilon(0.5) - 0.04).abs() < 1e-12);
+}
+
+fn learner_for(c: &TrainConfig, env: crate::env::EnvShape) -> Box<dyn Learner> {
+    (c.learner.family().build)(&c.setup(&env, 0)).unwrap()
+}
+
+fn pendulum() -> crate::env::EnvShape {
+    crate::env::EnvShape {
+        obs_dim: 3,
+        image: None,
+        action: crate::env::ActionSpace::Box {
+            low: vec![-2.0],
+            high: vec![2.0],
+        },
+    }
+}
+
+#[test]
+fn actor_critic_fields_and_exploration() {
+    let c = TrainConfig::default()
+        .set("algo=bt-td3")
+        .unwrap()
+        .set("noise=ou")
+        .unwrap()
+        .set("noise_sigma=0.4")
+        .unwrap()
+        .set("noise_sigma_final=0.1")
+        .unwrap()
+        .set("noise_fraction=0.5")
+        .unwrap()
+        .set("critic_hidden=[400, 300]")
+        .unwrap();
+    assert_eq!((c.learner.name(), c.sampler), ("td3", SamplerKind::Bt));
+    assert_eq!(c.actor_critic.noise.noise, crate::noise::NoiseKind::Ou);
+    assert_eq!(c.actor_critic.critic_hidden, vec![400, 300]);
+    let ac = learner_for(&c, pendulum());
+    let at = |progress, learning| RunPoint { progress, learning };
+    assert_eq!(
+        ac.exploration(at(0.0, false)),
+        Exploration::Uniform,
+        "before learning_starts"
+    );
+    assert_eq!(ac.exploration(at(0.0, true)), Exploration::Noise(0.4));
+    for (progress, want) in [(0.25, 0.25), (0.5, 0.1), (0.9, 0.1)] {
+        let Exploration::Noise(sigma) = ac.exploration(at(progress, true)) else {
+            panic!("noise after learning_starts")
+        };
+        assert!((sigma - want).abs() < 1e-12, "{sigma} at {progress}");
+    }
+    let dqn = TrainConfig::default();
+    let cart_pole = crate::env::EnvShape {
+        obs_dim: 4,
+        image: None,
+        action: crate::env::ActionSpace::Discrete { n: 2, start: 0 },
+    };
+    let q = learner_for(&dqn, cart_pole);
+    assert_eq!(q.exploration(at(0.25, false)), Exploration::Epsilon(0.75));
+    assert!(c.set("policy_delay=0").is_err());
+    assert!(c.set("ou_theta=-1").is_err());
+    assert!(c.set("noise=pink").is_err());
+    assert!(c.set("head_norm=true").unwrap().actor_critic.head_norm);
+    let err = dqn.set("head_norm=true").unwrap_err();
+    assert!(
+        format!("{err:#}").contains("actor-critic settings"),
+        "{err:#}"
+    );
+}

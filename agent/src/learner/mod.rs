@@ -1,0 +1,135 @@
+//! The seam between the training loop and the learners: a [`Learner`] acts
+//! (greedy or exploring), updates on a batch, and saves itself; the loop
+//! never knows which family it drives. The families are listed once, in
+//! [`registry`]; the sampler half of an algorithm is the replay buffer's
+//! business (`replay::build`).
+//!
+//! Why a trait object: the loop holds one learner for a whole run and calls
+//! it a few times per env step, so a virtual call costs nothing measurable,
+//! while a new family is one file and one registry line instead of an arm
+//! in every method of an enum. Each family is still generic over its nets
+//! (`Dqn<Mlp>`, `Dqn<ConvNet>`), so the update itself is monomorphic.
+
+pub mod registry;
+
+use std::path::Path;
+
+use rand::Rng;
+
+use crate::actor_critic::{ActionBounds, ActorCriticConfig};
+use crate::dqn::DqnConfig;
+use crate::env::{ActionSpace, EnvShape};
+use crate::replay::{ActionSpec, Actions, Batch};
+use crate::td::{TdConfig, UpdateStats};
+use crate::{Error, Result};
+
+pub use registry::{Family, LearnerKind, FAMILIES};
+
+/// One trainable agent: its nets, optimizers and counters.
+pub trait Learner: Send {
+    /// What the replay buffer stores per action.
+    fn action_spec(&self) -> ActionSpec;
+
+    /// How the actors pick their actions at `at`.
+    fn exploration(&self, at: RunPoint) -> Exploration;
+
+    /// Greedy actions: argmax Q, or the actor without noise.
+    fn greedy(&self, obs: Rows) -> Result<Actions>;
+
+    /// Exploring actions, row `i` for actor `i`.
+    fn explore(&mut self, obs: Rows, how: Exploration, rng: &mut dyn Rng) -> Result<Actions>;
+
+    /// Actor `actor`'s episode ended (an OU process restarts).
+    fn end_episode(&mut self, _actor: usize) {}
+
+    /// One update on the batch (IS weights applied); `td_errors` feed
+    /// `Replay::update_priorities`. `rng` draws any noise the update needs.
+    fn update(&mut self, batch: &Batch, rng: &mut dyn Rng) -> Result<UpdateStats>;
+
+    /// Learner updates so far (critic updates for the actor-critics).
+    fn updates(&self) -> u64;
+
+    /// Writes nets, optimizer state and counters to one file, atomically.
+    fn save(&self, path: &Path) -> Result<()>;
+
+    /// Online `Q(s, .)` of `rows` vector observations, row-major, for a
+    /// learner that has one (the grid world's Q-error metric).
+    fn q_values(&self, _obs: &[f32], _rows: usize) -> Option<Result<Vec<f32>>> {
+        None
+    }
+}
+
+/// Observations as a learner takes them: `rows` row-major f32 vectors
+/// (normalised) and their uint8 images (`pixels`, empty without).
+#[derive(Debug, Clone, Copy)]
+pub struct Rows<'a> {
+    pub vector: &'a [f32],
+    pub pixels: &'a [u8],
+    pub rows: usize,
+}
+
+/// Where the run is when the actors act.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunPoint {
+    /// Fraction of the run done, in [0, 1].
+    pub progress: f64,
+    /// Env steps have reached `learning_starts`.
+    pub learning: bool,
+}
+
+/// How the actors pick their actions this step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Exploration {
+    /// Epsilon-greedy with this epsilon (DQN).
+    Epsilon(f64),
+    /// Uniform over the action box (the actor-critics before learning starts).
+    Uniform,
+    /// The actor's action plus noise of this sigma (DDPG / TD3).
+    Noise(f64),
+    /// A sample of the stochastic policy (SAC).
+    Policy,
+}
+
+/// What a family's `build` and `load` get: the env's shape and the
+/// config's learner sections.
+pub struct Setup<'a> {
+    /// The family's registry name.
+    pub learner: &'static str,
+    pub shape: &'a EnvShape,
+    pub td: &'a TdConfig,
+    pub dqn: &'a DqnConfig,
+    pub actor_critic: &'a ActorCriticConfig,
+    /// Initialisation seed.
+    pub seed: u64,
+}
+
+impl Setup<'_> {
+    /// The env's action box; an error for a discrete env.
+    pub fn bounds(&self) -> Result<ActionBounds> {
+        match &self.shape.action {
+            ActionSpace::Box { low, high } => ActionBounds::new(low.clone(), high.clone()),
+            other => Err(Error::Config(format!("{other} is not a Box space"))),
+        }
+    }
+
+    /// The number of discrete actions; an error for a Box env.
+    pub fn n_actions(&self) -> Result<usize> {
+        match &self.shape.action {
+            ActionSpace::Discrete { n, .. } => Ok(*n),
+            other => Err(Error::Config(format!("{other} is not a Discrete space"))),
+        }
+    }
+}
+
+/// Continuous actions of `bounds.dim()` values per row.
+pub fn continuous(bounds: &ActionBounds, values: Vec<f32>) -> Actions {
+    Actions::Continuous {
+        dim: bounds.dim(),
+        values,
+    }
+}
+
+/// An exploration this learner does not know: the loop asked the wrong one.
+pub fn unfit(how: Exploration) -> Error {
+    Error::Config(format!("exploration {how:?} does not fit this learner"))
+}
