@@ -1,11 +1,16 @@
 """Benchmark: in-process gymnasium vs env-server (through the Rust client) vs
 a gym-http-api style Flask baseline, side by side in one run.
 
-Writes docs/BENCHMARKS.md (and prints every measurement as JSON on stdout).
+Writes its section of docs/BENCHMARKS.md (tables, commands, machine) and
+the raw results, every round and measurement, to
+docs/results/bench-env-server.json, which the section links; it also prints
+them as JSON on stdout.
 
     make bench            # = .venv/bin/python scripts/bench.py
     .venv/bin/python scripts/bench.py --quick      # a smoke run, seconds
     .venv/bin/python scripts/bench.py --no-build   # expect the example built
+    .venv/bin/python scripts/bench.py --from-json docs/results/bench-env-server.json
+                          # rewrite the section from saved results, measuring nothing
 
 The machine is shared and noisy, so the numbers that matter are the ratios,
 all taken in this one run on the same machine; client and server run side by
@@ -39,6 +44,8 @@ import machine  # scripts/machine.py
 ROOT = Path(__file__).resolve().parent.parent
 CLIENT = ROOT / "target" / "release" / "examples" / "bench_client"
 OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
+#: The raw results; the page links them instead of holding them.
+OUT_JSON = ROOT / "docs" / "results" / "bench-env-server.json"
 #: The top of docs/BENCHMARKS.md; each section below it is written by its own script.
 PAGE_INTRO = ("# Benchmarks\n\nEach section is written by the script it names; rerun that script to "
               "refresh it. The machine is shared and noisy: compare ratios taken in one run.")
@@ -374,7 +381,16 @@ def fmt(x, nd=0):
     return f"{x:,.{nd}f}"
 
 
-def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
+def write_results(r: dict, path: Path) -> None:
+    """The raw results (the machine included, so that the section can be
+    rewritten from this file alone: `--from-json`)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(r, indent=1) + "\n")
+
+
+def write_markdown(r: dict, path: Path, argv: list[str], json_path: Path = OUT_JSON) -> None:
+    """Rewrite the section in `path` from the results `r`, linking the raw
+    results at `json_path` (written by `write_results`)."""
     m = r["machine"]
     ip1, ipv, ipp = r["inproc_single"], r["inproc_vector"], r.get("inproc_pixels")
     s1, sv, sp, fl = r.get("server_single"), r.get("server_vector"), r.get("server_pixels"), r.get("flask_single")
@@ -504,13 +520,9 @@ def write_markdown(r: dict, path: Path, argv: list[str]) -> None:
         for note in notes:
             L.append(f"- {note}")
         L.append("")
-    L.append("<details><summary>raw results (JSON)</summary>")
+    link = Path(os.path.relpath(json_path, path.parent)).as_posix()
+    L.append(f"Raw results (every round, every measurement, the machine): [{link}]({link}).")
     L.append("")
-    L.append("```json")
-    L.append(json.dumps({k: v for k, v in r.items() if k != "machine"}, indent=1))
-    L.append("```")
-    L.append("")
-    L.append("</details>")
     doc_sections.write_section(path, "env-server-bench", "scripts/bench.py", L, PAGE_INTRO)
 
 
@@ -662,8 +674,11 @@ def main(argv=None) -> int:
                          "taken per round and their median reported (default: %(default)s)")
     ap.add_argument("--quick", action="store_true", help="a smoke run with few steps (numbers not meaningful)")
     ap.add_argument("--no-build", action="store_true", help="do not run cargo build (expect the example built)")
-    ap.add_argument("--out", type=Path, default=OUT_MD)
-    ap.add_argument("--json", type=Path, default=None, help="also write the raw results here")
+    ap.add_argument("--out", type=Path, default=OUT_MD, help="the page to write (default: %(default)s)")
+    ap.add_argument("--json", type=Path, default=OUT_JSON,
+                    help="the raw results, linked from the page (default: %(default)s)")
+    ap.add_argument("--from-json", type=Path, default=None, metavar="RESULTS",
+                    help="measure nothing: rewrite the page's section from these saved results")
     ap.add_argument("--log-dir", type=Path, default=ROOT / "target" / "bench-logs")
     ap.add_argument("--server-cmd", default=None,
                     help="command to start env-server (default: this python -m env_server serve)")
@@ -672,6 +687,13 @@ def main(argv=None) -> int:
         a.single_steps = a.flask_steps = 1_000
         a.vector_steps, a.pixel_steps, a.encode_reps, a.rounds = 100, 50, 200, 2
     a.rounds = max(1, a.rounds)
+    if a.from_json:
+        r = json.loads(a.from_json.read_text())
+        if a.from_json.resolve() != a.json.resolve():
+            write_results(r, a.json)
+        write_markdown(r, a.out, r.get("argv", []), a.json)
+        log(f"wrote {a.out} from {a.from_json}")
+        return 0
 
     t_start = time.monotonic()
     if not a.no_build:
@@ -681,7 +703,8 @@ def main(argv=None) -> int:
     if not CLIENT.exists():
         raise SystemExit(f"{CLIENT} not found: build it with cargo build --release -p protocol --example bench_client")
 
-    r: dict = {"machine": machine_info(), "notes": [], "rounds": {}}
+    # argv: the page names a run's own flags ("# this run").
+    r: dict = {"machine": machine_info(), "argv": argv, "notes": [], "rounds": {}}
     py = sys.executable
     env = dict(os.environ)
     env.setdefault("MUJOCO_GL", "egl")
@@ -781,11 +804,10 @@ def main(argv=None) -> int:
     r["elapsed_s"] = round(time.monotonic() - t_start, 1)
     if a.quick:
         r["notes"].append("--quick run: too few steps for meaningful numbers.")
-    write_markdown(r, a.out, argv)
-    if a.json:
-        a.json.write_text(json.dumps(r, indent=1))
+    write_results(r, a.json)
+    write_markdown(r, a.out, argv, a.json)
     print(json.dumps(r, indent=1))
-    log(f"wrote {a.out} in {r['elapsed_s']} s")
+    log(f"wrote {a.out} and {a.json} in {r['elapsed_s']} s")
     for t in r["targets"]:
         word = {True: "MET    ", False: "NOT MET", None: "FAILED "}[t["met"]]
         log(f"{word} {t['target']}: {t['measured']}")

@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
 """Agent benchmarks, side by side in one run; writes the "agent" section of
-docs/BENCHMARKS.md.
+docs/BENCHMARKS.md (tables, commands, machine) and the raw results to
+docs/results/bench-agent.json, which the section links.
 
 1. The learner's update step (Table I MLP 4-256-256-2, batch 64, Adam, Huber,
    soft target update) and batch-1 greedy action latency: candle
@@ -17,6 +18,8 @@ docs/BENCHMARKS.md.
    K = 1).
 
     .venv/bin/python scripts/bench_agent.py [--rounds 3] [--torch-python PATH]
+    .venv/bin/python scripts/bench_agent.py --from-json docs/results/bench-agent.json
+                          # rewrite the section from saved results, measuring nothing
 
 PyTorch is not a project dependency: point `--torch-python` (or
 $TORCH_PYTHON) at an interpreter that has it; without one the PyTorch rows
@@ -45,6 +48,8 @@ ROOT = Path(__file__).resolve().parent.parent
 AGENT = Path(os.environ.get("AGENT_BIN", ROOT / "target" / "release" / "agent"))
 PYTHON = ROOT / ".venv" / "bin" / "python"
 OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
+#: The raw results; the page links them instead of holding them.
+OUT_JSON = ROOT / "docs" / "results" / "bench-agent.json"
 PAGE_INTRO = ("# Benchmarks\n\nEach section is written by the script it names; rerun that script to "
               "refresh it. The machine is shared and noisy: compare ratios taken in one run.")
 LINE = re.compile(r"^(update \(batch 64\)|greedy \(batch 1\))\s+p50\s+([\d.]+) us\s+mean\s+([\d.]+) us")
@@ -173,21 +178,37 @@ def med(xs) -> float:
     return statistics.median(xs)
 
 
-def write(lr: dict, ac: dict, args, torch_ver: str | None, load: tuple) -> None:
+def machine_info(rounds: int, torch_ver: str | None, load: tuple) -> dict:
+    """What the section says about the run, kept with the raw results."""
+    return {"date": f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC", "cpu": machine.cpu_model(),
+            "nproc": os.cpu_count(), "loadavg_start": load[0], "loadavg_end": load[1],
+            "torch": torch_ver, "rounds": rounds}
+
+
+def write_results(results: dict, path: Path) -> None:
+    """`{"machine", "learner", "actors"}`: enough to rewrite the section (`--from-json`)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(results, indent=1) + "\n")
+
+
+def write(results: dict, out: Path = OUT_MD, json_path: Path = OUT_JSON) -> None:
+    """Rewrite the section in `out` from `results`, linking the raw results at `json_path`."""
+    m, lr, ac = results["machine"], results["learner"], results["actors"]
+    rounds, torch_ver = m["rounds"], m["torch"]
     L = ["## Agent: learner step against PyTorch, and actor scaling", "",
          "Written by `scripts/bench_agent.py`; do not edit by hand.", "",
-         f"- date: {_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC; {machine.cpu_model()}, "
-         f"nproc = {os.cpu_count()}; load average at the start {load[0]}, at the end {load[1]}",
+         f"- date: {m['date']}; {m['cpu']}, "
+         f"nproc = {m['nproc']}; load average at the start {m['loadavg_start']}, at the end {m['loadavg_end']}",
          "- reproduce: `.venv/bin/python scripts/bench_agent.py"
-         + (f" --rounds {args.rounds}" if args.rounds != 3 else "")
+         + (f" --rounds {rounds}" if rounds != 3 else "")
          + " --torch-python /path/to/python-with-torch` (builds `cargo bench -p agent --bench learner`; "
          "`make` targets build `target/release/agent`)"]
-    if float(load[0].split()[0]) > (os.cpu_count() or 1):
+    if float(m["loadavg_start"].split()[0]) > (m["nproc"] or 1):
         L.append("- **The machine was loaded (load average above the core count): these figures are "
                  "noisy, PyTorch's more than ours; rerun on a quiet machine before trusting a ratio.**")
     L.append("")
     L += ["### Learner (one thread each, `RAYON_NUM_THREADS=1` and `torch.set_num_threads(1)`)", "",
-          f"Medians over {args.rounds} interleaved rounds of each round's p50; torch {torch_ver or 'not run'}.", "",
+          f"Medians over {rounds} interleaved rounds of each round's p50; torch {torch_ver or 'not run'}.", "",
           "| | candle (ours) | PyTorch Adam | PyTorch fused Adam | ours / PyTorch (best of the two) |",
           "|---|---:|---:|---:|---:|"]
     for row, label in (("update", "update step, batch 64 (µs)"), ("greedy", "greedy action, batch 1 (µs)")):
@@ -206,7 +227,7 @@ def write(lr: dict, ac: dict, args, torch_ver: str | None, load: tuple) -> None:
           + (f": **{'met' if update_ratio <= 0.8 else 'not met'}**." if update_ratio else "."), ""]
 
     L += ["### `agent train` env steps per second, CartPole-v1, K actors", "",
-          f"Median over {args.rounds} rounds of each run's rate (env steps over seconds of its "
+          f"Median over {rounds} rounds of each run's rate (env steps over seconds of its "
           "`metrics.jsonl` intervals, the first one, warm-up, dropped). *embedded*: the one server "
           "`train` starts, one vector instance of K copies (sync). *two servers*: two `env_server serve` "
           "processes given as `--env-url` twice, K/2 copies on each, stepped concurrently. *collect*: no "
@@ -236,11 +257,11 @@ def write(lr: dict, ac: dict, args, torch_ver: str | None, load: tuple) -> None:
           "throughput reaches the run; with the updates per transition held fixed (per step) the "
           "update time per env step is fixed too and more actors only shrink the env's share of the "
           "time (Amdahl: the learner and the actors take turns on one thread). What per round costs in "
-          "learning is in docs/AGENT.md (\"K actors\").", "",
-          "<details><summary>raw results (JSON)</summary>", "", "```json",
-          json.dumps({"learner": lr, "actors": ac}, indent=1), "```", "", "</details>"]
-    doc_sections.write_section(OUT_MD, "agent-bench", "scripts/bench_agent.py", L, PAGE_INTRO)
-    log(f"wrote {OUT_MD.relative_to(ROOT)}")
+          "learning is in docs/AGENT.md (\"K actors\").", ""]
+    link = Path(os.path.relpath(json_path, out.parent)).as_posix()
+    L += [f"Raw results (every round of every run): [{link}]({link}).", ""]
+    doc_sections.write_section(out, "agent-bench", "scripts/bench_agent.py", L, PAGE_INTRO)
+    log(f"wrote {out}")
 
 
 def main() -> int:
@@ -248,7 +269,18 @@ def main() -> int:
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--torch-python", default=os.environ.get("TORCH_PYTHON"),
                     help="a Python with torch installed (default $TORCH_PYTHON)")
+    ap.add_argument("--out", type=Path, default=OUT_MD, help="the page to write (default: %(default)s)")
+    ap.add_argument("--json", type=Path, default=OUT_JSON,
+                    help="the raw results, linked from the page (default: %(default)s)")
+    ap.add_argument("--from-json", type=Path, default=None, metavar="RESULTS",
+                    help="measure nothing: rewrite the page's section from these saved results")
     args = ap.parse_args()
+    if args.from_json:
+        results = json.loads(args.from_json.read_text())
+        if args.from_json.resolve() != args.json.resolve():
+            write_results(results, args.json)
+        write(results, args.out, args.json)
+        return 0
     if args.torch_python and not shutil.which(args.torch_python) and not Path(args.torch_python).exists():
         log(f"{args.torch_python} not found; PyTorch rows left out")
         args.torch_python = None
@@ -258,7 +290,11 @@ def main() -> int:
     lr = learner(args.rounds, args.torch_python)
     ac = actors(args.rounds)
     load1 = " ".join(f"{x:.2f}" for x in os.getloadavg())
-    write(lr, ac, args, torch_version(args.torch_python) if args.torch_python else None, (load0, load1))
+    torch_ver = torch_version(args.torch_python) if args.torch_python else None
+    results = {"machine": machine_info(args.rounds, torch_ver, (load0, load1)), "learner": lr, "actors": ac}
+    write_results(results, args.json)
+    write(results, args.out, args.json)
+    log(f"wrote {args.json}")
     return 0
 
 
