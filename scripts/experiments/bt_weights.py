@@ -3,7 +3,7 @@ limit: the share of the batch from the last 10 steps of episodes, the
 effective number of distinct transitions (1 / sum P(i)^2, as a fraction of
 the buffer) and the mean importance weight of a sampled transition (the
 factor the critic's step is scaled by, against uniform replay's 1), from the
-definition in docs/AGENT.md with its defaults (h0 2, kappa 0.5, rho 0.2,
+definition in docs/BACKTRACK.md with its defaults (h0 2, kappa 0.5, rho 0.2,
 beta0 0.4, h_max the episode length).
 
     .venv/bin/python scripts/experiments/bt_weights.py
