@@ -69,13 +69,19 @@ class Task:
     sets: tuple[str, ...] = ()
     #: What sets this task apart from another on the same env and algos, for its heading.
     variant: str = ""
+    #: Reading lines written by hand: where the investigation notes behind the section are.
+    notes: tuple[str, ...] = ()
 
 
-#: The light grasp configuration of docs/AGENT.md, from the state or from pixels.
+#: Reading lines pointing at docs/notes/ (the investigations behind a section).
+NOTE_PIXEL_AC = ("- How this config was found (saturated actors, dead heads, DrQ-v2's recipe, the penalty "
+                 "on z) and each seed's actor: [notes/pixel-actor-critic.md](notes/pixel-actor-critic.md).")
+
+#: The light grasp configuration of docs/notes/pixel-grasping.md, from the state or from pixels.
 GRASP_LIGHT = ("batch_size=32", "buffer_size=50000")
 GRASP_SETS = ("pixel_size=64", *GRASP_LIGHT, "env_kwargs={ observe_block = false, block_range = 0.05 }")
 #: BT DDPG from pixels: Table VI's heads die or saturate on the conv features
-#: within the first thousand updates (docs/AGENT.md, "Dead heads"): the actor
+#: within the first thousand updates (docs/notes/pixel-actor-critic.md, "Dead heads"): the actor
 #: on the critic's encoder, normalised heads and DrQ-v2's shift, slower actor
 #: and wide early noise.
 GRASP_DDPG = Task(
@@ -84,7 +90,8 @@ GRASP_DDPG = Task(
     "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
     algos=("bt-ddpg",), success=True, preset="robotic-grasping",
     sets=GRASP_SETS + ("shared_encoder=true", "head_norm=true", "random_shift=4", "actor_lr=1e-4",
-                       "noise_sigma=1.0", "noise_sigma_final=0.1", "noise_fraction=0.25"))
+                       "noise_sigma=1.0", "noise_sigma_final=0.1", "noise_fraction=0.25"),
+    notes=(NOTE_PIXEL_AC,))
 
 TASKS = {
     "cartpole": Task(
@@ -109,7 +116,9 @@ TASKS = {
         "Robot2DReach-v0", 50_000, 2_500, 10, -4.0,
         "success rate and return against steps for DDPG vs BT DDPG (the threshold, -4, is a mean "
         "fingertip distance under 4 cm over the 100-step episode; success is ending within 1 cm).",
-        (25_000, 50_000), (-20.0, 0.0), algos=("ddpg", "bt-ddpg"), success=True),
+        (25_000, 50_000), (-20.0, 0.0), algos=("ddpg", "bt-ddpg"), success=True,
+        notes=("- How the `Robot2DReach-v0` defaults were tuned (DDPG, seed 0): "
+               "[notes/robot2d-tuning.md](notes/robot2d-tuning.md).",)),
     "reacher": Task(
         "dm_control/reacher/easy", 100_000, 10_000, 10, 900.0,
         "the return at 100,000 steps for DDPG, BT DDPG, TD3 and BT TD3 (1,000-step episodes, reward "
@@ -119,19 +128,23 @@ TASKS = {
         "BipedalWalker-v3", 300_000, 20_000, 5, 300.0,
         "the return at 300,000 steps, as far as the machine allows (Stable-Baselines3's tuned TD3 is "
         "reported at 306 after 1,000,000 steps and DDPG at 198; 300 is \"solved\").",
-        (100_000, 200_000, 300_000), (-200.0, 350.0), algos=CONTINUOUS),
+        (100_000, 200_000, 300_000), (-200.0, 350.0), algos=CONTINUOUS,
+        notes=("- Episodes that end in a fall, what BT draws from them, and the actors: "
+               "[notes/backtrack-truncation.md](notes/backtrack-truncation.md).",)),
     # The project's grasp task from 64x64 RGB frames beside the gripper's
     # 4-vector, the block within 5 cm of the centre: the light configuration
-    # of docs/AGENT.md ("Can it learn here?"); 42x42 cannot locate the block.
+    # of docs/notes/pixel-grasping.md ("Can it learn here?"); 42x42 cannot locate the block.
     "grasp-dqn": Task(
         "RobotGraspDiscrete-v0", 40_000, 5_000, 10, -10.0,
         "success rate against steps for BT DQN (discrete actions) from pixels (the threshold, -10, "
         "is ours: a grasp and lift within about 15 of the 50 steps).", (20_000, 40_000), (-50.0, 0.0),
         algos=("bt-dqn",), success=True, preset="robotic-grasping", sets=GRASP_SETS
-        + ("eps_fraction=0.2", "eps_end=0.05")),
+        + ("eps_fraction=0.2", "eps_end=0.05"),
+        notes=("- The probes before this sweep (42 x 42 against 64 x 64 frames, the reward's loophole): "
+               "[notes/pixel-grasping.md](notes/pixel-grasping.md).",)),
     "grasp-ddpg": GRASP_DDPG,
     # The same with a light penalty on the actor's pre-tanh outputs, against
-    # the tanh saturating at a corner of the box (docs/AGENT.md, "Bang-bang actors").
+    # the tanh saturating at a corner of the box (docs/notes/pixel-actor-critic.md, "Bang-bang actors").
     "grasp-ddpg-l2": replace(GRASP_DDPG, sets=GRASP_DDPG.sets + ("action_l2=0.01",), variant="action_l2 = 0.01"),
     # The same task from the state (block position observed), where a run
     # takes minutes: BT beside its base algorithm on a task whose episodes terminate.
@@ -140,7 +153,10 @@ TASKS = {
         "(ours, beside the pixel runs) success rate against steps for DDPG, BT DDPG, TD3 and "
         "BT TD3 from the state: the 10-vector with the block's position.", (20_000, 40_000),
         (-50.0, 0.0), algos=CONTINUOUS, success=True, preset="robotic-grasping",
-        sets=("observation=state", *GRASP_LIGHT, "env_kwargs={ observe_block = true, block_range = 0.05 }")),
+        sets=("observation=state", *GRASP_LIGHT, "env_kwargs={ observe_block = true, block_range = 0.05 }"),
+        notes=("- BT against its base where episodes end in success, and the policies the seeds end at: "
+               "[notes/backtrack-truncation.md](notes/backtrack-truncation.md), \"BT against its base on a "
+               "task that terminates\".",)),
 }
 
 
@@ -366,13 +382,16 @@ def reading(task: Task, agg: dict, args) -> list[str]:
     terminated, episodes = agg["ends"]
     out.append(f"- Training episodes that ended by termination (not the time limit), all runs together: "
                f"{terminated:,} of {episodes:,}."
-               + (" With none, backtrack weights have no exact terminal value to start from: see "
-                  "docs/AGENT.md, \"Backtracking where episodes only truncate\"." if not terminated else ""))
+               + (" With none, backtrack weights have no exact terminal value to start from: "
+                  "[notes/backtrack-truncation.md](notes/backtrack-truncation.md) measures what the "
+                  "sampler draws instead (the batches, BT's parameters, reacher's saturated actors)."
+                  if not terminated else ""))
     if any(len(runs[a]) < len(args.seeds) for a in args.algos):
         counts = ", ".join(f"{a}: {len(runs[a])}" for a in args.algos)
         out.append(f"- **Incomplete sweep** ({counts} of {len(args.seeds)} seeds): the numbers above "
                    "are over the completed runs only.")
     out.append(f"- {len(args.seeds)} seeds is a small sample: one seed more or less can flip a count above.")
+    out += list(task.notes)
     return out
 
 
