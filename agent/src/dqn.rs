@@ -39,6 +39,7 @@ pub const DQN: Family = Family {
     continuous: false,
     build: |s| make(s, None),
     load: |s, path| make(s, Some(path)),
+    options: None,
 };
 
 /// A fresh learner (`from` None, initialised from `seed`) or one restored

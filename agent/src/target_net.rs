@@ -206,18 +206,25 @@ impl<N: Net> TargetNet<N> {
     /// buffers), `{prefix}adam.m.*` and `{prefix}adam.v.*` to a checkpoint's
     /// tensors.
     pub fn name_into(&self, prefix: &str, named: &mut Named) {
-        for (which, net) in [("online", &self.online), ("target", &self.target)] {
-            for (name, var) in net.named_params().iter().chain(&net.named_buffers()) {
-                named.push(format!("{prefix}{which}.{name}"), var);
-            }
-        }
-        let names = self.online.named_params().into_iter().map(|(n, _)| n);
-        for ((name, m), v) in names
-            .zip(self.adam.first_moments())
-            .zip(self.adam.second_moments())
-        {
-            named.push(format!("{prefix}adam.m.{name}"), m);
-            named.push(format!("{prefix}adam.v.{name}"), v);
-        }
+        name_net(&format!("{prefix}online."), &self.online, named);
+        name_net(&format!("{prefix}target."), &self.target, named);
+        name_adam(prefix, &self.online, &self.adam, named);
+    }
+}
+
+/// Adds `{prefix}NAME` for each of `net`'s parameters and buffers.
+pub fn name_net<N: Net>(prefix: &str, net: &N, named: &mut Named) {
+    for (name, var) in net.named_params().iter().chain(&net.named_buffers()) {
+        named.push(format!("{prefix}{name}"), var);
+    }
+}
+
+/// Adds `{prefix}adam.m.NAME` and `{prefix}adam.v.NAME`: the moments `adam`
+/// keeps for `net`'s parameters.
+pub fn name_adam<N: Net>(prefix: &str, net: &N, adam: &Adam, named: &mut Named) {
+    let names = net.named_params().into_iter().map(|(n, _)| n);
+    for ((name, m), v) in names.zip(adam.first_moments()).zip(adam.second_moments()) {
+        named.push(format!("{prefix}adam.m.{name}"), m);
+        named.push(format!("{prefix}adam.v.{name}"), v);
     }
 }

@@ -36,7 +36,7 @@ use crate::noise::{Noise, NoiseConfig};
 use crate::policy::{Critic, NetSpec, Nets};
 use crate::replay::{ActionSpec, Actions, Batch};
 use crate::target_net::TargetNet;
-use crate::td::{check_columns, TargetUpdate, TdConfig, UpdateStats};
+use crate::td::{check_columns, Loss, TargetUpdate, TdConfig, UpdateStats};
 use crate::{Error, Result};
 
 /// DDPG as the registry lists it.
@@ -58,6 +58,7 @@ const fn family(name: &'static str, about: &'static str) -> Family {
         continuous: true,
         build: |s| make(Variant::of(s.learner), s, None),
         load: |s, path| make(Variant::of(s.learner), s, Some(path)),
+        options: None,
     }
 }
 
@@ -489,50 +490,12 @@ impl<N: Critic> ActorCritic<N> {
         read(&net.forward_t_no_grad(&x)?)
     }
 
-    /// `y_i = r_i + gamma * (1 - terminated_i) * q_next_i`: truncation
-    /// bootstraps, only termination stops it.
     fn td_targets(&self, batch: &Batch, q_next: &[f32]) -> Vec<f32> {
-        let gamma = self.td.gamma as f32;
-        (0..batch.len())
-            .map(|i| {
-                let boot = if batch.terminated[i] { 0.0 } else { q_next[i] };
-                batch.rewards[i] + gamma * boot
-            })
-            .collect()
+        td_targets(self.td.gamma, batch, q_next)
     }
 
-    /// One Adam step of critic `c` on `mean_i(w_i * loss(y_i - Q_c(s_i, a_i)))`;
-    /// returns that loss, the mean Q and the TD errors, all before the step.
-    fn critic_step(&mut self, c: usize, batch: &Batch, y: &[f32]) -> Result<(f32, f32, Vec<f32>)> {
-        let rows = batch.len();
-        let (actions, dim) = batch.actions.as_continuous().expect("checked");
-        let critic = &mut self.critics[c];
-        let x = critic
-            .online
-            .with_actions(&batch.obs, &batch.pixels, actions, dim, rows)?;
-        let q_t = critic.online.forward_t(&x)?;
-        let q = read(&q_t)?;
-        let inv_m = 1.0 / rows as f32;
-        let (mut loss, mut sum_q) = (0f64, 0f64);
-        let mut td_errors = Vec::with_capacity(rows);
-        let mut dq = Vec::with_capacity(rows);
-        for i in 0..rows {
-            let td = y[i] - q[i];
-            let w = batch.weights[i];
-            let (l, slope) = self.td.loss.value_and_slope(td);
-            loss += (w * l) as f64;
-            sum_q += q[i] as f64;
-            dq.push(-w * inv_m * slope);
-            td_errors.push(td);
-        }
-        let dq = Tensor::from_vec(dq, (1, rows), &Device::Cpu)?;
-        let grads = q_t.mul(&dq)?.sum_all()?.backward()?;
-        critic.adam.step(&grads)?;
-        Ok((
-            (loss / rows as f64) as f32,
-            (sum_q / rows as f64) as f32,
-            td_errors,
-        ))
+    fn critic_step(&mut self, c: usize, batch: &Batch, y: &[f32]) -> Result<CriticStep> {
+        critic_step(&mut self.critics[c], self.td.loss, batch, y)
     }
 
     /// One Adam step of the actor up the deterministic policy gradient:
@@ -695,8 +658,62 @@ impl<N: Critic + Send + 'static> Learner for ActorCritic<N> {
     }
 }
 
+/// `y_i = r_i + gamma * (1 - terminated_i) * q_next_i`: truncation
+/// bootstraps, only termination stops it.
+pub(crate) fn td_targets(gamma: f64, batch: &Batch, q_next: &[f32]) -> Vec<f32> {
+    let gamma = gamma as f32;
+    (0..batch.len())
+        .map(|i| {
+            let boot = if batch.terminated[i] { 0.0 } else { q_next[i] };
+            batch.rewards[i] + gamma * boot
+        })
+        .collect()
+}
+
+/// What a critic's TD step measured, before the step: the weighted loss,
+/// the mean Q and the TD errors.
+pub(crate) type CriticStep = (f32, f32, Vec<f32>);
+
+/// One Adam step of `critic` on `mean_i(w_i * loss(y_i - Q(s_i, a_i)))`
+/// with the batch's continuous actions (checked by the caller).
+pub(crate) fn critic_step<N: Critic>(
+    critic: &mut TargetNet<N>,
+    loss_fn: Loss,
+    batch: &Batch,
+    y: &[f32],
+) -> Result<CriticStep> {
+    let rows = batch.len();
+    let (actions, dim) = batch.actions.as_continuous().expect("checked");
+    let x = critic
+        .online
+        .with_actions(&batch.obs, &batch.pixels, actions, dim, rows)?;
+    let q_t = critic.online.forward_t(&x)?;
+    let q = read(&q_t)?;
+    let inv_m = 1.0 / rows as f32;
+    let (mut loss, mut sum_q) = (0f64, 0f64);
+    let mut td_errors = Vec::with_capacity(rows);
+    let mut dq = Vec::with_capacity(rows);
+    for i in 0..rows {
+        let td = y[i] - q[i];
+        let w = batch.weights[i];
+        let (l, slope) = loss_fn.value_and_slope(td);
+        loss += (w * l) as f64;
+        sum_q += q[i] as f64;
+        dq.push(-w * inv_m * slope);
+        td_errors.push(td);
+    }
+    let dq = Tensor::from_vec(dq, (1, rows), &Device::Cpu)?;
+    let grads = q_t.mul(&dq)?.sum_all()?.backward()?;
+    critic.adam.step(&grads)?;
+    Ok((
+        (loss / rows as f64) as f32,
+        (sum_q / rows as f64) as f32,
+        td_errors,
+    ))
+}
+
 /// A contiguous CPU f32 tensor's values.
-fn read(t: &Tensor) -> Result<Vec<f32>> {
+pub(crate) fn read(t: &Tensor) -> Result<Vec<f32>> {
     Ok(t.flatten_all()?.to_vec1::<f32>()?)
 }
 

@@ -7,26 +7,60 @@
 use anyhow::{bail, Context, Result};
 
 use super::{Algo, TrainConfig};
+use crate::learner::LearnerKind;
 
 impl TrainConfig {
     /// Reads a full table back (a run's `config.toml`, or a merge), checking
     /// every key and value.
     pub fn from_table(mut table: toml::Table) -> Result<TrainConfig> {
         expand_algo(&mut table)?;
-        let config: TrainConfig = toml::Value::Table(table.clone())
+        let mut config: TrainConfig = toml::Value::Table(table)
             .try_into()
             .context("the config has a wrong field")?;
-        // The flattened sections cannot refuse unknown keys themselves
-        // (serde's `deny_unknown_fields` does not work through `flatten`):
-        // every key read must come back out.
-        let known = config.to_table()?;
-        if let Some(key) = table.keys().find(|k| !known.contains_key(*k)) {
-            let mut names: Vec<&String> = known.keys().collect();
-            names.sort();
-            bail!("the config has an unknown field {key:?}; the fields are {names:?}");
-        }
+        config.families = config.resolve_families()?;
         config.validate()?;
         Ok(config)
+    }
+
+    /// The family tables with their defaults filled in, the learner's own
+    /// included. serde hands a flattened map every key that no named field
+    /// took, the flattened sections' keys too, and those sections cannot
+    /// refuse unknown keys themselves (`deny_unknown_fields` does not work
+    /// through `flatten`): so what the sections do not serialise back must
+    /// be a family's table.
+    fn resolve_families(&self) -> Result<toml::Table> {
+        let sections = TrainConfig {
+            families: toml::Table::new(),
+            ..self.clone()
+        }
+        .to_table()?;
+        let mut out = toml::Table::new();
+        for (name, value) in &self.families {
+            if sections.contains_key(name) {
+                continue;
+            }
+            let Some(resolve) = LearnerKind::find(name)
+                .ok()
+                .and_then(|l| l.family().options)
+            else {
+                let fields: Vec<&String> = sections.keys().collect();
+                bail!("the config has an unknown field {name:?}; the fields are {fields:?}");
+            };
+            let table = value
+                .as_table()
+                .with_context(|| format!("{name} must be a table"))?;
+            let resolved = resolve(table).with_context(|| format!("in [{name}]"))?;
+            out.insert(name.clone(), resolved.into());
+        }
+        if let Some(resolve) = self.learner.family().options {
+            if !out.contains_key(self.learner.name()) {
+                out.insert(
+                    self.learner.name().into(),
+                    resolve(&toml::Table::new())?.into(),
+                );
+            }
+        }
+        Ok(out)
     }
 
     /// This config with `layer`'s keys (a partial table) laid over it.

@@ -108,6 +108,11 @@ pub struct TrainConfig {
     pub actor_critic: ActorCriticConfig,
     pub per: PerConfig,
     pub backtrack: BacktrackConfig,
+    /// The learner families' own tables (`[sac]`), by family name: every
+    /// key the fields above do not take lands here, and `layers.rs` checks
+    /// that it names a family with a table and fills in its defaults.
+    #[serde(flatten)]
+    pub families: toml::Table,
 }
 
 impl Default for TrainConfig {
@@ -144,6 +149,7 @@ impl Default for TrainConfig {
             actor_critic: ActorCriticConfig::default(),
             per: PerConfig::default(),
             backtrack: BacktrackConfig::default(),
+            families: toml::Table::new(),
         }
     }
 }
@@ -232,7 +238,12 @@ impl TrainConfig {
 
     /// What the learner families build from.
     pub fn setup<'a>(&'a self, shape: &'a crate::env::EnvShape, seed: u64) -> Setup<'a> {
+        let options = self
+            .families
+            .get(self.learner.name())
+            .and_then(toml::Value::as_table);
         Setup {
+            options,
             learner: self.learner.name(),
             shape,
             td: &self.td,

@@ -99,6 +99,9 @@ pub struct Setup<'a> {
     pub td: &'a TdConfig,
     pub dqn: &'a DqnConfig,
     pub actor_critic: &'a ActorCriticConfig,
+    /// The family's own table, its defaults filled in (`None` for a family
+    /// without one).
+    pub options: Option<&'a toml::Table>,
     /// Initialisation seed.
     pub seed: u64,
 }

@@ -1,7 +1,8 @@
-//! Every learner family, listed once. A family is its own file (its config,
-//! update and checkpoint) plus one line in [`FAMILIES`]; the algorithm
-//! names (`config::algo`), the checkpoint's file name and the CLI's help
-//! all read this list.
+//! Every learner family, listed once. A family is its own file (its
+//! update, checkpoint and any settings of its own, the config's `[NAME]`
+//! table) plus one line in [`FAMILIES`]; the algorithm names
+//! (`config::algo`), the checkpoint's file name, the config's family
+//! tables and the CLI's help all read this list.
 
 use std::fmt;
 use std::path::Path;
@@ -24,6 +25,10 @@ pub struct Family {
     pub build: fn(&Setup) -> Result<Box<dyn Learner>>,
     /// A learner restored from its checkpoint file.
     pub load: fn(&Setup, &Path) -> Result<Box<dyn Learner>>,
+    /// The family's own settings, the config's `[NAME]` table: the table
+    /// with every default filled in, or an error for a wrong or unknown
+    /// key. `None`: the family has no table of its own.
+    pub options: Option<fn(&toml::Table) -> Result<toml::Table>>,
 }
 
 /// The families, in the order `--help` lists them.
