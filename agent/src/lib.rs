@@ -1,5 +1,5 @@
 //! The learner's library: an algorithm is a learner family (`learner/`,
-//! listed in `learner/registry.rs`: DQN, DDPG, TD3) times a sampler
+//! listed in [`FAMILIES`]: DQN, DDPG, TD3) times a sampler
 //! (`replay/`: uniform, PER, backtrack, backtrack x PER); around them the
 //! nets (`net/`, `policy/`), the env client (`env/`), the training loop and
 //! its run directory.
@@ -32,3 +32,12 @@ pub mod td;
 pub mod train;
 
 pub use error::{Error, Result};
+
+/// Every learner family, in the order `--help` lists them: a family is its
+/// module above and one line here (`learner/registry.rs` says what a
+/// family gives).
+pub const FAMILIES: &[&learner::Family] = &[
+    &dqn::DQN,
+    &actor_critic::DDPG,
+    &actor_critic::TD3,
+];

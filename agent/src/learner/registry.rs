@@ -1,8 +1,8 @@
-//! Every learner family, listed once. A family is its own file (its
-//! update, checkpoint and any settings of its own, the config's `[NAME]`
-//! table) plus one line in [`FAMILIES`]; the algorithm names
-//! (`config::algo`), the checkpoint's file name, the config's family
-//! tables and the CLI's help all read this list.
+//! What a learner family is, and the config's name for one. A family is
+//! its own file (its update, checkpoint and any settings of its own, the
+//! config's `[NAME]` table) plus one line in the crate's [`FAMILIES`] list;
+//! the algorithm names (`config::algo`), the checkpoint's file name, the
+//! config's family tables and the CLI's help all read that list.
 
 use std::fmt;
 use std::path::Path;
@@ -11,6 +11,7 @@ use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use super::{Learner, Setup};
 use crate::env::ActionSpace;
+pub use crate::FAMILIES;
 use crate::{Error, Result};
 
 /// A learner family: how to build one for an env, and how to load one.
@@ -30,13 +31,6 @@ pub struct Family {
     /// key. `None`: the family has no table of its own.
     pub options: Option<fn(&toml::Table) -> Result<toml::Table>>,
 }
-
-/// The families, in the order `--help` lists them.
-pub const FAMILIES: &[&Family] = &[
-    &crate::dqn::DQN,
-    &crate::actor_critic::DDPG,
-    &crate::actor_critic::TD3,
-];
 
 /// A config's `learner`: one of [`FAMILIES`], by name.
 #[derive(Clone, Copy)]
