@@ -1,5 +1,5 @@
 //! The learner's library: an algorithm is a learner family (`learner/`,
-//! listed in [`FAMILIES`]: DQN, DDPG, TD3) times a sampler
+//! listed in [`FAMILIES`]: DQN, DDPG, TD3, SAC) times a sampler
 //! (`replay/`: uniform, PER, backtrack, backtrack x PER); around them the
 //! nets (`net/`, `policy/`), the env client (`env/`), the training loop and
 //! its run directory.
@@ -26,6 +26,7 @@ pub mod progress;
 pub mod q_error;
 pub mod replay;
 pub mod run_dir;
+pub mod sac;
 pub mod schedule;
 pub mod target_net;
 pub mod td;
@@ -40,4 +41,5 @@ pub const FAMILIES: &[&learner::Family] = &[
     &dqn::DQN,
     &actor_critic::DDPG,
     &actor_critic::TD3,
+    &sac::SAC,
 ];

@@ -167,6 +167,29 @@ critic_hidden = [256, 256]
             "learning_starts = 1000\neval_interval = 10000\neval_episodes = 10\ncheckpoint_interval = 10000\nlog_interval = 2000\n",
         ),
     },
+    Preset {
+        name: "sac",
+        about: "SAC with Stable-Baselines3's defaults, on any Box env (not from the paper)",
+        values: r#"algo = "sac"
+actor_lr = 3e-4
+critic_lr = 3e-4
+actor_hidden = [256, 256]
+critic_hidden = [256, 256]
+buffer_size = 1000000
+batch_size = 256
+learning_starts = 100
+gamma = 0.99
+loss = "mse"
+target_update = "soft"
+target_eta = 0.005
+target_every = 1
+train_freq = 1
+gradient_steps = 1
+[sac]
+ent_coef_init = 1.0
+learn_ent_coef = true  # target entropy -dim(A)
+"#,
+    },
 ];
 
 /// Env ids with tuned defaults of their own.
@@ -364,6 +387,21 @@ mod tests {
             (2.3e-3, 256, 128)
         );
         assert!(find("nope").is_err());
+    }
+
+    #[test]
+    fn sac_preset_is_stable_baselines3s_defaults() {
+        let c = defaults_for("Pendulum-v1")
+            .unwrap()
+            .merged(&find("sac").unwrap().table())
+            .unwrap();
+        assert_eq!(c.algo().to_string(), "sac");
+        assert_eq!((c.actor_critic.actor_lr, c.batch_size), (3e-4, 256));
+        assert_eq!(c.env_id, "Pendulum-v1", "any Box env");
+        assert_eq!(c.families["sac"]["ent_coef_init"].as_float(), Some(1.0));
+        let text = c.to_toml().unwrap();
+        assert!(text.contains("[sac]"), "{text}");
+        assert_eq!(TrainConfig::from_toml(&text).unwrap(), c);
     }
 
     #[test]
