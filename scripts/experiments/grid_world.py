@@ -135,7 +135,7 @@ def section(config: str, cur: dict, args) -> list[str]:
     L.append(f"- Resolved configs (seed {min(cur[a]['seeds'][0] for a in cur)}): " + ", ".join(
         f"[results/grid-world-{config}-{a}.toml](results/grid-world-{config}-{a}.toml)" for a in cur)
         + "; they differ only in " + ", ".join(f"`{k}`" for k in diff)
-        + (" — **more than the sampler: check**" if set(diff) - {"algo"} else "") + ".")
+        + (" — **more than the algorithm: check**" if sweep.beyond_algo(diff) else "") + ".")
     L += ["", f"![grid world {config}](results/grid-world-{config}.png)", ""]
 
     L += ["Mean |Q - Q*| averaged over training (every logged step), mean ± std over seeds; "

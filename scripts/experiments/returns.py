@@ -38,12 +38,15 @@ from sweep import Run
 
 DISCRETE = ("dqn", "per-dqn", "bt-dqn")
 CONTINUOUS = ("ddpg", "bt-ddpg", "td3", "bt-td3")
+SAC = ("td3", "sac", "bt-sac")
 LABELS = {"dqn": "DQN (uniform)", "per-dqn": "PER DQN", "bt-dqn": "BT DQN",
-          "ddpg": "DDPG", "bt-ddpg": "BT DDPG", "td3": "TD3", "bt-td3": "BT TD3"}
+          "ddpg": "DDPG", "bt-ddpg": "BT DDPG", "td3": "TD3", "bt-td3": "BT TD3",
+          "sac": "SAC", "bt-sac": "BT SAC"}
 COLORS = {"dqn": "tab:blue", "per-dqn": "tab:orange", "bt-dqn": "tab:green",
-          "ddpg": "tab:blue", "bt-ddpg": "tab:green", "td3": "tab:purple", "bt-td3": "tab:olive"}
+          "ddpg": "tab:blue", "bt-ddpg": "tab:green", "td3": "tab:purple", "bt-td3": "tab:olive",
+          "sac": "tab:red", "bt-sac": "tab:brown"}
 #: (BT algorithm, its base algorithm): the comparisons the reading makes.
-PAIRS = (("bt-dqn", "dqn"), ("bt-ddpg", "ddpg"), ("bt-td3", "td3"))
+PAIRS = (("bt-dqn", "dqn"), ("bt-ddpg", "ddpg"), ("bt-td3", "td3"), ("bt-sac", "sac"))
 SCRIPT = "scripts/experiments/returns.py"
 
 
@@ -112,6 +115,12 @@ TASKS = {
         "DDPG, BT DDPG, TD3 and BT TD3 reach a mean return above -200 within 20,000 steps, with the "
         "defaults `train --algo bt-ddpg --env Pendulum-v1 --steps 20000` picks.", (10_000, 20_000),
         (-1700.0, 0.0), algos=CONTINUOUS),
+    # SAC and BT SAC beside TD3, all with the same tuned Pendulum-v1 defaults.
+    "pendulum-sac": Task(
+        "Pendulum-v1", 20_000, 1_000, 10, -200.0,
+        "SAC and BT SAC against TD3 from the same harness (5 seeds, 20,000 steps, the tuned "
+        "`Pendulum-v1` defaults; SAC's own settings are Stable-Baselines3's).", (10_000, 20_000),
+        (-1700.0, 0.0), algos=SAC, variant="SAC"),
     "robot2d": Task(
         "Robot2DReach-v0", 50_000, 2_500, 10, -4.0,
         "success rate and return against steps for DDPG vs BT DDPG (the threshold, -4, is a mean "
@@ -131,6 +140,12 @@ TASKS = {
         (100_000, 200_000, 300_000), (-200.0, 350.0), algos=CONTINUOUS,
         notes=("- Episodes that end in a fall, what BT draws from them, and the actors: "
                "[notes/backtrack-truncation.md](notes/backtrack-truncation.md).",)),
+    # SAC and BT SAC at the budget the bipedal section's TD3 runs have.
+    "bipedal-sac": Task(
+        "BipedalWalker-v3", 100_000, 20_000, 5, 300.0,
+        "SAC and BT SAC at the 100,000 steps the TD3 runs above had, with the same tuned "
+        "`BipedalWalker-v3` defaults (300 is \"solved\").", (60_000, 100_000), (-200.0, 350.0),
+        algos=("sac", "bt-sac"), variant="SAC"),
     # The project's grasp task from 64x64 RGB frames beside the gripper's
     # 4-vector, the block within 5 cm of the centre: the light configuration
     # of docs/notes/pixel-grasping.md ("Can it learn here?"); 42x42 cannot locate the block.
@@ -446,8 +461,9 @@ def report(name: str, task: Task, agg: dict, args, sweep_res: dict | None) -> No
          + ", ".join(f"[results/{name}-{a}.toml](results/{name}-{a}.toml)" for a in done) + "."]
     if diff:
         L.append("- The configs differ only in " + ", ".join(f"`{k}`" for k in diff)
-                 + (" — **more than the sampler: check**" if set(diff) - {"algo"} else
-                    " (the replay sampler); the `[per]` and `[backtrack]` tables are in all of them, "
+                 + (" — **more than the algorithm: check**" if sweep.beyond_algo(diff) else
+                    " (the algorithm: learner and sampler); the `[per]` and `[backtrack]` tables are in all "
+                    "of them, "
                     "used only by their own algorithm") + ".")
     if walls:
         L.append(f"- Wall time per run: {min(walls):.0f}-{max(walls):.0f} s "

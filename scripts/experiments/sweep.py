@@ -97,11 +97,30 @@ def lookup(cfg: dict, dotted: str):
     return cfg
 
 
+#: The sampler's prefix of an algorithm's name: `[bt-][per-]LEARNER`.
+SAMPLER_PREFIX = {"uniform": "", "per": "per-", "bt": "bt-", "bt+per": "bt-per-"}
+#: Config keys that name the algorithm: the pair, the old one-field alias,
+#: and the learner families' own tables.
+ALGO_KEYS = {"algo", "learner", "sampler", "sac"}
+
+
+def beyond_algo(diff: list[str]) -> set[str]:
+    """The dotted keys of a `config_diff` that do not name the algorithm."""
+    return {k for k in diff if k.split(".")[0] not in ALGO_KEYS}
+
+
+def algo_of(cfg: dict) -> str:
+    """A resolved config's algorithm name (`algo` in configs written before
+    the learner and the sampler were apart)."""
+    return cfg.get("algo") or SAMPLER_PREFIX[cfg["sampler"]] + cfg["learner"]
+
+
 def is_complete(run: Run, out: Path) -> bool:
     path = run.path(out)
     if not (path / DONE_MARKER).exists() or not (path / "config.toml").exists():
         return False
     cfg = tomllib.loads((path / "config.toml").read_text())
+    cfg["algo"] = algo_of(cfg)
     differs = {k: v for k, v in run.expected().items() if lookup(cfg, k) != v}
     if differs:
         log(f"{path.relative_to(out)}: config differs from the sweep's {differs}; rerunning")
