@@ -62,6 +62,21 @@ noise_sigma_final = 0.1
     };
 }
 
+/// What the tuned Pendulum-v1 and Robot2DReach-v0 defaults share (ours).
+macro_rules! tuned_actor_critic {
+    () => {
+        r#"actor_lr = 1e-3
+critic_lr = 1e-3
+buffer_size = 100000
+batch_size = 64
+learning_starts = 1000
+eval_episodes = 10
+checkpoint_interval = 5000
+log_interval = 1000
+"#
+    };
+}
+
 /// One column of Table VIII (gamma, learning rate, buffer, batch) with its
 /// nets (Table IV or V), for actor and critic alike.
 macro_rules! table_viii_column {
@@ -269,45 +284,31 @@ checkpoint_interval = 10000
 log_interval = 2000
 "#
         }
-        // Measured here (docs/AGENT.md): DDPG, BT DDPG, TD3 and BT TD3 all
-        // pass -200 mean greedy return by 20k steps with these.
+        // Measured here (docs/RESULTS.md, Pendulum-v1): DDPG, BT DDPG, TD3
+        // and BT TD3 all pass -200 mean greedy return by 20k steps with these.
         "Pendulum-v1" => concat!(
             actor_critic_common!(),
+            tuned_actor_critic!(),
             r#"total_steps = 20000
 gamma = 0.98
-actor_lr = 1e-3
-critic_lr = 1e-3
 actor_hidden = [128, 128]
 critic_hidden = [128, 128]
-buffer_size = 100000
-batch_size = 64
-learning_starts = 1000
 eval_interval = 5000
-eval_episodes = 10
-checkpoint_interval = 5000
-log_interval = 1000
 "#
         ),
         // Table VIII's gamma and batch; lr, buffer, width and observation
-        // normalisation tuned on DDPG seed 0 (docs/AGENT.md, Robot 2D): with
-        // Table VIII's lr 1e-4, 5,000-transition buffer and 40-30 nets, no
-        // greedy episode ended within the 1 cm success radius by 50k steps.
+        // normalisation tuned on DDPG seed 0 (docs/notes/robot2d-tuning.md):
+        // with Table VIII's lr 1e-4, 5,000-transition buffer and 40-30 nets,
+        // no greedy episode ended within the 1 cm success radius by 50k steps.
         "Robot2DReach-v0" => concat!(
             actor_critic_common!(),
+            tuned_actor_critic!(),
             r#"total_steps = 50000
 gamma = 0.9
-actor_lr = 1e-3
-critic_lr = 1e-3
 actor_hidden = [256, 256]
 critic_hidden = [256, 256]
 obs_norm = true
-buffer_size = 100000
-batch_size = 64
-learning_starts = 1000
 eval_interval = 2500
-eval_episodes = 10
-checkpoint_interval = 5000
-log_interval = 1000
 "#
         ),
         "dm_control/reacher/easy" => concat!(

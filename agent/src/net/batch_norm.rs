@@ -329,6 +329,7 @@ impl CustomOp3 for Normalize {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::net::weighted_grads;
 
     fn t(v: &[f32], rows: usize, c: usize) -> Tensor {
         Tensor::from_slice(v, (rows, c), &Device::Cpu).unwrap()
@@ -484,14 +485,7 @@ mod tests {
                 formula
             };
             close(&vals(&ours), &vals(&formula), 1e-5);
-            let g1 = ours.mul(&r).unwrap().sum_all().unwrap().backward().unwrap();
-            let g2 = formula
-                .mul(&r)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
+            let (g1, g2) = (weighted_grads(&ours, &r), weighted_grads(&formula, &r));
             for v in [x.as_tensor(), bn.gamma.as_tensor(), bn.beta.as_tensor()] {
                 close(&vals(g1.get(v).unwrap()), &vals(g2.get(v).unwrap()), 1e-5);
             }

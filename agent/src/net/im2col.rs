@@ -211,6 +211,7 @@ impl CustomOp2 for Conv {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::net::weighted_grads;
     use candle_core::Var;
     use rand::{RngExt, SeedableRng};
     use rand_pcg::Pcg64;
@@ -266,14 +267,7 @@ mod tests {
             assert_close(&ours, &theirs, 1e-5, &format!("forward {what}"));
             // A loss with a different weight on every output.
             let r = random(&mut rng, ours.dims());
-            let g_ours = ours.mul(&r).unwrap().sum_all().unwrap().backward().unwrap();
-            let g_theirs = theirs
-                .mul(&r)
-                .unwrap()
-                .sum_all()
-                .unwrap()
-                .backward()
-                .unwrap();
+            let (g_ours, g_theirs) = (weighted_grads(&ours, &r), weighted_grads(&theirs, &r));
             for (v, name) in [(&x, "input"), (&w, "kernel")] {
                 let a = g_ours.get(v.as_tensor()).unwrap();
                 let t = g_theirs.get(v.as_tensor()).unwrap();
@@ -292,23 +286,12 @@ mod tests {
         let loss = y.sum_all().unwrap();
         let grads = loss.backward().unwrap();
         assert!(grads.get(&x).is_none());
-        let dw: Vec<f32> = grads
-            .get(w.as_tensor())
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
+        let dw = |grads: &candle_core::backprop::GradStore| -> Vec<f32> {
+            let g = grads.get(w.as_tensor()).unwrap();
+            g.flatten_all().unwrap().to_vec1().unwrap()
+        };
         // The second backward has no cached im2col matrix and recomputes it.
-        let again = loss.backward().unwrap();
-        let dw2: Vec<f32> = again
-            .get(w.as_tensor())
-            .unwrap()
-            .flatten_all()
-            .unwrap()
-            .to_vec1()
-            .unwrap();
-        assert_eq!(dw, dw2);
+        assert_eq!(dw(&grads), dw(&loss.backward().unwrap()));
     }
 
     #[test]

@@ -27,3 +27,9 @@ pub(crate) fn with_f32<R>(t: &Tensor, f: impl FnOnce(&[f32]) -> R) -> candle_cor
     };
     Ok(f(inplace::f32_slice(cpu, layout)?))
 }
+
+/// The gradients of `sum(y * r)`: a loss with its own weight on every output.
+#[cfg(test)]
+pub(crate) fn weighted_grads(y: &Tensor, r: &Tensor) -> candle_core::backprop::GradStore {
+    y.mul(r).unwrap().sum_all().unwrap().backward().unwrap()
+}
