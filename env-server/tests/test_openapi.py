@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import base64
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import orjson
@@ -183,6 +184,17 @@ def call(server):
     return run
 
 
+@contextmanager
+def _instance(call, body: dict):
+    """Create an instance from body, yield (its description, its path parameters), delete it (204) after."""
+    created = call("POST", "/v1/instances", 201, body=body).json()
+    ids = {"instance_id": created["instance_id"]}
+    try:
+        yield created, ids
+    finally:
+        call("DELETE", "/v1/instances/{instance_id}", 204, path_parameters=ids)
+
+
 @pytest.fixture(scope="module")
 def document():
     return yaml.safe_load(OPENAPI.read_text())
@@ -329,11 +341,8 @@ def test_create_problems(call):
 
 
 def test_single_episode_lifecycle(call, http):
-    created = call("POST", "/v1/instances", 201,
-                   body={"env_id": "CartPole-v1", "seed": 3, "tensor_encoding": "base64"}).json()
-    assert created["status"] == "needs_reset" and created["vectorization"] == "none"
-    ids = {"instance_id": created["instance_id"]}
-    try:
+    with _instance(call, {"env_id": "CartPole-v1", "seed": 3, "tensor_encoding": "base64"}) as (created, ids):
+        assert created["status"] == "needs_reset" and created["vectorization"] == "none"
         assert call("POST", "/v1/instances/{instance_id}/step", 409, path_parameters=ids,
                     body={"action": 0}).json()["code"] == "not_reset"
         reset = call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids,
@@ -359,19 +368,14 @@ def test_single_episode_lifecycle(call, http):
              query={"gamma": 1.0})
         listed = call("GET", "/v1/instances", 200).json()["instances"]
         assert created["instance_id"] in [i["instance_id"] for i in listed]
-    finally:
-        call("DELETE", "/v1/instances/{instance_id}", 204, path_parameters=ids)
     call("DELETE", "/v1/instances/{instance_id}", 404, path_parameters=ids)
     call("GET", "/v1/instances/{instance_id}", 404, path_parameters=ids)
 
 
 def test_vector_instance(call):
-    created = call("POST", "/v1/instances", 201,
-                   body={"env_id": "CartPole-v1", "num_envs": 3, "vectorization": "sync",
-                         "tensor_encoding": "json"}).json()
-    assert created["num_envs"] == 3 and created["vectorization"] == "sync"
-    ids = {"instance_id": created["instance_id"]}
-    try:
+    body = {"env_id": "CartPole-v1", "num_envs": 3, "vectorization": "sync", "tensor_encoding": "json"}
+    with _instance(call, body) as (created, ids):
+        assert created["num_envs"] == 3 and created["vectorization"] == "sync"
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids,
              body={"seed": [1, None, 3]})
         call("POST", "/v1/instances/{instance_id}/reset", 400, path_parameters=ids,
@@ -385,35 +389,25 @@ def test_vector_instance(call):
         assert autoreset_seen
         call("GET", "/v1/instances/{instance_id}/render", 200, path_parameters=ids, query={"index": 2})
         call("GET", "/v1/instances/{instance_id}/render", 400, path_parameters=ids, query={"index": 3})
-    finally:
-        call("DELETE", "/v1/instances/{instance_id}", 204, path_parameters=ids)
 
 
 def test_grid_world_q_star(call):
-    created = call("POST", "/v1/instances", 201, body={"env_id": "RobotGridWorld-v0"}).json()
-    ids = {"instance_id": created["instance_id"]}
-    try:
+    with _instance(call, {"env_id": "RobotGridWorld-v0"}) as (created, ids):
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
         q = call("GET", "/v1/instances/{instance_id}/q_star", 200, path_parameters=ids,
                  query={"gamma": 0.9}).json()
         states, actions = q["q"]["shape"]
         assert actions == len(q["actions"]) and len(q["terminal"]) == states
         assert q["cells"]["shape"] == [states, 2] and q["observations"]["shape"][0] == states
-    finally:
-        call("DELETE", "/v1/instances/{instance_id}", 204, path_parameters=ids)
 
 
 def test_dm_control_instance(call):
-    created = call("POST", "/v1/instances", 201, body={"env_id": "dm_control/reacher/easy", "seed": 0}).json()
-    assert created["observation_space"]["type"] == "dict"
-    ids = {"instance_id": created["instance_id"]}
-    try:
+    with _instance(call, {"env_id": "dm_control/reacher/easy", "seed": 0}) as (created, ids):
+        assert created["observation_space"]["type"] == "dict"
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
         step = call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids,
                     body={"action": [0.1, -0.1]}).json()
         assert "discount" in step["info"]
-    finally:
-        call("DELETE", "/v1/instances/{instance_id}", 204, path_parameters=ids)
 
 
 def test_too_many_instances(call):
@@ -452,10 +446,7 @@ def test_every_space_kind(call):
     assert list(spec["observation_space"]["spaces"]) == [
         "z_discrete", "box", "multi_discrete", "multi_binary", "tuple"]  # key order kept
     for encoding in ("auto", "json", "base64"):
-        created = call("POST", "/v1/instances", 201,
-                       body={"env_id": "test/Spaces-v0", "tensor_encoding": encoding}).json()
-        ids = {"instance_id": created["instance_id"]}
-        try:
+        with _instance(call, {"env_id": "test/Spaces-v0", "tensor_encoding": encoding}) as (created, ids):
             call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={"seed": 0})
             action = [2, [0.5, -0.5], {"dtype": "int64", "shape": [2], "data": [1, 2]},
                       {"dtype": "int8", "shape": [2], "b64": "AAE="}, {"arm": [1.5], "grip": 1}]
@@ -466,25 +457,17 @@ def test_every_space_kind(call):
                        body={"action": action[:4] + [{"arm": [2.5], "grip": 1}]}).json()
             assert bad["field"] == "action[4].arm[0]" and bad["reason"] == "out_of_bounds"
             assert bad["space"]["type"] == "box"
-        finally:
-            call("DELETE", "/v1/instances/{instance_id}", 204, path_parameters=ids)
-    created = call("POST", "/v1/instances", 201, body={"env_id": "test/Spaces-v0", "num_envs": 2}).json()
-    ids = {"instance_id": created["instance_id"]}
-    try:
+    with _instance(call, {"env_id": "test/Spaces-v0", "num_envs": 2}) as (created, ids):
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={"seed": 0})
         batched = [{"dtype": "int64", "shape": [2], "data": [0, 1]}, [[0.5, -0.5], [0.0, 0.0]],
                    [[1, 2], [0, 0]], [[0, 1], [1, 1]], {"arm": [[1.5], [0.0]], "grip": [1, 0]}]
         for _ in range(4):  # through the autoreset after 3 steps
             call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids,
                  body={"action": batched})
-    finally:
-        call("DELETE", "/v1/instances/{instance_id}", 204, path_parameters=ids)
 
 
 def test_env_errors_break_only_their_instance(call):
-    created = call("POST", "/v1/instances", 201, body={"env_id": "test/Raising-v0"}).json()
-    ids = {"instance_id": created["instance_id"]}
-    try:
+    with _instance(call, {"env_id": "test/Raising-v0"}) as (created, ids):
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
         step = call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids,
                     body={"action": 0}).json()
@@ -500,13 +483,7 @@ def test_env_errors_break_only_their_instance(call):
             ("GET", "/v1/instances/{instance_id}/render", {}),
         ):
             assert call(method, path, 409, path_parameters=ids, **kwargs).json()["code"] == "instance_broken"
-    finally:
-        call("DELETE", "/v1/instances/{instance_id}", 204, path_parameters=ids)
-    created = call("POST", "/v1/instances", 201, body={"env_id": "test/Raising-v0"}).json()
-    ids = {"instance_id": created["instance_id"]}
-    try:
+    with _instance(call, {"env_id": "test/Raising-v0"}) as (created, ids):
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
         assert call("GET", "/v1/instances/{instance_id}/render", 500,
                     path_parameters=ids).json()["code"] == "env_error"
-    finally:
-        call("DELETE", "/v1/instances/{instance_id}", 204, path_parameters=ids)
