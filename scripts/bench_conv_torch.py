@@ -16,13 +16,11 @@ threads, as the Rust bench counts): on a shared machine the CPU time is the
 steadier figure.
 The convolutions have no bias, as in the Rust net: BatchNorm's beta absorbs it.
 """
-import argparse
-import statistics
-import time
-
 import numpy as np
 import torch
 import torch.nn.functional as F
+
+import torch_bench  # scripts/torch_bench.py
 
 BATCH, SIZE, CHANNELS, ACTIONS = 32, 84, 3, 4
 
@@ -39,24 +37,14 @@ def q_net():
 
 
 def report(name, wall, cpu):
-    def stats(ms):
-        ms = sorted(ms)
-        p = lambda q: ms[int((len(ms) - 1) * q)]
-        return p(0.5), statistics.fmean(ms), p(0.9)
-    (p50, mean, p90), (c50, cmean, _) = stats(wall), stats(cpu)
+    (p50, mean, p90), (c50, cmean, _) = torch_bench.summary(wall), torch_bench.summary(cpu)
     print(f"{name:<36} p50 {p50:>8.2f} ms  mean {mean:>8.2f} ms  p90 {p90:>8.2f} ms  "
           f"cpu p50 {c50:>8.2f} ms  cpu mean {cmean:>8.2f} ms  (n = {len(wall)})")
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--iters", type=int, default=50)
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
-    print(f"torch {torch.__version__} conv bench: threads {torch.get_num_threads()}, "
-          f"batch {BATCH}, {SIZE}x{SIZE}x{CHANNELS} uint8, Table II net, Adam")
+    args = torch_bench.start(torch_bench.parser(iters=50))
+    torch_bench.header("conv", f"batch {BATCH}, {SIZE}x{SIZE}x{CHANNELS} uint8, Table II net, Adam")
 
     net = q_net()
     opt = torch.optim.Adam(net.parameters(), lr=1e-4)
@@ -88,14 +76,8 @@ def main():
 
     warmup = args.iters // 10 + 3
     for name, fn in [("train step (batch 32), torch", step), ("eval forward (batch 32), torch", act)]:
-        wall, cpu = [], []
-        for i in range(warmup + args.iters):
-            t, c = time.perf_counter(), time.process_time_ns()
-            fn(batches[i % len(batches)])
-            if i >= warmup:
-                wall.append((time.perf_counter() - t) * 1e3)
-                cpu.append((time.process_time_ns() - c) * 1e-6)
-        report(name, wall, cpu)
+        wall, cpu = torch_bench.time_calls(fn, batches, warmup, args.iters)
+        report(name, [s * 1e3 for s in wall], [s * 1e3 for s in cpu])
 
 
 if __name__ == "__main__":

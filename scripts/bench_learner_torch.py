@@ -9,13 +9,11 @@ action latency on the CPU, printing p50 / mean microseconds in the same format.
 
 Use the same thread count as the Rust bench (RAYON_NUM_THREADS there).
 """
-import argparse
-import statistics
-import time
-
 import numpy as np
 import torch
 import torch.nn.functional as F
+
+import torch_bench  # scripts/torch_bench.py
 
 OBS, ACTIONS, BATCH = 4, 2, 64
 
@@ -39,23 +37,18 @@ def make_batch(rng):
     )
 
 
-def report(name, us):
-    us = sorted(us)
-    p = lambda q: us[int((len(us) - 1) * q)]
-    print(f"{name:<24} p50 {p(0.5):>8.1f} us  mean {statistics.fmean(us):>8.1f} us"
-          f"  p90 {p(0.9):>8.1f} us  (n = {len(us)})")
+def report(name, wall):
+    p50, mean, p90 = torch_bench.summary([s * 1e6 for s in wall])
+    print(f"{name:<24} p50 {p50:>8.1f} us  mean {mean:>8.1f} us"
+          f"  p90 {p90:>8.1f} us  (n = {len(wall)})")
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--threads", type=int, default=1)
-    ap.add_argument("--iters", type=int, default=2000)
+    ap = torch_bench.parser(iters=2000)
     ap.add_argument("--fused", action="store_true", help="torch.optim.Adam(fused=True)")
-    args = ap.parse_args()
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(0)
-    print(f"torch {torch.__version__} learner bench: threads {torch.get_num_threads()}, "
-          f"batch {BATCH}, {OBS}-256-256-{ACTIONS}, Adam{' (fused)' if args.fused else ''}")
+    args = torch_bench.start(ap)
+    fused = " (fused)" if args.fused else ""
+    torch_bench.header("learner", f"batch {BATCH}, {OBS}-256-256-{ACTIONS}, Adam{fused}")
 
     online, target = mlp(), mlp()
     target.load_state_dict(online.state_dict())
@@ -86,24 +79,17 @@ def main():
             td = (y - q_sa).tolist()
         return loss.item(), q_sa.mean().item(), td
 
+    def greedy(o):
+        return online(torch.from_numpy(o)).argmax(1).tolist()
+
     warmup = args.iters // 10 + 10
-    times = []
-    for i in range(warmup + args.iters):
-        t = time.perf_counter()
-        update(batches[i % len(batches)])
-        if i >= warmup:
-            times.append((time.perf_counter() - t) * 1e6)
-    report("update (batch 64)", times)
+    wall, _ = torch_bench.time_calls(update, batches, warmup, args.iters)
+    report("update (batch 64)", wall)
 
     obs = [rng.uniform(0, 1, (1, OBS)).astype(np.float32) for _ in range(64)]
-    times = []
     with torch.inference_mode():
-        for i in range(warmup + args.iters):
-            t = time.perf_counter()
-            _ = online(torch.from_numpy(obs[i % len(obs)])).argmax(1).tolist()
-            if i >= warmup:
-                times.append((time.perf_counter() - t) * 1e6)
-    report("greedy (batch 1)", times)
+        wall, _ = torch_bench.time_calls(greedy, obs, warmup, args.iters)
+    report("greedy (batch 1)", wall)
 
 
 if __name__ == "__main__":
