@@ -107,11 +107,7 @@ def plot(done: dict[str, list[dict]]) -> Path:
     ax.set_ylim(*TASK.ylim)
     ax.set_title(f"BT DQN on CartPole-v1, 1 vs {K} actors (mean ± std over seeds)")
     ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), frameon=False)
-    fig.tight_layout()
-    path = sweep.RESULTS_DIR / "actors.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return sweep.save_figure(fig, "actors", dpi=110)
 
 
 def report(args) -> None:

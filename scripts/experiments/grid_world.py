@@ -111,12 +111,7 @@ def plot(config: str, cur: dict, args) -> Path:
         ax.set_xlabel("environment steps")
     axes[0][0].legend(loc="upper right")
     fig.suptitle(f"{ENV}, {config} config: mean ± std over seeds {', '.join(map(str, args.seeds))}")
-    fig.tight_layout()
-    path = sweep.RESULTS_DIR / f"grid-world-{config}.png"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return sweep.save_figure(fig, f"grid-world-{config}")
 
 
 # --------------------------------------------------------------------------- report

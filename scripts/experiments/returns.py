@@ -300,12 +300,7 @@ def plot(name: str, task: Task, agg: dict, args) -> Path:
     ax2.set_ylabel(f"first env step with eval return >= {task.threshold:.0f}")
     ax2.set_title("per seed (bar: median)\nx above the budget: never reached", fontsize=10)
     ax2.grid(alpha=0.3, axis="y")
-    fig.tight_layout()
-    path = sweep.RESULTS_DIR / f"{name}.png"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path)
-    plt.close(fig)
-    return path
+    return sweep.save_figure(fig, name)
 
 
 # --------------------------------------------------------------------------- report

@@ -253,6 +253,18 @@ def write_section(name: str, script: str, body: list[str]) -> None:
     log(f"wrote {RESULTS_MD.relative_to(ROOT)} ({name})")
 
 
+def save_figure(fig, name: str, dpi: float | None = None) -> Path:
+    """Lay fig out, write it to docs/results/<name>.png (at dpi, else the figure's), close it; the path."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    path = RESULTS_DIR / f"{name}.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    plt.close(fig)
+    return path
+
+
 def config_diff(paths: list[Path]) -> list[str]:
     """The dotted config keys whose values differ between these runs' configs."""
     def flat(d, pre=""):
