@@ -26,11 +26,7 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 
 const BATCH: usize = 32;
 const ACTIONS: usize = 4;
-const IMAGE: ImageShape = ImageShape {
-    height: 84,
-    width: 84,
-    channels: 3,
-};
+const IMAGE: ImageShape = common::rgb(84);
 
 struct Batch {
     pixels: Vec<u8>,

@@ -24,11 +24,7 @@ static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
 const BATCH: usize = 32;
 const PROPRIO: usize = 4;
 const ACTION: usize = 4;
-const IMAGE: ImageShape = ImageShape {
-    height: 64,
-    width: 64,
-    channels: 3,
-};
+const IMAGE: ImageShape = common::rgb(64);
 
 fn batch(rng: &mut Pcg64) -> Batch {
     let layout = ObsLayout {

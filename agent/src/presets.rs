@@ -62,10 +62,18 @@ noise_sigma_final = 0.1
     };
 }
 
-/// What the tuned Pendulum-v1 and Robot2DReach-v0 defaults share (ours).
+/// The tuned Pendulum-v1 and Robot2DReach-v0 defaults (ours): their
+/// budget, gamma, widths and evaluation interval, the rest shared.
 macro_rules! tuned_actor_critic {
-    () => {
-        r#"actor_lr = 1e-3
+    ($steps:literal, $gamma:literal, $hidden:literal, $eval_interval:literal) => {
+        concat!(
+            actor_critic_common!(),
+            concat!("total_steps = ", $steps, "\n"),
+            concat!("gamma = ", $gamma, "\n"),
+            concat!("actor_hidden = ", $hidden, "\n"),
+            concat!("critic_hidden = ", $hidden, "\n"),
+            concat!("eval_interval = ", $eval_interval, "\n"),
+            r#"actor_lr = 1e-3
 critic_lr = 1e-3
 buffer_size = 100000
 batch_size = 64
@@ -74,6 +82,7 @@ eval_episodes = 10
 checkpoint_interval = 5000
 log_interval = 1000
 "#
+        )
     };
 }
 
@@ -286,30 +295,14 @@ log_interval = 2000
         }
         // Measured here (docs/RESULTS.md, Pendulum-v1): DDPG, BT DDPG, TD3
         // and BT TD3 all pass -200 mean greedy return by 20k steps with these.
-        "Pendulum-v1" => concat!(
-            actor_critic_common!(),
-            tuned_actor_critic!(),
-            r#"total_steps = 20000
-gamma = 0.98
-actor_hidden = [128, 128]
-critic_hidden = [128, 128]
-eval_interval = 5000
-"#
-        ),
+        "Pendulum-v1" => tuned_actor_critic!("20000", "0.98", "[128, 128]", "5000"),
         // Table VIII's gamma and batch; lr, buffer, width and observation
         // normalisation tuned on DDPG seed 0 (docs/notes/robot2d-tuning.md):
         // with Table VIII's lr 1e-4, 5,000-transition buffer and 40-30 nets,
         // no greedy episode ended within the 1 cm success radius by 50k steps.
         "Robot2DReach-v0" => concat!(
-            actor_critic_common!(),
-            tuned_actor_critic!(),
-            r#"total_steps = 50000
-gamma = 0.9
-actor_hidden = [256, 256]
-critic_hidden = [256, 256]
-obs_norm = true
-eval_interval = 2500
-"#
+            tuned_actor_critic!("50000", "0.9", "[256, 256]", "2500"),
+            "obs_norm = true\n"
         ),
         "dm_control/reacher/easy" => concat!(
             actor_critic_common!(),

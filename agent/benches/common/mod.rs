@@ -1,7 +1,19 @@
 //! What the agent's benches share: one thread unless told otherwise, the
-//! iteration count from `BENCH_ITERS`, and wall-clock and on-CPU timing.
+//! iteration count from `BENCH_ITERS`, wall-clock and on-CPU timing, and
+//! their square RGB frames.
 
 use std::time::Instant;
+
+use agent::net::ImageShape;
+
+/// A `side` x `side` RGB frame.
+pub const fn rgb(side: usize) -> ImageShape {
+    ImageShape {
+        height: side,
+        width: side,
+        channels: 3,
+    }
+}
 
 /// Sets `RAYON_NUM_THREADS=1` when unset (to compare with
 /// `torch.set_num_threads(1)`) and returns `BENCH_ITERS` or `default_iters`.
