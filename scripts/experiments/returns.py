@@ -120,7 +120,7 @@ TASKS = {
         "Pendulum-v1", 20_000, 1_000, 10, -200.0,
         "SAC and BT SAC against TD3 from the same harness (5 seeds, 20,000 steps, the tuned "
         "`Pendulum-v1` defaults; SAC's own settings are Stable-Baselines3's).", (10_000, 20_000),
-        (-1700.0, 0.0), algos=SAC, variant="SAC"),
+        (-1700.0, 0.0), algos=SAC),
     "robot2d": Task(
         "Robot2DReach-v0", 50_000, 2_500, 10, -4.0,
         "success rate and return against steps for DDPG vs BT DDPG (the threshold, -4, is a mean "
@@ -145,7 +145,7 @@ TASKS = {
         "BipedalWalker-v3", 100_000, 20_000, 5, 300.0,
         "SAC and BT SAC at the 100,000 steps the TD3 runs above had, with the same tuned "
         "`BipedalWalker-v3` defaults (300 is \"solved\").", (60_000, 100_000), (-200.0, 350.0),
-        algos=("sac", "bt-sac"), variant="SAC"),
+        algos=("sac", "bt-sac")),
     # The project's grasp task from 64x64 RGB frames beside the gripper's
     # 4-vector, the block within 5 cm of the centre: the light configuration
     # of docs/notes/pixel-grasping.md ("Can it learn here?"); 42x42 cannot locate the block.
