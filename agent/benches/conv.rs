@@ -90,7 +90,7 @@ fn main() {
         if only.as_ref().is_some_and(|o| !name.contains(o.as_str())) {
             continue;
         }
-        let net = ConvNet::q_net(IMAGE, ACTIONS, 0)
+        let net = ConvNet::q_net(IMAGE, 0, ACTIONS, 0)
             .expect("net")
             .with_kernel(kernel);
         let cfg = AdamConfig {

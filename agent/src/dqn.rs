@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 use crate::adam::Adam;
 use crate::checkpoint::{self, Kind, Named, NetKind};
 use crate::learner::{self, Exploration, Family, Learner, Rows, RunPoint, Setup};
-use crate::net::{ConvNet, ImageShape, Mlp, Output, TABLE_VII};
+use crate::net::{ConvNet, ImageShape, Mlp};
 use crate::replay::{ActionSpec, Actions, Batch};
 use crate::schedule::linear;
 use crate::target_net::{Net, TargetNet};
@@ -219,17 +219,7 @@ impl Dqn<ConvNet> {
     ) -> Result<Self> {
         td.validate()?;
         cfg.validate()?;
-        let net = |seed| {
-            ConvNet::new(
-                image,
-                &TABLE_VII,
-                obs_dim,
-                &[512],
-                n_actions,
-                Output::Linear,
-                seed,
-            )
-        };
+        let net = |seed| ConvNet::q_net(image, obs_dim, n_actions, seed);
         let q = TargetNet::from_nets(net(seed)?, net(seed)?, cfg.lr, td.max_grad_norm)?;
         Ok(Dqn::from_nets(
             obs_dim,

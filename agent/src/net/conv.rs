@@ -1,16 +1,15 @@
 //! The convolutional nets: Table VII's image feature extractor (three
-//! Conv2d + BatchNorm2d + ReLU layers) and the heads over it, Table II (BT DQN
-//! on pixels) and Table VI (BT DDPG's grasping actor and critic).
+//! Conv2d + BatchNorm2d + ReLU layers) and an MLP head over it: Table II's
+//! Q net here, Table VI's actor and critics in `policy::Nets::conv`.
 //!
 //! # Public API
 //!
 //! ```text
 //! ImageShape { height, width, channels }     // one observation, HWC; channels = colours x frame stack
 //! images(pixels: &[u8], rows, shape) -> Tensor   // uint8 HWC rows -> f32 [rows, H, W, C] in [0, 1]
-//! ConvNet::q_net(shape, n_actions, seed)      // Table II: conv stack -> 512 -> n_actions
-//! ConvNet::actor(shape, proprio_dim, action_dim, seed)   // Table VI: conv -> 256 -> 256 -> tanh(action_dim)
-//! ConvNet::critic(shape, proprio_dim, action_dim, seed)  // Table VI: [conv, action, proprio] -> 256 -> 256 -> 1
+//! ConvNet::q_net(shape, extra_dim, n_actions, seed)  // Table II: [conv, extra] -> 512 -> n_actions
 //! ConvNet::new(shape, &TABLE_VII, extra_dim, &hidden, out_dim, Output, seed)  // any other head
+//! ConvNet::on_encoder(net.conv(), head, seed)   // a head on another net's stack (shared_encoder)
 //! net.forward(&images, extra: Option<&Tensor>, Mode::Train | Mode::Eval) -> [rows, out]  // recorded for backprop
 //! net.forward_no_grad(&images, extra) -> [rows, out]   // Mode::Eval, no graph: acting, target values
 //! net.conv().encode(&images) -> Features      // the stack's detached features, marked as its own
@@ -331,54 +330,15 @@ pub struct ConvNet {
 }
 
 impl ConvNet {
-    /// Table II: Table VII's stack, then 512, then the action values (linear).
-    pub fn q_net(image: ImageShape, n_actions: usize, seed: u64) -> Result<ConvNet> {
-        ConvNet::new(
-            image,
-            &TABLE_VII,
-            0,
-            &[512],
-            n_actions,
-            Output::Linear,
-            seed,
-        )
-    }
-
-    /// Table VI's actor: features (and the proprioceptive vector, if any),
-    /// 256, 256, tanh of the action.
-    pub fn actor(
-        image: ImageShape,
-        proprio_dim: usize,
-        action_dim: usize,
-        seed: u64,
-    ) -> Result<ConvNet> {
-        let hidden = [256, 256];
-        ConvNet::new(
-            image,
-            &TABLE_VII,
-            proprio_dim,
-            &hidden,
-            action_dim,
-            Output::Tanh,
-            seed,
-        )
-    }
-
-    /// Table VI's critic: features beside the action (then the
-    /// proprioceptive vector, if any), 256, 256, Q (linear).
-    pub fn critic(
-        image: ImageShape,
-        proprio_dim: usize,
-        action_dim: usize,
-        seed: u64,
-    ) -> Result<ConvNet> {
-        let extra = action_dim + proprio_dim;
+    /// Table II: Table VII's stack, the `extra` (proprioceptive) values
+    /// beside its features, then 512, then the action values (linear).
+    pub fn q_net(image: ImageShape, extra: usize, n_actions: usize, seed: u64) -> Result<ConvNet> {
         ConvNet::new(
             image,
             &TABLE_VII,
             extra,
-            &[256, 256],
-            1,
+            &[512],
+            n_actions,
             Output::Linear,
             seed,
         )
@@ -623,7 +583,7 @@ mod tests {
             width: 84,
             channels: 3,
         };
-        let q = ConvNet::q_net(s, 5, 0).unwrap();
+        let q = ConvNet::q_net(s, 0, 5, 0).unwrap();
         assert_eq!(q.conv().features(), 7 * 7 * 64);
         assert_eq!(q.head().sizes(), [3136, 512, 5]);
         let x = images(&pixels(2, s, 1), 2, s).unwrap();
@@ -640,12 +600,13 @@ mod tests {
         );
         assert_eq!(q.vars().len(), 9 + 4);
 
-        let actor = ConvNet::actor(s, 0, 3, 0).unwrap();
+        let actor = ConvNet::new(s, &TABLE_VII, 0, &[256, 256], 3, Output::Tanh, 0).unwrap();
         assert_eq!(actor.head().sizes(), [3136, 256, 256, 3]);
         let a = actor.forward(&x, None, Mode::Train).unwrap();
         assert!(vals(&a).iter().all(|v| v.abs() <= 1.0));
-        let critic = ConvNet::critic(s, 2, 3, 0).unwrap();
-        assert_eq!(critic.head().sizes(), [3136 + 5, 256, 256, 1]);
+        // A critic: the action and the proprioceptive vector beside the features.
+        let critic = ConvNet::q_net(s, 3 + 2, 1, 0).unwrap();
+        assert_eq!(critic.head().sizes(), [3136 + 5, 512, 1]);
         let extra = Tensor::zeros((2, 5), DType::F32, &Device::Cpu).unwrap();
         assert_eq!(
             critic.forward_no_grad(&x, Some(&extra)).unwrap().dims(),
@@ -659,7 +620,7 @@ mod tests {
         let wrong = images(&pixels(1, IMAGE, 0), 1, IMAGE).unwrap();
         assert!(q.forward_no_grad(&wrong, None).is_err());
         assert!(
-            ConvNet::q_net(IMAGE, 2, 0).is_err(),
+            ConvNet::q_net(IMAGE, 0, 2, 0).is_err(),
             "Table VII needs at least 36x36"
         );
     }
