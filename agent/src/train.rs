@@ -533,12 +533,13 @@ impl TrainState {
 /// Episodes over which the bar's and the log's recent return is averaged.
 const RECENT: usize = 20;
 
-/// The run ends at `total_steps`, or at `total_episodes` when that is set.
+/// Makes `dst` a copy of `src`, reusing `dst`'s allocation.
 fn refill<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
     dst.clear();
     dst.extend_from_slice(src);
 }
 
+/// The run ends at `total_steps`, or at `total_episodes` when that is set.
 fn done(cfg: &TrainConfig, s: &TrainState) -> bool {
     s.step >= cfg.total_steps || (cfg.total_episodes > 0 && s.episodes >= cfg.total_episodes)
 }
