@@ -66,13 +66,21 @@ def test_idle_instances_are_reaped_and_used_ones_kept(start_server, tmp_path):
     assert {"test/Hidden-v0", "Acrobot-v1", "CartPole-v1"} <= ids
     assert c.get(env_path("test/Hidden-v0")).status == 200
     idle, used = c.create("test/Hidden-v0"), c.create("Acrobot-v1")
-    deadline = time.monotonic() + 1.6
-    while time.monotonic() < deadline:
+
+    def listed() -> list[str]:  # listing touches no instance
+        return [i["instance_id"] for i in c.ok("GET", "/v1/instances")["instances"]]
+
+    # Touch `used` every 0.1 s until the reaper has closed `idle` (made just before it,
+    # so `used` has then outlived the timeout too); 60 s only bounds the wait.
+    deadline = time.monotonic() + 60
+    while idle in listed():
+        assert time.monotonic() < deadline, "the idle instance was never reaped"
         assert c.get(f"/v1/instances/{used}").status == 200
         time.sleep(0.1)
+    assert c.get(f"/v1/instances/{used}").status == 200
     r = c.post(f"/v1/instances/{idle}/reset", {})
     assert r.status == 404 and r.json["code"] == "unknown_instance"
-    assert [i["instance_id"] for i in c.ok("GET", "/v1/instances")["instances"]] == [used]
+    assert listed() == [used]
 
 
 def test_default_allowlist_refuses_other_registered_ids(server):
