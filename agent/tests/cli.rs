@@ -7,6 +7,7 @@ use std::time::{Duration, Instant};
 
 use agent::config::TrainConfig;
 use serde_json::Value;
+use tempfile::TempDir;
 
 fn agent() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_agent"));
@@ -14,11 +15,13 @@ fn agent() -> Command {
     c
 }
 
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("agent-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+/// A fresh directory for one test, removed when the guard drops: at the end
+/// of the test, and also while unwinding from a failed assertion.
+fn temp_dir(name: &str) -> TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("agent-cli-{name}-"))
+        .tempdir()
+        .expect("create a temporary directory")
 }
 
 /// Small, fast settings for CartPole: learning after 100 steps, a small net.
@@ -126,7 +129,7 @@ fn state(checkpoint: &Path) -> Value {
 #[test]
 fn train_writes_every_artefact_and_eval_reads_them() {
     let dir = temp_dir("train");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let out = run_ok(
         agent()
             .args([
@@ -203,7 +206,7 @@ fn train_writes_every_artefact_and_eval_reads_them() {
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 
     // eval: greedy episodes from the run's best checkpoint, JSON last.
-    let frames = dir.join("frames");
+    let frames = dir.path().join("frames");
     let out = run_ok(
         agent()
             .args(["eval", "--episodes", "2", "--json", "--checkpoint"])
@@ -226,7 +229,6 @@ fn train_writes_every_artefact_and_eval_reads_them() {
     // One frame per observation of episode 0: its length plus the first.
     assert_eq!(n_frames as f64, returns[0] + 1.0);
     wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -334,7 +336,7 @@ fn help_explains_every_flag() {
 #[test]
 fn kill_9_then_resume_continues() {
     let dir = temp_dir("resume");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let mut child: Child = agent()
         .args([
             "train",
@@ -394,14 +396,13 @@ fn kill_9_then_resume_continues() {
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
     assert_eq!(config.total_steps, target);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Ctrl-C (SIGINT to the agent alone): exit 130, and the server is stopped.
 #[test]
 fn sigint_stops_the_server() {
     let dir = temp_dir("sigint");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let mut child = agent()
         .args(["train", "--steps", "1000000", "--run-dir"])
         .arg(&run)
@@ -424,14 +425,13 @@ fn sigint_stops_the_server() {
         !process_running(pid),
         "server {pid} still runs after the agent exited"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn grid_world_logs_the_four_q_error_classes() {
     let dir = temp_dir("grid");
-    let run = dir.join("run");
-    let file = dir.join("overrides.toml");
+    let run = dir.path().join("run");
+    let file = dir.path().join("overrides.toml");
     std::fs::write(
         &file,
         "gamma = 0.8\nlog_interval = 50\n[backtrack]\nrho = 0.3\n",
@@ -477,7 +477,6 @@ fn grid_world_logs_the_four_q_error_classes() {
             .values()
             .all(|e| e.as_f64().is_some_and(|e| e.is_finite() && e >= 0.0)));
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// With `--env-url`s the agent starts no server of its own and spreads the
@@ -494,7 +493,7 @@ fn remote_servers_share_the_actors() {
         })
         .collect();
     let dir = temp_dir("remote");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let out = run_ok(
         agent()
             .args([
@@ -524,7 +523,6 @@ fn remote_servers_share_the_actors() {
     let norm = &state(&latest_checkpoint(&run).unwrap())["obs_norm"];
     assert!(norm["count"].as_f64().unwrap() >= 300.0, "{norm}");
     assert_eq!(norm["mean"].as_array().unwrap().len(), 4);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A server that closes instances idle for 0.2 s: the evaluation env, unused
@@ -539,7 +537,7 @@ fn the_evaluation_env_outlives_the_servers_idle_timeout() {
         .start()
         .unwrap();
     let dir = temp_dir("idle");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let started = std::time::Instant::now();
     run_ok(
         agent()
@@ -553,7 +551,6 @@ fn the_evaluation_env_outlives_the_servers_idle_timeout() {
     assert!(started.elapsed() > std::time::Duration::from_millis(600));
     let lines = metrics(&run);
     assert_eq!(of_kind(&lines, "eval").len(), 2, "at 2,500 and at the end");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -572,15 +569,14 @@ fn bad_config_is_an_error_with_context() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("gamma"), "{err}");
     let dir = temp_dir("taken");
-    std::fs::write(dir.join("config.toml"), "").unwrap();
+    std::fs::write(dir.path().join("config.toml"), "").unwrap();
     let out = agent()
         .args(["train", "--run-dir"])
-        .arg(&dir)
+        .arg(dir.path())
         .output()
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
-    std::fs::remove_dir_all(&dir).unwrap();
     let out = agent()
         .args(["train", "--preset", "no-such"])
         .output()
@@ -613,7 +609,7 @@ const FAST_PENDULUM: &[&str] = &[
 #[test]
 fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     let dir = temp_dir("ddpg");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let out = run_ok(
         agent()
             .args(["train", "--algo", "bt-ddpg", "--env", "Pendulum-v1"])
@@ -693,7 +689,6 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     assert_eq!(after["step"].as_u64(), Some(1000));
     assert!(after["updates"].as_u64() > before["updates"].as_u64());
     assert_eq!(of_kind(&metrics(&run), "episode").len(), 4);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A discrete learner on a Box env, or a continuous one on a Discrete
@@ -708,13 +703,12 @@ fn algo_must_fit_the_action_space() {
         let out = agent()
             .args(["train", "--algo", algo, "--env", env, "--steps", "10"])
             .arg("--run-dir")
-            .arg(dir.join("run"))
+            .arg(dir.path().join("run"))
             .output()
             .unwrap();
         assert!(!out.status.success());
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(algo) && err.contains(space), "{err}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
 
@@ -724,7 +718,7 @@ fn random_shift_needs_images() {
     let out = agent()
         .args(["train", "--env", "Pendulum-v1", "--steps", "10"])
         .args(["--set", "random_shift=4", "--run-dir"])
-        .arg(dir.join("run"))
+        .arg(dir.path().join("run"))
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -733,7 +727,6 @@ fn random_shift_needs_images() {
         err.contains("random_shift needs image observations"),
         "{err}"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// DDPG with Pendulum-v1's tuned defaults, seed 0, learns to swing up and
@@ -742,7 +735,7 @@ fn random_shift_needs_images() {
 #[test]
 fn ddpg_learns_pendulum_within_5000_steps() {
     let dir = temp_dir("learn");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let out = run_ok(
         agent()
             .args(["train", "--algo", "ddpg", "--env", "Pendulum-v1"])
@@ -761,7 +754,6 @@ fn ddpg_learns_pendulum_within_5000_steps() {
         "mean greedy return {} at 5000 steps",
         evals[0]
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Small settings for the grasp tasks from pixels (the robotic-grasping
@@ -828,7 +820,7 @@ fn check_pixel_run(run: &Path, stderr: &[u8], learner_file: &str) {
 #[test]
 fn bt_dqn_learns_from_pixels_on_the_discrete_grasp_task() {
     let dir = temp_dir("pixels-dqn");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let out = run_ok(
         agent()
             .args([
@@ -862,13 +854,12 @@ fn bt_dqn_learns_from_pixels_on_the_discrete_grasp_task() {
     let last: Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
     assert!(last["mean_return"].as_f64().is_some_and(f64::is_finite));
     assert!(last["success_rate"].as_f64().is_some(), "{last}");
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn bt_ddpg_learns_from_pixels_on_the_continuous_grasp_task() {
     let dir = temp_dir("pixels-ddpg");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let out = run_ok(
         agent()
             .args(["train", "--steps", "200"])
@@ -899,5 +890,4 @@ fn bt_ddpg_learns_from_pixels_on_the_continuous_grasp_task() {
             .arg(&run),
     );
     assert!(String::from_utf8_lossy(&out.stdout).contains("\"mean_return\""));
-    std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -93,7 +93,12 @@ fn dropping_the_server_stops_it_even_on_panic() {
 
 #[test]
 fn a_server_that_cannot_start_is_a_launch_error() {
-    let log = std::env::temp_dir().join(format!("e2e-bad-flag-{}.log", std::process::id()));
+    // Removed when dropped, also when an assertion fails first.
+    let dir = tempfile::Builder::new()
+        .prefix("e2e-bad-flag-")
+        .tempdir()
+        .unwrap();
+    let log = dir.path().join("server.log");
     let err = quiet()
         .arg("--no-such-flag")
         .log_file(&log)
@@ -104,7 +109,6 @@ fn a_server_that_cannot_start_is_a_launch_error() {
         "{err:?}"
     );
     let logged = std::fs::read_to_string(&log).unwrap();
-    std::fs::remove_file(&log).unwrap();
     assert!(
         logged.contains("--no-such-flag"),
         "stderr went to the log: {logged}"
