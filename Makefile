@@ -1,6 +1,7 @@
 # Two commands for a new user (see README.md):
 #   make run    set everything up, then run the main job
-#   make test   set everything up, then run every test (this is what CI runs)
+#   make test   set everything up, then run every test (this is what CI runs):
+#               make test-fast, then make test-learning
 
 PYTHON ?= python3
 VENV   ?= .venv
@@ -9,7 +10,7 @@ CARGO  ?= cargo
 export MUJOCO_GL ?= egl
 export ENV_SERVER_PYTHON ?= $(abspath $(PY))
 
-.PHONY: setup run demo test bench bench-agent experiments lock clean
+.PHONY: setup run demo test test-fast test-learning bench bench-agent experiments lock clean
 
 setup: $(VENV)/.installed
 	$(CARGO) build --release --workspace
@@ -30,9 +31,21 @@ run: setup
 demo: setup
 	$(CARGO) run --release -p protocol --example demo
 
-test: $(VENV)/.installed
+# The learning tier: the seeded runs that must reach a return bound
+# (agent/tests/learning.rs, a test target that plain `cargo test` skips).
+TEST_LEARNING = $(CARGO) test -p agent --test learning
+
+# Every test: the fast tier first, then the learning tier.
+test: test-fast
+	$(TEST_LEARNING)
+
+# The fast tier: every unit test, pytest, and the short end-to-end runs.
+test-fast: $(VENV)/.installed
 	$(PY) -m pytest -q env-server/tests
 	$(CARGO) test --workspace
+
+test-learning: $(VENV)/.installed
+	$(TEST_LEARNING)
 
 bench: setup
 	$(PY) scripts/bench.py

@@ -1,28 +1,16 @@
 //! The `agent` binary end to end, against the real Python env-server and
-//! the real learner: every run is a few hundred steps.
+//! the real learner: every run is a few hundred steps (the fast tier; the
+//! runs that must learn are in `learning.rs`).
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
-use std::time::{Duration, Instant};
+mod common;
+
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
 
 use agent::config::TrainConfig;
+use common::*;
 use serde_json::Value;
-use tempfile::TempDir;
-
-fn agent() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_agent"));
-    c.env("RUST_LOG", "info");
-    c
-}
-
-/// A fresh directory for one test, removed when the guard drops: at the end
-/// of the test, and also while unwinding from a failed assertion.
-fn temp_dir(name: &str) -> TempDir {
-    tempfile::Builder::new()
-        .prefix(&format!("agent-cli-{name}-"))
-        .tempdir()
-        .expect("create a temporary directory")
-}
 
 /// Small, fast settings for CartPole: learning after 100 steps, a small net.
 const FAST: &[&str] = &[
@@ -43,88 +31,6 @@ const FAST: &[&str] = &[
     "--set",
     "log_interval=100",
 ];
-
-fn run_ok(cmd: &mut Command) -> Output {
-    let out = cmd.output().expect("run the agent");
-    assert!(
-        out.status.success(),
-        "agent failed ({}):\nstdout:\n{}\nstderr:\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-/// The pid the agent logged for the env-server it started.
-fn server_pid_from_log(stderr: &[u8]) -> u32 {
-    let text = String::from_utf8_lossy(stderr);
-    let line = text
-        .lines()
-        .find(|l| l.contains("env-server started"))
-        .unwrap_or_else(|| panic!("no server start in the log:\n{text}"));
-    line.split("pid=").nth(1).unwrap().trim().parse().unwrap()
-}
-
-fn process_running(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => stat
-            .rsplit_once(')')
-            .is_some_and(|(_, rest)| !matches!(rest.trim_start().chars().next(), Some('Z' | 'X'))),
-        Err(_) => false,
-    }
-}
-
-fn wait_gone(pid: u32, limit: Duration) {
-    let deadline = Instant::now() + limit;
-    while process_running(pid) {
-        if Instant::now() > deadline {
-            let _ = Command::new("kill")
-                .args(["-KILL", &pid.to_string()])
-                .status();
-            panic!("env-server {pid} outlived the agent");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-/// Waits up to 60 s for `ready` and the run's `env-server.pid`, and returns
-/// that pid; panics with `late` on timeout, or if the agent exits first.
-fn server_pid_when(run: &Path, child: &mut Child, late: &str, ready: impl Fn() -> bool) -> u32 {
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        if let (true, Ok(text)) = (ready(), std::fs::read_to_string(run.join("env-server.pid"))) {
-            return text.lines().next().unwrap().parse().unwrap();
-        }
-        assert!(Instant::now() < deadline, "{late} within 60 s");
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the agent exited early"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn metrics(run: &Path) -> Vec<Value> {
-    std::fs::read_to_string(run.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
-}
-
-fn of_kind<'a>(lines: &'a [Value], kind: &str) -> Vec<&'a Value> {
-    lines.iter().filter(|v| v["kind"] == kind).collect()
-}
-
-fn latest_checkpoint(run: &Path) -> Option<PathBuf> {
-    let name = std::fs::read_to_string(run.join("checkpoints/latest")).ok()?;
-    Some(run.join("checkpoints").join(name.trim()))
-}
-
-fn state(checkpoint: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(checkpoint.join("state.json")).unwrap()).unwrap()
-}
 
 #[test]
 fn train_writes_every_artefact_and_eval_reads_them() {
@@ -726,33 +632,6 @@ fn random_shift_needs_images() {
     assert!(
         err.contains("random_shift needs image observations"),
         "{err}"
-    );
-}
-
-/// DDPG with Pendulum-v1's tuned defaults, seed 0, learns to swing up and
-/// hold within 5,000 steps: mean greedy return above -300 over 5 episodes
-/// (a random policy scores about -1200; measured here: -164 at 5,000 steps).
-#[test]
-fn ddpg_learns_pendulum_within_5000_steps() {
-    let dir = temp_dir("learn");
-    let run = dir.path().join("run");
-    let out = run_ok(
-        agent()
-            .args(["train", "--algo", "ddpg", "--env", "Pendulum-v1"])
-            .args(["--steps", "5000", "--seed", "0", "--run-dir"])
-            .arg(&run)
-            .args(["--set", "eval_interval=0", "--set", "eval_episodes=5"]),
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let evals = of_kind(&metrics(&run), "eval")
-        .iter()
-        .map(|e| e["mean_return"].as_f64().unwrap())
-        .collect::<Vec<_>>();
-    assert_eq!(evals.len(), 1, "{stdout}");
-    assert!(
-        evals[0] > -300.0,
-        "mean greedy return {} at 5000 steps",
-        evals[0]
     );
 }
 

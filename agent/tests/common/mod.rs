@@ -1,0 +1,108 @@
+//! Helpers shared by the `agent` binary's end-to-end tests: `cli.rs` (the
+//! fast tier) and `learning.rs` (the learning tier). Each test target uses
+//! its own subset.
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output};
+use std::time::{Duration, Instant};
+
+use serde_json::Value;
+use tempfile::TempDir;
+
+pub fn agent() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_agent"));
+    c.env("RUST_LOG", "info");
+    c
+}
+
+/// A fresh directory for one test, removed when the guard drops: at the end
+/// of the test, and also while unwinding from a failed assertion.
+pub fn temp_dir(name: &str) -> TempDir {
+    tempfile::Builder::new()
+        .prefix(&format!("agent-cli-{name}-"))
+        .tempdir()
+        .expect("create a temporary directory")
+}
+
+pub fn run_ok(cmd: &mut Command) -> Output {
+    let out = cmd.output().expect("run the agent");
+    assert!(
+        out.status.success(),
+        "agent failed ({}):\nstdout:\n{}\nstderr:\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+/// The pid the agent logged for the env-server it started.
+pub fn server_pid_from_log(stderr: &[u8]) -> u32 {
+    let text = String::from_utf8_lossy(stderr);
+    let line = text
+        .lines()
+        .find(|l| l.contains("env-server started"))
+        .unwrap_or_else(|| panic!("no server start in the log:\n{text}"));
+    line.split("pid=").nth(1).unwrap().trim().parse().unwrap()
+}
+
+pub fn process_running(pid: u32) -> bool {
+    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+        Ok(stat) => stat
+            .rsplit_once(')')
+            .is_some_and(|(_, rest)| !matches!(rest.trim_start().chars().next(), Some('Z' | 'X'))),
+        Err(_) => false,
+    }
+}
+
+pub fn wait_gone(pid: u32, limit: Duration) {
+    let deadline = Instant::now() + limit;
+    while process_running(pid) {
+        if Instant::now() > deadline {
+            let _ = Command::new("kill")
+                .args(["-KILL", &pid.to_string()])
+                .status();
+            panic!("env-server {pid} outlived the agent");
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+/// Waits up to 60 s for `ready` and the run's `env-server.pid`, and returns
+/// that pid; panics with `late` on timeout, or if the agent exits first.
+pub fn server_pid_when(run: &Path, child: &mut Child, late: &str, ready: impl Fn() -> bool) -> u32 {
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        if let (true, Ok(text)) = (ready(), std::fs::read_to_string(run.join("env-server.pid"))) {
+            return text.lines().next().unwrap().parse().unwrap();
+        }
+        assert!(Instant::now() < deadline, "{late} within 60 s");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the agent exited early"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+}
+
+pub fn metrics(run: &Path) -> Vec<Value> {
+    std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+pub fn of_kind<'a>(lines: &'a [Value], kind: &str) -> Vec<&'a Value> {
+    lines.iter().filter(|v| v["kind"] == kind).collect()
+}
+
+pub fn latest_checkpoint(run: &Path) -> Option<PathBuf> {
+    let name = std::fs::read_to_string(run.join("checkpoints/latest")).ok()?;
+    Some(run.join("checkpoints").join(name.trim()))
+}
+
+pub fn state(checkpoint: &Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(checkpoint.join("state.json")).unwrap()).unwrap()
+}

@@ -1,0 +1,35 @@
+//! The learning tier: seeded runs long enough to learn, each asserting a
+//! return bound. This target has `test = false` (agent/Cargo.toml), so a
+//! plain `cargo test` skips it; `make test-learning` (and so `make test`)
+//! runs it with `cargo test -p agent --test learning`.
+
+mod common;
+
+use common::*;
+
+/// DDPG with Pendulum-v1's tuned defaults, seed 0, learns to swing up and
+/// hold within 5,000 steps: mean greedy return above -300 over 5 episodes
+/// (a random policy scores about -1200; measured here: -164 at 5,000 steps).
+#[test]
+fn ddpg_learns_pendulum_within_5000_steps() {
+    let dir = temp_dir("learn");
+    let run = dir.path().join("run");
+    let out = run_ok(
+        agent()
+            .args(["train", "--algo", "ddpg", "--env", "Pendulum-v1"])
+            .args(["--steps", "5000", "--seed", "0", "--run-dir"])
+            .arg(&run)
+            .args(["--set", "eval_interval=0", "--set", "eval_episodes=5"]),
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let evals = of_kind(&metrics(&run), "eval")
+        .iter()
+        .map(|e| e["mean_return"].as_f64().unwrap())
+        .collect::<Vec<_>>();
+    assert_eq!(evals.len(), 1, "{stdout}");
+    assert!(
+        evals[0] > -300.0,
+        "mean greedy return {} at 5000 steps",
+        evals[0]
+    );
+}
