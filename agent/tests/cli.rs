@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use agent::config::TrainConfig;
 use common::*;
@@ -431,32 +431,86 @@ fn remote_servers_share_the_actors() {
     assert_eq!(norm["mean"].as_array().unwrap().len(), 4);
 }
 
-/// A server that closes instances idle for 0.2 s: the evaluation env, unused
-/// from the start to step 2,500, is kept alive and evaluates twice.
+/// A server that closes instances idle for 1 s: the evaluation env, unused
+/// from the start to step 8,000, is kept alive and evaluates twice. An
+/// instance made once training runs, and never touched, is closed before
+/// that first evaluation: without the keep-alive, so would the evaluation
+/// env have been.
 #[test]
 fn the_evaluation_env_outlives_the_servers_idle_timeout() {
     let server = protocol::local::LocalServer::builder()
         .arg("--log-level")
         .arg("warning")
         .arg("--idle-timeout")
-        .arg("0.2")
+        .arg("1")
         .start()
+        .unwrap();
+    let client = server.client().unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
         .unwrap();
     let dir = temp_dir("idle");
     let run = dir.path().join("run");
-    let started = std::time::Instant::now();
-    run_ok(
-        agent()
-            .args(["train", "--algo", "dqn", "--steps", "3000"])
-            .args(["--env-url", server.url(), "--run-dir"])
-            .arg(&run)
-            .args(FAST)
-            .args(["--set", "eval_interval=2500"]),
+    let log = dir.path().join("agent.log");
+    let mut child = agent()
+        .args(["train", "--algo", "dqn", "--steps", "8500"])
+        .args(["--env-url", server.url(), "--run-dir"])
+        .arg(&run)
+        .args(FAST)
+        .args(["--set", "eval_interval=8000"])
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let lines_so_far = || {
+        std::fs::read_to_string(run.join("metrics.jsonl"))
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+            .collect::<Vec<_>>()
+    };
+    // The deadlines only bound the waits: a loaded machine is only slower.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while lines_so_far().is_empty() {
+        assert!(Instant::now() < deadline, "no metrics within 60 s");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the agent exited early"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let control = rt
+        .block_on(client.create_instance(&protocol::CreateInstance::new("CartPole-v1")))
+        .unwrap()
+        .instance_id;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    // Listing touches no instance.
+    while rt
+        .block_on(client.instances())
+        .unwrap()
+        .iter()
+        .any(|i| i.instance_id == control)
+    {
+        assert!(
+            Instant::now() < deadline,
+            "the untouched instance was never closed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        of_kind(&lines_so_far(), "eval").is_empty(),
+        "the first evaluation came before the server closed an untouched instance: \
+         the run is too short to need the keep-alive"
     );
-    // Long enough for the reaper to have closed an untouched instance.
-    assert!(started.elapsed() > std::time::Duration::from_millis(600));
+    let status = child.wait().unwrap();
+    assert!(
+        status.success(),
+        "agent failed ({status}):\n{}",
+        std::fs::read_to_string(&log).unwrap_or_default()
+    );
     let lines = metrics(&run);
-    assert_eq!(of_kind(&lines, "eval").len(), 2, "at 2,500 and at the end");
+    assert_eq!(of_kind(&lines, "eval").len(), 2, "at 8,000 and at the end");
 }
 
 #[test]
