@@ -690,11 +690,14 @@ fn random_shift_needs_images() {
 }
 
 /// Small settings for the grasp tasks from pixels (the robotic-grasping
-/// preset's `both` observation: an 84 x 84 RGB frame beside the gripper's
-/// 4-vector): learning after 50 steps, batch 8.
+/// preset's `both` observation, an RGB frame beside the gripper's 4-vector,
+/// at 42 x 42 instead of the preset's 84 x 84): learning after 50 steps,
+/// batch 8.
 const PIXELS_FAST: &[&str] = &[
     "--preset",
     "robotic-grasping",
+    "--set",
+    "pixel_size=42",
     "--batch-size",
     "8",
     "--learning-starts",
@@ -718,7 +721,7 @@ fn check_pixel_run(run: &Path, stderr: &[u8], learner_file: &str) {
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
     assert_eq!(config.observation, agent::config::ObservationKind::Both);
-    assert_eq!((config.pixel_size, config.frame_stack), (84, 1));
+    assert_eq!((config.pixel_size, config.frame_stack), (42, 1));
     let lines = metrics(run);
     for kind in ["episode", "interval", "eval"] {
         assert!(!of_kind(&lines, kind).is_empty(), "no {kind} lines");
@@ -746,7 +749,7 @@ fn check_pixel_run(run: &Path, stderr: &[u8], learner_file: &str) {
             > 1000
     );
     let log = String::from_utf8_lossy(stderr);
-    assert!(log.contains("height: 84, width: 84, channels: 3"), "{log}");
+    assert!(log.contains("height: 42, width: 42, channels: 3"), "{log}");
     assert!(log.contains("GiB of observations"), "{log}");
 }
 

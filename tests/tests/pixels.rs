@@ -4,19 +4,19 @@ use e2e::start;
 use protocol::{CreateInstance, DType, ObservationConfig, ObservationMode, Reset, Space, Value};
 
 #[tokio::test]
-async fn cart_pole_pixels_84x84() {
+async fn cart_pole_pixels_42x42() {
     let server = start();
     let client = &server.client;
     let request = CreateInstance::new("CartPole-v1")
         .seed(0)
-        .observation(ObservationConfig::pixels(84, 84));
+        .observation(ObservationConfig::pixels(42, 42));
     let instance = client.create_instance(&request).await.unwrap();
     let Space::Box { shape, dtype, .. } = &instance.observation_space else {
         panic!("{:?}", instance.observation_space)
     };
     assert_eq!(
         (shape.as_slice(), *dtype),
-        (&[84usize, 84, 3][..], DType::Uint8)
+        (&[42usize, 42, 3][..], DType::Uint8)
     );
     let id = &instance.instance_id;
 
@@ -24,10 +24,10 @@ async fn cart_pole_pixels_84x84() {
     let frame = reset.observation.as_tensor().unwrap();
     assert_eq!(
         (frame.dtype(), frame.shape()),
-        (DType::Uint8, &[84usize, 84, 3][..])
+        (DType::Uint8, &[42usize, 42, 3][..])
     );
     let first = frame.to_u8();
-    assert_eq!(first.len(), 84 * 84 * 3);
+    assert_eq!(first.len(), 42 * 42 * 3);
     assert!(
         first.iter().any(|&p| p != first[0]),
         "the frame shows something"
