@@ -4,6 +4,7 @@
 
 mod common;
 
+use std::ffi::OsStr;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -36,7 +37,10 @@ const FAST: &[&str] = &[
 fn train_writes_every_artefact_and_eval_reads_them() {
     let dir = temp_dir("train");
     let run = dir.path().join("run");
-    let out = run_ok(
+    // eval: greedy episodes from the run's best checkpoint, JSON last.
+    let frames = dir.path().join("frames");
+    let trained = train_resume_eval(
+        &run,
         agent()
             .args([
                 "train",
@@ -50,9 +54,14 @@ fn train_writes_every_artefact_and_eval_reads_them() {
             .args(["--actors", "2", "--seed", "3", "--run-dir"])
             .arg(&run)
             .args(FAST),
+        None,
+        [
+            OsStr::new("--episodes"),
+            "2".as_ref(),
+            "--frames".as_ref(),
+            frames.as_os_str(),
+        ],
     );
-    let pid = server_pid_from_log(&out.stderr);
-    wait_gone(pid, Duration::from_secs(2));
     assert!(!run.join("env-server.pid").exists());
 
     let config =
@@ -102,7 +111,7 @@ fn train_writes_every_artefact_and_eval_reads_them() {
         assert!(latest.join(f).exists(), "{f}");
         assert!(run.join("checkpoints/best").join(f).exists(), "best {f}");
     }
-    let done = state(&latest);
+    let done = &trained.trained_state;
     assert!(done["step"].as_u64().unwrap() >= 600);
     // train_freq counts vector steps: one update per 4 steps of both actors,
     // i.e. per 8 transitions, from step 100 to 600 (per 4 would be ~125).
@@ -111,17 +120,7 @@ fn train_writes_every_artefact_and_eval_reads_them() {
     let png = std::fs::read(run.join("learning_curve.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 
-    // eval: greedy episodes from the run's best checkpoint, JSON last.
-    let frames = dir.path().join("frames");
-    let out = run_ok(
-        agent()
-            .args(["eval", "--episodes", "2", "--json", "--checkpoint"])
-            .arg(&run)
-            .arg("--frames")
-            .arg(&frames),
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let summary: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let summary = &trained.summary;
     let mean = summary["mean_return"].as_f64().unwrap();
     let returns: Vec<f64> = summary["returns"]
         .as_array()
@@ -134,7 +133,6 @@ fn train_writes_every_artefact_and_eval_reads_them() {
     let n_frames = std::fs::read_dir(&frames).unwrap().count();
     // One frame per observation of episode 0: its length plus the first.
     assert_eq!(n_frames as f64, returns[0] + 1.0);
-    wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
 }
 
 #[test]
@@ -273,15 +271,7 @@ fn kill_9_then_resume_continues() {
     );
     assert!(step >= 200);
     let target = step + 300;
-    let out = run_ok(
-        agent()
-            .args(["train", "--resume"])
-            .arg(&run)
-            .args(["--steps", &target.to_string()]),
-    );
-    wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
-    let after = state(&latest_checkpoint(&run).unwrap());
-    assert_eq!(after["step"].as_u64(), Some(target));
+    let (_, after) = resume(&run, target);
     assert!(after["episodes"].as_u64().unwrap() > episodes);
     assert!(after["updates"].as_u64().unwrap() > saved["updates"].as_u64().unwrap());
 
@@ -565,12 +555,13 @@ const FAST_PENDULUM: &[&str] = &[
 ];
 
 /// BT DDPG with two actors and OU noise on Pendulum-v1 writes every
-/// artefact; `eval` plays its actor; `--resume` continues it.
+/// artefact; `--resume` continues it; `eval` plays its actor.
 #[test]
 fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     let dir = temp_dir("ddpg");
     let run = dir.path().join("run");
-    let out = run_ok(
+    let trained = train_resume_eval(
+        &run,
         agent()
             .args(["train", "--algo", "bt-ddpg", "--env", "Pendulum-v1"])
             .args(["--steps", "600", "--actors", "2", "--seed", "4"])
@@ -578,8 +569,9 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
             .args(["--set", "noise_sigma_final=0.1", "--run-dir"])
             .arg(&run)
             .args(FAST_PENDULUM),
+        Some(1000),
+        ["--episodes", "1"],
     );
-    wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
     assert_eq!(config.algo.name(), "bt-ddpg");
@@ -588,8 +580,9 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
         (vec![32, 32], 32)
     );
 
-    let lines = metrics(&run);
-    let episodes = of_kind(&lines, "episode");
+    // The first run's metrics, before the resume.
+    let lines = &trained.trained_metrics;
+    let episodes = of_kind(lines, "episode");
     // 600 steps over two actors: one 200-step episode each, ended by the time limit.
     assert_eq!(episodes.len(), 2, "{episodes:?}");
     for e in &episodes {
@@ -597,7 +590,7 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
         assert_eq!(e["truncated"].as_bool(), Some(true));
         assert_eq!(e["terminated"].as_bool(), Some(false));
     }
-    let intervals = of_kind(&lines, "interval");
+    let intervals = of_kind(lines, "interval");
     assert_eq!(intervals.len(), 6);
     assert!(
         intervals[0]["noise_scale"].is_null(),
@@ -614,7 +607,7 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     let sigma = last["noise_scale"].as_f64().unwrap();
     assert!((0.1..0.3).contains(&sigma), "{sigma}");
     assert!(last["epsilon"].is_null());
-    let evals = of_kind(&lines, "eval");
+    let evals = of_kind(lines, "eval");
     assert_eq!(evals.len(), 2, "at 400 and at the end");
     let latest = latest_checkpoint(&run).unwrap();
     for f in ["ddpg.safetensors", "state.json", "config.toml"] {
@@ -624,13 +617,7 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     let png = std::fs::read(run.join("learning_curve.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 
-    let out = run_ok(
-        agent()
-            .args(["eval", "--episodes", "1", "--json", "--checkpoint"])
-            .arg(&run),
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let summary: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let summary = &trained.summary;
     let ret = summary["mean_return"].as_f64().unwrap();
     // Pendulum pays at most 0 and at least -16.3 per step.
     assert!((-16.3 * 200.0..=0.0).contains(&ret), "{ret}");
@@ -638,15 +625,7 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     assert!(summary["success_rate"].is_null(), "{summary}");
     assert!(evals.iter().all(|e| e.get("success_rate").is_none()));
 
-    let before = state(&latest);
-    run_ok(
-        agent()
-            .args(["train", "--resume"])
-            .arg(&run)
-            .args(["--steps", "1000"]),
-    );
-    let after = state(&latest_checkpoint(&run).unwrap());
-    assert_eq!(after["step"].as_u64(), Some(1000));
+    let (before, after) = (&trained.trained_state, trained.resumed_state.unwrap());
     assert!(after["updates"].as_u64() > before["updates"].as_u64());
     assert_eq!(of_kind(&metrics(&run), "episode").len(), 4);
 }
@@ -753,11 +732,23 @@ fn check_pixel_run(run: &Path, stderr: &[u8], learner_file: &str) {
     assert!(log.contains("GiB of observations"), "{log}");
 }
 
+/// The eval summary of a grasp run: a finite return and a success rate.
+fn check_grasp_summary(summary: &Value) {
+    assert!(
+        summary["mean_return"].as_f64().is_some_and(f64::is_finite),
+        "{summary}"
+    );
+    let rate = summary["success_rate"].as_f64();
+    assert!(rate.is_some_and(|r| (0.0..=1.0).contains(&r)), "{summary}");
+}
+
 #[test]
 fn bt_dqn_learns_from_pixels_on_the_discrete_grasp_task() {
     let dir = temp_dir("pixels-dqn");
     let run = dir.path().join("run");
-    let out = run_ok(
+    // Resume restores the conv net (BatchNorm statistics included) and goes on.
+    let trained = train_resume_eval(
+        &run,
         agent()
             .args([
                 "train",
@@ -770,39 +761,27 @@ fn bt_dqn_learns_from_pixels_on_the_discrete_grasp_task() {
             .args(PIXELS_FAST)
             .arg("--run-dir")
             .arg(&run),
+        Some(250),
+        ["--episodes", "1"],
     );
-    check_pixel_run(&run, &out.stderr, "dqn.safetensors");
-    // Resume restores the conv net (BatchNorm statistics included) and goes on.
-    run_ok(
-        agent()
-            .args(["train", "--steps", "250"])
-            .arg("--resume")
-            .arg(&run),
-    );
-    assert_eq!(state(&latest_checkpoint(&run).unwrap())["step"], 250);
-    let out = run_ok(
-        agent()
-            .args(["eval", "--episodes", "1", "--json"])
-            .arg("--checkpoint")
-            .arg(&run),
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
-    let last: Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
-    assert!(last["mean_return"].as_f64().is_some_and(f64::is_finite));
-    assert!(last["success_rate"].as_f64().is_some(), "{last}");
+    check_pixel_run(&run, &trained.train.stderr, "dqn.safetensors");
+    check_grasp_summary(&trained.summary);
 }
 
 #[test]
 fn bt_ddpg_learns_from_pixels_on_the_continuous_grasp_task() {
     let dir = temp_dir("pixels-ddpg");
     let run = dir.path().join("run");
-    let out = run_ok(
+    let trained = train_resume_eval(
+        &run,
         agent()
             .args(["train", "--steps", "200"])
             .args(PIXELS_FAST)
             .args(["--set", "random_shift=4"])
             .arg("--run-dir")
             .arg(&run),
+        None,
+        ["--episodes", "1"],
     );
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
@@ -814,16 +793,9 @@ fn bt_ddpg_learns_from_pixels_on_the_continuous_grasp_task() {
         ),
         ("RobotGrasp-v0", "bt-ddpg", 4)
     );
-    check_pixel_run(&run, &out.stderr, "ddpg.safetensors");
-    let intervals = metrics(&run);
-    assert!(of_kind(&intervals, "interval")
+    check_pixel_run(&run, &trained.train.stderr, "ddpg.safetensors");
+    assert!(of_kind(&trained.trained_metrics, "interval")
         .iter()
         .any(|v| v["actor_loss"].as_f64().is_some_and(f64::is_finite)));
-    let out = run_ok(
-        agent()
-            .args(["eval", "--episodes", "1", "--json"])
-            .arg("--checkpoint")
-            .arg(&run),
-    );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("\"mean_return\""));
+    check_grasp_summary(&trained.summary);
 }

@@ -3,6 +3,7 @@
 //! its own subset.
 #![allow(dead_code)]
 
+use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output};
 use std::time::{Duration, Instant};
@@ -105,4 +106,75 @@ pub fn latest_checkpoint(run: &Path) -> Option<PathBuf> {
 
 pub fn state(checkpoint: &Path) -> Value {
     serde_json::from_str(&std::fs::read_to_string(checkpoint.join("state.json")).unwrap()).unwrap()
+}
+
+/// `agent train --resume RUN --steps TO`: it must succeed, stop the
+/// env-server it started, and leave its latest checkpoint at step `to`;
+/// returns its output and that checkpoint's state.
+pub fn resume(run: &Path, to: u64) -> (Output, Value) {
+    let out = run_ok(
+        agent()
+            .args(["train", "--resume"])
+            .arg(run)
+            .args(["--steps", &to.to_string()]),
+    );
+    wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
+    let after = state(&latest_checkpoint(run).expect("a latest checkpoint"));
+    assert_eq!(after["step"].as_u64(), Some(to), "resumed to {to}: {after}");
+    (out, after)
+}
+
+/// What [`train_resume_eval`] saw.
+pub struct Trained {
+    /// `train`'s output.
+    pub train: Output,
+    /// The run's metrics lines, and its latest checkpoint's state, when
+    /// `train` had exited (before any resume).
+    pub trained_metrics: Vec<Value>,
+    pub trained_state: Value,
+    /// The latest checkpoint's state after the resume, when there was one.
+    pub resumed_state: Option<Value>,
+    /// `eval`'s output, and its JSON summary (the last line of its stdout).
+    pub eval: Output,
+    pub summary: Value,
+}
+
+/// What a user does with a run: `train` (a full `agent train ... --run-dir
+/// RUN` command, whose agent starts its own env-server); with `resume_to`,
+/// [`resume`] to that step; then `agent eval --json --checkpoint RUN EVAL`.
+/// Every command must succeed, and the env-server each started must be gone
+/// once it has exited.
+pub fn train_resume_eval<I>(
+    run: &Path,
+    train: &mut Command,
+    resume_to: Option<u64>,
+    eval: I,
+) -> Trained
+where
+    I: IntoIterator,
+    I::Item: AsRef<OsStr>,
+{
+    let train = run_ok(train);
+    wait_gone(server_pid_from_log(&train.stderr), Duration::from_secs(2));
+    let trained_metrics = metrics(run);
+    let trained_state = state(&latest_checkpoint(run).expect("a latest checkpoint"));
+    let resumed_state = resume_to.map(|to| resume(run, to).1);
+    let eval = run_ok(
+        agent()
+            .args(["eval", "--json", "--checkpoint"])
+            .arg(run)
+            .args(eval),
+    );
+    wait_gone(server_pid_from_log(&eval.stderr), Duration::from_secs(2));
+    let stdout = String::from_utf8_lossy(&eval.stdout);
+    let summary = serde_json::from_str(stdout.lines().last().unwrap_or_default())
+        .unwrap_or_else(|e| panic!("no JSON summary last ({e}):\n{stdout}"));
+    Trained {
+        train,
+        trained_metrics,
+        trained_state,
+        resumed_state,
+        eval,
+        summary,
+    }
 }
