@@ -742,8 +742,11 @@ fn check_grasp_summary(summary: &Value) {
     assert!(rate.is_some_and(|r| (0.0..=1.0).contains(&r)), "{summary}");
 }
 
+/// BT DQN from pixels on the discrete grasp task: a short run writes every
+/// artefact, resumes, and evaluates (no learning is asserted: that takes
+/// hours, docs/RESULTS.md).
 #[test]
-fn bt_dqn_learns_from_pixels_on_the_discrete_grasp_task() {
+fn bt_dqn_from_pixels_trains_resumes_and_evaluates_on_the_discrete_grasp_task() {
     let dir = temp_dir("pixels-dqn");
     let run = dir.path().join("run");
     // Resume restores the conv net (BatchNorm statistics included) and goes on.
@@ -768,8 +771,10 @@ fn bt_dqn_learns_from_pixels_on_the_discrete_grasp_task() {
     check_grasp_summary(&trained.summary);
 }
 
+/// BT DDPG from pixels, with random shifts, on the continuous grasp task: a
+/// short run writes every artefact and evaluates (no learning is asserted).
 #[test]
-fn bt_ddpg_learns_from_pixels_on_the_continuous_grasp_task() {
+fn bt_ddpg_from_pixels_trains_and_evaluates_on_the_continuous_grasp_task() {
     let dir = temp_dir("pixels-ddpg");
     let run = dir.path().join("run");
     let trained = train_resume_eval(
