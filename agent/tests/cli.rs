@@ -5,6 +5,7 @@
 mod common;
 
 use std::ffi::OsStr;
+use std::io::Write;
 use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -158,7 +159,10 @@ fn presets_lists_the_paper_presets() {
     }
 }
 
-/// `--version` names the commit the binary was built from (`build.rs`).
+/// `--version` names the commit the binary was built from (`build.rs`). In
+/// a git checkout (CI's clone included) it must be HEAD's, and a `git` that
+/// cannot answer fails the test; only a source tree without `.git` (an
+/// unpacked tarball) skips the comparison, and says so on stderr.
 #[test]
 fn version_names_the_commit() {
     let out = run_ok(agent().arg("--version"));
@@ -168,19 +172,38 @@ fn version_names_the_commit() {
         .strip_prefix(&prefix)
         .and_then(|t| t.strip_suffix(')'))
         .unwrap_or_else(|| panic!("{text:?}"));
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    if !root.join(".git").exists() {
+        // Straight to stderr: the test harness would swallow an eprintln!.
+        let _ = writeln!(
+            std::io::stderr(),
+            "version_names_the_commit: {} has no .git (not a git checkout): \
+             the binary says commit {commit:?}, not compared with HEAD",
+            root.display()
+        );
+        return;
+    }
     let head = Command::new("git")
         .args(["rev-parse", "--short", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(root)
         .output()
-        .ok()
-        .filter(|h| h.status.success());
-    if let Some(head) = head {
-        let head = String::from_utf8_lossy(&head.stdout).trim().to_string();
-        assert!(
-            commit == head || commit == format!("{head}+changes"),
-            "{commit:?} vs HEAD {head:?}"
-        );
-    }
+        .unwrap_or_else(|e| {
+            panic!(
+                "{} is a git checkout, but git does not run: {e}",
+                root.display()
+            )
+        });
+    assert!(
+        head.status.success(),
+        "git rev-parse HEAD failed in {}: {}",
+        root.display(),
+        String::from_utf8_lossy(&head.stderr)
+    );
+    let head = String::from_utf8_lossy(&head.stdout).trim().to_string();
+    assert!(
+        commit == head || commit == format!("{head}+changes"),
+        "{commit:?} vs HEAD {head:?}"
+    );
 }
 
 /// Every flag of every subcommand's `--help` has a description.
