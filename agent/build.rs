@@ -31,12 +31,15 @@ fn main() {
     for s in SOURCES {
         println!("cargo:rerun-if-changed=../{s}");
     }
-    // A commit moves HEAD or the branch it names.
-    if let Some(dir) = git(&root, &["rev-parse", "--absolute-git-dir"]) {
-        for head in ["HEAD", "refs/heads", "packed-refs"] {
-            let path = Path::new(&dir).join(head);
-            if path.exists() {
-                println!("cargo:rerun-if-changed={}", path.display());
+    // A commit moves HEAD or the branch it names; in a linked worktree the
+    // branches are in the common dir, not in the worktree's own git dir.
+    for flag in ["--absolute-git-dir", "--git-common-dir"] {
+        if let Some(dir) = git(&root, &["rev-parse", flag]) {
+            for head in ["HEAD", "refs/heads", "packed-refs"] {
+                let path = root.join(&dir).join(head);
+                if path.exists() {
+                    println!("cargo:rerun-if-changed={}", path.display());
+                }
             }
         }
     }
