@@ -1,6 +1,8 @@
 """Several clients at once, from threads."""
 
 import threading
+import time
+from pathlib import Path
 
 import gymnasium
 
@@ -63,26 +65,40 @@ def test_requests_to_one_instance_are_serialised(make_client):
     assert setup.ok("GET", f"/v1/instances/{iid}")["episode_steps"] == 120
 
 
-def test_a_slow_offloaded_step_does_not_hold_up_a_light_env(make_client):
-    slow, light = make_client(), make_client()
+def test_a_slow_offloaded_step_does_not_hold_up_a_light_env(start_server, tmp_path):
+    # Slow-v0's step lasts until the gate file exists (plugins/plugin_envs.py).
+    gate = tmp_path / "gate"
+    server = start_server("--allow", "test/Slow-v0", env={"ENV_SERVER_TEST_GATE": str(gate)})
+    slow, light = server.client(), server.client()
     # Async vector instances wait on worker pipes off the event loop, as heavy envs do.
     iid = slow.create("test/Slow-v0", num_envs=1, vectorization="async")
     slow.reset(iid, seed=0)
     cartpole = light.create("CartPole-v1", seed=0)
     light.reset(cartpole)
-    done = threading.Event()
     light_steps = []
 
     def step_slow():
-        slow.step(iid, [0])  # sleeps 0.5 s in the worker
-        done.set()
+        slow.step(iid, [0])  # lasts until step_light opens the gate
 
     def step_light():
-        while not done.is_set():
-            r = light.step(cartpole, len(light_steps) % 2)
-            light_steps.append(r)
-            if r["terminated"] or r["truncated"]:
-                light.reset(cartpole)
+        try:
+            deadline = time.monotonic() + 60  # only bounds the wait
+            while not Path(f"{gate}.entered").exists():
+                assert time.monotonic() < deadline, "the slow step never began"
+                time.sleep(0.01)
+            # The slow step is under way, and ends only once these have been answered:
+            # a server that waited for it would answer none.
+            for t in range(20):
+                r = light.step(cartpole, t % 2)
+                light_steps.append(r)
+                if r["terminated"] or r["truncated"]:
+                    light.reset(cartpole)
+        finally:
+            gate.touch()
 
-    _run_threads([step_slow, step_light])
-    assert len(light_steps) > 20
+    try:
+        _run_threads([step_slow, step_light])
+    finally:
+        slow.close()
+        light.close()
+    assert len(light_steps) == 20

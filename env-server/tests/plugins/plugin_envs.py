@@ -1,7 +1,9 @@
 """Test-only gymnasium envs, loaded by test servers through ENV_SERVER_PLUGINS."""
 
+import os
 import time
 from collections import OrderedDict
+from pathlib import Path
 
 import gymnasium
 import numpy as np
@@ -75,7 +77,9 @@ class SpacesEnv(gymnasium.Env):
 
 
 class SlowEnv(gymnasium.Env):
-    """Each step takes half a second."""
+    """Each step takes half a second. In a server started with ENV_SERVER_TEST_GATE=PATH
+    a step instead creates PATH.entered, then lasts until the file PATH exists (120 s at
+    most), so that a test knows when the step is under way and decides when it ends."""
 
     observation_space = spaces.Discrete(1)
     action_space = spaces.Discrete(1)
@@ -85,7 +89,14 @@ class SlowEnv(gymnasium.Env):
         return 0, {}
 
     def step(self, action):
-        time.sleep(0.5)
+        gate = os.environ.get("ENV_SERVER_TEST_GATE")
+        if gate is None:
+            time.sleep(0.5)
+        else:
+            Path(f"{gate}.entered").touch()
+            deadline = time.monotonic() + 120
+            while not os.path.exists(gate) and time.monotonic() < deadline:
+                time.sleep(0.01)
         return 0, 0.0, False, False, {}
 
 
