@@ -561,7 +561,7 @@ fn build_learner(cfg: &TrainConfig, shape: &EnvShape) -> Result<Box<dyn Learner>
     (family.build)(&cfg.setup(shape, cfg.seed)).context("build the learner")
 }
 
-/// `dst` becomes a copy of `src`, keeping its allocation.
+/// Makes `dst` a copy of `src`, reusing `dst`'s allocation.
 fn refill<T: Copy>(dst: &mut Vec<T>, src: &[T]) {
     dst.clear();
     dst.extend_from_slice(src);

@@ -1,25 +1,18 @@
 //! The `agent` binary end to end, against the real Python env-server and
-//! the real learner: every run is a few hundred steps.
+//! the real learner: every run is a few hundred steps (the fast tier; the
+//! runs that must learn are in `learning.rs`).
 
-use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Output, Stdio};
+mod common;
+
+use std::ffi::OsStr;
+use std::io::Write;
+use std::path::Path;
+use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use agent::config::TrainConfig;
+use common::*;
 use serde_json::Value;
-
-fn agent() -> Command {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_agent"));
-    c.env("RUST_LOG", "info");
-    c
-}
-
-fn temp_dir(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("agent-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
 
 /// Small, fast settings for CartPole: learning after 100 steps, a small net.
 const FAST: &[&str] = &[
@@ -41,93 +34,14 @@ const FAST: &[&str] = &[
     "log_interval=100",
 ];
 
-fn run_ok(cmd: &mut Command) -> Output {
-    let out = cmd.output().expect("run the agent");
-    assert!(
-        out.status.success(),
-        "agent failed ({}):\nstdout:\n{}\nstderr:\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-/// The pid the agent logged for the env-server it started.
-fn server_pid_from_log(stderr: &[u8]) -> u32 {
-    let text = String::from_utf8_lossy(stderr);
-    let line = text
-        .lines()
-        .find(|l| l.contains("env-server started"))
-        .unwrap_or_else(|| panic!("no server start in the log:\n{text}"));
-    line.split("pid=").nth(1).unwrap().trim().parse().unwrap()
-}
-
-fn process_running(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => stat
-            .rsplit_once(')')
-            .is_some_and(|(_, rest)| !matches!(rest.trim_start().chars().next(), Some('Z' | 'X'))),
-        Err(_) => false,
-    }
-}
-
-fn wait_gone(pid: u32, limit: Duration) {
-    let deadline = Instant::now() + limit;
-    while process_running(pid) {
-        if Instant::now() > deadline {
-            let _ = Command::new("kill")
-                .args(["-KILL", &pid.to_string()])
-                .status();
-            panic!("env-server {pid} outlived the agent");
-        }
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-/// Waits up to 60 s for `ready` and the run's `env-server.pid`, and returns
-/// that pid; panics with `late` on timeout, or if the agent exits first.
-fn server_pid_when(run: &Path, child: &mut Child, late: &str, ready: impl Fn() -> bool) -> u32 {
-    let deadline = Instant::now() + Duration::from_secs(60);
-    loop {
-        if let (true, Ok(text)) = (ready(), std::fs::read_to_string(run.join("env-server.pid"))) {
-            return text.lines().next().unwrap().parse().unwrap();
-        }
-        assert!(Instant::now() < deadline, "{late} within 60 s");
-        assert!(
-            child.try_wait().unwrap().is_none(),
-            "the agent exited early"
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    }
-}
-
-fn metrics(run: &Path) -> Vec<Value> {
-    std::fs::read_to_string(run.join("metrics.jsonl"))
-        .unwrap()
-        .lines()
-        .map(|l| serde_json::from_str(l).unwrap())
-        .collect()
-}
-
-fn of_kind<'a>(lines: &'a [Value], kind: &str) -> Vec<&'a Value> {
-    lines.iter().filter(|v| v["kind"] == kind).collect()
-}
-
-fn latest_checkpoint(run: &Path) -> Option<PathBuf> {
-    let name = std::fs::read_to_string(run.join("checkpoints/latest")).ok()?;
-    Some(run.join("checkpoints").join(name.trim()))
-}
-
-fn state(checkpoint: &Path) -> Value {
-    serde_json::from_str(&std::fs::read_to_string(checkpoint.join("state.json")).unwrap()).unwrap()
-}
-
 #[test]
 fn train_writes_every_artefact_and_eval_reads_them() {
     let dir = temp_dir("train");
-    let run = dir.join("run");
-    let out = run_ok(
+    let run = dir.path().join("run");
+    // eval: greedy episodes from the run's best checkpoint, JSON last.
+    let frames = dir.path().join("frames");
+    let trained = train_resume_eval(
+        &run,
         agent()
             .args([
                 "train",
@@ -141,9 +55,14 @@ fn train_writes_every_artefact_and_eval_reads_them() {
             .args(["--actors", "2", "--seed", "3", "--run-dir"])
             .arg(&run)
             .args(FAST),
+        None,
+        [
+            OsStr::new("--episodes"),
+            "2".as_ref(),
+            "--frames".as_ref(),
+            frames.as_os_str(),
+        ],
     );
-    let pid = server_pid_from_log(&out.stderr);
-    wait_gone(pid, Duration::from_secs(2));
     assert!(!run.join("env-server.pid").exists());
 
     let config =
@@ -193,7 +112,7 @@ fn train_writes_every_artefact_and_eval_reads_them() {
         assert!(latest.join(f).exists(), "{f}");
         assert!(run.join("checkpoints/best").join(f).exists(), "best {f}");
     }
-    let done = state(&latest);
+    let done = &trained.trained_state;
     assert!(done["step"].as_u64().unwrap() >= 600);
     // train_freq counts vector steps: one update per 4 steps of both actors,
     // i.e. per 8 transitions, from step 100 to 600 (per 4 would be ~125).
@@ -202,17 +121,7 @@ fn train_writes_every_artefact_and_eval_reads_them() {
     let png = std::fs::read(run.join("learning_curve.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 
-    // eval: greedy episodes from the run's best checkpoint, JSON last.
-    let frames = dir.join("frames");
-    let out = run_ok(
-        agent()
-            .args(["eval", "--episodes", "2", "--json", "--checkpoint"])
-            .arg(&run)
-            .arg("--frames")
-            .arg(&frames),
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let summary: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let summary = &trained.summary;
     let mean = summary["mean_return"].as_f64().unwrap();
     let returns: Vec<f64> = summary["returns"]
         .as_array()
@@ -225,8 +134,6 @@ fn train_writes_every_artefact_and_eval_reads_them() {
     let n_frames = std::fs::read_dir(&frames).unwrap().count();
     // One frame per observation of episode 0: its length plus the first.
     assert_eq!(n_frames as f64, returns[0] + 1.0);
-    wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -252,7 +159,10 @@ fn presets_lists_the_paper_presets() {
     }
 }
 
-/// `--version` names the commit the binary was built from (`build.rs`).
+/// `--version` names the commit the binary was built from (`build.rs`). In
+/// a git checkout (CI's clone included) it must be HEAD's, and a `git` that
+/// cannot answer fails the test; only a source tree without `.git` (an
+/// unpacked tarball) skips the comparison, and says so on stderr.
 #[test]
 fn version_names_the_commit() {
     let out = run_ok(agent().arg("--version"));
@@ -262,19 +172,38 @@ fn version_names_the_commit() {
         .strip_prefix(&prefix)
         .and_then(|t| t.strip_suffix(')'))
         .unwrap_or_else(|| panic!("{text:?}"));
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    if !root.join(".git").exists() {
+        // Straight to stderr: the test harness would swallow an eprintln!.
+        let _ = writeln!(
+            std::io::stderr(),
+            "version_names_the_commit: {} has no .git (not a git checkout): \
+             the binary says commit {commit:?}, not compared with HEAD",
+            root.display()
+        );
+        return;
+    }
     let head = Command::new("git")
         .args(["rev-parse", "--short", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(root)
         .output()
-        .ok()
-        .filter(|h| h.status.success());
-    if let Some(head) = head {
-        let head = String::from_utf8_lossy(&head.stdout).trim().to_string();
-        assert!(
-            commit == head || commit == format!("{head}+changes"),
-            "{commit:?} vs HEAD {head:?}"
-        );
-    }
+        .unwrap_or_else(|e| {
+            panic!(
+                "{} is a git checkout, but git does not run: {e}",
+                root.display()
+            )
+        });
+    assert!(
+        head.status.success(),
+        "git rev-parse HEAD failed in {}: {}",
+        root.display(),
+        String::from_utf8_lossy(&head.stderr)
+    );
+    let head = String::from_utf8_lossy(&head.stdout).trim().to_string();
+    assert!(
+        commit == head || commit == format!("{head}+changes"),
+        "{commit:?} vs HEAD {head:?}"
+    );
 }
 
 /// Every flag of every subcommand's `--help` has a description.
@@ -334,7 +263,7 @@ fn help_explains_every_flag() {
 #[test]
 fn kill_9_then_resume_continues() {
     let dir = temp_dir("resume");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let mut child: Child = agent()
         .args([
             "train",
@@ -365,15 +294,7 @@ fn kill_9_then_resume_continues() {
     );
     assert!(step >= 200);
     let target = step + 300;
-    let out = run_ok(
-        agent()
-            .args(["train", "--resume"])
-            .arg(&run)
-            .args(["--steps", &target.to_string()]),
-    );
-    wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
-    let after = state(&latest_checkpoint(&run).unwrap());
-    assert_eq!(after["step"].as_u64(), Some(target));
+    let (_, after) = resume(&run, target);
     assert!(after["episodes"].as_u64().unwrap() > episodes);
     assert!(after["updates"].as_u64().unwrap() > saved["updates"].as_u64().unwrap());
 
@@ -394,14 +315,13 @@ fn kill_9_then_resume_continues() {
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
     assert_eq!(config.total_steps, target);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Ctrl-C (SIGINT to the agent alone): exit 130, and the server is stopped.
 #[test]
 fn sigint_stops_the_server() {
     let dir = temp_dir("sigint");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let mut child = agent()
         .args(["train", "--steps", "1000000", "--run-dir"])
         .arg(&run)
@@ -424,14 +344,13 @@ fn sigint_stops_the_server() {
         !process_running(pid),
         "server {pid} still runs after the agent exited"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
 fn grid_world_logs_the_four_q_error_classes() {
     let dir = temp_dir("grid");
-    let run = dir.join("run");
-    let file = dir.join("overrides.toml");
+    let run = dir.path().join("run");
+    let file = dir.path().join("overrides.toml");
     std::fs::write(
         &file,
         "gamma = 0.8\nlog_interval = 50\n[backtrack]\nrho = 0.3\n",
@@ -477,7 +396,6 @@ fn grid_world_logs_the_four_q_error_classes() {
             .values()
             .all(|e| e.as_f64().is_some_and(|e| e.is_finite() && e >= 0.0)));
     }
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// With `--env-url`s the agent starts no server of its own and spreads the
@@ -494,7 +412,7 @@ fn remote_servers_share_the_actors() {
         })
         .collect();
     let dir = temp_dir("remote");
-    let run = dir.join("run");
+    let run = dir.path().join("run");
     let out = run_ok(
         agent()
             .args([
@@ -524,36 +442,88 @@ fn remote_servers_share_the_actors() {
     let norm = &state(&latest_checkpoint(&run).unwrap())["obs_norm"];
     assert!(norm["count"].as_f64().unwrap() >= 300.0, "{norm}");
     assert_eq!(norm["mean"].as_array().unwrap().len(), 4);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
-/// A server that closes instances idle for 0.2 s: the evaluation env, unused
-/// from the start to step 2,500, is kept alive and evaluates twice.
+/// A server that closes instances idle for 1 s: the evaluation env, unused
+/// from the start to step 8,000, is kept alive and evaluates twice. An
+/// instance made once training runs, and never touched, is closed before
+/// that first evaluation: without the keep-alive, so would the evaluation
+/// env have been.
 #[test]
 fn the_evaluation_env_outlives_the_servers_idle_timeout() {
     let server = protocol::local::LocalServer::builder()
         .arg("--log-level")
         .arg("warning")
         .arg("--idle-timeout")
-        .arg("0.2")
+        .arg("1")
         .start()
         .unwrap();
+    let client = server.client().unwrap();
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .unwrap();
     let dir = temp_dir("idle");
-    let run = dir.join("run");
-    let started = std::time::Instant::now();
-    run_ok(
-        agent()
-            .args(["train", "--algo", "dqn", "--steps", "3000"])
-            .args(["--env-url", server.url(), "--run-dir"])
-            .arg(&run)
-            .args(FAST)
-            .args(["--set", "eval_interval=2500"]),
+    let run = dir.path().join("run");
+    let log = dir.path().join("agent.log");
+    let mut child = agent()
+        .args(["train", "--algo", "dqn", "--steps", "8500"])
+        .args(["--env-url", server.url(), "--run-dir"])
+        .arg(&run)
+        .args(FAST)
+        .args(["--set", "eval_interval=8000"])
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).unwrap())
+        .spawn()
+        .unwrap();
+    let lines_so_far = || {
+        std::fs::read_to_string(run.join("metrics.jsonl"))
+            .unwrap_or_default()
+            .lines()
+            .filter_map(|l| serde_json::from_str::<Value>(l).ok())
+            .collect::<Vec<_>>()
+    };
+    // The deadlines only bound the waits: a loaded machine is only slower.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while lines_so_far().is_empty() {
+        assert!(Instant::now() < deadline, "no metrics within 60 s");
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the agent exited early"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let control = rt
+        .block_on(client.create_instance(&protocol::CreateInstance::new("CartPole-v1")))
+        .unwrap()
+        .instance_id;
+    let deadline = Instant::now() + Duration::from_secs(60);
+    // Listing touches no instance.
+    while rt
+        .block_on(client.instances())
+        .unwrap()
+        .iter()
+        .any(|i| i.instance_id == control)
+    {
+        assert!(
+            Instant::now() < deadline,
+            "the untouched instance was never closed"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    assert!(
+        of_kind(&lines_so_far(), "eval").is_empty(),
+        "the first evaluation came before the server closed an untouched instance: \
+         the run is too short to need the keep-alive"
     );
-    // Long enough for the reaper to have closed an untouched instance.
-    assert!(started.elapsed() > std::time::Duration::from_millis(600));
+    let status = child.wait().unwrap();
+    assert!(
+        status.success(),
+        "agent failed ({status}):\n{}",
+        std::fs::read_to_string(&log).unwrap_or_default()
+    );
     let lines = metrics(&run);
-    assert_eq!(of_kind(&lines, "eval").len(), 2, "at 2,500 and at the end");
-    std::fs::remove_dir_all(&dir).unwrap();
+    assert_eq!(of_kind(&lines, "eval").len(), 2, "at 8,000 and at the end");
 }
 
 #[test]
@@ -572,15 +542,14 @@ fn bad_config_is_an_error_with_context() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("gamma"), "{err}");
     let dir = temp_dir("taken");
-    std::fs::write(dir.join("config.toml"), "").unwrap();
+    std::fs::write(dir.path().join("config.toml"), "").unwrap();
     let out = agent()
         .args(["train", "--run-dir"])
-        .arg(&dir)
+        .arg(dir.path())
         .output()
         .unwrap();
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("--resume"));
-    std::fs::remove_dir_all(&dir).unwrap();
     let out = agent()
         .args(["train", "--preset", "no-such"])
         .output()
@@ -609,12 +578,13 @@ const FAST_PENDULUM: &[&str] = &[
 ];
 
 /// BT DDPG with two actors and OU noise on Pendulum-v1 writes every
-/// artefact; `eval` plays its actor; `--resume` continues it.
+/// artefact; `--resume` continues it; `eval` plays its actor.
 #[test]
 fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     let dir = temp_dir("ddpg");
-    let run = dir.join("run");
-    let out = run_ok(
+    let run = dir.path().join("run");
+    let trained = train_resume_eval(
+        &run,
         agent()
             .args(["train", "--algo", "bt-ddpg", "--env", "Pendulum-v1"])
             .args(["--steps", "600", "--actors", "2", "--seed", "4"])
@@ -622,8 +592,9 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
             .args(["--set", "noise_sigma_final=0.1", "--run-dir"])
             .arg(&run)
             .args(FAST_PENDULUM),
+        Some(1000),
+        ["--episodes", "1"],
     );
-    wait_gone(server_pid_from_log(&out.stderr), Duration::from_secs(2));
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
     assert_eq!(config.algo().to_string(), "bt-ddpg");
@@ -632,8 +603,9 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
         (vec![32, 32], 32)
     );
 
-    let lines = metrics(&run);
-    let episodes = of_kind(&lines, "episode");
+    // The first run's metrics, before the resume.
+    let lines = &trained.trained_metrics;
+    let episodes = of_kind(lines, "episode");
     // 600 steps over two actors: one 200-step episode each, ended by the time limit.
     assert_eq!(episodes.len(), 2, "{episodes:?}");
     for e in &episodes {
@@ -641,7 +613,7 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
         assert_eq!(e["truncated"].as_bool(), Some(true));
         assert_eq!(e["terminated"].as_bool(), Some(false));
     }
-    let intervals = of_kind(&lines, "interval");
+    let intervals = of_kind(lines, "interval");
     assert_eq!(intervals.len(), 6);
     assert!(
         intervals[0]["noise_scale"].is_null(),
@@ -658,7 +630,7 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     let sigma = last["noise_scale"].as_f64().unwrap();
     assert!((0.1..0.3).contains(&sigma), "{sigma}");
     assert!(last["epsilon"].is_null());
-    let evals = of_kind(&lines, "eval");
+    let evals = of_kind(lines, "eval");
     assert_eq!(evals.len(), 2, "at 400 and at the end");
     let latest = latest_checkpoint(&run).unwrap();
     for f in ["ddpg.safetensors", "state.json", "config.toml"] {
@@ -668,13 +640,7 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     let png = std::fs::read(run.join("learning_curve.png")).unwrap();
     assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
 
-    let out = run_ok(
-        agent()
-            .args(["eval", "--episodes", "1", "--json", "--checkpoint"])
-            .arg(&run),
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let summary: Value = serde_json::from_str(stdout.lines().last().unwrap()).unwrap();
+    let summary = &trained.summary;
     let ret = summary["mean_return"].as_f64().unwrap();
     // Pendulum pays at most 0 and at least -16.3 per step.
     assert!((-16.3 * 200.0..=0.0).contains(&ret), "{ret}");
@@ -682,18 +648,9 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
     assert!(summary["success_rate"].is_null(), "{summary}");
     assert!(evals.iter().all(|e| e.get("success_rate").is_none()));
 
-    let before = state(&latest);
-    run_ok(
-        agent()
-            .args(["train", "--resume"])
-            .arg(&run)
-            .args(["--steps", "1000"]),
-    );
-    let after = state(&latest_checkpoint(&run).unwrap());
-    assert_eq!(after["step"].as_u64(), Some(1000));
+    let (before, after) = (&trained.trained_state, trained.resumed_state.unwrap());
     assert!(after["updates"].as_u64() > before["updates"].as_u64());
     assert_eq!(of_kind(&metrics(&run), "episode").len(), 4);
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// A discrete learner on a Box env, or a continuous one on a Discrete
@@ -708,13 +665,12 @@ fn algo_must_fit_the_action_space() {
         let out = agent()
             .args(["train", "--algo", algo, "--env", env, "--steps", "10"])
             .arg("--run-dir")
-            .arg(dir.join("run"))
+            .arg(dir.path().join("run"))
             .output()
             .unwrap();
         assert!(!out.status.success());
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(algo) && err.contains(space), "{err}");
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }
 
@@ -724,7 +680,7 @@ fn random_shift_needs_images() {
     let out = agent()
         .args(["train", "--env", "Pendulum-v1", "--steps", "10"])
         .args(["--set", "random_shift=4", "--run-dir"])
-        .arg(dir.join("run"))
+        .arg(dir.path().join("run"))
         .output()
         .unwrap();
     assert!(!out.status.success());
@@ -733,43 +689,17 @@ fn random_shift_needs_images() {
         err.contains("random_shift needs image observations"),
         "{err}"
     );
-    std::fs::remove_dir_all(&dir).unwrap();
-}
-
-/// DDPG with Pendulum-v1's tuned defaults, seed 0, learns to swing up and
-/// hold within 5,000 steps: mean greedy return above -300 over 5 episodes
-/// (a random policy scores about -1200; measured here: -164 at 5,000 steps).
-#[test]
-fn ddpg_learns_pendulum_within_5000_steps() {
-    let dir = temp_dir("learn");
-    let run = dir.join("run");
-    let out = run_ok(
-        agent()
-            .args(["train", "--algo", "ddpg", "--env", "Pendulum-v1"])
-            .args(["--steps", "5000", "--seed", "0", "--run-dir"])
-            .arg(&run)
-            .args(["--set", "eval_interval=0", "--set", "eval_episodes=5"]),
-    );
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let evals = of_kind(&metrics(&run), "eval")
-        .iter()
-        .map(|e| e["mean_return"].as_f64().unwrap())
-        .collect::<Vec<_>>();
-    assert_eq!(evals.len(), 1, "{stdout}");
-    assert!(
-        evals[0] > -300.0,
-        "mean greedy return {} at 5000 steps",
-        evals[0]
-    );
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 /// Small settings for the grasp tasks from pixels (the robotic-grasping
-/// preset's `both` observation: an 84 x 84 RGB frame beside the gripper's
-/// 4-vector): learning after 50 steps, batch 8.
+/// preset's `both` observation, an RGB frame beside the gripper's 4-vector,
+/// at 42 x 42 instead of the preset's 84 x 84): learning after 50 steps,
+/// batch 8.
 const PIXELS_FAST: &[&str] = &[
     "--preset",
     "robotic-grasping",
+    "--set",
+    "pixel_size=42",
     "--batch-size",
     "8",
     "--learning-starts",
@@ -793,7 +723,7 @@ fn check_pixel_run(run: &Path, stderr: &[u8], learner_file: &str) {
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
     assert_eq!(config.observation, agent::config::ObservationKind::Both);
-    assert_eq!((config.pixel_size, config.frame_stack), (84, 1));
+    assert_eq!((config.pixel_size, config.frame_stack), (42, 1));
     let lines = metrics(run);
     for kind in ["episode", "interval", "eval"] {
         assert!(!of_kind(&lines, kind).is_empty(), "no {kind} lines");
@@ -821,15 +751,30 @@ fn check_pixel_run(run: &Path, stderr: &[u8], learner_file: &str) {
             > 1000
     );
     let log = String::from_utf8_lossy(stderr);
-    assert!(log.contains("height: 84, width: 84, channels: 3"), "{log}");
+    assert!(log.contains("height: 42, width: 42, channels: 3"), "{log}");
     assert!(log.contains("GiB of observations"), "{log}");
 }
 
+/// The eval summary of a grasp run: a finite return and a success rate.
+fn check_grasp_summary(summary: &Value) {
+    assert!(
+        summary["mean_return"].as_f64().is_some_and(f64::is_finite),
+        "{summary}"
+    );
+    let rate = summary["success_rate"].as_f64();
+    assert!(rate.is_some_and(|r| (0.0..=1.0).contains(&r)), "{summary}");
+}
+
+/// BT DQN from pixels on the discrete grasp task: a short run writes every
+/// artefact, resumes, and evaluates (no learning is asserted: that takes
+/// hours, docs/RESULTS.md).
 #[test]
-fn bt_dqn_learns_from_pixels_on_the_discrete_grasp_task() {
+fn bt_dqn_from_pixels_trains_resumes_and_evaluates_on_the_discrete_grasp_task() {
     let dir = temp_dir("pixels-dqn");
-    let run = dir.join("run");
-    let out = run_ok(
+    let run = dir.path().join("run");
+    // Resume restores the conv net (BatchNorm statistics included) and goes on.
+    let trained = train_resume_eval(
+        &run,
         agent()
             .args([
                 "train",
@@ -842,40 +787,29 @@ fn bt_dqn_learns_from_pixels_on_the_discrete_grasp_task() {
             .args(PIXELS_FAST)
             .arg("--run-dir")
             .arg(&run),
+        Some(250),
+        ["--episodes", "1"],
     );
-    check_pixel_run(&run, &out.stderr, "dqn.safetensors");
-    // Resume restores the conv net (BatchNorm statistics included) and goes on.
-    run_ok(
-        agent()
-            .args(["train", "--steps", "250"])
-            .arg("--resume")
-            .arg(&run),
-    );
-    assert_eq!(state(&latest_checkpoint(&run).unwrap())["step"], 250);
-    let out = run_ok(
-        agent()
-            .args(["eval", "--episodes", "1", "--json"])
-            .arg("--checkpoint")
-            .arg(&run),
-    );
-    let text = String::from_utf8_lossy(&out.stdout);
-    let last: Value = serde_json::from_str(text.lines().last().unwrap()).unwrap();
-    assert!(last["mean_return"].as_f64().is_some_and(f64::is_finite));
-    assert!(last["success_rate"].as_f64().is_some(), "{last}");
-    std::fs::remove_dir_all(&dir).unwrap();
+    check_pixel_run(&run, &trained.train.stderr, "dqn.safetensors");
+    check_grasp_summary(&trained.summary);
 }
 
+/// BT DDPG from pixels, with random shifts, on the continuous grasp task: a
+/// short run writes every artefact and evaluates (no learning is asserted).
 #[test]
-fn bt_ddpg_learns_from_pixels_on_the_continuous_grasp_task() {
+fn bt_ddpg_from_pixels_trains_and_evaluates_on_the_continuous_grasp_task() {
     let dir = temp_dir("pixels-ddpg");
-    let run = dir.join("run");
-    let out = run_ok(
+    let run = dir.path().join("run");
+    let trained = train_resume_eval(
+        &run,
         agent()
             .args(["train", "--steps", "200"])
             .args(PIXELS_FAST)
             .args(["--set", "random_shift=4"])
             .arg("--run-dir")
             .arg(&run),
+        None,
+        ["--episodes", "1"],
     );
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
@@ -887,17 +821,9 @@ fn bt_ddpg_learns_from_pixels_on_the_continuous_grasp_task() {
         ),
         ("RobotGrasp-v0", "bt-ddpg", 4)
     );
-    check_pixel_run(&run, &out.stderr, "ddpg.safetensors");
-    let intervals = metrics(&run);
-    assert!(of_kind(&intervals, "interval")
+    check_pixel_run(&run, &trained.train.stderr, "ddpg.safetensors");
+    assert!(of_kind(&trained.trained_metrics, "interval")
         .iter()
         .any(|v| v["actor_loss"].as_f64().is_some_and(f64::is_finite)));
-    let out = run_ok(
-        agent()
-            .args(["eval", "--episodes", "1", "--json"])
-            .arg("--checkpoint")
-            .arg(&run),
-    );
-    assert!(String::from_utf8_lossy(&out.stdout).contains("\"mean_return\""));
-    std::fs::remove_dir_all(&dir).unwrap();
+    check_grasp_summary(&trained.summary);
 }
