@@ -233,15 +233,10 @@ fn checkpoint_error(path: &Path, msg: String) -> Error {
 mod tests {
     use super::*;
 
-    fn tmp_dir(tag: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!("agent-ckpt-{tag}-{}", std::process::id()));
-        fs::create_dir_all(&d).unwrap();
-        d
-    }
-
     #[test]
     fn round_trip_tensors_and_meta() {
-        let d = tmp_dir("rt");
+        let tmp = tempfile::tempdir().unwrap();
+        let d = tmp.path();
         let p = d.join("a.safetensors");
         let t = Tensor::from_slice(&[1f32, 2.5, -3.0, 4.0], (2, 2), &Device::Cpu).unwrap();
         let u = Tensor::from_slice(&[7u32], 1, &Device::Cpu).unwrap();
@@ -258,12 +253,11 @@ mod tests {
         save(&p, &[("w".into(), t)], &1u8).unwrap();
         let (got, m): (HashMap<_, _>, u8) = load(&p).unwrap();
         assert_eq!((got.len(), m), (1, 1));
-        let left: Vec<_> = fs::read_dir(&d)
+        let left: Vec<_> = fs::read_dir(d)
             .unwrap()
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(left, ["a.safetensors"]);
-        fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]
@@ -305,13 +299,13 @@ mod tests {
 
     #[test]
     fn json_sidecar_and_errors() {
-        let d = tmp_dir("json");
+        let tmp = tempfile::tempdir().unwrap();
+        let d = tmp.path();
         let p = d.join("state.json");
         save_json(&p, &vec![1u64, 2, 3]).unwrap();
         assert_eq!(load_json::<Vec<u64>>(&p).unwrap(), [1, 2, 3]);
         // A file that is not a checkpoint is an error, not a panic.
         assert!(load::<u8>(&p).is_err());
         assert!(load::<u8>(&d.join("missing")).is_err());
-        fs::remove_dir_all(&d).unwrap();
     }
 }

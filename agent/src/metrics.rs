@@ -109,8 +109,8 @@ mod tests {
 
     #[test]
     fn resume_drops_lines_after_the_checkpoint() {
-        let dir = std::env::temp_dir().join(format!("metrics-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let path = dir.join("metrics.jsonl");
         let _ = std::fs::remove_file(&path);
         let mut m = Metrics::open(&path, None).unwrap();
@@ -127,7 +127,6 @@ mod tests {
         assert_eq!(m.episodes, vec![(10, 10.0), (20, 20.0)]);
         assert_eq!(m.evals, vec![(20, 5.0, 1.0)]);
         assert_eq!(std::fs::read_to_string(&path).unwrap().lines().count(), 3);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]

@@ -173,8 +173,8 @@ mod tests {
 
     #[test]
     fn draws_a_png_with_and_without_text() {
-        let dir = std::env::temp_dir().join(format!("plot-test-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let episodes: Vec<(u64, f64)> = (0..50).map(|i| (i * 20, (i % 7) as f64)).collect();
         let curves = Curves {
             title: "test",
@@ -194,6 +194,5 @@ mod tests {
             ..curves
         };
         draw(&dir.join("empty.png"), &empty).unwrap();
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

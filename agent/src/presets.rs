@@ -439,7 +439,7 @@ mod tests {
     /// Table VIII's grasping column, from pixels, with the buffer capped so
     /// that its frames (obs and next_obs, uint8) fit in 8 GiB.
     #[test]
-    fn robotic_grasping_preset_learns_from_pixels_within_8_gib() {
+    fn robotic_grasping_preset_is_pixels_within_8_gib() {
         let g = TrainConfig::default()
             .merged(&find("robotic-grasping").unwrap().table())
             .unwrap();

@@ -331,8 +331,8 @@ fn checkpoint_round_trip_is_bit_identical() {
     for k in 0..5 {
         a.update(&batch(16, 20 + k), &mut rng).unwrap();
     }
-    let dir = std::env::temp_dir().join(format!("agent-ac-ckpt-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let path = dir.join("td3.safetensors");
     a.save(&path).unwrap();
     let mut b = ActorCritic::load(&path, Variant::Td3, OBS, bounds(), &t, &c).unwrap();
@@ -373,7 +373,6 @@ fn checkpoint_round_trip_is_bit_identical() {
         ..c.clone()
     };
     assert!(ActorCritic::load(&path, Variant::Td3, OBS, bounds(), &t, &wider).is_err());
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -534,9 +533,8 @@ mod pixels {
                 "{variant:?}: the same weights, another function"
             );
             normed.update(&b, &mut Pcg64::seed_from_u64(0)).unwrap();
-            let dir = std::env::temp_dir()
-                .join(format!("agent-ac-norm-{variant:?}-{}", std::process::id()));
-            std::fs::create_dir_all(&dir).unwrap();
+            let tmp = tempfile::tempdir().unwrap();
+            let dir = tmp.path();
             let (norm_path, relu_path) =
                 (dir.join("norm.safetensors"), dir.join("relu.safetensors"));
             normed.save(&norm_path).unwrap();
@@ -548,7 +546,6 @@ mod pixels {
             );
             assert!(make(false).restore(&norm_path).is_err());
             assert!(make(true).restore(&relu_path).is_err());
-            std::fs::remove_dir_all(&dir).unwrap();
         }
     }
 
@@ -613,11 +610,8 @@ mod pixels {
             for k in 0..3 {
                 ac.update(&pixel_batch(6, 10 + k), &mut rng).unwrap();
             }
-            let dir = std::env::temp_dir().join(format!(
-                "agent-ac-px-{variant:?}-{shared}-{}",
-                std::process::id()
-            ));
-            std::fs::create_dir_all(&dir).unwrap();
+            let tmp = tempfile::tempdir().unwrap();
+            let dir = tmp.path();
             let path = dir.join("ac.safetensors");
             ac.save(&path).unwrap();
             let c = conv_cfg(shared);
@@ -651,7 +645,6 @@ mod pixels {
                 other.unwrap().restore(&path).is_err(),
                 "{variant:?} shared {shared}"
             );
-            std::fs::remove_dir_all(&dir).unwrap();
         }
     }
 }

@@ -300,8 +300,8 @@ fn checkpoint_round_trip_restores_values_and_the_next_update() {
         Loss::Huber,
     );
     let mut a = trained(&c, 7);
-    let dir = std::env::temp_dir().join(format!("agent-dqn-ckpt-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
     let path = dir.join("learner.safetensors");
     a.save(&path).unwrap();
     let mut b = Dqn::load(&path, OBS, ACTS, &c.td, &c.dqn).unwrap();
@@ -350,7 +350,6 @@ fn checkpoint_round_trip_restores_values_and_the_next_update() {
         Err(Error::Checkpoint { .. })
     ));
     assert!(Dqn::load(&path, OBS + 1, ACTS, &c.td, &c.dqn).is_err());
-    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 #[test]
@@ -586,8 +585,8 @@ mod pixels {
         for k in 0..3 {
             d.update(&pixel_batch(8, 10 + k)).unwrap();
         }
-        let dir = std::env::temp_dir().join(format!("agent-dqn-px-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let path = dir.join("dqn.safetensors");
         d.save(&path).unwrap();
         let mut l = Dqn::pixels(IMAGE, PROPRIO, ACTS, &soft().td, &soft().dqn, 0)
@@ -608,6 +607,5 @@ mod pixels {
             Dqn::load(&path, PROPRIO, ACTS, &soft().td, &soft().dqn).is_err(),
             "a pixel checkpoint is no MLP checkpoint"
         );
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -769,8 +769,8 @@ mod tests {
             "training mode moved the running mean"
         );
 
-        let dir = std::env::temp_dir().join(format!("agent-conv-ckpt-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path();
         let path = dir.join("net.safetensors");
         let tensors: Vec<(String, Tensor)> = net
             .named_state()
@@ -796,7 +796,6 @@ mod tests {
             vals(&fresh.forward_no_grad(&x, Some(&extra)).unwrap()),
             want
         );
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
