@@ -60,12 +60,14 @@ experiments: setup
 	$(PY) scripts/experiments/grid_world.py
 	$(PY) scripts/experiments/returns.py lunarlander --seeds 0 1 2 --jobs 2
 	$(PY) scripts/experiments/returns.py pendulum --jobs 2
+	$(PY) scripts/experiments/returns.py pendulum-sac --jobs 2
 	$(PY) scripts/experiments/returns.py robot2d --jobs 2
 	$(PY) scripts/experiments/returns.py reacher --jobs 2
 	$(PY) scripts/experiments/returns.py grasp-dqn --jobs 2
 	$(PY) scripts/experiments/returns.py grasp-ddpg --jobs 2
 	$(PY) scripts/experiments/returns.py grasp-state --jobs 2
 	$(PY) scripts/experiments/returns.py bipedal --jobs 2
+	$(PY) scripts/experiments/returns.py bipedal-sac --jobs 2
 	$(PY) scripts/experiments/bt_variants.py --tasks cartpole grid-world
 	$(PY) scripts/experiments/bt_variants.py --tasks robot2d --seeds 0 1 2 --jobs 2
 	$(PY) scripts/experiments/actors.py --seeds 0 1 2 --jobs 2

@@ -1,5 +1,5 @@
-//! Greedy evaluation: episodes with argmax-Q actions (DQN) or the actor's
-//! actions without noise (DDPG / TD3) on a single env instance, used by the
+//! Greedy evaluation: episodes with each learner's greedy actions (argmax
+//! Q, the actor without noise, SAC's mean) on a single env instance, used by the
 //! training loop and by `agent eval`.
 
 use std::path::{Path, PathBuf};

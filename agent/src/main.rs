@@ -1,4 +1,4 @@
-//! `agent`: train and evaluate a learner (DQN, DDPG, TD3) with a sampler
+//! `agent`: train and evaluate a learner (DQN, DDPG, TD3, SAC) with a sampler
 //! (uniform, PER, backtrack, backtrack x PER) against the project's
 //! env-server (started here on a free loopback port unless `--env-url`
 //! names servers to use).
@@ -281,7 +281,7 @@ fn resolve(t: &TrainCli) -> Result<(TrainConfig, PathBuf, bool)> {
             .with_context(|| format!("apply {}", t.config.as_ref().unwrap().display()))?;
     }
     if let Some(v) = t.algo {
-        config.set_algo(v);
+        config = config.with_algo(v)?;
     }
     if let Some(v) = &t.env {
         if resume && *v != config.env_id {
@@ -367,7 +367,11 @@ fn print_presets() {
         println!("[defaults.\"{env}\"]");
         println!("{}", presets::env_defaults(env));
     }
-    println!("# Generic defaults (every field of the config):\n");
+    println!("# Learners (--algo [bt-][per-]LEARNER; the sampler is the prefix):\n");
+    for family in agent::FAMILIES {
+        println!("#   {:<6} {}", family.name, family.about);
+    }
+    println!("\n# Generic defaults (every field of the config):\n");
     match TrainConfig::default().to_toml() {
         Ok(text) => println!("{text}"),
         Err(e) => eprintln!("agent: {e:#}"),

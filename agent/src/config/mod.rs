@@ -172,8 +172,13 @@ impl TrainConfig {
         }
     }
 
-    pub fn set_algo(&mut self, algo: Algo) {
-        (self.learner, self.sampler) = (algo.learner, algo.sampler);
+    /// This config with `algo`'s learner and sampler (and the learner's
+    /// own table, its defaults filled in), as `algo = NAME` in a layer.
+    pub fn with_algo(&self, algo: Algo) -> Result<TrainConfig> {
+        self.merged(&toml::Table::from_iter([(
+            "algo".to_string(),
+            algo.to_string().into(),
+        )]))
     }
 
     pub fn to_toml(&self) -> Result<String> {

@@ -26,6 +26,13 @@ fn set_reaches_nested_and_typed_fields() {
     let c = c.set("backtrack.h_max=20").unwrap();
     assert_eq!(c.backtrack.h_max, Some(20.0));
     let c = c.set("sampler=bt+per").unwrap().set("learner=td3").unwrap();
+    // The learner's own table comes with it, by whichever way it is named.
+    let sac = c.with_algo("sac".parse().unwrap()).unwrap();
+    assert_eq!(
+        sac.set("sac.ent_coef_init=0.5").unwrap().families["sac"]["ent_coef_init"].as_float(),
+        Some(0.5)
+    );
+    assert!(c.set("algo=bt-sac").unwrap().set("sac.nope=1").is_err());
     assert_eq!(c.algo().to_string(), "bt-per-td3");
     for bad in [
         "no_such_field=1",
