@@ -1,13 +1,15 @@
 //! The seam between the training loop and the learners: a [`Learner`] acts
 //! (greedy or exploring), updates on a batch, and saves itself; the loop
 //! never knows which family it drives. The families are listed once, in
-//! [`registry`]; the sampler half of an algorithm is the replay buffer's
-//! business (`replay::build`).
+//! the crate's [`FAMILIES`] ([`registry`] says what a family is); the
+//! sampler half of an algorithm is the replay buffer's business
+//! (`replay::build`).
 //!
-//! Why a trait object: the loop holds one learner for a whole run and calls
-//! it a few times per env step, so a virtual call costs nothing measurable,
-//! while a new family is one file and one registry line instead of an arm
-//! in every method of an enum. Each family is still generic over its nets
+//! Why a trait object: the loop holds one learner for a whole run and makes
+//! a few calls to it per env step, one indirect call each beside an update
+//! of about a millisecond (docs/BENCHMARKS.md, the learner step), while a
+//! new family is one file and one list entry instead of an arm in every
+//! method of an enum. Each family is still generic over its nets
 //! (`Dqn<Mlp>`, `Dqn<ConvNet>`), so the update itself is monomorphic.
 
 pub mod registry;
