@@ -2,27 +2,27 @@
 //! times uniform, PER, backtrack and backtrack x PER) trains a few hundred
 //! steps, updates, checkpoints, and its checkpoint plays through `eval`.
 
+mod common;
+
 use std::path::Path;
-use std::process::{Command, Output};
 
 use agent::config::{Algo, TrainConfig};
+use common::{agent, run_ok, sets};
 use serde_json::Value;
 
-fn run_ok(cmd: &mut Command) -> Output {
-    let out = cmd.output().expect("run the agent");
-    assert!(
-        out.status.success(),
-        "agent failed ({}):\n{}\n{}",
-        out.status,
-        String::from_utf8_lossy(&out.stdout),
-        String::from_utf8_lossy(&out.stderr)
-    );
-    out
-}
-
-fn agent() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_agent"))
-}
+/// Small nets, a few updates, no evaluation before the end.
+const SHORT: &[&str] = &[
+    "learning_starts=100",
+    "train_freq=4",
+    "gradient_steps=1",
+    "hidden=[16]",
+    "actor_hidden=[16]",
+    "critic_hidden=[16]",
+    "batch_size=16",
+    "eval_interval=0",
+    "eval_episodes=1",
+    "checkpoint_interval=0",
+];
 
 /// A short run of `algo` on CartPole-v1 (Discrete) or Pendulum-v1 (Box).
 fn train(algo: &Algo, url: &str, run: &Path) {
@@ -36,11 +36,7 @@ fn train(algo: &Algo, url: &str, run: &Path) {
             .args(["train", "--algo", &algo.to_string(), "--env", env])
             .args(["--steps", "300", "--env-url", url, "--run-dir"])
             .arg(run)
-            .args(["--set", "learning_starts=100", "--set", "train_freq=4"])
-            .args(["--set", "gradient_steps=1", "--set", "hidden=[16]"])
-            .args(["--set", "actor_hidden=[16]", "--set", "critic_hidden=[16]"])
-            .args(["--set", "batch_size=16", "--set", "eval_interval=0"])
-            .args(["--set", "eval_episodes=1", "--set", "checkpoint_interval=0"]),
+            .args(sets(SHORT)),
     );
 }
 

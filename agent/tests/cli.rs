@@ -16,21 +16,13 @@ use serde_json::Value;
 
 /// Small, fast settings for CartPole: learning after 100 steps, a small net.
 const FAST: &[&str] = &[
-    "--set",
     "learning_starts=100",
-    "--set",
     "train_freq=4",
-    "--set",
     "gradient_steps=1",
-    "--set",
     "hidden=[32, 32]",
-    "--set",
     "eval_interval=300",
-    "--set",
     "eval_episodes=2",
-    "--set",
     "checkpoint_interval=200",
-    "--set",
     "log_interval=100",
 ];
 
@@ -54,7 +46,7 @@ fn train_writes_every_artefact_and_eval_reads_them() {
             ])
             .args(["--actors", "2", "--seed", "3", "--run-dir"])
             .arg(&run)
-            .args(FAST),
+            .args(sets(FAST)),
         None,
         [
             OsStr::new("--episodes"),
@@ -275,7 +267,7 @@ fn kill_9_then_resume_continues() {
         ])
         .arg("--run-dir")
         .arg(&run)
-        .args(FAST)
+        .args(sets(FAST))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -325,7 +317,7 @@ fn sigint_stops_the_server() {
     let mut child = agent()
         .args(["train", "--steps", "1000000", "--run-dir"])
         .arg(&run)
-        .args(FAST)
+        .args(sets(FAST))
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -428,7 +420,7 @@ fn remote_servers_share_the_actors() {
             .args(["--env-url", servers[0].url(), "--env-url", servers[1].url()])
             .arg("--run-dir")
             .arg(&run)
-            .args(FAST),
+            .args(sets(FAST)),
     );
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(!log.contains("env-server started"), "{log}");
@@ -470,7 +462,7 @@ fn the_evaluation_env_outlives_the_servers_idle_timeout() {
         .args(["train", "--algo", "dqn", "--steps", "8500"])
         .args(["--env-url", server.url(), "--run-dir"])
         .arg(&run)
-        .args(FAST)
+        .args(sets(FAST))
         .args(["--set", "eval_interval=8000"])
         .stdout(Stdio::null())
         .stderr(std::fs::File::create(&log).unwrap())
@@ -559,21 +551,13 @@ fn bad_config_is_an_error_with_context() {
 
 /// Small settings for Pendulum-v1 (200-step episodes, all truncated).
 const FAST_PENDULUM: &[&str] = &[
-    "--set",
     "learning_starts=100",
-    "--set",
     "actor_hidden=[32, 32]",
-    "--set",
     "critic_hidden=[32, 32]",
-    "--set",
     "batch_size=32",
-    "--set",
     "eval_interval=400",
-    "--set",
     "eval_episodes=1",
-    "--set",
     "checkpoint_interval=200",
-    "--set",
     "log_interval=100",
 ];
 
@@ -591,7 +575,7 @@ fn bt_ddpg_on_pendulum_writes_every_artefact_and_resumes() {
             .args(["--set", "noise=ou", "--set", "noise_sigma=0.3"])
             .args(["--set", "noise_sigma_final=0.1", "--run-dir"])
             .arg(&run)
-            .args(FAST_PENDULUM),
+            .args(sets(FAST_PENDULUM)),
         Some(1000),
         ["--episodes", "1"],
     );
@@ -698,21 +682,19 @@ fn random_shift_needs_images() {
 const PIXELS_FAST: &[&str] = &[
     "--preset",
     "robotic-grasping",
-    "--set",
-    "pixel_size=42",
     "--batch-size",
     "8",
     "--learning-starts",
     "50",
-    "--set",
+];
+
+/// The `--set`s of [`PIXELS_FAST`].
+const PIXELS_SETS: &[&str] = &[
+    "pixel_size=42",
     "train_freq=4",
-    "--set",
     "eval_interval=150",
-    "--set",
     "eval_episodes=1",
-    "--set",
     "checkpoint_interval=100",
-    "--set",
     "log_interval=50",
 ];
 
@@ -785,6 +767,7 @@ fn bt_dqn_from_pixels_trains_resumes_and_evaluates_on_the_discrete_grasp_task() 
             ])
             .args(["--steps", "200"])
             .args(PIXELS_FAST)
+            .args(sets(PIXELS_SETS))
             .arg("--run-dir")
             .arg(&run),
         Some(250),
@@ -805,6 +788,7 @@ fn bt_ddpg_from_pixels_trains_and_evaluates_on_the_continuous_grasp_task() {
         agent()
             .args(["train", "--steps", "200"])
             .args(PIXELS_FAST)
+            .args(sets(PIXELS_SETS))
             .args(["--set", "random_shift=4"])
             .arg("--run-dir")
             .arg(&run),

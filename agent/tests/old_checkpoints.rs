@@ -3,25 +3,21 @@
 //! load, and act exactly as they did: `agent eval` gives the returns the
 //! binary that wrote them gave (fixtures/checkpoints-949cab3/README.md).
 
-use std::path::Path;
-use std::process::Command;
+mod common;
 
+use std::path::Path;
+
+use common::{agent, run_ok};
 use serde_json::Value;
 
 fn eval(checkpoint: &Path, url: &str) -> Value {
-    let out = Command::new(env!("CARGO_BIN_EXE_agent"))
-        .args(["eval", "--episodes", "2", "--json", "--env-url", url])
-        .arg("--checkpoint")
-        .arg(checkpoint)
-        .output()
-        .expect("run the agent");
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    assert!(
-        out.status.success(),
-        "eval of {} failed:\n{stdout}\n{}",
-        checkpoint.display(),
-        String::from_utf8_lossy(&out.stderr)
+    let out = run_ok(
+        agent()
+            .args(["eval", "--episodes", "2", "--json", "--env-url", url])
+            .arg("--checkpoint")
+            .arg(checkpoint),
     );
+    let stdout = String::from_utf8_lossy(&out.stdout);
     serde_json::from_str(stdout.lines().last().expect("a JSON line")).expect("JSON")
 }
 

@@ -11,6 +11,13 @@ use std::time::{Duration, Instant};
 use serde_json::Value;
 use tempfile::TempDir;
 
+pub use e2e::process_running;
+
+/// `--set A` for each assignment `A`.
+pub fn sets<'a>(assignments: &'a [&'a str]) -> impl Iterator<Item = &'a str> {
+    assignments.iter().flat_map(|a| ["--set", a])
+}
+
 pub fn agent() -> Command {
     let mut c = Command::new(env!("CARGO_BIN_EXE_agent"));
     c.env("RUST_LOG", "info");
@@ -46,15 +53,6 @@ pub fn server_pid_from_log(stderr: &[u8]) -> u32 {
         .find(|l| l.contains("env-server started"))
         .unwrap_or_else(|| panic!("no server start in the log:\n{text}"));
     line.split("pid=").nth(1).unwrap().trim().parse().unwrap()
-}
-
-pub fn process_running(pid: u32) -> bool {
-    match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
-        Ok(stat) => stat
-            .rsplit_once(')')
-            .is_some_and(|(_, rest)| !matches!(rest.trim_start().chars().next(), Some('Z' | 'X'))),
-        Err(_) => false,
-    }
 }
 
 pub fn wait_gone(pid: u32, limit: Duration) {
