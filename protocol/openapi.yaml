@@ -9,7 +9,11 @@ info:
     the two disagree, that is a bug in one of them.
 
     All bodies are JSON (`application/json`, UTF-8); errors are
-    `application/problem+json` (RFC 9457) with a stable `code`.
+    `application/problem+json` (RFC 9457) with a stable `code`. A request
+    body must be sent as `Content-Type: application/json` (at most a
+    `charset=utf-8` parameter); otherwise a POST is a 415
+    `unsupported_media_type` problem. Requests without a body need no
+    Content-Type.
 
     Two responses cannot be attached to an operation and hold for every path:
     an unknown path is a 404 `not_found` problem (`#/components/responses/NotFound`),
@@ -142,6 +146,8 @@ paths:
                 $ref: "#/components/schemas/ProblemUnknownEnv"
         "413":
           $ref: "#/components/responses/BodyTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
         "422":
           description: "`invalid_kwargs` or `pixels_unsupported`."
           content:
@@ -249,6 +255,8 @@ paths:
                 $ref: "#/components/schemas/ProblemInstanceBroken"
         "413":
           $ref: "#/components/responses/BodyTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
         "500":
           $ref: "#/components/responses/ServerError"
   /v1/instances/{instance_id}/step:
@@ -297,6 +305,8 @@ paths:
                     instance_broken: "#/components/schemas/ProblemInstanceBroken"
         "413":
           $ref: "#/components/responses/BodyTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
         "422":
           description: "`invalid_action`: wrong type, shape, out of bounds or not finite."
           content:
@@ -473,6 +483,12 @@ components:
         application/problem+json:
           schema:
             $ref: "#/components/schemas/ProblemBodyTooLarge"
+    UnsupportedMediaType:
+      description: "`unsupported_media_type`: the Content-Type is not `application/json` (at most `; charset=utf-8`), or a body came without one."
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/ProblemUnsupportedMediaType"
     ServerError:
       description: "`env_error` (the env raised; the instance becomes broken) or `internal_error` (a bug in the server)."
       content:
@@ -1132,6 +1148,7 @@ components:
         - not_reset
         - instance_broken
         - body_too_large
+        - unsupported_media_type
         - invalid_kwargs
         - invalid_action
         - pixels_unsupported
@@ -1162,6 +1179,7 @@ components:
         - $ref: "#/components/schemas/ProblemNotReset"
         - $ref: "#/components/schemas/ProblemInstanceBroken"
         - $ref: "#/components/schemas/ProblemBodyTooLarge"
+        - $ref: "#/components/schemas/ProblemUnsupportedMediaType"
         - $ref: "#/components/schemas/ProblemInvalidKwargs"
         - $ref: "#/components/schemas/ProblemInvalidAction"
         - $ref: "#/components/schemas/ProblemPixelsUnsupported"
@@ -1182,6 +1200,7 @@ components:
           not_reset: "#/components/schemas/ProblemNotReset"
           instance_broken: "#/components/schemas/ProblemInstanceBroken"
           body_too_large: "#/components/schemas/ProblemBodyTooLarge"
+          unsupported_media_type: "#/components/schemas/ProblemUnsupportedMediaType"
           invalid_kwargs: "#/components/schemas/ProblemInvalidKwargs"
           invalid_action: "#/components/schemas/ProblemInvalidAction"
           pixels_unsupported: "#/components/schemas/ProblemPixelsUnsupported"
@@ -1276,6 +1295,13 @@ components:
         status: {const: 413}
         code: {const: body_too_large}
         limit: {type: integer, minimum: 0}
+      unevaluatedProperties: false
+    ProblemUnsupportedMediaType:
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      properties:
+        type: {const: "urn:env-server:problem:unsupported_media_type"}
+        status: {const: 415}
+        code: {const: unsupported_media_type}
       unevaluatedProperties: false
     ProblemInvalidKwargs:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]

@@ -120,6 +120,18 @@ def _reset_seed(body: dict) -> Any:
     )
 
 
+def _is_json_type(value: bytes) -> bool:
+    """`application/json`, with at most `charset=utf-8` (JSON is UTF-8: RFC 8259)."""
+    media, *params = value.split(b";")
+    if media.strip().lower() != JSON:
+        return False
+    for param in params:
+        name, _, charset = param.strip().partition(b"=")
+        if name.lower() != b"charset" or charset.strip(b'"').lower() != b"utf-8":
+            return False
+    return True
+
+
 def _query(scope: dict, allowed: set) -> dict[str, str]:
     raw = scope.get("query_string", b"").decode("latin-1")
     pairs = parse_qsl(raw, keep_blank_values=True)
@@ -292,7 +304,18 @@ class App:
         return b"".join(chunks)
 
     async def _json_body(self, scope: dict, receive, allow_empty: bool = False) -> dict:
+        # A non-JSON Content-Type is refused before the body is read; a body needs one.
+        # (A browser can send text/plain or form bodies to any origin without asking.)
+        types = [value for name, value in scope["headers"] if name == b"content-type"]
+        for value in types:
+            if not _is_json_type(value):
+                shown = value.decode("latin-1")
+                raise errors.UnsupportedMediaType(
+                    f"the body must be application/json, not {shown!r}"
+                )
         raw = await self._read_body(scope, receive)
+        if raw and not types:
+            raise errors.UnsupportedMediaType("a body needs Content-Type: application/json")
         if not raw and allow_empty:
             return {}
         try:

@@ -46,6 +46,7 @@ EpisodeEnded = _problem("episode_ended", 409, "Episode ended")
 NotReset = _problem("not_reset", 409, "Instance not reset")
 InstanceBroken = _problem("instance_broken", 409, "Instance broken")
 BodyTooLarge = _problem("body_too_large", 413, "Body too large")
+UnsupportedMediaType = _problem("unsupported_media_type", 415, "Unsupported media type")
 InvalidKwargs = _problem("invalid_kwargs", 422, "Invalid kwargs")
 InvalidAction = _problem("invalid_action", 422, "Invalid action")
 PixelsUnsupported = _problem("pixels_unsupported", 422, "Pixels unsupported")
@@ -57,6 +58,6 @@ InternalError = _problem("internal_error", 500, "Internal error")
 ALL = [
     InvalidRequest, Unauthorized, NotFound, UnknownEnv, UnknownInstance,
     MethodNotAllowed, EpisodeEnded, NotReset, InstanceBroken, BodyTooLarge,
-    InvalidKwargs, InvalidAction, PixelsUnsupported, NoQStar,
+    UnsupportedMediaType, InvalidKwargs, InvalidAction, PixelsUnsupported, NoQStar,
     TooManyInstances, EnvError, InternalError,
 ]

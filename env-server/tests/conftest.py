@@ -38,11 +38,13 @@ class Client:
         self.created: list[str] = []
 
     def request(self, method: str, path: str, body=None, *, raw: bytes | None = None,
-                headers: dict[str, str] | None = None) -> Response:
+                headers: dict[str, str | None] | None = None) -> Response:
+        """headers add to or replace the defaults; a None value leaves that header out."""
         all_headers = {"Content-Type": "application/json"}
         if self.token:
             all_headers["Authorization"] = f"Bearer {self.token}"
         all_headers.update(headers or {})
+        all_headers = {name: value for name, value in all_headers.items() if value is not None}
         data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
         self.conn.request(method, path, body=data, headers=all_headers)
         r = self.conn.getresponse()

@@ -133,6 +133,36 @@ def test_bad_q_star_queries(client, query):
     assert body["field"] in ("gamma", "index")
 
 
+@pytest.mark.parametrize("content_type", ["text/plain", "application/x-www-form-urlencoded",
+                                          "multipart/form-data; boundary=x", None,
+                                          "application/json; charset=latin-1",
+                                          "application/json-seq", "application/problem+json"])
+def test_a_body_that_is_not_declared_json_is_unsupported(client, content_type):
+    """What a browser sends cross-origin without a preflight (text/plain, forms) creates nothing."""
+    before = len(client.ok("GET", "/v1/instances")["instances"])
+    r = client.post("/v1/instances", {"env_id": "CartPole-v1"},
+                    headers={"Content-Type": content_type})
+    _problem(r, "unsupported_media_type")
+    assert len(client.ok("GET", "/v1/instances")["instances"]) == before
+
+
+def test_json_content_types_and_body_less_posts_are_accepted(client, cartpole):
+    for content_type in ("application/json", "application/json; charset=utf-8",
+                         'Application/JSON;charset="UTF-8"'):
+        r = client.post("/v1/instances", {"env_id": "CartPole-v1"}, headers={"Content-Type": content_type})
+        assert r.status == 201, r
+        client.created.append(iid := r.json["instance_id"])
+        r = client.post(f"/v1/instances/{iid}/reset", {}, headers={"Content-Type": content_type})
+        assert r.status == 200, r
+    # No body, no Content-Type: a reset; GET and DELETE need none either.
+    r = client.post(f"/v1/instances/{cartpole}/reset", headers={"Content-Type": None})
+    assert r.status == 200, r
+    assert client.get(f"/v1/instances/{cartpole}", headers={"Content-Type": None}).status == 200
+    r = client.post(f"/v1/instances/{cartpole}/step", {"action": 0}, headers={"Content-Type": "text/plain"})
+    _problem(r, "unsupported_media_type")
+    assert client.ok("GET", f"/v1/instances/{cartpole}")["episode_steps"] == 0
+
+
 def test_empty_reset_body_is_an_empty_reset(client, cartpole):
     assert client.post(f"/v1/instances/{cartpole}/reset", raw=b"").status == 200
 

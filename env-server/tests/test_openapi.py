@@ -307,6 +307,14 @@ def test_wrong_methods_are_not_allowed(http, validate):
         assert sorted(m.strip() for m in response.headers["allow"].split(",")) == allowed
 
 
+def test_a_body_not_sent_as_json_is_unsupported(http, validate):
+    for headers in ({"Content-Type": "text/plain"}, {}):
+        response = http.request("POST", "/v1/instances", body=b'{"env_id": "CartPole-v1"}',
+                                headers=headers)
+        assert response.status == 415, headers
+        _problem(response, validate, "unsupported_media_type")
+
+
 def test_body_too_large(call):
     body = {"env_id": "CartPole-v1", "kwargs": {"x": "a" * MAX_BODY}}
     response = call("POST", "/v1/instances", 413, body=body)
