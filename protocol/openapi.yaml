@@ -15,10 +15,14 @@ info:
     `unsupported_media_type` problem. Requests without a body need no
     Content-Type.
 
-    Two responses cannot be attached to an operation and hold for every path:
+    Three responses are not attached to each operation and hold for every path:
     an unknown path is a 404 `not_found` problem (`#/components/responses/NotFound`),
-    and a known path with a method it does not have is a 405 `method_not_allowed`
-    problem (`#/components/responses/MethodNotAllowed`).
+    a known path with a method it does not have is a 405 `method_not_allowed`
+    problem (`#/components/responses/MethodNotAllowed`), and a request whose
+    `Host` header the server does not answer (by default only `localhost`,
+    `127.0.0.1` and `[::1]`, any port; more with `--allow-host`) is a 421
+    `host_not_allowed` problem (`#/components/responses/HostNotAllowed`),
+    checked first, `/v1/health` included.
 
     Requests to one instance are served one at a time, in arrival order. No
     request, however malformed, may crash the server or change another
@@ -489,6 +493,12 @@ components:
         application/problem+json:
           schema:
             $ref: "#/components/schemas/ProblemUnsupportedMediaType"
+    HostNotAllowed:
+      description: "`host_not_allowed`: the Host header is not one this server answers (any path)."
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/ProblemHostNotAllowed"
     ServerError:
       description: "`env_error` (the env raised; the instance becomes broken) or `internal_error` (a bug in the server)."
       content:
@@ -1149,6 +1159,7 @@ components:
         - instance_broken
         - body_too_large
         - unsupported_media_type
+        - host_not_allowed
         - invalid_kwargs
         - invalid_action
         - pixels_unsupported
@@ -1180,6 +1191,7 @@ components:
         - $ref: "#/components/schemas/ProblemInstanceBroken"
         - $ref: "#/components/schemas/ProblemBodyTooLarge"
         - $ref: "#/components/schemas/ProblemUnsupportedMediaType"
+        - $ref: "#/components/schemas/ProblemHostNotAllowed"
         - $ref: "#/components/schemas/ProblemInvalidKwargs"
         - $ref: "#/components/schemas/ProblemInvalidAction"
         - $ref: "#/components/schemas/ProblemPixelsUnsupported"
@@ -1201,6 +1213,7 @@ components:
           instance_broken: "#/components/schemas/ProblemInstanceBroken"
           body_too_large: "#/components/schemas/ProblemBodyTooLarge"
           unsupported_media_type: "#/components/schemas/ProblemUnsupportedMediaType"
+          host_not_allowed: "#/components/schemas/ProblemHostNotAllowed"
           invalid_kwargs: "#/components/schemas/ProblemInvalidKwargs"
           invalid_action: "#/components/schemas/ProblemInvalidAction"
           pixels_unsupported: "#/components/schemas/ProblemPixelsUnsupported"
@@ -1302,6 +1315,15 @@ components:
         type: {const: "urn:env-server:problem:unsupported_media_type"}
         status: {const: 415}
         code: {const: unsupported_media_type}
+      unevaluatedProperties: false
+    ProblemHostNotAllowed:
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [host]
+      properties:
+        type: {const: "urn:env-server:problem:host_not_allowed"}
+        status: {const: 421}
+        code: {const: host_not_allowed}
+        host: {type: string, description: The Host header as sent.}
       unevaluatedProperties: false
     ProblemInvalidKwargs:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]

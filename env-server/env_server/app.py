@@ -17,7 +17,7 @@ from urllib.parse import parse_qsl
 import orjson
 
 from . import PROTOCOL_VERSION, __version__, catalog, errors, spaces, tensors
-from .config import ServerConfig
+from .config import ServerConfig, parse_host
 from .instances import AUTORESET_MODE, InstanceManager, build
 
 log = logging.getLogger("env_server")
@@ -168,6 +168,8 @@ class App:
         self.catalog = envs if envs is not None else catalog.Catalog(config.allowlist)
         self.manager = InstanceManager(config, self.catalog)
         self._auth = b"Bearer " + config.token.encode() if config.token else None
+        self._hosts = {parse_host(entry) for entry in config.allowed_hosts}
+        self._hosts_seen: set[bytes] = set()  # Host values already found allowed
         self._info = orjson.dumps({
             "protocol_version": PROTOCOL_VERSION, "server_version": __version__,
             "versions": _versions(),
@@ -218,6 +220,7 @@ class App:
     async def _http(self, scope: dict, receive, send) -> None:
         try:
             path = scope["path"]
+            self._check_host(scope["headers"])
             if self._auth is not None and path != "/v1/health":
                 self._authorize(scope["headers"])
             routes, arg = self._route(path)
@@ -242,6 +245,27 @@ class App:
             await send({"type": "http.response.body", "body": b""})
             return
         await _send(send, status, body, JSON)
+
+    def _check_host(self, headers: list) -> None:
+        """The Host header must name this server: a page that got its own name resolved to
+        a loopback address (DNS rebinding) sends its own name, and is refused."""
+        values = [value for name, value in headers if name == b"host"]
+        if len(values) != 1:  # RFC 9112, 3.2: 400
+            raise errors.InvalidRequest(f"a request needs exactly one Host header, not {len(values)}")
+        value = values[0]
+        if value in self._hosts_seen:
+            return
+        text = value.decode("latin-1")
+        try:
+            host, port = parse_host(text)
+        except ValueError:
+            host, port = None, None
+        if (host, None) not in self._hosts and (host, port) not in self._hosts:
+            raise errors.HostNotAllowed(
+                f"this server does not answer to Host {text!r} (its --allow-host list)", host=text
+            )
+        if len(self._hosts_seen) < 64:
+            self._hosts_seen.add(value)
 
     def _authorize(self, headers: list) -> None:
         for name, value in headers:

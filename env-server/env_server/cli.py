@@ -20,7 +20,10 @@ import uvloop  # noqa: E402
 
 from . import busy_poll  # noqa: E402
 from .app import App  # noqa: E402
-from .config import ServerConfig, load_plugins, read_allowlist_file  # noqa: E402
+from .config import (  # noqa: E402
+    ALLOW_HOSTS_VAR, WILDCARD_ADDRESSES, ServerConfig, host_entry, hosts_from_env, load_plugins,
+    read_allowlist_file,
+)
 
 DESCRIPTION = """\
 Serve Gymnasium, dm_control and the project's environments over HTTP/JSON
@@ -28,6 +31,9 @@ Serve Gymnasium, dm_control and the project's environments over HTTP/JSON
 
 Environment variables:
   ENV_SERVER_TOKEN    bearer token, used when --token is not given
+  ENV_SERVER_ALLOW_HOSTS
+                      comma-separated Host names to answer besides the loopback
+                      ones, as --allow-host
   ENV_SERVER_PLUGINS  comma-separated Python modules imported at startup (and in
                       vector worker processes), e.g. to register extra gymnasium
                       ids; those ids still have to be allowed with --allow
@@ -49,6 +55,13 @@ def _seconds(text: str) -> float:
     if not (value >= 0 and math.isfinite(value)):
         raise argparse.ArgumentTypeError(f"must be a finite number of seconds >= 0, got {text}")
     return value
+
+
+def _host_entry(text: str) -> str:
+    try:
+        return host_entry(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"not HOST or HOST:PORT: {e}") from None
 
 
 def _busy_poll_us(text: str) -> float:
@@ -76,6 +89,13 @@ def parser() -> argparse.ArgumentParser:
     serve.add_argument("--token", default=None,
                        help="require 'Authorization: Bearer TOKEN' on every route but "
                             "/v1/health (default: $ENV_SERVER_TOKEN, else no auth)")
+    serve.add_argument("--allow-host", action="append", type=_host_entry, default=[],
+                       metavar="HOST[:PORT]",
+                       help="also answer requests whose Host header is HOST (any port) or "
+                            "HOST:PORT, e.g. the name remote clients use; repeatable. Always "
+                            "answered: localhost, 127.0.0.1, [::1] and the --host address; "
+                            "any other Host is refused (421), which keeps out web pages that "
+                            "rebind their own name to this address")
     serve.add_argument("--allow", action="append", default=[], metavar="ID_OR_PATTERN",
                        help="also offer this env id or fnmatch pattern (e.g. 'dm_control/*'); "
                             "repeatable; adds to the default allowlist")
@@ -145,6 +165,12 @@ def serve(args: argparse.Namespace) -> None:
     if args.token:  # else ServerConfig read ENV_SERVER_TOKEN
         config.token = args.token
     config.allowlist += args.allow
+    try:
+        config.allowed_hosts += args.allow_host + hosts_from_env()
+    except ValueError as e:
+        sys.exit(f"env-server: {ALLOW_HOSTS_VAR}: {e}")
+    if config.host not in WILDCARD_ADDRESSES:  # the address clients were told to use
+        config.allowed_hosts.append(host_entry(config.host))
     if args.allowlist_file:
         config.allowlist += read_allowlist_file(args.allowlist_file)
     app = App(config)

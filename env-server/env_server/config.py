@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import ipaddress
 import os
 from dataclasses import dataclass, field
 
@@ -10,10 +11,59 @@ from . import catalog
 
 PLUGINS_VAR = "ENV_SERVER_PLUGINS"
 TOKEN_VAR = "ENV_SERVER_TOKEN"
+ALLOW_HOSTS_VAR = "ENV_SERVER_ALLOW_HOSTS"
+# The Host header values a loopback server answers by default, each with any port.
+LOOPBACK_HOSTS = ("localhost", "127.0.0.1", "[::1]")
+WILDCARD_ADDRESSES = ("", "0.0.0.0", "::")
 
 
 def _token_from_env() -> str | None:
     return os.environ.get(TOKEN_VAR) or None
+
+
+def parse_host(text: str) -> tuple[str, int | None]:
+    """`name`, `name:port`, `[v6]` or `[v6]:port` as (lower-cased host, port or None).
+
+    The form of a Host header (RFC 9110, 7.2); raises ValueError for anything else.
+    """
+    text = text.lower()
+    if text.startswith("["):
+        end = text.find("]")
+        if end < 0:
+            raise ValueError(f"unclosed [ in {text!r}")
+        host, rest = text[:end + 1], text[end + 1:]
+        if rest and not rest.startswith(":"):
+            raise ValueError(f"{text!r} has more after its ]")
+        port = rest[1:] if rest else None
+    else:
+        host, colon, port = text.partition(":")
+        if not colon:
+            port = None
+    if not host or host == "[]" or any(c in host for c in "/?#@ \t"):
+        raise ValueError(f"{text!r} is no host name")
+    if port is None or port == "":  # `name:` is `name` (an empty port: RFC 3986)
+        return host, None
+    if not (port.isascii() and port.isdigit() and int(port) <= 65535):
+        raise ValueError(f"{text!r} has no port number after its colon")
+    return host, int(port)
+
+
+def host_entry(text: str) -> str:
+    """An allowlist entry checked and normalised: `host` or `host:port`; a bare IPv6 gets []."""
+    text = text.strip()
+    if text.count(":") > 1 and not text.startswith("["):
+        try:
+            ipaddress.IPv6Address(text)
+        except ValueError:
+            raise ValueError(f"{text!r} is no host, host:port or IPv6 address") from None
+        text = f"[{text}]"
+    host, port = parse_host(text)
+    return host if port is None else f"{host}:{port}"
+
+
+def hosts_from_env() -> list[str]:
+    """The comma-separated entries of ENV_SERVER_ALLOW_HOSTS."""
+    return [host_entry(h) for h in os.environ.get(ALLOW_HOSTS_VAR, "").split(",") if h.strip()]
 
 
 @dataclass
@@ -26,6 +76,8 @@ class ServerConfig:
     max_num_envs: int = 256
     idle_timeout_s: float = 600.0
     allowlist: list[str] = field(default_factory=lambda: list(catalog.DEFAULT_ALLOWLIST))
+    # Host header values answered (`host` with any port, or `host:port`); others are 421.
+    allowed_hosts: list[str] = field(default_factory=lambda: list(LOOPBACK_HOSTS))
     debug: bool = False
 
 

@@ -47,6 +47,7 @@ NotReset = _problem("not_reset", 409, "Instance not reset")
 InstanceBroken = _problem("instance_broken", 409, "Instance broken")
 BodyTooLarge = _problem("body_too_large", 413, "Body too large")
 UnsupportedMediaType = _problem("unsupported_media_type", 415, "Unsupported media type")
+HostNotAllowed = _problem("host_not_allowed", 421, "Host not allowed")
 InvalidKwargs = _problem("invalid_kwargs", 422, "Invalid kwargs")
 InvalidAction = _problem("invalid_action", 422, "Invalid action")
 PixelsUnsupported = _problem("pixels_unsupported", 422, "Pixels unsupported")
@@ -58,6 +59,6 @@ InternalError = _problem("internal_error", 500, "Internal error")
 ALL = [
     InvalidRequest, Unauthorized, NotFound, UnknownEnv, UnknownInstance,
     MethodNotAllowed, EpisodeEnded, NotReset, InstanceBroken, BodyTooLarge,
-    UnsupportedMediaType, InvalidKwargs, InvalidAction, PixelsUnsupported, NoQStar,
+    UnsupportedMediaType, HostNotAllowed, InvalidKwargs, InvalidAction, PixelsUnsupported, NoQStar,
     TooManyInstances, EnvError, InternalError,
 ]

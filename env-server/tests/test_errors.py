@@ -1,5 +1,8 @@
 """The error table of protocol/PROTOCOL.md: each code, its status and its extra members."""
 
+import json
+import socket
+
 import pytest
 
 from conftest import env_path
@@ -20,6 +23,37 @@ def _problem(r, code):
                                   "/v1/instances//step", "/v1/envs/", "/v1/instances/abc/nope"])
 def test_not_found(client, path):
     _problem(client.get(path), "not_found")
+
+
+@pytest.mark.parametrize("host", ["evil.example", "evil.example:{port}", "localhost.evil.example",
+                                  "127.0.0.1.nip.io:{port}", "0.0.0.0:{port}", "::1", "[::2]",
+                                  "localhost:http", "[::1]x", "localhost/", ""])
+def test_a_host_not_on_the_list_is_refused(server, client, host):
+    """DNS rebinding: a page whose name now resolves to 127.0.0.1 still sends its own name."""
+    host = host.format(port=server.port)
+    for method, path in (("GET", "/v1/health"), ("GET", "/v1/instances"),
+                         ("POST", "/v1/instances"), ("GET", "/v1/nothing-here")):
+        before = len(client.ok("GET", "/v1/instances")["instances"])
+        r = client.request(method, path, {"env_id": "CartPole-v1"}, headers={"Host": host})
+        assert _problem(r, "host_not_allowed")["host"] == host
+        assert len(client.ok("GET", "/v1/instances")["instances"]) == before
+
+
+@pytest.mark.parametrize("host", ["localhost", "localhost:{port}", "LocalHost:{port}", "127.0.0.1",
+                                  "127.0.0.1:{port}", "127.0.0.1:1", "[::1]", "[::1]:{port}"])
+def test_loopback_hosts_are_answered(server, client, host):
+    r = client.get("/v1/info", headers={"Host": host.format(port=server.port)})
+    assert r.status == 200, r
+
+
+@pytest.mark.parametrize("host_lines", [b"", b"Host: localhost\r\nHost: localhost\r\n"])
+def test_no_host_or_two_are_invalid_requests(server, host_lines):
+    with socket.create_connection(("127.0.0.1", server.port), timeout=30) as s:
+        s.sendall(b"GET /v1/health HTTP/1.1\r\n" + host_lines + b"Connection: close\r\n\r\n")
+        data = b"".join(iter(lambda: s.recv(65536), b""))
+    head, _, body = data.partition(b"\r\n\r\n")
+    assert head.startswith(b"HTTP/1.1 400 ") and b"content-type: application/problem+json" in head
+    assert json.loads(body)["code"] == "invalid_request"
 
 
 @pytest.mark.parametrize(

@@ -307,6 +307,13 @@ def test_wrong_methods_are_not_allowed(http, validate):
         assert sorted(m.strip() for m in response.headers["allow"].split(",")) == allowed
 
 
+def test_a_host_not_answered_is_misdirected(http, validate):
+    for path in ("/v1/health", "/v1/instances", "/nope"):
+        response = http.request("GET", path, headers={"Host": "evil.example"})
+        assert response.status == 421, path
+        assert _problem(response, validate, "host_not_allowed")["host"] == "evil.example"
+
+
 def test_a_body_not_sent_as_json_is_unsupported(http, validate):
     for headers in ({"Content-Type": "text/plain"}, {}):
         response = http.request("POST", "/v1/instances", body=b'{"env_id": "CartPole-v1"}',

@@ -83,6 +83,32 @@ def test_idle_instances_are_reaped_and_used_ones_kept(start_server, tmp_path):
     assert listed() == [used]
 
 
+def test_allow_host_admits_names_and_name_port_pairs(start_server):
+    server = start_server("--allow-host", "gpu-box", "--allow-host", "Lab.Example:9000",
+                          "--allow-host", "::2", "--token", "t0ken",
+                          env={"ENV_SERVER_ALLOW_HOSTS": "env.example, other.example:1"})
+    c = server.client("t0ken")
+    for host, status in (("gpu-box", 200), ("GPU-BOX:8000", 200), ("lab.example:9000", 200),
+                         ("lab.example:9001", 421), ("lab.example", 421), ("[::2]:5", 200),
+                         ("env.example", 200), ("other.example:1", 200), ("other.example", 421),
+                         ("localhost", 200), ("evil.example", 421)):
+        r = c.get("/v1/info", headers={"Host": host})
+        assert r.status == status, (host, r)
+    # The Host comes first: a stranger learns nothing, not even that a token is needed.
+    r = server.client().get("/v1/info", headers={"Host": "evil.example"})
+    assert (r.status, r.json["code"]) == (421, "host_not_allowed")
+
+
+@pytest.mark.parametrize("flags, env", [(["--allow-host", "a:b"], {}),
+                                        (["--allow-host", "x:1:y"], {}),
+                                        ([], {"ENV_SERVER_ALLOW_HOSTS": "ok.example,[::1"})])
+def test_a_malformed_allowed_host_is_refused_at_start(flags, env):
+    done = subprocess.run([sys.executable, "-m", "env_server", "serve", "--port", "0", *flags],
+                          capture_output=True, text=True, timeout=60, env={**os.environ, **env})
+    assert done.returncode != 0 and done.stdout == ""
+    assert "--allow-host" in done.stderr or "ENV_SERVER_ALLOW_HOSTS" in done.stderr
+
+
 def test_default_allowlist_refuses_other_registered_ids(server):
     r = server.client().get(env_path("Acrobot-v1"))
     assert r.status == 404 and r.json["code"] == "unknown_env"
@@ -153,7 +179,8 @@ def test_exit_with_parent_and_a_fixed_port():
 def test_help_explains_the_flags():
     out = subprocess.run([sys.executable, "-m", "env_server", "serve", "--help"],
                          capture_output=True, text=True, timeout=60).stdout
-    for flag in ("--host", "--port", "--token", "--allow", "--allowlist-file", "--max-instances",
+    for flag in ("--host", "--port", "--token", "--allow", "--allow-host", "--allowlist-file",
+                 "--max-instances", "ENV_SERVER_ALLOW_HOSTS",
                  "--max-body-bytes", "--max-num-envs", "--idle-timeout", "--debug",
                  "--exit-with-parent", "--log-level", "ENV_SERVER_PLUGINS", "ENV_SERVER_TOKEN"):
         assert flag in out
