@@ -180,6 +180,8 @@ def serve(args: argparse.Namespace) -> None:
     uv_config = uvicorn.Config(
         app, http=busy_poll.protocol_class(args.busy_poll / 1e6, sock.fileno()),
         loop="uvloop", lifespan="on", access_log=False, log_level=args.log_level,
+        # No WebSocket: browsers open those to any origin without CORS; the protocol has none.
+        ws="none",
         # No proxy in front to trust, and no server name to tell: less work per request.
         proxy_headers=False, server_header=False,
         # Learners pause between steps (updates, evaluation); keep their connections.

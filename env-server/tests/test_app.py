@@ -1,6 +1,7 @@
 """Every route of protocol/PROTOCOL.md against the session server."""
 
 import base64
+import socket
 from importlib.metadata import version
 
 import gymnasium
@@ -16,6 +17,38 @@ def test_health(client):
     r = client.get("/v1/health")
     assert r.status == 200 and r.json == {"status": "ok"}
     assert r.headers["content-type"] == "application/json"
+
+
+def test_no_cors_headers_and_preflights_are_refused(client):
+    """A cross-origin page may send, but its browser shows it no answer and no preflight passes."""
+    origin = {"Origin": "http://evil.example"}
+    iid = client.create()
+    answers = [client.get("/v1/info", headers=origin),
+               client.post("/v1/instances", {"env_id": "CartPole-v1"}, headers=origin),
+               client.post(f"/v1/instances/{iid}/reset", {}, headers=origin)]
+    client.created.append(answers[1].json["instance_id"])
+    for method in ("POST", "DELETE"):
+        preflight = client.request("OPTIONS", f"/v1/instances/{iid}", headers={
+            **origin, "Access-Control-Request-Method": method,
+            "Access-Control-Request-Headers": "content-type"})
+        assert preflight.status == 405 and preflight.json["code"] == "method_not_allowed"
+        answers.append(preflight)
+    for r in answers:
+        assert not [h for h in r.headers if h.startswith("access-control-")], r.headers
+
+
+def test_websocket_upgrades_are_not_made(server):
+    """Browsers open WebSockets to any origin without CORS; the server speaks plain HTTP only."""
+    with socket.create_connection(("127.0.0.1", server.port), timeout=30) as s:
+        s.sendall(b"GET /v1/health HTTP/1.1\r\nHost: localhost\r\nConnection: Upgrade\r\n"
+                  b"Upgrade: websocket\r\nSec-WebSocket-Version: 13\r\n"
+                  b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nOrigin: http://evil.example\r\n\r\n")
+        data = b""
+        while b'{"status":"ok"}' not in data:
+            chunk = s.recv(65536)
+            assert chunk, data
+            data += chunk
+    assert data.startswith(b"HTTP/1.1 200 ") and b"upgrade" not in data.lower()
 
 
 def test_info(client):
