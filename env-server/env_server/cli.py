@@ -10,6 +10,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import argparse  # noqa: E402
 import asyncio  # noqa: E402
+import ipaddress  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
 import socket  # noqa: E402
@@ -83,7 +84,12 @@ def parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     serve.add_argument("--host", default=d.host,
-                       help="address to listen on (default: %(default)s)")
+                       help="address to listen on; any but a loopback one needs a token "
+                            "or --insecure-no-token (default: %(default)s)")
+    serve.add_argument("--insecure-no-token", action="store_true",
+                       help="serve a non-loopback --host (such as 0.0.0.0) without a token; "
+                            "without this flag the server refuses to start there unless "
+                            "ENV_SERVER_TOKEN is set, and with it it warns at start")
     serve.add_argument("--port", type=int, default=d.port,
                        help="TCP port; 0 picks a free one (default: %(default)s)")
     serve.add_argument("--token", default=None,
@@ -130,9 +136,28 @@ def bind(host: str, port: int) -> socket.socket:
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((host, port))
-    sock.listen(2048)
+    sock.bind((host, port))  # listen() is the caller's, once it has checked the address
     return sock
+
+
+def _is_loopback(address: str) -> bool:
+    try:
+        return ipaddress.ip_address(address).is_loopback
+    except ValueError:
+        return False
+
+
+def _check_exposure(address: str, shown: str, token: str | None, insecure: bool) -> None:
+    """A token is needed beyond loopback: without one anyone who reaches the port runs envs."""
+    if token or _is_loopback(address):
+        return
+    if not insecure:
+        sys.exit(f"env-server: refusing to listen on {shown}, which is not a loopback address, "
+                 "without a token: anyone who can reach it could create and step envs. Set "
+                 "ENV_SERVER_TOKEN, or pass --insecure-no-token to serve it without one.")
+    print(f"env-server: WARNING: listening on {shown}, not a loopback address, with no token "
+          "(--insecure-no-token): anyone who can reach this port can create and step envs.",
+          file=sys.stderr, flush=True)
 
 
 async def _exit_with_parent(server, parent: int) -> None:
@@ -170,13 +195,22 @@ def serve(args: argparse.Namespace) -> None:
     except ValueError as e:
         sys.exit(f"env-server: {ALLOW_HOSTS_VAR}: {e}")
     if config.host not in WILDCARD_ADDRESSES:  # the address clients were told to use
-        config.allowed_hosts.append(host_entry(config.host))
+        try:
+            config.allowed_hosts.append(host_entry(config.host))
+        except ValueError:
+            pass  # no address: bind() says why
     if args.allowlist_file:
         config.allowlist += read_allowlist_file(args.allowlist_file)
-    app = App(config)
     sock = bind(config.host, config.port)
     host, port = sock.getsockname()[:2]
     shown = f"[{host}]" if ":" in host else host
+    try:
+        _check_exposure(host, f"{shown}:{port}", config.token, args.insecure_no_token)
+    except SystemExit:
+        sock.close()
+        raise
+    sock.listen(2048)
+    app = App(config)
     uv_config = uvicorn.Config(
         app, http=busy_poll.protocol_class(args.busy_poll / 1e6, sock.fileno()),
         loop="uvloop", lifespan="on", access_log=False, log_level=args.log_level,

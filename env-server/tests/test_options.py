@@ -1,11 +1,13 @@
 """Server options, each on its own short-lived server."""
 
+import http.client
 import os
 import signal
 import socket
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 
 import pytest
@@ -109,6 +111,70 @@ def test_a_malformed_allowed_host_is_refused_at_start(flags, env):
     assert "--allow-host" in done.stderr or "ENV_SERVER_ALLOW_HOSTS" in done.stderr
 
 
+def _serve(*args: str, token: str | None = None) -> subprocess.Popen:
+    env = {k: v for k, v in os.environ.items() if k != "ENV_SERVER_TOKEN"}
+    if token:
+        env["ENV_SERVER_TOKEN"] = token
+    return subprocess.Popen([sys.executable, "-m", "env_server", "serve", "--port", "0",
+                             "--exit-with-parent", "--log-level", "warning", *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+
+
+def _first_line(proc: subprocess.Popen) -> str:
+    line: list[str] = []
+    reader = threading.Thread(target=lambda: line.append(proc.stdout.readline()), daemon=True)
+    reader.start()
+    reader.join(60)
+    assert line, "no readiness line within 60 s"
+    return line[0].strip()
+
+
+def _stop(proc: subprocess.Popen) -> str:
+    """SIGTERM by pid; the stderr it wrote."""
+    if proc.poll() is None:
+        os.kill(proc.pid, signal.SIGTERM)
+    try:
+        _, err = proc.communicate(timeout=20)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+    return err
+
+
+def test_a_non_loopback_bind_without_a_token_is_refused():
+    proc = _serve("--host", "0.0.0.0")
+    try:
+        out, err = proc.communicate(timeout=60)
+    finally:
+        _stop(proc)
+    assert proc.returncode != 0 and out == ""
+    assert "refusing to listen on 0.0.0.0:" in err and "not a loopback address" in err
+    assert "ENV_SERVER_TOKEN" in err and "--insecure-no-token" in err
+
+
+@pytest.mark.parametrize("args, token, warned", [
+    (["--host", "0.0.0.0", "--insecure-no-token"], None, True),
+    (["--host", "0.0.0.0"], "s3cret", False),
+    (["--host", "127.0.0.2"], None, False),  # all of 127/8 is loopback
+])
+def test_a_non_loopback_bind_serves_with_a_token_or_the_insecure_flag(args, token, warned):
+    proc = _serve(*args, token=token)
+    try:
+        line = _first_line(proc)
+        address = args[1]
+        assert line.startswith(f"env-server listening on http://{address}:"), line
+        port = int(line.rsplit(":", 1)[1])
+        conn = http.client.HTTPConnection("127.0.0.2" if address == "127.0.0.2" else "127.0.0.1",
+                                          port, timeout=30)
+        conn.request("GET", "/v1/info", headers={"Authorization": f"Bearer {token}"} if token else {})
+        response = conn.getresponse()
+        assert response.status == 200, response.read()  # 127.0.0.2: its --host is a Host answered
+        conn.close()
+    finally:
+        err = _stop(proc)
+    assert ("WARNING" in err and "no token" in err and "0.0.0.0" in err) == warned, err
+
+
 def test_default_allowlist_refuses_other_registered_ids(server):
     r = server.client().get(env_path("Acrobot-v1"))
     assert r.status == 404 and r.json["code"] == "unknown_env"
@@ -180,6 +246,7 @@ def test_help_explains_the_flags():
     out = subprocess.run([sys.executable, "-m", "env_server", "serve", "--help"],
                          capture_output=True, text=True, timeout=60).stdout
     for flag in ("--host", "--port", "--token", "--allow", "--allow-host", "--allowlist-file",
+                 "--insecure-no-token",
                  "--max-instances", "ENV_SERVER_ALLOW_HOSTS",
                  "--max-body-bytes", "--max-num-envs", "--idle-timeout", "--debug",
                  "--exit-with-parent", "--log-level", "ENV_SERVER_PLUGINS", "ENV_SERVER_TOKEN"):
