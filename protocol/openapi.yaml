@@ -261,6 +261,12 @@ paths:
           $ref: "#/components/responses/BodyTooLarge"
         "415":
           $ref: "#/components/responses/UnsupportedMediaType"
+        "422":
+          description: "`invalid_options`: the env refused the options; the instance is left `needs_reset`, not broken."
+          content:
+            application/problem+json:
+              schema:
+                $ref: "#/components/schemas/ProblemInvalidOptions"
         "500":
           $ref: "#/components/responses/ServerError"
   /v1/instances/{instance_id}/step:
@@ -1027,7 +1033,10 @@ components:
             - type: array
               items: {$ref: "#/components/schemas/Seed"}
         options:
-          description: Passed to the env's reset.
+          description: |
+            Passed to the env's reset. An env that refuses them (raises
+            TypeError, ValueError or AssertionError) makes the reset a 422
+            `invalid_options`; the instance is then `needs_reset`, not broken.
           type: [object, "null"]
       additionalProperties: false
     ResetResult:
@@ -1161,6 +1170,7 @@ components:
         - unsupported_media_type
         - host_not_allowed
         - invalid_kwargs
+        - invalid_options
         - invalid_action
         - pixels_unsupported
         - no_q_star
@@ -1193,6 +1203,7 @@ components:
         - $ref: "#/components/schemas/ProblemUnsupportedMediaType"
         - $ref: "#/components/schemas/ProblemHostNotAllowed"
         - $ref: "#/components/schemas/ProblemInvalidKwargs"
+        - $ref: "#/components/schemas/ProblemInvalidOptions"
         - $ref: "#/components/schemas/ProblemInvalidAction"
         - $ref: "#/components/schemas/ProblemPixelsUnsupported"
         - $ref: "#/components/schemas/ProblemNoQStar"
@@ -1215,6 +1226,7 @@ components:
           unsupported_media_type: "#/components/schemas/ProblemUnsupportedMediaType"
           host_not_allowed: "#/components/schemas/ProblemHostNotAllowed"
           invalid_kwargs: "#/components/schemas/ProblemInvalidKwargs"
+          invalid_options: "#/components/schemas/ProblemInvalidOptions"
           invalid_action: "#/components/schemas/ProblemInvalidAction"
           pixels_unsupported: "#/components/schemas/ProblemPixelsUnsupported"
           no_q_star: "#/components/schemas/ProblemNoQStar"
@@ -1333,6 +1345,16 @@ components:
         status: {const: 422}
         code: {const: invalid_kwargs}
         field: {type: string}
+      unevaluatedProperties: false
+    ProblemInvalidOptions:
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [field, instance_id]
+      properties:
+        type: {const: "urn:env-server:problem:invalid_options"}
+        status: {const: 422}
+        code: {const: invalid_options}
+        field: {const: options}
+        instance_id: {type: string}
       unevaluatedProperties: false
     ProblemInvalidAction:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]

@@ -49,6 +49,7 @@ BodyTooLarge = _problem("body_too_large", 413, "Body too large")
 UnsupportedMediaType = _problem("unsupported_media_type", 415, "Unsupported media type")
 HostNotAllowed = _problem("host_not_allowed", 421, "Host not allowed")
 InvalidKwargs = _problem("invalid_kwargs", 422, "Invalid kwargs")
+InvalidOptions = _problem("invalid_options", 422, "Invalid reset options")
 InvalidAction = _problem("invalid_action", 422, "Invalid action")
 PixelsUnsupported = _problem("pixels_unsupported", 422, "Pixels unsupported")
 NoQStar = _problem("no_q_star", 422, "No Q*")
@@ -59,6 +60,6 @@ InternalError = _problem("internal_error", 500, "Internal error")
 ALL = [
     InvalidRequest, Unauthorized, NotFound, UnknownEnv, UnknownInstance,
     MethodNotAllowed, EpisodeEnded, NotReset, InstanceBroken, BodyTooLarge,
-    UnsupportedMediaType, HostNotAllowed, InvalidKwargs, InvalidAction, PixelsUnsupported, NoQStar,
+    UnsupportedMediaType, HostNotAllowed, InvalidKwargs, InvalidOptions, InvalidAction, PixelsUnsupported, NoQStar,
     TooManyInstances, EnvError, InternalError,
 ]

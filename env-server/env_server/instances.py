@@ -14,6 +14,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
+from gymnasium.wrappers import PassiveEnvChecker
 
 from . import catalog, errors, spaces, tensors
 from .config import ServerConfig, load_plugins
@@ -21,6 +22,40 @@ from .config import ServerConfig, load_plugins
 log = logging.getLogger("env_server")
 
 AUTORESET_MODE = "next_step"
+# What an env raises to refuse reset options, as gymnasium's own envs do ({"low": "abc"}).
+OPTION_ERRORS = (TypeError, ValueError, AssertionError)
+REJECTED_OPTIONS = "env_server.rejected_options"  # the info key _OptionsGuard reports with
+
+
+class _OptionsGuard(gymnasium.Wrapper):
+    """Outermost wrapper of every env: a reset that refuses its options returns instead
+    of raising, with the refusal in its info (and a sampled observation that nobody
+    sees). Raising would end an AsyncVectorEnv worker for good, breaking the instance
+    for a client's mistake; Instance.reset turns the info entry into invalid_options."""
+
+    def reset(self, *, seed=None, options=None):
+        try:
+            return self.env.reset(seed=seed, options=options)
+        except OPTION_ERRORS as e:
+            if not options:
+                raise
+            _rearm_reset_check(self.env)
+            return self.observation_space.sample(), {REJECTED_OPTIONS: f"{type(e).__name__}: {e}"}
+
+
+def _rearm_reset_check(env: gymnasium.Env) -> None:
+    """gymnasium's PassiveEnvChecker (gymnasium.make's) marks its one reset check done before
+    that reset runs; when it raised, the first step later fails on the reset data it never
+    got (TypeError, gymnasium 1.4). Before any step, the next reset is checked again."""
+    while isinstance(env, gymnasium.Wrapper):
+        if (isinstance(env, PassiveEnvChecker) and not env.checked_step
+                and getattr(env, "_previous_data", True) is None):
+            env.checked_reset = False
+        env = env.env
+
+
+def _guarded(make, kwargs: dict, observation) -> gymnasium.Env:
+    return _OptionsGuard(make(kwargs, observation))
 
 
 class Instance:
@@ -92,6 +127,15 @@ class Instance:
                 seed = self.seed
             reset = functools.partial(self.env.reset, seed=seed, options=options)
             obs, info = await self._run(reset)
+            rejected = _rejected_options(info, self.num_envs)
+            if rejected is not None:
+                # Not broken: a reset with good options starts afresh. But the env may have
+                # begun this reset (a time limit's count is zeroed first): no stepping on.
+                self.ended = True
+                raise errors.InvalidOptions(
+                    f"{self.entry.id} rejected the reset options {options}: {rejected}",
+                    field="options", instance_id=self.id,
+                )
             self.was_reset, self.ended = True, False
             self.episode_steps = 0
             self._pending[:] = False
@@ -104,7 +148,8 @@ class Instance:
                 raise errors.NotReset("reset the instance before stepping", instance_id=self.id)
             if self.ended:
                 raise errors.EpisodeEnded(
-                    "the episode ended; reset before stepping again", instance_id=self.id
+                    "the episode ended (or a reset was refused); reset before stepping again",
+                    instance_id=self.id,
                 )
             value = self._decode_action(action, "action")
             obs, reward, terminated, truncated, info = await self._run(self.env.step, value)
@@ -214,6 +259,16 @@ def _env_error(what: str, e: Exception, debug: bool, **ids: str) -> errors.EnvEr
     return errors.EnvError(f"{what} raised {type(e).__name__}: {e}", **ids, **extra)
 
 
+def _rejected_options(info: dict, num_envs: int | None) -> str | None:
+    """The refusal _OptionsGuard put in a reset's info (taken out of it), else None."""
+    refusal = info.pop(REJECTED_OPTIONS, None)
+    if num_envs is None or refusal is None:
+        return refusal
+    mask = info.pop("_" + REJECTED_OPTIONS)
+    copy = int(np.flatnonzero(mask)[0])
+    return f"copy {copy}: {refusal[copy]}"
+
+
 def encode_info(info: Any, encoding: str) -> Any:
     """Info values as JSON: arrays become tensors, unknown objects their repr."""
     t = type(info)
@@ -256,7 +311,7 @@ def build(entry: catalog.EnvEntry, kwargs: dict, observation: catalog.Observatio
 
 def _build(entry: catalog.EnvEntry, kwargs: dict, observation: catalog.ObservationConfig,
            num_envs: int | None, vectorization: str) -> tuple[Any, int | None]:
-    make = functools.partial(entry.make, kwargs, observation)
+    make = functools.partial(_guarded, entry.make, kwargs, observation)
     if num_envs is None:
         env = make()
         return env, catalog.episode_limit(env)

@@ -3,10 +3,11 @@
 import json
 import socket
 
+import gymnasium
 import pytest
 
 from conftest import env_path
-from env_server import errors
+from env_server import errors, tensors
 
 
 def _problem(r, code):
@@ -195,6 +196,41 @@ def test_json_content_types_and_body_less_posts_are_accepted(client, cartpole):
     r = client.post(f"/v1/instances/{cartpole}/step", {"action": 0}, headers={"Content-Type": "text/plain"})
     _problem(r, "unsupported_media_type")
     assert client.ok("GET", f"/v1/instances/{cartpole}")["episode_steps"] == 0
+
+
+@pytest.mark.parametrize("fields, options", [
+    ({}, {"low": "abc"}),
+    ({}, {"low": 0.1, "high": -0.1}),
+    ({}, {"high": [1]}),
+    ({"num_envs": 2, "vectorization": "sync"}, {"low": "abc"}),
+    ({"num_envs": 2, "vectorization": "async"}, {"low": "abc"}),  # its workers live on
+])
+def test_bad_reset_options_are_invalid_options_and_the_instance_goes_on(client, fields, options):
+    iid = client.create("CartPole-v1", seed=4, **fields)
+    single = "num_envs" not in fields
+    action = 0 if single else [0, 0]
+
+    def refused():
+        body = _problem(client.post(f"/v1/instances/{iid}/reset", {"options": options}),
+                        "invalid_options")
+        assert (body["field"], body["instance_id"]) == ("options", iid)
+        assert "CartPole-v1 rejected the reset options" in body["detail"] and "ValueError" in body["detail"]
+        assert client.ok("GET", f"/v1/instances/{iid}")["status"] == "needs_reset"
+
+    refused()
+    assert _problem(client.post(f"/v1/instances/{iid}/step", {"action": action}), "not_reset")
+    # The creation seed still seeds the first reset that happens.
+    first = client.reset(iid)["observation"]
+    if single:
+        assert first == tensors.encode(gymnasium.make("CartPole-v1").reset(seed=4)[0])
+    client.step(iid, action)
+    refused()  # mid-episode: that episode is over
+    assert _problem(client.post(f"/v1/instances/{iid}/step", {"action": action}), "episode_ended")
+    obs = tensors.decode(client.reset(iid, options={"low": -0.01, "high": 0.01})["observation"], "o")
+    assert abs(obs).max() <= 0.01
+    assert client.step(iid, action)["observation"]
+    instance = client.ok("GET", f"/v1/instances/{iid}")
+    assert (instance["status"], instance["episode_steps"]) == ("running", 1)
 
 
 def test_empty_reset_body_is_an_empty_reset(client, cartpole):

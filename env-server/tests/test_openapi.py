@@ -387,6 +387,15 @@ def test_single_episode_lifecycle(call, http):
     call("GET", "/v1/instances/{instance_id}", 404, path_parameters=ids)
 
 
+def test_refused_reset_options_leave_the_instance_usable(call):
+    with _instance(call, {"env_id": "CartPole-v1", "seed": 2}) as (created, ids):
+        body = call("POST", "/v1/instances/{instance_id}/reset", 422, path_parameters=ids,
+                    body={"options": {"low": "abc"}}).json()
+        assert body["code"] == "invalid_options" and body["field"] == "options"
+        call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
+        call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids, body={"action": 1})
+
+
 def test_vector_instance(call):
     body = {"env_id": "CartPole-v1", "num_envs": 3, "vectorization": "sync", "tensor_encoding": "json"}
     with _instance(call, body) as (created, ids):
