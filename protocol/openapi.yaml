@@ -22,7 +22,9 @@ info:
     `Host` header the server does not answer (by default only `localhost`,
     `127.0.0.1` and `[::1]`, any port; more with `--allow-host`) is a 421
     `host_not_allowed` problem (`#/components/responses/HostNotAllowed`),
-    checked first, `/v1/health` included.
+    checked first, `/v1/health` included. A request that is not valid HTTP/1.1
+    (malformed request line or header, bad framing) is a 400 `invalid_request`
+    problem on any path, and the connection is closed.
 
     Requests to one instance are served one at a time, in arrival order. No
     request, however malformed, may crash the server or change another
@@ -454,7 +456,7 @@ components:
 
   responses:
     InvalidRequest:
-      description: "`invalid_request`: body not JSON or not an object; a missing, unknown or mistyped field; a bad query parameter."
+      description: "`invalid_request`: body not JSON or not an object; a missing, unknown or mistyped field; a bad query parameter; no Host header or two."
       content:
         application/problem+json:
           schema:

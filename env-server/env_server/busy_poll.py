@@ -19,7 +19,7 @@ import os
 import select
 import time
 
-from uvicorn.protocols.http.httptools_impl import HttpToolsProtocol
+from .http_protocol import ProblemProtocol
 
 # 250 µs: on the 2-vCPU VM of docs/BENCHMARKS.md the benchmark's step p50 was 156 µs
 # with 100 µs (some requests missed), 141 with 250 and 141 with 500 (no better, and a
@@ -71,7 +71,7 @@ class _State:
         return True
 
 
-class BusyPollProtocol(HttpToolsProtocol):
+class BusyPollProtocol(ProblemProtocol):
     state: _State  # set by protocol_class()
 
     def connection_made(self, transport) -> None:
@@ -93,8 +93,8 @@ class BusyPollProtocol(HttpToolsProtocol):
             self.state.responded(self)
 
 
-def protocol_class(window_s: float, listen_fd: int = -1) -> type[HttpToolsProtocol]:
-    """uvicorn's httptools protocol, spinning up to `window_s` after a response; 0: plain."""
+def protocol_class(window_s: float, listen_fd: int = -1) -> type[ProblemProtocol]:
+    """The server's httptools protocol, spinning up to `window_s` after a response; 0: none."""
     if window_s <= 0:
-        return HttpToolsProtocol
+        return ProblemProtocol
     return type("BusyPollProtocol", (BusyPollProtocol,), {"state": _State(window_s, listen_fd)})

@@ -43,12 +43,9 @@ def test_websocket_upgrades_are_not_made(server):
         s.sendall(b"GET /v1/health HTTP/1.1\r\nHost: localhost\r\nConnection: Upgrade\r\n"
                   b"Upgrade: websocket\r\nSec-WebSocket-Version: 13\r\n"
                   b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nOrigin: http://evil.example\r\n\r\n")
-        data = b""
-        while b'{"status":"ok"}' not in data:
-            chunk = s.recv(65536)
-            assert chunk, data
-            data += chunk
+        data = b"".join(iter(lambda: s.recv(65536), b""))  # closed after the answer
     assert data.startswith(b"HTTP/1.1 200 ") and b"upgrade" not in data.lower()
+    assert data.endswith(b'{"status":"ok"}')
 
 
 def test_info(client):

@@ -57,6 +57,62 @@ def test_no_host_or_two_are_invalid_requests(server, host_lines):
     assert json.loads(body)["code"] == "invalid_request"
 
 
+def raw_request(port: int, data: bytes) -> tuple[int, dict[str, str], bytes]:
+    """Send bytes as they are; (status, headers, body) of the answer, read to the close."""
+    with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
+        s.sendall(data)
+        answer = b"".join(iter(lambda: s.recv(65536), b""))
+    head, _, body = answer.partition(b"\r\n\r\n")
+    status_line, *lines = head.decode("latin-1").split("\r\n")
+    headers = dict(line.lower().split(": ", 1) for line in lines)
+    return int(status_line.split()[1]), headers, body
+
+
+MALFORMED = {
+    "garbage request line": b"GARBAGE\r\n\r\n",
+    "bad header name": b"GET /v1/health HTTP/1.1\r\nHost: localhost\r\nBad Header: y\r\n\r\n",
+    "control char in a value": b"GET /v1/health HTTP/1.1\r\nHost: localhost\r\nX: a\x01b\r\n\r\n",
+    "two Content-Lengths": b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\n"
+                           b"Content-Length: 2\r\nContent-Length: 3\r\n\r\n{}",
+    "Content-Length and chunked": b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\n"
+                                  b"Content-Length: 3\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n",
+    "bad chunk size": b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json"
+                      b"\r\nTransfer-Encoding: chunked\r\n\r\nzz\r\n{}\r\n0\r\n\r\n",
+    "non-ASCII path": b"GET /v1/\xff HTTP/1.1\r\nHost: localhost\r\n\r\n",
+    "HTTP/2 preface": b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n",
+}
+
+
+@pytest.mark.parametrize("data", MALFORMED.values(), ids=MALFORMED.keys())
+def test_requests_http_cannot_parse_are_invalid_request_problems(server, client, data):
+    """uvicorn's own 400 (text/plain by default) comes as problem+json; the server goes on."""
+    status, headers, body = raw_request(server.port, data)
+    assert (status, headers["content-type"], headers["connection"]) == (
+        400, "application/problem+json", "close")
+    problem = json.loads(body)
+    assert problem["code"] == "invalid_request" and problem["status"] == 400
+    assert problem["detail"].startswith("the request is not valid HTTP/1.1")
+    assert client.get("/v1/health").status == 200
+
+
+@pytest.mark.parametrize("data, status, code", [
+    (b"GET /v2 HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n", 404, "not_found"),
+    (b"OPTIONS /v1/info HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n", 405,
+     "method_not_allowed"),
+    (b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Length: 99999999\r\n"
+     b"Connection: close\r\n\r\n", 413, "body_too_large"),
+    (b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Type: text/plain\r\n"
+     b"Content-Length: 2\r\nConnection: close\r\n\r\n{}", 415, "unsupported_media_type"),
+    (b"GET /v1/info HTTP/1.1\r\nHost: evil.example\r\nConnection: close\r\n\r\n", 421,
+     "host_not_allowed"),
+    (b"GET /v1/info HTTP/1.0\r\n\r\n", 400, "invalid_request"),  # no Host
+])
+def test_the_http_layer_answers_problems(server, data, status, code):
+    got, headers, body = raw_request(server.port, data)
+    assert (got, headers["content-type"]) == (status, "application/problem+json")
+    assert json.loads(body)["code"] == code
+
+
 @pytest.mark.parametrize(
     "method, path, allowed",
     [

@@ -175,6 +175,16 @@ def test_a_non_loopback_bind_serves_with_a_token_or_the_insecure_flag(args, toke
     assert ("WARNING" in err and "no token" in err and "0.0.0.0" in err) == warned, err
 
 
+def test_http_problems_without_busy_poll(start_server):
+    """--busy-poll 0 runs the plain protocol class: its own 400s are problem+json too."""
+    server = start_server("--busy-poll", "0")
+    with socket.create_connection(("127.0.0.1", server.port), timeout=30) as s:
+        s.sendall(b"GARBAGE\r\n\r\n")
+        answer = b"".join(iter(lambda: s.recv(65536), b""))
+    assert answer.startswith(b"HTTP/1.1 400 ") and b"content-type: application/problem+json" in answer
+    assert b'"code":"invalid_request"' in answer
+
+
 def test_default_allowlist_refuses_other_registered_ids(server):
     r = server.client().get(env_path("Acrobot-v1"))
     assert r.status == 404 and r.json["code"] == "unknown_env"
