@@ -414,8 +414,9 @@ components:
       scheme: bearer
       description: |
         Needed on every route but `/v1/health` when the server was started
-        with a token (`--token` or `ENV_SERVER_TOKEN`); without a token the
-        server needs none (`ServerInfo.auth_required`).
+        with a token (`ENV_SERVER_TOKEN`, or `--token`, which `ps` shows to
+        every user); without a token the server needs none
+        (`ServerInfo.auth_required`). The scheme name is case-insensitive.
 
   parameters:
     EnvId:

@@ -167,7 +167,7 @@ class App:
         self.config = config
         self.catalog = envs if envs is not None else catalog.Catalog(config.allowlist)
         self.manager = InstanceManager(config, self.catalog)
-        self._auth = b"Bearer " + config.token.encode() if config.token else None
+        self._token = config.token.encode() if config.token else None
         self._hosts = {parse_host(entry) for entry in config.allowed_hosts}
         self._hosts_seen: set[bytes] = set()  # Host values already found allowed
         self._info = orjson.dumps({
@@ -178,7 +178,7 @@ class App:
                 "max_body_bytes": config.max_body_bytes,
                 "idle_timeout_s": float(config.idle_timeout_s),
             },
-            "auth_required": self._auth is not None, "autoreset_mode": AUTORESET_MODE,
+            "auth_required": self._token is not None, "autoreset_mode": AUTORESET_MODE,
         })
         self._env_list: bytes | None = None
         self._env_specs: dict[str, bytes] = {}
@@ -221,7 +221,7 @@ class App:
         try:
             path = scope["path"]
             self._check_host(scope["headers"])
-            if self._auth is not None and path != "/v1/health":
+            if self._token is not None and path != "/v1/health":
                 self._authorize(scope["headers"])
             routes, arg = self._route(path)
             handler = routes.get(scope["method"])
@@ -269,7 +269,13 @@ class App:
 
     def _authorize(self, headers: list) -> None:
         for name, value in headers:
-            if name == b"authorization" and hmac.compare_digest(value, self._auth):
+            if name != b"authorization":
+                continue
+            # `Bearer 1*SP token` (RFC 6750), the scheme in any case (RFC 9110, 11.1);
+            # the token compared in constant time.
+            scheme, _, credentials = value.partition(b" ")
+            if scheme.lower() == b"bearer" and hmac.compare_digest(credentials.lstrip(b" "),
+                                                                   self._token):
                 return
         raise errors.Unauthorized("a valid bearer token is required")
 

@@ -31,7 +31,8 @@ Serve Gymnasium, dm_control and the project's environments over HTTP/JSON
 (protocol/PROTOCOL.md).
 
 Environment variables:
-  ENV_SERVER_TOKEN    bearer token, used when --token is not given
+  ENV_SERVER_TOKEN    bearer token: the way to give one (a --token on the command
+                      line is visible to every user of the machine in `ps`)
   ENV_SERVER_ALLOW_HOSTS
                       comma-separated Host names to answer besides the loopback
                       ones, as --allow-host
@@ -94,7 +95,9 @@ def parser() -> argparse.ArgumentParser:
                        help="TCP port; 0 picks a free one (default: %(default)s)")
     serve.add_argument("--token", default=None,
                        help="require 'Authorization: Bearer TOKEN' on every route but "
-                            "/v1/health (default: $ENV_SERVER_TOKEN, else no auth)")
+                            "/v1/health; prefer $ENV_SERVER_TOKEN, since every user of the "
+                            "machine sees a command line in `ps` (default: "
+                            "$ENV_SERVER_TOKEN, else no auth)")
     serve.add_argument("--allow-host", action="append", type=_host_entry, default=[],
                        metavar="HOST[:PORT]",
                        help="also answer requests whose Host header is HOST (any port) or "

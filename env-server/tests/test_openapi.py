@@ -453,13 +453,19 @@ def test_token(validate):
     try:
         http = urllib3.connection_from_url(url)
         assert http.request("GET", "/v1/health").status == 200
-        for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": TOKEN}):
+        for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": TOKEN},
+                        {"Authorization": f"Basic {TOKEN}"}, {"Authorization": f"Bearer{TOKEN}"},
+                        {"Authorization": f"Bearer {TOKEN[:-1]}"}, {"Authorization": "Bearer"},
+                        {"Authorization": f"Bearer {TOKEN}x"}, {"Authorization": f"Bearer x{TOKEN}"}):
             response = http.request("GET", "/v1/info", headers=headers)
-            assert response.status == 401
+            assert response.status == 401, headers
             assert response.headers["www-authenticate"].startswith("Bearer")
             _problem(response, validate, "unauthorized")
-        response = http.request("GET", "/v1/info", headers={"Authorization": f"Bearer {TOKEN}"})
-        assert response.status == 200 and _json(response)["auth_required"] is True
+        # The scheme is case-insensitive (RFC 9110, 11.1); 1*SP before the token (RFC 6750).
+        for scheme in ("Bearer ", "bearer ", "BEARER ", "bEaReR ", "Bearer   "):
+            response = http.request("GET", "/v1/info", headers={"Authorization": scheme + TOKEN})
+            assert response.status == 200, scheme
+            assert _json(response)["auth_required"] is True
         validate("ServerInfo", _json(response))
     finally:
         server.stop()
