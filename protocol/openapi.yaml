@@ -9,12 +9,22 @@ info:
     the two disagree, that is a bug in one of them.
 
     All bodies are JSON (`application/json`, UTF-8); errors are
-    `application/problem+json` (RFC 9457) with a stable `code`.
+    `application/problem+json` (RFC 9457) with a stable `code`. A request
+    body must be sent as `Content-Type: application/json` (at most a
+    `charset=utf-8` parameter); otherwise a POST is a 415
+    `unsupported_media_type` problem. Requests without a body need no
+    Content-Type.
 
-    Two responses cannot be attached to an operation and hold for every path:
+    Three responses are not attached to each operation and hold for every path:
     an unknown path is a 404 `not_found` problem (`#/components/responses/NotFound`),
-    and a known path with a method it does not have is a 405 `method_not_allowed`
-    problem (`#/components/responses/MethodNotAllowed`).
+    a known path with a method it does not have is a 405 `method_not_allowed`
+    problem (`#/components/responses/MethodNotAllowed`), and a request whose
+    `Host` header the server does not answer (by default only `localhost`,
+    `127.0.0.1` and `[::1]`, any port; more with `--allow-host`) is a 421
+    `host_not_allowed` problem (`#/components/responses/HostNotAllowed`),
+    checked first, `/v1/health` included. A request that is not valid HTTP/1.1
+    (malformed request line or header, bad framing) is a 400 `invalid_request`
+    problem on any path, and the connection is closed.
 
     Requests to one instance are served one at a time, in arrival order. No
     request, however malformed, may crash the server or change another
@@ -142,6 +152,8 @@ paths:
                 $ref: "#/components/schemas/ProblemUnknownEnv"
         "413":
           $ref: "#/components/responses/BodyTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
         "422":
           description: "`invalid_kwargs` or `pixels_unsupported`."
           content:
@@ -249,6 +261,14 @@ paths:
                 $ref: "#/components/schemas/ProblemInstanceBroken"
         "413":
           $ref: "#/components/responses/BodyTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
+        "422":
+          description: "`invalid_options`: the env refused the options; the instance is left `needs_reset`, not broken."
+          content:
+            application/problem+json:
+              schema:
+                $ref: "#/components/schemas/ProblemInvalidOptions"
         "500":
           $ref: "#/components/responses/ServerError"
   /v1/instances/{instance_id}/step:
@@ -297,6 +317,8 @@ paths:
                     instance_broken: "#/components/schemas/ProblemInstanceBroken"
         "413":
           $ref: "#/components/responses/BodyTooLarge"
+        "415":
+          $ref: "#/components/responses/UnsupportedMediaType"
         "422":
           description: "`invalid_action`: wrong type, shape, out of bounds or not finite."
           content:
@@ -392,8 +414,9 @@ components:
       scheme: bearer
       description: |
         Needed on every route but `/v1/health` when the server was started
-        with a token (`--token` or `ENV_SERVER_TOKEN`); without a token the
-        server needs none (`ServerInfo.auth_required`).
+        with a token (`ENV_SERVER_TOKEN`, or `--token`, which `ps` shows to
+        every user); without a token the server needs none
+        (`ServerInfo.auth_required`). The scheme name is case-insensitive.
 
   parameters:
     EnvId:
@@ -434,7 +457,7 @@ components:
 
   responses:
     InvalidRequest:
-      description: "`invalid_request`: body not JSON or not an object; a missing, unknown or mistyped field; a bad query parameter."
+      description: "`invalid_request`: body not JSON or not an object; a missing, unknown or mistyped field; a bad query parameter; no Host header or two."
       content:
         application/problem+json:
           schema:
@@ -473,6 +496,18 @@ components:
         application/problem+json:
           schema:
             $ref: "#/components/schemas/ProblemBodyTooLarge"
+    UnsupportedMediaType:
+      description: "`unsupported_media_type`: the Content-Type is not `application/json` (at most `; charset=utf-8`), or a body came without one."
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/ProblemUnsupportedMediaType"
+    HostNotAllowed:
+      description: "`host_not_allowed`: the Host header is not one this server answers (any path)."
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/ProblemHostNotAllowed"
     ServerError:
       description: "`env_error` (the env raised; the instance becomes broken) or `internal_error` (a bug in the server)."
       content:
@@ -1001,7 +1036,10 @@ components:
             - type: array
               items: {$ref: "#/components/schemas/Seed"}
         options:
-          description: Passed to the env's reset.
+          description: |
+            Passed to the env's reset. An env that refuses them (raises
+            TypeError, ValueError or AssertionError) makes the reset a 422
+            `invalid_options`; the instance is then `needs_reset`, not broken.
           type: [object, "null"]
       additionalProperties: false
     ResetResult:
@@ -1132,7 +1170,10 @@ components:
         - not_reset
         - instance_broken
         - body_too_large
+        - unsupported_media_type
+        - host_not_allowed
         - invalid_kwargs
+        - invalid_options
         - invalid_action
         - pixels_unsupported
         - no_q_star
@@ -1162,7 +1203,10 @@ components:
         - $ref: "#/components/schemas/ProblemNotReset"
         - $ref: "#/components/schemas/ProblemInstanceBroken"
         - $ref: "#/components/schemas/ProblemBodyTooLarge"
+        - $ref: "#/components/schemas/ProblemUnsupportedMediaType"
+        - $ref: "#/components/schemas/ProblemHostNotAllowed"
         - $ref: "#/components/schemas/ProblemInvalidKwargs"
+        - $ref: "#/components/schemas/ProblemInvalidOptions"
         - $ref: "#/components/schemas/ProblemInvalidAction"
         - $ref: "#/components/schemas/ProblemPixelsUnsupported"
         - $ref: "#/components/schemas/ProblemNoQStar"
@@ -1182,7 +1226,10 @@ components:
           not_reset: "#/components/schemas/ProblemNotReset"
           instance_broken: "#/components/schemas/ProblemInstanceBroken"
           body_too_large: "#/components/schemas/ProblemBodyTooLarge"
+          unsupported_media_type: "#/components/schemas/ProblemUnsupportedMediaType"
+          host_not_allowed: "#/components/schemas/ProblemHostNotAllowed"
           invalid_kwargs: "#/components/schemas/ProblemInvalidKwargs"
+          invalid_options: "#/components/schemas/ProblemInvalidOptions"
           invalid_action: "#/components/schemas/ProblemInvalidAction"
           pixels_unsupported: "#/components/schemas/ProblemPixelsUnsupported"
           no_q_star: "#/components/schemas/ProblemNoQStar"
@@ -1277,6 +1324,22 @@ components:
         code: {const: body_too_large}
         limit: {type: integer, minimum: 0}
       unevaluatedProperties: false
+    ProblemUnsupportedMediaType:
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      properties:
+        type: {const: "urn:env-server:problem:unsupported_media_type"}
+        status: {const: 415}
+        code: {const: unsupported_media_type}
+      unevaluatedProperties: false
+    ProblemHostNotAllowed:
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [host]
+      properties:
+        type: {const: "urn:env-server:problem:host_not_allowed"}
+        status: {const: 421}
+        code: {const: host_not_allowed}
+        host: {type: string, description: The Host header as sent.}
+      unevaluatedProperties: false
     ProblemInvalidKwargs:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]
       required: [field]
@@ -1285,6 +1348,16 @@ components:
         status: {const: 422}
         code: {const: invalid_kwargs}
         field: {type: string}
+      unevaluatedProperties: false
+    ProblemInvalidOptions:
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [field, instance_id]
+      properties:
+        type: {const: "urn:env-server:problem:invalid_options"}
+        status: {const: 422}
+        code: {const: invalid_options}
+        field: {const: options}
+        instance_id: {type: string}
       unevaluatedProperties: false
     ProblemInvalidAction:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]

@@ -17,7 +17,7 @@ from urllib.parse import parse_qsl
 import orjson
 
 from . import PROTOCOL_VERSION, __version__, catalog, errors, spaces, tensors
-from .config import ServerConfig
+from .config import ServerConfig, parse_host
 from .instances import AUTORESET_MODE, InstanceManager, build
 
 log = logging.getLogger("env_server")
@@ -120,6 +120,18 @@ def _reset_seed(body: dict) -> Any:
     )
 
 
+def _is_json_type(value: bytes) -> bool:
+    """`application/json`, with at most `charset=utf-8` (JSON is UTF-8: RFC 8259)."""
+    media, *params = value.split(b";")
+    if media.strip().lower() != JSON:
+        return False
+    for param in params:
+        name, _, charset = param.strip().partition(b"=")
+        if name.lower() != b"charset" or charset.strip(b'"').lower() != b"utf-8":
+            return False
+    return True
+
+
 def _query(scope: dict, allowed: set) -> dict[str, str]:
     raw = scope.get("query_string", b"").decode("latin-1")
     pairs = parse_qsl(raw, keep_blank_values=True)
@@ -155,7 +167,9 @@ class App:
         self.config = config
         self.catalog = envs if envs is not None else catalog.Catalog(config.allowlist)
         self.manager = InstanceManager(config, self.catalog)
-        self._auth = b"Bearer " + config.token.encode() if config.token else None
+        self._token = config.token.encode() if config.token else None
+        self._hosts = {parse_host(entry) for entry in config.allowed_hosts}
+        self._hosts_seen: set[bytes] = set()  # Host values already found allowed
         self._info = orjson.dumps({
             "protocol_version": PROTOCOL_VERSION, "server_version": __version__,
             "versions": _versions(),
@@ -164,7 +178,7 @@ class App:
                 "max_body_bytes": config.max_body_bytes,
                 "idle_timeout_s": float(config.idle_timeout_s),
             },
-            "auth_required": self._auth is not None, "autoreset_mode": AUTORESET_MODE,
+            "auth_required": self._token is not None, "autoreset_mode": AUTORESET_MODE,
         })
         self._env_list: bytes | None = None
         self._env_specs: dict[str, bytes] = {}
@@ -206,7 +220,8 @@ class App:
     async def _http(self, scope: dict, receive, send) -> None:
         try:
             path = scope["path"]
-            if self._auth is not None and path != "/v1/health":
+            self._check_host(scope["headers"])
+            if self._token is not None and path != "/v1/health":
                 self._authorize(scope["headers"])
             routes, arg = self._route(path)
             handler = routes.get(scope["method"])
@@ -231,9 +246,36 @@ class App:
             return
         await _send(send, status, body, JSON)
 
+    def _check_host(self, headers: list) -> None:
+        """The Host header must name this server: a page that got its own name resolved to
+        a loopback address (DNS rebinding) sends its own name, and is refused."""
+        values = [value for name, value in headers if name == b"host"]
+        if len(values) != 1:  # RFC 9112, 3.2: 400
+            raise errors.InvalidRequest(f"a request needs exactly one Host header, not {len(values)}")
+        value = values[0]
+        if value in self._hosts_seen:
+            return
+        text = value.decode("latin-1")
+        try:
+            host, port = parse_host(text)
+        except ValueError:
+            host, port = None, None
+        if (host, None) not in self._hosts and (host, port) not in self._hosts:
+            raise errors.HostNotAllowed(
+                f"this server does not answer to Host {text!r} (its --allow-host list)", host=text
+            )
+        if len(self._hosts_seen) < 64:
+            self._hosts_seen.add(value)
+
     def _authorize(self, headers: list) -> None:
         for name, value in headers:
-            if name == b"authorization" and hmac.compare_digest(value, self._auth):
+            if name != b"authorization":
+                continue
+            # `Bearer 1*SP token` (RFC 6750), the scheme in any case (RFC 9110, 11.1);
+            # the token compared in constant time.
+            scheme, _, credentials = value.partition(b" ")
+            if scheme.lower() == b"bearer" and hmac.compare_digest(credentials.lstrip(b" "),
+                                                                   self._token):
                 return
         raise errors.Unauthorized("a valid bearer token is required")
 
@@ -292,7 +334,18 @@ class App:
         return b"".join(chunks)
 
     async def _json_body(self, scope: dict, receive, allow_empty: bool = False) -> dict:
+        # A non-JSON Content-Type is refused before the body is read; a body needs one.
+        # (A browser can send text/plain or form bodies to any origin without asking.)
+        types = [value for name, value in scope["headers"] if name == b"content-type"]
+        for value in types:
+            if not _is_json_type(value):
+                shown = value.decode("latin-1")
+                raise errors.UnsupportedMediaType(
+                    f"the body must be application/json, not {shown!r}"
+                )
         raw = await self._read_body(scope, receive)
+        if raw and not types:
+            raise errors.UnsupportedMediaType("a body needs Content-Type: application/json")
         if not raw and allow_empty:
             return {}
         try:

@@ -10,6 +10,7 @@ os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import argparse  # noqa: E402
 import asyncio  # noqa: E402
+import ipaddress  # noqa: E402
 import logging  # noqa: E402
 import math  # noqa: E402
 import socket  # noqa: E402
@@ -20,14 +21,21 @@ import uvloop  # noqa: E402
 
 from . import busy_poll  # noqa: E402
 from .app import App  # noqa: E402
-from .config import ServerConfig, load_plugins, read_allowlist_file  # noqa: E402
+from .config import (  # noqa: E402
+    ALLOW_HOSTS_VAR, WILDCARD_ADDRESSES, ServerConfig, host_entry, hosts_from_env, load_plugins,
+    read_allowlist_file,
+)
 
 DESCRIPTION = """\
 Serve Gymnasium, dm_control and the project's environments over HTTP/JSON
 (protocol/PROTOCOL.md).
 
 Environment variables:
-  ENV_SERVER_TOKEN    bearer token, used when --token is not given
+  ENV_SERVER_TOKEN    bearer token: the way to give one (a --token on the command
+                      line is visible to every user of the machine in `ps`)
+  ENV_SERVER_ALLOW_HOSTS
+                      comma-separated Host names to answer besides the loopback
+                      ones, as --allow-host
   ENV_SERVER_PLUGINS  comma-separated Python modules imported at startup (and in
                       vector worker processes), e.g. to register extra gymnasium
                       ids; those ids still have to be allowed with --allow
@@ -51,6 +59,13 @@ def _seconds(text: str) -> float:
     return value
 
 
+def _host_entry(text: str) -> str:
+    try:
+        return host_entry(text)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(f"not HOST or HOST:PORT: {e}") from None
+
+
 def _busy_poll_us(text: str) -> float:
     value = float(text)
     if not 0 <= value <= 100_000:  # NaN fails too
@@ -70,12 +85,26 @@ def parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     serve.add_argument("--host", default=d.host,
-                       help="address to listen on (default: %(default)s)")
+                       help="address to listen on; any but a loopback one needs a token "
+                            "or --insecure-no-token (default: %(default)s)")
+    serve.add_argument("--insecure-no-token", action="store_true",
+                       help="serve a non-loopback --host (such as 0.0.0.0) without a token; "
+                            "without this flag the server refuses to start there unless "
+                            "ENV_SERVER_TOKEN is set, and with it it warns at start")
     serve.add_argument("--port", type=int, default=d.port,
                        help="TCP port; 0 picks a free one (default: %(default)s)")
     serve.add_argument("--token", default=None,
                        help="require 'Authorization: Bearer TOKEN' on every route but "
-                            "/v1/health (default: $ENV_SERVER_TOKEN, else no auth)")
+                            "/v1/health; prefer $ENV_SERVER_TOKEN, since every user of the "
+                            "machine sees a command line in `ps` (default: "
+                            "$ENV_SERVER_TOKEN, else no auth)")
+    serve.add_argument("--allow-host", action="append", type=_host_entry, default=[],
+                       metavar="HOST[:PORT]",
+                       help="also answer requests whose Host header is HOST (any port) or "
+                            "HOST:PORT, e.g. the name remote clients use; repeatable. Always "
+                            "answered: localhost, 127.0.0.1, [::1] and the --host address; "
+                            "any other Host is refused (421), which keeps out web pages that "
+                            "rebind their own name to this address")
     serve.add_argument("--allow", action="append", default=[], metavar="ID_OR_PATTERN",
                        help="also offer this env id or fnmatch pattern (e.g. 'dm_control/*'); "
                             "repeatable; adds to the default allowlist")
@@ -110,9 +139,28 @@ def bind(host: str, port: int) -> socket.socket:
     family = socket.AF_INET6 if ":" in host else socket.AF_INET
     sock = socket.socket(family, socket.SOCK_STREAM)
     sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-    sock.bind((host, port))
-    sock.listen(2048)
+    sock.bind((host, port))  # listen() is the caller's, once it has checked the address
     return sock
+
+
+def _is_loopback(address: str) -> bool:
+    try:
+        return ipaddress.ip_address(address).is_loopback
+    except ValueError:
+        return False
+
+
+def _check_exposure(address: str, shown: str, token: str | None, insecure: bool) -> None:
+    """A token is needed beyond loopback: without one anyone who reaches the port runs envs."""
+    if token or _is_loopback(address):
+        return
+    if not insecure:
+        sys.exit(f"env-server: refusing to listen on {shown}, which is not a loopback address, "
+                 "without a token: anyone who can reach it could create and step envs. Set "
+                 "ENV_SERVER_TOKEN, or pass --insecure-no-token to serve it without one.")
+    print(f"env-server: WARNING: listening on {shown}, not a loopback address, with no token "
+          "(--insecure-no-token): anyone who can reach this port can create and step envs.",
+          file=sys.stderr, flush=True)
 
 
 async def _exit_with_parent(server, parent: int) -> None:
@@ -145,15 +193,32 @@ def serve(args: argparse.Namespace) -> None:
     if args.token:  # else ServerConfig read ENV_SERVER_TOKEN
         config.token = args.token
     config.allowlist += args.allow
+    try:
+        config.allowed_hosts += args.allow_host + hosts_from_env()
+    except ValueError as e:
+        sys.exit(f"env-server: {ALLOW_HOSTS_VAR}: {e}")
+    if config.host not in WILDCARD_ADDRESSES:  # the address clients were told to use
+        try:
+            config.allowed_hosts.append(host_entry(config.host))
+        except ValueError:
+            pass  # no address: bind() says why
     if args.allowlist_file:
         config.allowlist += read_allowlist_file(args.allowlist_file)
-    app = App(config)
     sock = bind(config.host, config.port)
     host, port = sock.getsockname()[:2]
     shown = f"[{host}]" if ":" in host else host
+    try:
+        _check_exposure(host, f"{shown}:{port}", config.token, args.insecure_no_token)
+    except SystemExit:
+        sock.close()
+        raise
+    sock.listen(2048)
+    app = App(config)
     uv_config = uvicorn.Config(
         app, http=busy_poll.protocol_class(args.busy_poll / 1e6, sock.fileno()),
         loop="uvloop", lifespan="on", access_log=False, log_level=args.log_level,
+        # No WebSocket: browsers open those to any origin without CORS; the protocol has none.
+        ws="none",
         # No proxy in front to trust, and no server name to tell: less work per request.
         proxy_headers=False, server_header=False,
         # Learners pause between steps (updates, evaluation); keep their connections.

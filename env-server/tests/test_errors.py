@@ -1,9 +1,13 @@
 """The error table of protocol/PROTOCOL.md: each code, its status and its extra members."""
 
+import json
+import socket
+
+import gymnasium
 import pytest
 
 from conftest import env_path
-from env_server import errors
+from env_server import errors, tensors
 
 
 def _problem(r, code):
@@ -20,6 +24,93 @@ def _problem(r, code):
                                   "/v1/instances//step", "/v1/envs/", "/v1/instances/abc/nope"])
 def test_not_found(client, path):
     _problem(client.get(path), "not_found")
+
+
+@pytest.mark.parametrize("host", ["evil.example", "evil.example:{port}", "localhost.evil.example",
+                                  "127.0.0.1.nip.io:{port}", "0.0.0.0:{port}", "::1", "[::2]",
+                                  "localhost:http", "[::1]x", "localhost/", ""])
+def test_a_host_not_on_the_list_is_refused(server, client, host):
+    """DNS rebinding: a page whose name now resolves to 127.0.0.1 still sends its own name."""
+    host = host.format(port=server.port)
+    for method, path in (("GET", "/v1/health"), ("GET", "/v1/instances"),
+                         ("POST", "/v1/instances"), ("GET", "/v1/nothing-here")):
+        before = len(client.ok("GET", "/v1/instances")["instances"])
+        r = client.request(method, path, {"env_id": "CartPole-v1"}, headers={"Host": host})
+        assert _problem(r, "host_not_allowed")["host"] == host
+        assert len(client.ok("GET", "/v1/instances")["instances"]) == before
+
+
+@pytest.mark.parametrize("host", ["localhost", "localhost:{port}", "LocalHost:{port}", "127.0.0.1",
+                                  "127.0.0.1:{port}", "127.0.0.1:1", "[::1]", "[::1]:{port}"])
+def test_loopback_hosts_are_answered(server, client, host):
+    r = client.get("/v1/info", headers={"Host": host.format(port=server.port)})
+    assert r.status == 200, r
+
+
+@pytest.mark.parametrize("host_lines", [b"", b"Host: localhost\r\nHost: localhost\r\n"])
+def test_no_host_or_two_are_invalid_requests(server, host_lines):
+    with socket.create_connection(("127.0.0.1", server.port), timeout=30) as s:
+        s.sendall(b"GET /v1/health HTTP/1.1\r\n" + host_lines + b"Connection: close\r\n\r\n")
+        data = b"".join(iter(lambda: s.recv(65536), b""))
+    head, _, body = data.partition(b"\r\n\r\n")
+    assert head.startswith(b"HTTP/1.1 400 ") and b"content-type: application/problem+json" in head
+    assert json.loads(body)["code"] == "invalid_request"
+
+
+def raw_request(port: int, data: bytes) -> tuple[int, dict[str, str], bytes]:
+    """Send bytes as they are; (status, headers, body) of the answer, read to the close."""
+    with socket.create_connection(("127.0.0.1", port), timeout=30) as s:
+        s.sendall(data)
+        answer = b"".join(iter(lambda: s.recv(65536), b""))
+    head, _, body = answer.partition(b"\r\n\r\n")
+    status_line, *lines = head.decode("latin-1").split("\r\n")
+    headers = dict(line.lower().split(": ", 1) for line in lines)
+    return int(status_line.split()[1]), headers, body
+
+
+MALFORMED = {
+    "garbage request line": b"GARBAGE\r\n\r\n",
+    "bad header name": b"GET /v1/health HTTP/1.1\r\nHost: localhost\r\nBad Header: y\r\n\r\n",
+    "control char in a value": b"GET /v1/health HTTP/1.1\r\nHost: localhost\r\nX: a\x01b\r\n\r\n",
+    "two Content-Lengths": b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\n"
+                           b"Content-Length: 2\r\nContent-Length: 3\r\n\r\n{}",
+    "Content-Length and chunked": b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\n"
+                                  b"Content-Length: 3\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n",
+    "bad chunk size": b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json"
+                      b"\r\nTransfer-Encoding: chunked\r\n\r\nzz\r\n{}\r\n0\r\n\r\n",
+    "non-ASCII path": b"GET /v1/\xff HTTP/1.1\r\nHost: localhost\r\n\r\n",
+    "HTTP/2 preface": b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n",
+}
+
+
+@pytest.mark.parametrize("data", MALFORMED.values(), ids=MALFORMED.keys())
+def test_requests_http_cannot_parse_are_invalid_request_problems(server, client, data):
+    """uvicorn's own 400 (text/plain by default) comes as problem+json; the server goes on."""
+    status, headers, body = raw_request(server.port, data)
+    assert (status, headers["content-type"], headers["connection"]) == (
+        400, "application/problem+json", "close")
+    problem = json.loads(body)
+    assert problem["code"] == "invalid_request" and problem["status"] == 400
+    assert problem["detail"].startswith("the request is not valid HTTP/1.1")
+    assert client.get("/v1/health").status == 200
+
+
+@pytest.mark.parametrize("data, status, code", [
+    (b"GET /v2 HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n", 404, "not_found"),
+    (b"OPTIONS /v1/info HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n", 405,
+     "method_not_allowed"),
+    (b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Length: 99999999\r\n"
+     b"Connection: close\r\n\r\n", 413, "body_too_large"),
+    (b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Type: text/plain\r\n"
+     b"Content-Length: 2\r\nConnection: close\r\n\r\n{}", 415, "unsupported_media_type"),
+    (b"GET /v1/info HTTP/1.1\r\nHost: evil.example\r\nConnection: close\r\n\r\n", 421,
+     "host_not_allowed"),
+    (b"GET /v1/info HTTP/1.0\r\n\r\n", 400, "invalid_request"),  # no Host
+])
+def test_the_http_layer_answers_problems(server, data, status, code):
+    got, headers, body = raw_request(server.port, data)
+    assert (got, headers["content-type"]) == (status, "application/problem+json")
+    assert json.loads(body)["code"] == code
 
 
 @pytest.mark.parametrize(
@@ -131,6 +222,71 @@ def test_bad_q_star_queries(client, query):
     iid = client.create("RobotGridWorld-v0")
     body = _problem(client.get(f"/v1/instances/{iid}/q_star{query}"), "invalid_request")
     assert body["field"] in ("gamma", "index")
+
+
+@pytest.mark.parametrize("content_type", ["text/plain", "application/x-www-form-urlencoded",
+                                          "multipart/form-data; boundary=x", None,
+                                          "application/json; charset=latin-1",
+                                          "application/json-seq", "application/problem+json"])
+def test_a_body_that_is_not_declared_json_is_unsupported(client, content_type):
+    """What a browser sends cross-origin without a preflight (text/plain, forms) creates nothing."""
+    before = len(client.ok("GET", "/v1/instances")["instances"])
+    r = client.post("/v1/instances", {"env_id": "CartPole-v1"},
+                    headers={"Content-Type": content_type})
+    _problem(r, "unsupported_media_type")
+    assert len(client.ok("GET", "/v1/instances")["instances"]) == before
+
+
+def test_json_content_types_and_body_less_posts_are_accepted(client, cartpole):
+    for content_type in ("application/json", "application/json; charset=utf-8",
+                         'Application/JSON;charset="UTF-8"'):
+        r = client.post("/v1/instances", {"env_id": "CartPole-v1"}, headers={"Content-Type": content_type})
+        assert r.status == 201, r
+        client.created.append(iid := r.json["instance_id"])
+        r = client.post(f"/v1/instances/{iid}/reset", {}, headers={"Content-Type": content_type})
+        assert r.status == 200, r
+    # No body, no Content-Type: a reset; GET and DELETE need none either.
+    r = client.post(f"/v1/instances/{cartpole}/reset", headers={"Content-Type": None})
+    assert r.status == 200, r
+    assert client.get(f"/v1/instances/{cartpole}", headers={"Content-Type": None}).status == 200
+    r = client.post(f"/v1/instances/{cartpole}/step", {"action": 0}, headers={"Content-Type": "text/plain"})
+    _problem(r, "unsupported_media_type")
+    assert client.ok("GET", f"/v1/instances/{cartpole}")["episode_steps"] == 0
+
+
+@pytest.mark.parametrize("fields, options", [
+    ({}, {"low": "abc"}),
+    ({}, {"low": 0.1, "high": -0.1}),
+    ({}, {"high": [1]}),
+    ({"num_envs": 2, "vectorization": "sync"}, {"low": "abc"}),
+    ({"num_envs": 2, "vectorization": "async"}, {"low": "abc"}),  # its workers live on
+])
+def test_bad_reset_options_are_invalid_options_and_the_instance_goes_on(client, fields, options):
+    iid = client.create("CartPole-v1", seed=4, **fields)
+    single = "num_envs" not in fields
+    action = 0 if single else [0, 0]
+
+    def refused():
+        body = _problem(client.post(f"/v1/instances/{iid}/reset", {"options": options}),
+                        "invalid_options")
+        assert (body["field"], body["instance_id"]) == ("options", iid)
+        assert "CartPole-v1 rejected the reset options" in body["detail"] and "ValueError" in body["detail"]
+        assert client.ok("GET", f"/v1/instances/{iid}")["status"] == "needs_reset"
+
+    refused()
+    assert _problem(client.post(f"/v1/instances/{iid}/step", {"action": action}), "not_reset")
+    # The creation seed still seeds the first reset that happens.
+    first = client.reset(iid)["observation"]
+    if single:
+        assert first == tensors.encode(gymnasium.make("CartPole-v1").reset(seed=4)[0])
+    client.step(iid, action)
+    refused()  # mid-episode: that episode is over
+    assert _problem(client.post(f"/v1/instances/{iid}/step", {"action": action}), "episode_ended")
+    obs = tensors.decode(client.reset(iid, options={"low": -0.01, "high": 0.01})["observation"], "o")
+    assert abs(obs).max() <= 0.01
+    assert client.step(iid, action)["observation"]
+    instance = client.ok("GET", f"/v1/instances/{iid}")
+    assert (instance["status"], instance["episode_steps"]) == ("running", 1)
 
 
 def test_empty_reset_body_is_an_empty_reset(client, cartpole):

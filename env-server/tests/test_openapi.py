@@ -307,6 +307,21 @@ def test_wrong_methods_are_not_allowed(http, validate):
         assert sorted(m.strip() for m in response.headers["allow"].split(",")) == allowed
 
 
+def test_a_host_not_answered_is_misdirected(http, validate):
+    for path in ("/v1/health", "/v1/instances", "/nope"):
+        response = http.request("GET", path, headers={"Host": "evil.example"})
+        assert response.status == 421, path
+        assert _problem(response, validate, "host_not_allowed")["host"] == "evil.example"
+
+
+def test_a_body_not_sent_as_json_is_unsupported(http, validate):
+    for headers in ({"Content-Type": "text/plain"}, {}):
+        response = http.request("POST", "/v1/instances", body=b'{"env_id": "CartPole-v1"}',
+                                headers=headers)
+        assert response.status == 415, headers
+        _problem(response, validate, "unsupported_media_type")
+
+
 def test_body_too_large(call):
     body = {"env_id": "CartPole-v1", "kwargs": {"x": "a" * MAX_BODY}}
     response = call("POST", "/v1/instances", 413, body=body)
@@ -372,6 +387,15 @@ def test_single_episode_lifecycle(call, http):
     call("GET", "/v1/instances/{instance_id}", 404, path_parameters=ids)
 
 
+def test_refused_reset_options_leave_the_instance_usable(call):
+    with _instance(call, {"env_id": "CartPole-v1", "seed": 2}) as (created, ids):
+        body = call("POST", "/v1/instances/{instance_id}/reset", 422, path_parameters=ids,
+                    body={"options": {"low": "abc"}}).json()
+        assert body["code"] == "invalid_options" and body["field"] == "options"
+        call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
+        call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids, body={"action": 1})
+
+
 def test_vector_instance(call):
     body = {"env_id": "CartPole-v1", "num_envs": 3, "vectorization": "sync", "tensor_encoding": "json"}
     with _instance(call, body) as (created, ids):
@@ -429,13 +453,19 @@ def test_token(validate):
     try:
         http = urllib3.connection_from_url(url)
         assert http.request("GET", "/v1/health").status == 200
-        for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": TOKEN}):
+        for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": TOKEN},
+                        {"Authorization": f"Basic {TOKEN}"}, {"Authorization": f"Bearer{TOKEN}"},
+                        {"Authorization": f"Bearer {TOKEN[:-1]}"}, {"Authorization": "Bearer"},
+                        {"Authorization": f"Bearer {TOKEN}x"}, {"Authorization": f"Bearer x{TOKEN}"}):
             response = http.request("GET", "/v1/info", headers=headers)
-            assert response.status == 401
+            assert response.status == 401, headers
             assert response.headers["www-authenticate"].startswith("Bearer")
             _problem(response, validate, "unauthorized")
-        response = http.request("GET", "/v1/info", headers={"Authorization": f"Bearer {TOKEN}"})
-        assert response.status == 200 and _json(response)["auth_required"] is True
+        # The scheme is case-insensitive (RFC 9110, 11.1); 1*SP before the token (RFC 6750).
+        for scheme in ("Bearer ", "bearer ", "BEARER ", "bEaReR ", "Bearer   "):
+            response = http.request("GET", "/v1/info", headers={"Authorization": scheme + TOKEN})
+            assert response.status == 200, scheme
+            assert _json(response)["auth_required"] is True
         validate("ServerInfo", _json(response))
     finally:
         server.stop()
