@@ -127,11 +127,11 @@ pub struct Sac {
     updates: u64,
 }
 
-/// Reparameterised draws from the actor: the pre-tanh values `u`
-/// (feature-major `[dim, rows]`) and `log pi` per row.
-struct Draw<T> {
-    u: T,
-    log_prob: T,
+/// A reparameterised draw from the actor: the pre-tanh values `u`
+/// (feature-major `[dim, rows]`) and `log pi` per row (`[1, rows]`).
+struct Draw {
+    u: Tensor,
+    log_prob: Tensor,
 }
 
 impl Sac {
@@ -222,13 +222,19 @@ impl Sac {
         Ok(Tensor::from_vec(eps, (d, rows), &Device::Cpu)?)
     }
 
-    /// `u = mean + std * eps` and `log pi(tanh(u))`, with the graph of `out`
-    /// (the actor's output): the Gaussian's density at `u` is that of `eps`,
-    /// less `log std`, and the tanh's Jacobian is `1 - tanh(u)^2`.
-    fn draw(&self, out: &Tensor, rng: &mut dyn Rng) -> Result<Draw<Tensor>> {
+    /// `u = mean + std * eps` (feature-major, with the graph of `out`, the
+    /// actor's output), and the `eps` and `log std` it was drawn with.
+    fn reparameterise(&self, out: &Tensor, rng: &mut dyn Rng) -> Result<(Tensor, Tensor, Tensor)> {
         let (mean, log_std) = self.gaussian(out)?;
         let eps = self.noise(out.dim(1)?, rng)?;
         let u = (&mean + log_std.exp()?.mul(&eps)?)?;
+        Ok((u, eps, log_std))
+    }
+
+    /// `u` and `log pi(tanh(u))`: the Gaussian's density at `u` is that of
+    /// `eps`, less `log std`, and the tanh's Jacobian is `1 - tanh(u)^2`.
+    fn draw(&self, out: &Tensor, rng: &mut dyn Rng) -> Result<Draw> {
+        let (u, eps, log_std) = self.reparameterise(out, rng)?;
         let half_log_2pi = 0.5 * (2.0 * std::f64::consts::PI).ln();
         let gauss = ((eps.sqr()?.affine(-0.5, -half_log_2pi)?) - &log_std)?;
         let squash = u
@@ -240,17 +246,26 @@ impl Sac {
         Ok(Draw { u, log_prob })
     }
 
-    /// A draw without a graph, on the host: actions row-major in the box,
-    /// `log pi` per row.
-    fn sample(&self, obs: &[f32], rows: usize, rng: &mut dyn Rng) -> Result<Draw<Vec<f32>>> {
-        let out = self
-            .actor
-            .forward_t_no_grad(&self.actor.input(obs, &[], rows)?)?;
-        let d = self.draw(&out, rng)?;
-        Ok(Draw {
-            u: self.bounds.scale_host(&read(&d.u)?, rows),
-            log_prob: read(&d.log_prob)?,
-        })
+    /// The actor's output on `rows` observations, without a graph.
+    fn output(&self, obs: &[f32], rows: usize) -> Result<Tensor> {
+        self.actor
+            .forward_t_no_grad(&self.actor.input(obs, &[], rows)?)
+    }
+
+    /// A draw on the host: actions row-major in the box, and `log pi` per row.
+    fn sample(&self, obs: &[f32], rows: usize, rng: &mut dyn Rng) -> Result<(Vec<f32>, Vec<f32>)> {
+        let d = self.draw(&self.output(obs, rows)?, rng)?;
+        Ok((
+            self.bounds.scale_host(&read(&d.u)?, rows),
+            read(&d.log_prob)?,
+        ))
+    }
+
+    /// Exploring actions, row-major in the box: a draw whose `log pi` the
+    /// env step does not need.
+    fn act(&self, obs: &[f32], rows: usize, rng: &mut dyn Rng) -> Result<Vec<f32>> {
+        let (u, _, _) = self.reparameterise(&self.output(obs, rows)?, rng)?;
+        Ok(self.bounds.scale_host(&read(&u)?, rows))
     }
 
     /// `Q_c(s, a)` of the detached online critics on the actor's actions
@@ -272,13 +287,13 @@ impl Sac {
     /// `min_c Q'_c(s', a') - alpha log pi(a'|s')`, `a' ~ pi(s')`, per row.
     fn soft_next_values(&self, batch: &Batch, alpha: f32, rng: &mut dyn Rng) -> Result<Vec<f32>> {
         let rows = batch.len();
-        let next = self.sample(&batch.next_obs, rows, rng)?;
+        let (next_actions, next_log_prob) = self.sample(&batch.next_obs, rows, rng)?;
         let dim = self.bounds.dim();
         let mut min = vec![f32::INFINITY; rows];
         for c in &self.critics {
             let x = c
                 .target
-                .with_actions(&batch.next_obs, &[], &next.u, dim, rows)?;
+                .with_actions(&batch.next_obs, &[], &next_actions, dim, rows)?;
             let q = read(&c.target.forward_t_no_grad(&x)?)?;
             for (m, q) in min.iter_mut().zip(q) {
                 *m = m.min(q);
@@ -286,7 +301,7 @@ impl Sac {
         }
         Ok(min
             .iter()
-            .zip(&next.log_prob)
+            .zip(&next_log_prob)
             .map(|(q, lp)| q - alpha * lp)
             .collect())
     }
@@ -420,8 +435,7 @@ impl Learner for Sac {
 
     /// `tanh(mean)`, in the box.
     fn greedy(&self, obs: Rows) -> Result<Actions> {
-        let x = self.actor.input(obs.vector, &[], obs.rows)?;
-        let (mean, _) = self.gaussian(&self.actor.forward_t_no_grad(&x)?)?;
+        let (mean, _) = self.gaussian(&self.output(obs.vector, obs.rows)?)?;
         let a = self
             .bounds
             .scale_host(&read(&mean.contiguous()?)?, obs.rows);
@@ -431,7 +445,7 @@ impl Learner for Sac {
     fn explore(&mut self, obs: Rows, how: Exploration, rng: &mut dyn Rng) -> Result<Actions> {
         let a = match how {
             Exploration::Uniform => self.bounds.uniform(obs.rows, rng),
-            Exploration::Policy => self.sample(obs.vector, obs.rows, rng)?.u,
+            Exploration::Policy => self.act(obs.vector, obs.rows, rng)?,
             other => return Err(learner::unfit(other)),
         };
         Ok(learner::continuous(&self.bounds, a))
