@@ -22,8 +22,8 @@ import uvloop  # noqa: E402
 from . import busy_poll  # noqa: E402
 from .app import App  # noqa: E402
 from .config import (  # noqa: E402
-    ALLOW_HOSTS_VAR, WILDCARD_ADDRESSES, ServerConfig, host_entry, hosts_from_env, load_plugins,
-    read_allowlist_file,
+    ALLOW_HOSTS_VAR, WILDCARD_ADDRESSES, ServerConfig, host_entry, hosts_from_env,
+    insecure_from_env, load_plugins, read_allowlist_file,
 )
 
 DESCRIPTION = """\
@@ -33,6 +33,11 @@ Serve Gymnasium, dm_control and the project's environments over HTTP/JSON
 Environment variables:
   ENV_SERVER_TOKEN    bearer token: the way to give one (a --token on the command
                       line is visible to every user of the machine in `ps`)
+  ENV_SERVER_TOKEN_FILE
+                      a file whose first line is the token, where ENV_SERVER_TOKEN
+                      is unset (a Docker or Kubernetes secret: /run/secrets/NAME)
+  ENV_SERVER_INSECURE_NO_TOKEN
+                      1 / true / yes: as --insecure-no-token
   ENV_SERVER_ALLOW_HOSTS
                       comma-separated Host names to answer besides the loopback
                       ones, as --allow-host
@@ -157,7 +162,8 @@ def _check_exposure(address: str, shown: str, token: str | None, insecure: bool)
     if not insecure:
         sys.exit(f"env-server: refusing to listen on {shown}, which is not a loopback address, "
                  "without a token: anyone who can reach it could create and step envs. Set "
-                 "ENV_SERVER_TOKEN, or pass --insecure-no-token to serve it without one.")
+                 "ENV_SERVER_TOKEN (or ENV_SERVER_TOKEN_FILE), or pass --insecure-no-token "
+                 "(ENV_SERVER_INSECURE_NO_TOKEN=1) to serve it without one.")
     print(f"env-server: WARNING: listening on {shown}, not a loopback address, with no token "
           "(--insecure-no-token): anyone who can reach this port can create and step envs.",
           file=sys.stderr, flush=True)
@@ -185,12 +191,16 @@ def serve(args: argparse.Namespace) -> None:
     logging.basicConfig(level=args.log_level.upper(), stream=sys.stderr,
                         format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     load_plugins()
-    config = ServerConfig(
-        host=args.host, port=args.port, max_body_bytes=args.max_body_bytes,
-        max_instances=args.max_instances, max_num_envs=args.max_num_envs,
-        idle_timeout_s=args.idle_timeout, debug=args.debug,
-    )
-    if args.token:  # else ServerConfig read ENV_SERVER_TOKEN
+    try:
+        config = ServerConfig(
+            host=args.host, port=args.port, max_body_bytes=args.max_body_bytes,
+            max_instances=args.max_instances, max_num_envs=args.max_num_envs,
+            idle_timeout_s=args.idle_timeout, debug=args.debug,
+        )
+        insecure = args.insecure_no_token or insecure_from_env()
+    except ValueError as e:
+        sys.exit(f"env-server: {e}")
+    if args.token:  # else ServerConfig read ENV_SERVER_TOKEN (or its file)
         config.token = args.token
     config.allowlist += args.allow
     try:
@@ -208,7 +218,7 @@ def serve(args: argparse.Namespace) -> None:
     host, port = sock.getsockname()[:2]
     shown = f"[{host}]" if ":" in host else host
     try:
-        _check_exposure(host, f"{shown}:{port}", config.token, args.insecure_no_token)
+        _check_exposure(host, f"{shown}:{port}", config.token, insecure)
     except SystemExit:
         sock.close()
         raise

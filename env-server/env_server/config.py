@@ -11,6 +11,8 @@ from . import catalog
 
 PLUGINS_VAR = "ENV_SERVER_PLUGINS"
 TOKEN_VAR = "ENV_SERVER_TOKEN"
+TOKEN_FILE_VAR = "ENV_SERVER_TOKEN_FILE"
+INSECURE_VAR = "ENV_SERVER_INSECURE_NO_TOKEN"
 ALLOW_HOSTS_VAR = "ENV_SERVER_ALLOW_HOSTS"
 # The Host header values a loopback server answers by default, each with any port.
 LOOPBACK_HOSTS = ("localhost", "127.0.0.1", "[::1]")
@@ -18,7 +20,34 @@ WILDCARD_ADDRESSES = ("", "0.0.0.0", "::")
 
 
 def _token_from_env() -> str | None:
-    return os.environ.get(TOKEN_VAR) or None
+    """$ENV_SERVER_TOKEN, else the first line of the file $ENV_SERVER_TOKEN_FILE names.
+
+    The file is how Docker and Kubernetes secrets arrive (/run/secrets/NAME).
+    """
+    token = os.environ.get(TOKEN_VAR)
+    if token:
+        return token
+    path = os.environ.get(TOKEN_FILE_VAR)
+    if not path:
+        return None
+    try:
+        with open(path, encoding="utf-8") as f:
+            token = f.readline().strip()
+    except OSError as e:
+        raise ValueError(f"{TOKEN_FILE_VAR}: cannot read {path}: {e.strerror}") from None
+    if not token:
+        raise ValueError(f"{TOKEN_FILE_VAR}: {path} holds no token")
+    return token
+
+
+def insecure_from_env() -> bool:
+    """$ENV_SERVER_INSECURE_NO_TOKEN as a switch: 1, true or yes turn it on."""
+    value = os.environ.get(INSECURE_VAR, "").strip().lower()
+    if value in ("", "0", "false", "no"):
+        return False
+    if value in ("1", "true", "yes"):
+        return True
+    raise ValueError(f"{INSECURE_VAR}: {value!r} is not one of 1, true, yes, 0, false, no")
 
 
 def parse_host(text: str) -> tuple[str, int | None]:

@@ -111,8 +111,8 @@ def test_a_malformed_allowed_host_is_refused_at_start(flags, env):
     assert "--allow-host" in done.stderr or "ENV_SERVER_ALLOW_HOSTS" in done.stderr
 
 
-def _serve(*args: str, token: str | None = None) -> subprocess.Popen:
-    env = {k: v for k, v in os.environ.items() if k != "ENV_SERVER_TOKEN"}
+def _serve(*args: str, token: str | None = None, env: dict[str, str] | None = None) -> subprocess.Popen:
+    env = {**{k: v for k, v in os.environ.items() if not k.startswith("ENV_SERVER_")}, **(env or {})}
     if token:
         env["ENV_SERVER_TOKEN"] = token
     return subprocess.Popen([sys.executable, "-m", "env_server", "serve", "--port", "0",
@@ -173,6 +173,60 @@ def test_a_non_loopback_bind_serves_with_a_token_or_the_insecure_flag(args, toke
     finally:
         err = _stop(proc)
     assert ("WARNING" in err and "no token" in err and "0.0.0.0" in err) == warned, err
+
+
+def test_the_insecure_switch_has_an_environment_form():
+    proc = _serve("--host", "0.0.0.0", env={"ENV_SERVER_INSECURE_NO_TOKEN": "1"})
+    try:
+        assert _first_line(proc).startswith("env-server listening on http://0.0.0.0:")
+    finally:
+        err = _stop(proc)
+    assert "WARNING" in err and "no token" in err, err
+
+
+@pytest.mark.parametrize("value", ["0", "false", "maybe"])
+def test_an_insecure_switch_that_is_off_or_unclear_still_refuses(value):
+    proc = _serve("--host", "0.0.0.0", env={"ENV_SERVER_INSECURE_NO_TOKEN": value})
+    try:
+        out, err = proc.communicate(timeout=60)
+    finally:
+        _stop(proc)
+    assert proc.returncode != 0 and out == ""
+    expected = "is not one of" if value == "maybe" else "refusing to listen on 0.0.0.0:"
+    assert expected in err, err
+
+
+def test_a_token_file_guards_the_server(tmp_path):
+    """ENV_SERVER_TOKEN_FILE (a Docker or Kubernetes secret) sets the token."""
+    secret = tmp_path / "env_token"
+    secret.write_text("from-a-file\n")
+    proc = _serve("--host", "0.0.0.0", env={"ENV_SERVER_TOKEN_FILE": str(secret)})
+    try:
+        port = int(_first_line(proc).rsplit(":", 1)[1])
+        statuses = []
+        for auth in ({}, {"Authorization": "Bearer from-a-file"}):
+            conn = http.client.HTTPConnection("127.0.0.1", port, timeout=30)
+            conn.request("GET", "/v1/info", headers=auth)
+            statuses.append(conn.getresponse().status)
+            conn.close()
+    finally:
+        err = _stop(proc)
+    assert statuses == [401, 200], err
+    assert "WARNING" not in err, err
+
+
+@pytest.mark.parametrize("content", [None, "\n"])
+def test_a_missing_or_empty_token_file_is_refused_at_start(tmp_path, content):
+    secret = tmp_path / "env_token"
+    if content is not None:
+        secret.write_text(content)
+    proc = _serve(env={"ENV_SERVER_TOKEN_FILE": str(secret)})
+    try:
+        out, err = proc.communicate(timeout=60)
+    finally:
+        _stop(proc)
+    assert proc.returncode != 0 and out == ""
+    assert "ENV_SERVER_TOKEN_FILE" in err and str(secret) in err, err
 
 
 def test_http_problems_without_busy_poll(start_server):
