@@ -1,7 +1,8 @@
 //! Stamps the binary with the commit it was built from (`AGENT_COMMIT`,
 //! shown by `agent --version`), so that a run made with a copied binary
 //! says which code made it: the short hash, `+changes` when the crates'
-//! sources differ from it, `unknown` outside a git checkout.
+//! sources differ from it, `unknown` outside a git checkout. `AGENT_COMMIT`
+//! in the build's environment (an image build, which has no `.git`) wins.
 
 use std::path::Path;
 use std::process::Command;
@@ -27,6 +28,11 @@ fn git(root: &Path, args: &[&str]) -> Option<String> {
 }
 
 fn main() {
+    println!("cargo:rerun-if-env-changed=AGENT_COMMIT");
+    if let Some(commit) = std::env::var("AGENT_COMMIT").ok().filter(|c| !c.is_empty()) {
+        println!("cargo:rustc-env=AGENT_COMMIT={commit}");
+        return;
+    }
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     for s in SOURCES {
         println!("cargo:rerun-if-changed=../{s}");
