@@ -16,11 +16,12 @@ setup: $(VENV)/.installed
 	$(CARGO) build --release --workspace
 
 # The venv is rebuilt when the pinned versions change.
-$(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml
+$(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml docker/tests/requirements.txt
 	bash scripts/system-deps.sh
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c env-server/requirements.lock -e 'env-server[test,bench]'
+	$(PY) -m pip install -q -c env-server/requirements.lock -e 'env-server[test,bench]' \
+		-r docker/tests/requirements.txt
 	touch $@
 
 # The main job: BT DQN on CartPole-v1 with the tuned defaults (about a minute
@@ -41,7 +42,7 @@ test: test-fast
 
 # The fast tier: every unit test, pytest, and the short end-to-end runs.
 test-fast: $(VENV)/.installed
-	$(PY) -m pytest -q env-server/tests
+	$(PY) -m pytest -q env-server/tests docker/tests/test_manifests.py
 	$(CARGO) test --workspace
 
 test-learning: $(VENV)/.installed
