@@ -509,17 +509,19 @@ components:
           schema:
             $ref: "#/components/schemas/ProblemHostNotAllowed"
     ServerError:
-      description: "`env_error` (the env raised; the instance becomes broken) or `internal_error` (a bug in the server)."
+      description: "`env_error` (the env raised; the instance becomes broken), `worker_died` (a worker process of an async vector instance died; the instance becomes broken) or `internal_error` (a bug in the server)."
       content:
         application/problem+json:
           schema:
             oneOf:
               - $ref: "#/components/schemas/ProblemEnvError"
+              - $ref: "#/components/schemas/ProblemWorkerDied"
               - $ref: "#/components/schemas/ProblemInternalError"
             discriminator:
               propertyName: code
               mapping:
                 env_error: "#/components/schemas/ProblemEnvError"
+                worker_died: "#/components/schemas/ProblemWorkerDied"
                 internal_error: "#/components/schemas/ProblemInternalError"
     NotFound:
       description: "`not_found`: no such route (any path not listed here)."
@@ -1179,6 +1181,7 @@ components:
         - no_q_star
         - too_many_instances
         - env_error
+        - worker_died
         - internal_error
     ProblemBase:
       description: RFC 9457 problem details with a stable `code`; `type` is `urn:env-server:problem:<code>`.
@@ -1212,6 +1215,7 @@ components:
         - $ref: "#/components/schemas/ProblemNoQStar"
         - $ref: "#/components/schemas/ProblemTooManyInstances"
         - $ref: "#/components/schemas/ProblemEnvError"
+        - $ref: "#/components/schemas/ProblemWorkerDied"
         - $ref: "#/components/schemas/ProblemInternalError"
       discriminator:
         propertyName: code
@@ -1235,6 +1239,7 @@ components:
           no_q_star: "#/components/schemas/ProblemNoQStar"
           too_many_instances: "#/components/schemas/ProblemTooManyInstances"
           env_error: "#/components/schemas/ProblemEnvError"
+          worker_died: "#/components/schemas/ProblemWorkerDied"
           internal_error: "#/components/schemas/ProblemInternalError"
     ProblemInvalidRequest:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]
@@ -1418,6 +1423,20 @@ components:
         instance_id: {type: string}
         env_id: {type: string}
         traceback: {type: string, description: Only in debug mode (`--debug`).}
+      unevaluatedProperties: false
+    ProblemWorkerDied:
+      description: |
+        A worker process of an async vector instance died (killed, or out of
+        memory) during reset/step/render/q_star; the instance is now broken.
+        Create a new one: the server itself is fine.
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [instance_id, worker_pids]
+      properties:
+        type: {const: "urn:env-server:problem:worker_died"}
+        status: {const: 500}
+        code: {const: worker_died}
+        instance_id: {type: string}
+        worker_pids: {type: array, items: {type: integer}, minItems: 1}
       unevaluatedProperties: false
     ProblemInternalError:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]

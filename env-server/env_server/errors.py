@@ -55,11 +55,12 @@ PixelsUnsupported = _problem("pixels_unsupported", 422, "Pixels unsupported")
 NoQStar = _problem("no_q_star", 422, "No Q*")
 TooManyInstances = _problem("too_many_instances", 429, "Too many instances")
 EnvError = _problem("env_error", 500, "Environment error")
+WorkerDied = _problem("worker_died", 500, "Worker died")
 InternalError = _problem("internal_error", 500, "Internal error")
 
 ALL = [
     InvalidRequest, Unauthorized, NotFound, UnknownEnv, UnknownInstance,
     MethodNotAllowed, EpisodeEnded, NotReset, InstanceBroken, BodyTooLarge,
     UnsupportedMediaType, HostNotAllowed, InvalidKwargs, InvalidOptions, InvalidAction, PixelsUnsupported, NoQStar,
-    TooManyInstances, EnvError, InternalError,
+    TooManyInstances, EnvError, WorkerDied, InternalError,
 ]

@@ -14,6 +14,7 @@ from typing import Any
 import gymnasium
 import numpy as np
 from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
+from gymnasium.vector.async_vector_env import AsyncState
 from gymnasium.wrappers import PassiveEnvChecker
 
 from . import catalog, errors, spaces, tensors
@@ -25,6 +26,8 @@ AUTORESET_MODE = "next_step"
 # What an env raises to refuse reset options, as gymnasium's own envs do ({"low": "abc"}).
 OPTION_ERRORS = (TypeError, ValueError, AssertionError)
 REJECTED_OPTIONS = "env_server.rejected_options"  # the info key _OptionsGuard reports with
+# What talking to a dead AsyncVectorEnv worker raises.
+PIPE_ERRORS = (EOFError, BrokenPipeError, ConnectionResetError)
 
 
 class _OptionsGuard(gymnasium.Wrapper):
@@ -201,7 +204,13 @@ class Instance:
     def close(self) -> None:
         self.closed = True
         try:
-            self.env.close()
+            if self.broken and self.vectorization == "async":
+                # Its pipes may be dead: a polite close, or one that first waits for the
+                # pending step, raises on them and leaves the live workers running.
+                self.env._state = AsyncState.DEFAULT
+                self.env.close(terminate=True)
+            else:
+                self.env.close()
         except Exception:
             log.exception("closing instance %s failed", self.id)
 
@@ -230,6 +239,15 @@ class Instance:
         except Exception as e:
             self.broken = True
             what = f"instance {self.id} ({self.entry.id})"
+            dead = []
+            if self.vectorization == "async":
+                dead = await _dead_workers(self.env, 1.0 if isinstance(e, PIPE_ERRORS) else 0.0)
+            if dead:
+                log.error("%s lost its worker process(es) %s", what, dead)
+                raise errors.WorkerDied(
+                    f"{what}: worker process {', '.join(map(str, dead))} died ({type(e).__name__})",
+                    instance_id=self.id, worker_pids=dead,
+                ) from None
             raise _env_error(what, e, self.debug, instance_id=self.id) from None
 
     def _copy(self, index: int) -> gymnasium.Env:
@@ -249,6 +267,17 @@ class Instance:
         if self.vectorization == "async":
             return self.env.call("q_star", gamma)[0]
         return self._copy(0).get_wrapper_attr("q_star")(gamma)
+
+
+async def _dead_workers(env: AsyncVectorEnv, grace_s: float) -> list[int]:
+    """Pids of the workers that have exited. A pipe error comes as a worker dies, a moment
+    before its exit can be seen: after one, wait up to grace_s for it."""
+    deadline = time.monotonic() + grace_s
+    while True:
+        dead = [p.pid for p in env.processes if not p.is_alive()]
+        if dead or time.monotonic() >= deadline:
+            return dead
+        await asyncio.sleep(0.02)
 
 
 def _env_error(what: str, e: Exception, debug: bool, **ids: str) -> errors.EnvError:

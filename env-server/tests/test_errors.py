@@ -1,12 +1,15 @@
 """The error table of protocol/PROTOCOL.md: each code, its status and its extra members."""
 
 import json
+import os
+import signal
 import socket
+import time
 
 import gymnasium
 import pytest
 
-from conftest import env_path
+from conftest import alive, descendants, env_path
 from env_server import errors, tensors
 
 
@@ -370,6 +373,30 @@ def test_env_error_breaks_only_that_instance(client, cartpole):
         assert _problem(r, "instance_broken")["instance_id"] == iid
     assert client.step(cartpole, 0)["reward"] == 1.0
     assert client.request("DELETE", f"/v1/instances/{iid}").status == 204
+
+
+def test_a_dead_worker_is_worker_died_and_its_instance_closes(start_server):
+    server = start_server()
+    c = server.client()
+    iid = c.create("CartPole-v1", num_envs=2, vectorization="async")
+    other = c.create("CartPole-v1")
+    c.reset(iid, seed=1)
+    c.reset(other, seed=1)
+    # The workers are the forkserver's children: two levels below the server.
+    workers = set().union(*(descendants(p) for p in descendants(server.proc.pid)))
+    assert len(workers) == 2
+    victim = min(workers)
+    os.kill(victim, signal.SIGKILL)
+    body = _problem(c.post(f"/v1/instances/{iid}/step", {"action": [0, 1]}), "worker_died")
+    assert body["instance_id"] == iid and body["worker_pids"] == [victim]
+    _problem(c.post(f"/v1/instances/{iid}/step", {"action": [0, 1]}), "instance_broken")
+    assert c.step(other, 0)["reward"] == 1.0
+    assert c.request("DELETE", f"/v1/instances/{iid}").status == 204
+    deadline = time.monotonic() + 10
+    while any(alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert not any(alive(p) for p in workers), "the surviving worker outlived its instance"
+    assert "closing instance" not in "".join(server.stderr)
 
 
 @pytest.mark.parametrize("method, route, payload", [

@@ -12,7 +12,7 @@ import time
 
 import pytest
 
-from conftest import Server, env_path
+from conftest import Server, alive, descendants, env_path
 
 
 def test_token_from_the_environment_and_small_limits(start_server):
@@ -190,44 +190,19 @@ def test_default_allowlist_refuses_other_registered_ids(server):
     assert r.status == 404 and r.json["code"] == "unknown_env"
 
 
-def _children(pid: int) -> set[int]:
-    """pid's descendants, read from /proc."""
-    parents = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    parents[int(entry)] = int(f.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                pass
-    found, frontier = set(), {pid}
-    while frontier:
-        frontier = {p for p, parent in parents.items() if parent in frontier} - found
-        found |= frontier
-    return found
-
-
-def _alive(pid: int) -> bool:
-    try:
-        with open(f"/proc/{pid}/stat") as f:
-            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
-    except OSError:
-        return False
-
-
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signals_shut_down_cleanly_with_worker_processes(start_server, sig):
     server = start_server()
     c = server.client()
     c.create("CartPole-v1", num_envs=2, vectorization="async")
-    workers = _children(server.proc.pid)
+    workers = descendants(server.proc.pid)
     assert len(workers) >= 2
     server.proc.send_signal(sig)
     server.proc.wait(20)
     deadline = time.monotonic() + 10
-    while any(_alive(p) for p in workers) and time.monotonic() < deadline:
+    while any(alive(p) for p in workers) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not any(_alive(p) for p in workers)
+    assert not any(alive(p) for p in workers)
     assert "Traceback" not in "".join(server.stderr)
 
 
@@ -247,9 +222,9 @@ def test_exit_with_parent_and_a_fixed_port():
     pid, line = int(out[0]), out[1].strip()
     assert line == f"env-server listening on http://127.0.0.1:{port}"
     deadline = time.monotonic() + 10
-    while _alive(pid) and time.monotonic() < deadline:
+    while alive(pid) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not _alive(pid)
+    assert not alive(pid)
 
 
 def test_help_explains_the_flags():
