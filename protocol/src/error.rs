@@ -116,11 +116,12 @@ pub enum ProblemCode {
     NoQStar,
     TooManyInstances,
     EnvError,
+    WorkerDied,
     InternalError,
     Unknown(String),
 }
 
-const CODES: [(ProblemCode, &str); 17] = [
+const CODES: [(ProblemCode, &str); 18] = [
     (ProblemCode::InvalidRequest, "invalid_request"),
     (ProblemCode::Unauthorized, "unauthorized"),
     (ProblemCode::NotFound, "not_found"),
@@ -137,6 +138,7 @@ const CODES: [(ProblemCode, &str); 17] = [
     (ProblemCode::NoQStar, "no_q_star"),
     (ProblemCode::TooManyInstances, "too_many_instances"),
     (ProblemCode::EnvError, "env_error"),
+    (ProblemCode::WorkerDied, "worker_died"),
     (ProblemCode::InternalError, "internal_error"),
 ];
 
@@ -234,6 +236,7 @@ mod tests {
             "no_q_star",
             "too_many_instances",
             "env_error",
+            "worker_died",
             "internal_error",
         ];
         for code in table {

@@ -27,6 +27,7 @@ pub struct LocalServerBuilder {
     token: Option<String>,
     startup_timeout: Duration,
     log_file: Option<PathBuf>,
+    port: u16,
 }
 
 impl LocalServerBuilder {
@@ -61,6 +62,13 @@ impl LocalServerBuilder {
         self
     }
 
+    /// Listens on this port (default 0: a free one), e.g. where a server that
+    /// was killed listened, to bring it back.
+    pub fn port(mut self, port: u16) -> Self {
+        self.port = port;
+        self
+    }
+
     /// Appends the server's stderr to this file instead of this process's stderr.
     pub fn log_file(mut self, path: impl Into<PathBuf>) -> Self {
         self.log_file = Some(path.into());
@@ -81,16 +89,9 @@ impl LocalServerBuilder {
             .unwrap_or_else(|| PathBuf::from("python3"));
         let mut command = Command::new(&python);
         command
-            .args([
-                "-m",
-                "env_server",
-                "serve",
-                "--host",
-                "127.0.0.1",
-                "--port",
-                "0",
-                "--exit-with-parent",
-            ])
+            .args(["-m", "env_server", "serve", "--host", "127.0.0.1", "--port"])
+            .arg(self.port.to_string())
+            .arg("--exit-with-parent")
             .args(&self.args)
             .stdin(Stdio::null())
             .stdout(Stdio::piped());
@@ -192,6 +193,7 @@ impl LocalServer {
             token: None,
             startup_timeout: Duration::from_secs(60),
             log_file: None,
+            port: 0,
         }
     }
 
