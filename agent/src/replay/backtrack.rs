@@ -37,7 +37,7 @@ use rand::{Rng, RngExt};
 pub use self::config::BacktrackConfig;
 use self::groups::{kind_of, Buckets, Groups, RUNNING};
 use super::alias::AliasTable;
-use super::storage::Storage;
+use super::storage::{EndedEpisode, Storage};
 use super::{
     check_lengths, ActionSpec, Batch, EndKind, ObsLayout, Progress, Replay, ReplayError,
     TdPriority, Transition,
@@ -184,6 +184,18 @@ impl BacktrackReplay {
         }
     }
 
+    /// Moves an ended episode's transitions from the running group to
+    /// their distance groups.
+    fn close(&mut self, end: EndedEpisode) {
+        let last = end.slots.len() - 1;
+        for (k, &slot) in end.slots.iter().enumerate() {
+            let d = u32::try_from(last - k).unwrap_or(u32::MAX);
+            let q = self.groups.remove(slot);
+            self.groups
+                .insert(slot, self.buckets.group(d, end.kind), d, q);
+        }
+    }
+
     /// Smallest `P(j)` over transitions that can be drawn. O(groups).
     fn min_probability(&self, mix: &Mixture) -> f64 {
         (0..self.groups.len())
@@ -208,15 +220,15 @@ impl Replay for BacktrackReplay {
         };
         self.groups.insert(pushed.slot, RUNNING, 0, priority);
         if let Some(end) = pushed.ended {
-            let last = end.slots.len() - 1;
-            for (k, &slot) in end.slots.iter().enumerate() {
-                let d = u32::try_from(last - k).unwrap_or(u32::MAX);
-                let q = self.groups.remove(slot);
-                self.groups
-                    .insert(slot, self.buckets.group(d, end.kind), d, q);
-            }
+            self.close(end);
         }
         Ok(pushed.id)
+    }
+
+    fn truncate(&mut self, actor: usize) {
+        if let Some(end) = self.storage.truncate(actor) {
+            self.close(end);
+        }
     }
 
     /// O(groups + M) (pure) or O(groups + M log N) (BT + PER), plus the copy.

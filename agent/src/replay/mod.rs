@@ -409,6 +409,12 @@ pub trait Replay {
     /// transition's id: a serial number, its slot is `id % capacity`.
     fn push(&mut self, actor: usize, t: &Transition) -> Result<u64, ReplayError>;
 
+    /// Ends `actor`'s running episode as truncated: its last stored
+    /// transition gets `truncated = true`, and the samplers see the episode
+    /// end there. For an episode cut short outside its env (the env-server
+    /// was lost); a no-op when the actor has no running episode.
+    fn truncate(&mut self, actor: usize);
+
     /// Draws `batch_size` transitions (with replacement) into `out`, reusing
     /// its allocations.
     fn sample_into(

@@ -148,6 +148,10 @@ impl Replay for PrioritizedReplay {
         Ok(pushed.id)
     }
 
+    fn truncate(&mut self, actor: usize) {
+        self.storage.truncate(actor);
+    }
+
     /// Stratified: the batch takes one draw from each of `M` equal slices of
     /// the total priority, which lowers variance and leaves each draw's
     /// marginal at `P(i)`.

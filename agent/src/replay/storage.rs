@@ -195,6 +195,25 @@ impl Storage {
         })
     }
 
+    /// Ends `actor`'s running episode as truncated at its last stored
+    /// transition, which is marked so: the episode was cut short outside
+    /// the env (its server was lost). `None` if the actor has no running
+    /// episode, or none of it is still stored (then it just ends).
+    pub fn truncate(&mut self, actor: usize) -> Option<EndedEpisode> {
+        let ep = self.episodes.get_mut(actor)?;
+        if ep.steps == 0 {
+            return None;
+        }
+        self.longest_episode = self.longest_episode.max(ep.steps);
+        ep.steps = 0;
+        let &last = ep.slots.back()?;
+        self.rows.truncated[last] = true;
+        Some(EndedEpisode {
+            slots: ep.slots.drain(..).collect(),
+            kind: EndKind::Truncated,
+        })
+    }
+
     /// Appends the transition in `slot` to `out`, with IS weight `weight`.
     pub fn gather(&self, slot: usize, weight: f32, out: &mut Batch) {
         out.push_row(&self.rows, slot, weight);
@@ -296,6 +315,30 @@ pub(crate) mod tests {
         // A new episode of actor 0 starts empty.
         let end = s.push(0, &step(0, 0, true, false)).unwrap().ended.unwrap();
         assert_eq!(end.slots, vec![6]);
+    }
+
+    #[test]
+    fn truncate_ends_the_running_episode_at_its_last_transition() {
+        let mut s = Storage::new(4, 2.into(), ActionSpec::Discrete).unwrap();
+        assert!(s.truncate(0).is_none(), "no episode yet");
+        s.push(0, &step(0, 0, false, false)).unwrap();
+        s.push(1, &step(1, 0, false, false)).unwrap();
+        s.push(0, &step(0, 1, false, false)).unwrap();
+        let end = s.truncate(0).unwrap();
+        assert_eq!((end.slots, end.kind), (vec![0, 2], EndKind::Truncated));
+        assert_eq!(s.rows.truncated, vec![false, false, true]);
+        assert_eq!(s.rows.terminated, vec![false; 3]);
+        assert_eq!(s.longest_episode(), 2);
+        assert!(s.truncate(0).is_none(), "already ended");
+        // Actor 1's episode runs on; a new one of actor 0 starts empty.
+        let end = s.push(0, &step(0, 0, true, false)).unwrap().ended.unwrap();
+        assert_eq!(end.slots, vec![3]);
+        // An episode evicted whole still ends, with nothing to mark.
+        for t in 1..5 {
+            s.push(0, &step(0, t, false, false)).unwrap();
+        }
+        assert!(s.truncate(1).is_none());
+        assert!(s.rows.truncated.iter().all(|&t| !t));
     }
 
     #[test]

@@ -29,6 +29,10 @@ impl Replay for UniformReplay {
         Ok(self.storage.push(actor, t)?.id)
     }
 
+    fn truncate(&mut self, actor: usize) {
+        self.storage.truncate(actor);
+    }
+
     fn sample_into(
         &mut self,
         batch_size: usize,

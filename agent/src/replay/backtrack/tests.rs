@@ -153,6 +153,27 @@ fn distances_walk_back_when_an_episode_ends() {
     r.groups.check(r.len());
 }
 
+/// An episode cut short by a lost server ends where its stored steps end,
+/// as a truncated one; the other actor's episode runs on.
+#[test]
+fn truncate_ends_a_running_episode_as_truncated() {
+    let mut r = replay(32, BacktrackConfig::default());
+    let cut = running(&mut r, 0, 3);
+    let other = running(&mut r, 1, 2);
+    r.truncate(0);
+    for (k, &id) in cut.iter().enumerate() {
+        assert_eq!(r.episode_state(id), ended(2 - k as u32, EndKind::Truncated));
+    }
+    for &id in &other {
+        assert_eq!(r.episode_state(id), Some(EpisodeState::Running));
+    }
+    r.truncate(0);
+    let next = running(&mut r, 0, 1);
+    assert_eq!(r.episode_state(next[0]), Some(EpisodeState::Running));
+    assert_eq!(r.longest_episode(), 3);
+    r.groups.check(r.len());
+}
+
 #[test]
 fn interleaved_actors_get_distances_of_their_own_episodes() {
     let mut r = replay(10_000, BacktrackConfig::default());
