@@ -7,7 +7,7 @@
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use indicatif::ProgressBar;
@@ -17,7 +17,9 @@ use serde_json::json;
 
 use crate::augment::RandomShift;
 use crate::config::TrainConfig;
-use crate::env::{EnvShape, Observations, Servers, SingleEnv, VecEnv, VecStep};
+use crate::env::{
+    EnvShape, Failover, GaveUp, Observations, Role, Servers, SingleEnv, VecEnv, VecStep,
+};
 use crate::eval::greedy_episodes;
 use crate::learner::{Exploration, Learner, Rows, RunPoint};
 use crate::metrics::{summary, Metrics};
@@ -41,21 +43,25 @@ pub struct TrainArgs {
 pub struct Summary {
     pub steps: u64,
     pub episodes: u64,
+    /// Steps of the episodes still running at the end, in no episode
+    /// record: with them, the records' lengths add up to `steps`.
+    pub running_steps: u64,
     pub updates: u64,
     pub final_eval: Option<f64>,
     pub best_eval: Option<f64>,
     pub steps_per_s: f64,
 }
 
-/// Seed offsets, so that the actors, the evaluation env and a resumed run's
-/// envs never share a seed stream.
+/// Seed offsets, so that the actors, the evaluation env, a resumed run's
+/// envs and actors recreated after a lost server never share a seed stream.
 const EVAL_SEED_OFFSET: u64 = 1_000_000_000;
 const RESUME_SEED_STRIDE: u64 = 7_919;
+const RECREATE_SEED_OFFSET: u64 = 2_000_000_000;
 
 pub async fn run(args: TrainArgs) -> Result<Summary> {
     let mut t = Trainer::start(args).await?;
-    while !done(&t.cfg, &t.state) {
-        t.iteration().await?;
+    if let Err(e) = t.train().await {
+        return Err(t.abandon(e));
     }
     t.finish().await
 }
@@ -66,6 +72,8 @@ struct Trainer {
     run: RunDir,
     envs: VecEnv,
     eval_env: SingleEnv,
+    /// Where the evaluation env is made again when its server is lost.
+    eval_failover: Failover,
     /// The actors' current observations, raw, `[K * obs_dim]` (and their
     /// images, uint8).
     obs: Observations,
@@ -123,29 +131,22 @@ impl Trainer {
             (Some(pid), Some(url)) => Some(PidFile::write(run.server_pid(), pid, url)?),
             _ => None,
         };
-        let kwargs = cfg.env_kwargs_json()?;
-        let observation = cfg.observation_config();
         let reset_seed = match &resumed {
             Some(c) => cfg.seed + RESUME_SEED_STRIDE * (c.state.step + 1),
             None => cfg.seed,
         };
-        let (envs, obs) = VecEnv::create(
+        let failover = Failover::new(
             &servers.clients,
-            &cfg.env_id,
-            &kwargs,
-            &observation,
-            cfg.actors,
-            reset_seed,
-        )
-        .await?;
-        let (eval_env, _) = SingleEnv::create(
-            &servers.clients[0],
-            &cfg.env_id,
-            &kwargs,
-            &observation,
-            EVAL_SEED_OFFSET + cfg.seed,
-        )
-        .await?;
+            Duration::from_secs_f64(cfg.server_retry_s),
+        );
+        let request = protocol::CreateInstance {
+            kwargs: cfg.env_kwargs_json()?,
+            vectorization: cfg.vectorization,
+            observation: cfg.observation_config(),
+            ..protocol::CreateInstance::new(&cfg.env_id)
+        };
+        let (envs, obs) = VecEnv::create(failover.clone(), request, cfg.actors, reset_seed).await?;
+        let eval_env = eval_env_on(&servers.clients[0], &cfg).await?;
         let shape = envs.shape.clone();
         tracing::info!(
             env = cfg.env_id,
@@ -242,6 +243,7 @@ impl Trainer {
             run,
             envs,
             eval_env,
+            eval_failover: failover,
             obs,
             learner,
             state,
@@ -254,6 +256,17 @@ impl Trainer {
         })
     }
 
+    /// The iterations, then the final evaluation (unless one just ran).
+    async fn train(&mut self) -> Result<()> {
+        while !done(&self.cfg, &self.state) {
+            self.iteration().await?;
+        }
+        if self.last_eval_step != Some(self.state.step) {
+            self.evaluate().await?;
+        }
+        Ok(())
+    }
+
     /// One vector step of the K actors, then whatever falls due: training
     /// rounds, the interval log, an evaluation, a checkpoint.
     async fn iteration(&mut self) -> Result<()> {
@@ -264,7 +277,12 @@ impl Trainer {
         });
         let actions = self.act(how)?;
         // Lines 4-8.
-        let out = self.envs.step(&actions).await?;
+        // Actors recreated after a lost server start from seeds no other
+        // reset has used: actor i's at step t is offset + K t + i.
+        let fresh_seed =
+            self.cfg.seed + RECREATE_SEED_OFFSET + self.cfg.actors as u64 * self.state.step;
+        let out = self.envs.step(&actions, fresh_seed).await?;
+        self.record_server_events()?;
         self.store(&actions, &out)?;
         self.obs.vector.copy_from_slice(&out.obs.vector);
         self.obs.pixels.copy_from_slice(&out.obs.pixels);
@@ -273,7 +291,17 @@ impl Trainer {
         }
         // Lines 9-15.
         self.train_rounds()?;
-        self.eval_env.keep_alive().await?;
+        let cfg = &self.cfg;
+        self.eval_failover
+            .rerun(
+                &mut self.eval_env,
+                &Role::Evaluation,
+                |e| e.client.base_url(),
+                async |c| eval_env_on(c, cfg).await,
+                async |e| e.keep_alive().await,
+            )
+            .await?;
+        self.record_server_events()?;
 
         self.bar
             .set_position(self.state.step.min(self.cfg.total_steps));
@@ -316,12 +344,21 @@ impl Trainer {
         Ok(self.learner.explore(obs, how, &mut self.state.rng)?)
     }
 
-    /// Pushes each copy's real transition (never an autoreset step) under its
-    /// actor's id, and records the episodes that ended.
+    /// Pushes each copy's real transition (never an autoreset step, nor
+    /// the step of a copy whose server was lost) under its actor's id, and
+    /// records the episodes that ended.
     fn store(&mut self, actions: &Actions, out: &VecStep) -> Result<()> {
         let d = self.envs.shape.obs_dim;
         let p = self.envs.shape.layout().pixels;
         for i in 0..self.cfg.actors {
+            if let Some(server) = &out.lost[i] {
+                // Its episode ends at its last stored step, as truncated.
+                self.buffer.truncate(i);
+                if self.ep_len[i] > 0 {
+                    self.end_episode(i, false, true, Some(server))?;
+                }
+                continue;
+            }
             if out.autoreset[i] {
                 continue;
             }
@@ -339,22 +376,79 @@ impl Trainer {
             self.ep_return[i] += out.reward[i] as f64;
             self.ep_len[i] += 1;
             if t.ends_episode() {
-                self.state.episodes += 1;
-                self.metrics.write(json!({
-                    "kind": "episode", "step": self.state.step, "episode": self.state.episodes,
-                    "actor": i, "return": self.ep_return[i], "length": self.ep_len[i],
-                    "terminated": t.terminated, "truncated": t.truncated,
-                }))?;
-                if self.recent.len() == RECENT {
-                    self.recent.pop_front();
-                }
-                self.recent.push_back(self.ep_return[i]);
-                self.ep_return[i] = 0.0;
-                self.ep_len[i] = 0;
-                self.learner.end_episode(i);
+                let (terminated, truncated) = (t.terminated, t.truncated);
+                self.end_episode(i, terminated, truncated, None)?;
             }
         }
         Ok(())
+    }
+
+    /// Records actor `i`'s episode that just ended (`lost_server`: cut
+    /// short there) and starts its next one.
+    fn end_episode(
+        &mut self,
+        i: usize,
+        terminated: bool,
+        truncated: bool,
+        lost_server: Option<&str>,
+    ) -> Result<()> {
+        self.state.episodes += 1;
+        let mut record = json!({
+            "kind": "episode", "step": self.state.step, "episode": self.state.episodes,
+            "actor": i, "return": self.ep_return[i], "length": self.ep_len[i],
+            "terminated": terminated, "truncated": truncated,
+        });
+        if let Some(server) = lost_server {
+            record["interrupted"] = json!("lost_server");
+            record["server"] = json!(server);
+        }
+        self.metrics.write(record)?;
+        if self.recent.len() == RECENT {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(self.ep_return[i]);
+        self.ep_return[i] = 0.0;
+        self.ep_len[i] = 0;
+        self.learner.end_episode(i);
+        Ok(())
+    }
+
+    /// The server events since the last call, as `"kind": "server"` lines.
+    fn record_server_events(&mut self) -> Result<()> {
+        let mut events = self.envs.take_events();
+        events.extend(self.eval_failover.take_events());
+        for event in events {
+            let mut record = event.record();
+            record["step"] = json!(self.state.step);
+            self.metrics.write(record)?;
+        }
+        Ok(())
+    }
+
+    /// A run that cannot go on: the server events so far are recorded and,
+    /// when it gave up on a server, a checkpoint is saved to resume from.
+    fn abandon(&mut self, e: anyhow::Error) -> anyhow::Error {
+        if let Err(m) = self.record_server_events() {
+            tracing::warn!("server events not recorded: {m:#}");
+        }
+        if !e.chain().any(|c| c.is::<GaveUp>()) {
+            return e;
+        }
+        let mut snapshot = self.state.clone();
+        snapshot.elapsed_s += self.started.elapsed().as_secs_f64();
+        let step = snapshot.step;
+        match self
+            .run
+            .save_latest(self.learner.as_ref(), &snapshot, &self.cfg)
+        {
+            Ok(()) => e.context(format!(
+                "training stopped at step {step}; its checkpoint is saved: \
+                 continue with --resume once a server answers"
+            )),
+            Err(s) => e.context(format!(
+                "training stopped at step {step}, and its checkpoint failed: {s:#}"
+            )),
+        }
     }
 
     /// `gradient_steps` updates every `train_freq` vector steps once
@@ -441,17 +535,25 @@ impl Trainer {
     /// Greedy episodes on the evaluation env; a new best is checkpointed and
     /// the learning curve redrawn.
     async fn evaluate(&mut self) -> Result<()> {
-        let (cfg, state) = (&self.cfg, &mut self.state);
+        let (cfg, learner) = (&self.cfg, self.learner.as_ref());
+        let norm = self.state.obs_norm.as_ref();
         let t = Instant::now();
-        let played = greedy_episodes(
-            &self.eval_env,
-            self.learner.as_ref(),
-            state.obs_norm.as_ref(),
-            cfg.eval_episodes,
-            EVAL_SEED_OFFSET + cfg.seed,
-            None,
-        )
-        .await?;
+        // A lost server's evaluation is played again from its first episode.
+        let played = self
+            .eval_failover
+            .rerun(
+                &mut self.eval_env,
+                &Role::Evaluation,
+                |e| e.client.base_url(),
+                async |c| eval_env_on(c, cfg).await,
+                async |e| {
+                    let seed = EVAL_SEED_OFFSET + cfg.seed;
+                    greedy_episodes(e, learner, norm, cfg.eval_episodes, seed, None).await
+                },
+            )
+            .await?;
+        self.record_server_events()?;
+        let (cfg, state) = (&self.cfg, &mut self.state);
         let (mean, std, min, max) = summary(&played.returns);
         let mut record = json!({
             "kind": "eval", "step": state.step, "episodes_done": state.episodes,
@@ -489,11 +591,8 @@ impl Trainer {
         Ok(())
     }
 
-    /// The final evaluation (unless one just ran) and checkpoint.
+    /// The final checkpoint.
     async fn finish(mut self) -> Result<Summary> {
-        if self.last_eval_step != Some(self.state.step) {
-            self.evaluate().await?;
-        }
         let seconds = self.started.elapsed().as_secs_f64();
         self.state.elapsed_s += seconds;
         self.run
@@ -505,6 +604,7 @@ impl Trainer {
         let summary = Summary {
             steps: s.step,
             episodes: s.episodes,
+            running_steps: self.ep_len.iter().sum(),
             updates: s.updates,
             final_eval: s.last_eval,
             best_eval: s.best_eval,
@@ -601,6 +701,19 @@ fn mean(xs: &VecDeque<f64>) -> f64 {
     } else {
         xs.iter().sum::<f64>() / xs.len() as f64
     }
+}
+
+/// The evaluation env, on `client`'s server.
+async fn eval_env_on(client: &protocol::Client, cfg: &TrainConfig) -> Result<SingleEnv> {
+    let (env, _) = SingleEnv::create(
+        client,
+        &cfg.env_id,
+        &cfg.env_kwargs_json()?,
+        &cfg.observation_config(),
+        EVAL_SEED_OFFSET + cfg.seed,
+    )
+    .await?;
+    Ok(env)
 }
 
 async fn q_table_for(env: &SingleEnv, cfg: &TrainConfig) -> Result<Option<QTable>> {

@@ -96,6 +96,14 @@ pub struct TrainConfig {
     pub checkpoint_interval: u64,
     /// Env steps between interval metrics lines.
     pub log_interval: u64,
+    /// How the actors' vector instances step their copies: `sync` (in the
+    /// server process) or `async` (one worker process per copy).
+    #[serde(default = "default_vectorization")]
+    pub vectorization: protocol::Vectorization,
+    /// A lost env-server's instances are made again on a live server; the
+    /// run gives up (after a checkpoint) when none takes them for this long.
+    #[serde(default = "default_server_retry_s")]
+    pub server_retry_s: f64,
     /// Every learner's TD settings: gamma, loss, target schedule, gradient clip.
     #[serde(flatten)]
     pub td: TdConfig,
@@ -144,6 +152,8 @@ impl Default for TrainConfig {
             eval_episodes: 10,
             checkpoint_interval: 10_000,
             log_interval: 1_000,
+            vectorization: default_vectorization(),
+            server_retry_s: default_server_retry_s(),
             td: TdConfig::default(),
             dqn: DqnConfig::default(),
             actor_critic: ActorCriticConfig::default(),
@@ -161,6 +171,14 @@ fn default_pixel_size() -> u32 {
 
 fn default_frame_stack() -> u32 {
     1
+}
+
+fn default_vectorization() -> protocol::Vectorization {
+    protocol::Vectorization::Sync
+}
+
+fn default_server_retry_s() -> f64 {
+    120.0
 }
 
 impl TrainConfig {
@@ -212,6 +230,15 @@ impl TrainConfig {
         }
         if self.obs_norm_clip.is_nan() || self.obs_norm_clip <= 0.0 {
             bail!("obs_norm_clip must be > 0");
+        }
+        if !matches!(
+            self.vectorization,
+            protocol::Vectorization::Sync | protocol::Vectorization::Async
+        ) {
+            bail!("vectorization must be sync or async");
+        }
+        if !(self.server_retry_s >= 0.0 && self.server_retry_s.is_finite()) {
+            bail!("server_retry_s must be a number of seconds >= 0");
         }
         if self.pixel_size == 0 || self.frame_stack == 0 {
             bail!(

@@ -8,15 +8,19 @@
 //! - `shape`: the env's observation widths and action space ([`EnvShape`]);
 //! - `vector`: the K actors ([`VecEnv`]), sharded over the servers;
 //! - `single`: the evaluation env ([`SingleEnv`]);
-//! - `decode`: the server's observation values as f32 and image rows.
+//! - `decode`: the server's observation values as f32 and image rows;
+//! - `failover`: what counts as a lost server, the backoff, and making a
+//!   lost instance again on a live server.
 
 mod decode;
+mod failover;
 mod servers;
 mod shape;
 mod single;
 mod vector;
 
 pub use decode::{rows, Observations};
+pub use failover::{Backoff, Failover, GaveUp, Loss, Role, ServerEvent};
 pub use servers::{shutdown_signal, Servers};
 pub use shape::{ActionSpace, EnvShape};
 pub use single::{SingleEnv, SingleStep};
