@@ -106,13 +106,8 @@ pub enum ServerEvent {
         to: String,
         instance_id: String,
     },
-    /// No server took `role`'s instance for `after_s`: the run stops.
-    GaveUp {
-        server: String,
-        role: Role,
-        after_s: f64,
-        error: String,
-    },
+    /// No server took a lost instance in time: the run stops.
+    GaveUp(GaveUp),
 }
 
 impl ServerEvent {
@@ -149,12 +144,12 @@ impl ServerEvent {
                 r["instance_id"] = json!(instance_id);
                 r
             }
-            ServerEvent::GaveUp {
+            ServerEvent::GaveUp(GaveUp {
                 server,
                 role,
                 after_s,
                 error,
-            } => {
+            }) => {
                 let mut r = role.json();
                 r["event"] = json!("gave_up");
                 r["server"] = json!(server);
@@ -181,18 +176,18 @@ impl ServerEvent {
             ServerEvent::Recreated { role, from, to, .. } => {
                 tracing::info!(server = to, from, "{role} recreated")
             }
-            ServerEvent::GaveUp {
+            ServerEvent::GaveUp(GaveUp {
                 server,
                 role,
                 after_s,
                 error,
-            } => tracing::error!(server, after_s, "gave up on {role}: {error}"),
+            }) => tracing::error!(server, after_s, "gave up on {role}: {error}"),
         }
     }
 }
 
 /// The run stops: no server took a lost instance within `server_retry_s`.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
 #[error(
     "gave up on env-server {server}: {role} lost there found no live server in {after_s:.0} s \
      (server_retry_s); last error: {error}"
@@ -348,12 +343,7 @@ impl Failover {
                     after_s: backoff.elapsed().as_secs_f64(),
                     error: last.map_or_else(String::new, |e| format!("{e:#}")),
                 };
-                self.push(ServerEvent::GaveUp {
-                    server: gave_up.server.clone(),
-                    role: gave_up.role.clone(),
-                    after_s: gave_up.after_s,
-                    error: gave_up.error.clone(),
-                });
+                self.push(ServerEvent::GaveUp(gave_up.clone()));
                 return Err(gave_up.into());
             }
         }
@@ -516,7 +506,7 @@ mod tests {
         let events = f.take_events();
         assert_eq!(events.len(), 2, "{events:?}");
         assert!(matches!(&events[0], ServerEvent::Lost { .. }));
-        assert!(matches!(&events[1], ServerEvent::GaveUp { after_s, .. } if *after_s == 3.0));
+        assert!(matches!(&events[1], ServerEvent::GaveUp(g) if g.after_s == 3.0));
         assert_eq!(events[1].record()["actors"], json!([2, 3]));
         assert_eq!(events[1].record()["kind"], "server");
     }
