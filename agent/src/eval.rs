@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use anyhow::{ensure, Context, Result};
 use serde_json::json;
 
-use crate::env::{Servers, SingleEnv};
+use crate::env::{Remote, Servers, SingleEnv};
 use crate::learner::{Learner, Rows};
 use crate::metrics::summary;
 use crate::obs_norm::ObsNorm;
@@ -101,7 +101,7 @@ pub struct EvalArgs {
     pub seed: u64,
     pub json: bool,
     pub frames: Option<PathBuf>,
-    pub env_urls: Vec<String>,
+    pub remote: Remote,
 }
 
 /// `agent eval`: loads a checkpoint, plays greedy episodes, prints the
@@ -113,7 +113,7 @@ pub async fn run(args: EvalArgs) -> Result<()> {
     if let Some(dir) = &args.frames {
         std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
     }
-    let servers = Servers::connect(&args.env_urls, None)?;
+    let servers = Servers::connect(&args.remote, None).await?;
     let kwargs = config.env_kwargs_json()?;
     let (env, _) = SingleEnv::create(
         &servers.clients[0],

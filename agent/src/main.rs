@@ -86,10 +86,8 @@ struct TrainCli {
     /// with any flags given here laid over it; --steps can extend the run).
     #[arg(long, value_name = "RUN_DIR")]
     resume: Option<PathBuf>,
-    /// Use this env-server instead of starting one (repeatable: the actors are
-    /// spread over the servers, one vector instance each).
-    #[arg(long = "env-url", value_name = "URL")]
-    env_urls: Vec<String>,
+    #[command(flatten)]
+    servers: ServerFlags,
     /// Learning rate of Adam (DQN: lr; DDPG / TD3: both actor_lr and critic_lr).
     #[arg(long)]
     lr: Option<f64>,
@@ -146,9 +144,48 @@ struct EvalCli {
     /// Write PNG frames of the first episode to this directory (render route).
     #[arg(long, value_name = "DIR")]
     frames: Option<PathBuf>,
-    /// Use this env-server instead of starting one.
+    #[command(flatten)]
+    servers: ServerFlags,
+}
+
+/// The env-servers a command uses instead of starting its own.
+#[derive(Args)]
+struct ServerFlags {
+    /// Use this env-server instead of starting one (repeatable: the actors are
+    /// spread over the servers, one vector instance each). A host name with
+    /// several addresses (a scaled compose service, a Kubernetes headless
+    /// Service) counts as one server per address. HTTP_PROXY, HTTPS_PROXY,
+    /// ALL_PROXY and NO_PROXY apply, except to loopback servers.
     #[arg(long = "env-url", value_name = "URL")]
     env_urls: Vec<String>,
+    /// Bearer token for the --env-url servers (started with a token).
+    #[arg(long, env = "ENV_SERVER_TOKEN", hide_env_values = true, value_name = "TOKEN")]
+    env_token: Option<String>,
+    /// Read the --env-url servers' token from this file (a Docker or
+    /// Kubernetes secret); a trailing newline is dropped.
+    #[arg(long, env = "ENV_SERVER_TOKEN_FILE", value_name = "PATH", conflicts_with = "env_token")]
+    env_token_file: Option<PathBuf>,
+}
+
+impl ServerFlags {
+    fn remote(self) -> Result<env::Remote> {
+        let token = match (self.env_token, &self.env_token_file) {
+            (Some(token), _) => Some(token),
+            (None, Some(path)) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("read the token file {}", path.display()))?;
+                Some(text.trim_end_matches(['\n', '\r']).to_owned())
+            }
+            (None, None) => None,
+        };
+        if token.as_deref() == Some("") {
+            bail!("the env-server token is empty");
+        }
+        Ok(env::Remote {
+            urls: self.env_urls,
+            token,
+        })
+    }
 }
 
 fn main() -> ExitCode {
@@ -165,7 +202,7 @@ fn main() -> ExitCode {
             Ok(())
         }
         Command::Train(t) => run_async(train_command(*t)),
-        Command::Eval(e) => run_async(eval::run(EvalArgs::from(e).0)),
+        Command::Eval(e) => EvalArgs::try_from(e).and_then(|e| run_async(eval::run(e.0))),
     };
     progress::finish();
     match outcome {
@@ -209,7 +246,7 @@ async fn train_command(t: TrainCli) -> Result<()> {
     let summary = train::run(train::TrainArgs {
         config,
         run_dir: run_dir.clone(),
-        env_urls: t.env_urls,
+        remote: t.servers.remote()?,
         resume,
     })
     .await?;
@@ -339,16 +376,18 @@ fn default_run_dir(c: &TrainConfig) -> PathBuf {
 
 struct EvalArgs(eval::EvalArgs);
 
-impl From<EvalCli> for EvalArgs {
-    fn from(e: EvalCli) -> Self {
-        EvalArgs(eval::EvalArgs {
+impl TryFrom<EvalCli> for EvalArgs {
+    type Error = anyhow::Error;
+
+    fn try_from(e: EvalCli) -> Result<Self> {
+        Ok(EvalArgs(eval::EvalArgs {
             checkpoint: e.checkpoint,
             episodes: e.episodes,
             seed: e.seed,
             json: e.json,
             frames: e.frames,
-            env_urls: e.env_urls,
-        })
+            remote: e.servers.remote()?,
+        }))
     }
 }
 

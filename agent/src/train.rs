@@ -17,7 +17,7 @@ use serde_json::json;
 
 use crate::augment::RandomShift;
 use crate::config::TrainConfig;
-use crate::env::{EnvShape, Observations, Servers, SingleEnv, VecEnv, VecStep};
+use crate::env::{EnvShape, Observations, Remote, Servers, SingleEnv, VecEnv, VecStep};
 use crate::eval::greedy_episodes;
 use crate::learner::{Exploration, Learner, Rows, RunPoint};
 use crate::metrics::{summary, Metrics};
@@ -31,7 +31,8 @@ use crate::run_dir::{Checkpoint, RunDir, TrainState};
 pub struct TrainArgs {
     pub config: TrainConfig,
     pub run_dir: PathBuf,
-    pub env_urls: Vec<String>,
+    /// The `--env-url` servers (none: start a local one).
+    pub remote: Remote,
     /// Continue from the run directory's latest checkpoint.
     pub resume: bool,
 }
@@ -117,7 +118,7 @@ impl Trainer {
         };
         run.write_config(&cfg)?;
 
-        let servers = Servers::connect(&args.env_urls, Some(&run.server_log()))?;
+        let servers = Servers::connect(&args.remote, Some(&run.server_log())).await?;
         // Removed on exit; a test or a user can see which server this run owns.
         let pid_file = match (servers.local_pid(), servers.local_url()) {
             (Some(pid), Some(url)) => Some(PidFile::write(run.server_pid(), pid, url)?),

@@ -6,16 +6,18 @@
 
 use std::borrow::Cow;
 use std::fmt::Write as _;
+use std::net::SocketAddr;
 use std::sync::Arc;
 use std::time::Duration;
 
 use bytes::Bytes;
 use reqwest::header::{HeaderValue, AUTHORIZATION, CONTENT_TYPE};
-use reqwest::Method;
+use reqwest::{Method, Url};
 use serde::de::DeserializeOwned;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
+use crate::proxy;
 use crate::tensor::Tensor;
 use crate::types::{
     CreateInstance, EnvSpec, EnvSummary, Health, Instance, QStar, Reset, ResetResult, ServerInfo,
@@ -50,6 +52,7 @@ pub struct ClientBuilder {
     timeout: Duration,
     connect_timeout: Duration,
     retry: Retry,
+    pin: Option<SocketAddr>,
 }
 
 impl ClientBuilder {
@@ -75,17 +78,34 @@ impl ClientBuilder {
         self
     }
 
+    /// Connects to `addr` (directly, never through a proxy) whatever the
+    /// URL's host name resolves to, while the URL and the Host header keep
+    /// the name: one replica of a name with several addresses.
+    pub fn pin(mut self, addr: SocketAddr) -> Self {
+        self.pin = Some(addr);
+        self
+    }
+
+    /// A proxy named by the standard environment variables is used for
+    /// every server but a loopback or pinned one ([`proxy_for`](crate::proxy_for)).
     pub fn build(self) -> Result<Client> {
-        let http = reqwest::Client::builder()
+        let url = Url::parse(&self.base_url)
+            .map_err(|e| Error::Url(format!("{}: {e}", self.base_url)))?;
+        let mut http = reqwest::Client::builder()
             .connect_timeout(self.connect_timeout)
             .tcp_nodelay(true)
-            // Loopback servers are reached directly, whatever HTTP_PROXY says.
-            .no_proxy()
             // Below uvicorn's 5 s keep-alive, so a pooled connection is not
             // picked just as the server closes it.
-            .pool_idle_timeout(Duration::from_secs(4))
-            .build()
-            .map_err(Error::Transport)?;
+            .pool_idle_timeout(Duration::from_secs(4));
+        // Else reqwest's default follows the variables as `proxy::proxy_for` does.
+        // A pinned client goes direct too: a proxy would resolve the name itself.
+        if proxy::is_loopback(&url) || self.pin.is_some() {
+            http = http.no_proxy();
+        }
+        if let (Some(addr), Some(host)) = (self.pin, url.host_str()) {
+            http = http.resolve(host, addr);
+        }
+        let http = http.build().map_err(Error::Transport)?;
         let auth = match self.token {
             Some(token) => Some(
                 HeaderValue::from_str(&format!("Bearer {token}"))
@@ -137,6 +157,7 @@ impl Client {
             timeout: Duration::from_secs(60),
             connect_timeout: Duration::from_secs(5),
             retry: Retry::default(),
+            pin: None,
         }
     }
 

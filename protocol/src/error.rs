@@ -35,6 +35,9 @@ pub enum Error {
     /// Well-formed JSON that breaks the protocol's rules (tensor length, space mismatch, ...).
     #[error("decode error: {0}")]
     Decode(String),
+    /// A server URL that does not parse.
+    #[error("invalid server URL {0}")]
+    Url(String),
     /// A local server could not be started or did not become ready.
     #[error("local env-server: {0}")]
     Launch(String),

@@ -7,6 +7,7 @@ mod error;
 mod float;
 #[cfg(unix)]
 pub mod local;
+mod proxy;
 mod space;
 mod tensor;
 pub mod types;
@@ -14,6 +15,8 @@ mod value;
 
 pub use client::{Client, ClientBuilder, Retry};
 pub use error::{Error, Problem, ProblemCode, Result};
+pub use proxy::{is_loopback, proxy_for};
+pub use reqwest::Url;
 pub use half::f16;
 pub use space::Space;
 pub use tensor::{numel, DType, Element, Tensor, MAX_JSON_ELEMENTS};

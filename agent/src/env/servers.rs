@@ -2,13 +2,25 @@
 //!
 //! A [`Servers`] owns its local child: dropping it (a normal exit, `?`, a
 //! panic, a Ctrl-C that ends the run future) stops the server, and the
-//! server's `--exit-with-parent` covers a SIGKILL of the agent.
+//! server's `--exit-with-parent` covers a SIGKILL of the agent. This is the
+//! one place where clients are made.
 
 use std::path::Path;
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use protocol::local::LocalServer;
-use protocol::Client;
+use protocol::{Client, ProblemCode};
+
+use super::replicas;
+
+/// How a run reaches servers it did not start (`--env-url`, `--env-token`).
+#[derive(Debug, Clone, Default)]
+pub struct Remote {
+    /// The servers' URLs; a name with several addresses is one server per address.
+    pub urls: Vec<String>,
+    /// The bearer token every one of them is sent.
+    pub token: Option<String>,
+}
 
 /// The servers a run talks to; a local one lives as long as this value.
 pub struct Servers {
@@ -17,32 +29,39 @@ pub struct Servers {
 }
 
 impl Servers {
-    /// The `urls` given, or a local server on a free loopback port when there
-    /// are none (its stderr appended to `log_file` when given).
-    pub fn connect(urls: &[String], log_file: Option<&Path>) -> Result<Servers> {
-        if !urls.is_empty() {
-            let clients = urls
-                .iter()
-                .map(|u| Client::new(u.as_str()).with_context(|| format!("client for {u}")))
-                .collect::<Result<_>>()?;
-            return Ok(Servers {
-                local: None,
-                clients,
-            });
+    /// The `remote` servers, or a local server on a free loopback port when
+    /// there are none (its stderr appended to `log_file` when given). Every
+    /// server must accept the token and speak this agent's protocol version.
+    pub async fn connect(remote: &Remote, log_file: Option<&Path>) -> Result<Servers> {
+        let (local, clients) = if remote.urls.is_empty() {
+            let mut builder = LocalServer::builder().arg("--log-level").arg("warning");
+            if let Some(path) = log_file {
+                builder = builder.log_file(path);
+            }
+            let local = builder.start().context(
+                "start the local env-server (is the project's .venv set up? `make run` does it)",
+            )?;
+            tracing::info!(url = local.url(), pid = local.pid(), "env-server started");
+            let client = local.client()?;
+            (Some(local), vec![client])
+        } else {
+            let builder = |url: &str| {
+                let builder = Client::builder(url);
+                match &remote.token {
+                    Some(token) => builder.token(token),
+                    None => builder,
+                }
+            };
+            let mut clients = Vec::new();
+            for url in &remote.urls {
+                clients.extend(replicas::expand(url, builder).await?);
+            }
+            (None, clients)
+        };
+        for client in &clients {
+            check(client, remote.token.is_some()).await?;
         }
-        let mut builder = LocalServer::builder().arg("--log-level").arg("warning");
-        if let Some(path) = log_file {
-            builder = builder.log_file(path);
-        }
-        let local = builder.start().context(
-            "start the local env-server (is the project's .venv set up? `make run` does it)",
-        )?;
-        tracing::info!(url = local.url(), pid = local.pid(), "env-server started");
-        let clients = vec![local.client()?];
-        Ok(Servers {
-            local: Some(local),
-            clients,
-        })
+        Ok(Servers { local, clients })
     }
 
     /// The local server's pid, when this run started one.
@@ -53,6 +72,27 @@ impl Servers {
     pub fn local_url(&self) -> Option<&str> {
         self.local.as_ref().map(LocalServer::url)
     }
+}
+
+/// Reads the server's `/v1/info`: a 401 means a missing or refused token, and
+/// a server of another major protocol version is refused.
+async fn check(client: &Client, token_given: bool) -> Result<()> {
+    let url = client.base_url();
+    let info = match client.info().await {
+        Ok(info) => info,
+        Err(e) if e.code() == Some(&ProblemCode::Unauthorized) => {
+            if token_given {
+                bail!("the server at {url} refused the token given (401): check --env-token / ENV_SERVER_TOKEN");
+            }
+            bail!("the server at {url} wants a token: --env-token / ENV_SERVER_TOKEN (or --env-token-file)");
+        }
+        Err(e) => return Err(e).with_context(|| format!("GET {url}/v1/info")),
+    };
+    let (theirs, ours) = (&info.protocol_version, protocol::PROTOCOL_VERSION);
+    if !protocol::same_major(theirs, ours) {
+        bail!("the server at {url} speaks protocol version {theirs}, this agent {ours}: use a server and an agent of the same major version");
+    }
+    Ok(())
 }
 
 /// Resolves when the process gets Ctrl-C (SIGINT) or SIGTERM.

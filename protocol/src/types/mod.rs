@@ -13,7 +13,7 @@ pub use instance::{
     Vectorization,
 };
 pub use q_star::QStar;
-pub use server::{Health, Limits, ServerInfo};
+pub use server::{same_major, Health, Limits, ServerInfo, PROTOCOL_VERSION};
 
 #[cfg(test)]
 mod tests {

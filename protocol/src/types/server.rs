@@ -7,6 +7,16 @@ pub struct Health {
     pub status: String,
 }
 
+/// The protocol version this crate speaks (PROTOCOL.md).
+pub const PROTOCOL_VERSION: &str = "1";
+
+/// Whether two protocol versions share their major number, the part before
+/// the first `.` (`"1"` and `"1.2"` do; `"1"` and `"2"` do not).
+pub fn same_major(a: &str, b: &str) -> bool {
+    let major = |v: &str| v.split('.').next().unwrap_or_default().trim().to_owned();
+    major(a) == major(b)
+}
+
 /// `GET /v1/info`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ServerInfo {
@@ -25,4 +35,20 @@ pub struct Limits {
     pub max_num_envs: usize,
     pub max_body_bytes: u64,
     pub idle_timeout_s: f64,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_major_version_has_to_match() {
+        assert!(same_major("1", PROTOCOL_VERSION));
+        assert!(same_major("1.3", "1"));
+        assert!(same_major("1.0", "1.7"));
+        assert!(!same_major("2", "1"));
+        assert!(!same_major("2.0", "1.9"));
+        assert!(!same_major("11", "1"));
+        assert!(!same_major("", "1"));
+    }
 }
