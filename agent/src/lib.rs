@@ -6,6 +6,7 @@
 
 pub mod actor_critic;
 pub mod adam;
+pub mod array_file;
 pub mod augment;
 pub mod checkpoint;
 pub mod config;

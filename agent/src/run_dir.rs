@@ -6,7 +6,8 @@
 //! RUN/learning_curve.png       redrawn at every evaluation
 //! RUN/env-server.log           the local env-server's stderr
 //! RUN/env-server.pid           pid and URL of the local env-server while it runs
-//! RUN/checkpoints/step-N/      the learner (<learner>.safetensors), state.json, config.toml
+//! RUN/checkpoints/step-N/      the learner (<learner>.safetensors), state.json, config.toml,
+//!                              with `checkpoint_buffer` the replay buffer (replay.safetensors)
 //! RUN/checkpoints/latest       name of the newest complete step-N
 //! RUN/checkpoints/best/        the best checkpoint by greedy evaluation
 //! ```
@@ -26,6 +27,7 @@ use crate::config::TrainConfig;
 use crate::env::EnvShape;
 use crate::learner::Learner;
 use crate::obs_norm::ObsNorm;
+use crate::replay::{snapshot, Replay};
 
 pub const STATE_FILE: &str = "state.json";
 pub const CONFIG_FILE: &str = "config.toml";
@@ -107,16 +109,27 @@ impl RunDir {
         Ok(())
     }
 
-    /// Writes `step-N`, points `latest` at it and removes older step dirs.
+    /// Writes `step-N` (with `buffer`, when given), points `latest` at it
+    /// and removes older step dirs.
     pub fn save_latest(
         &self,
         learner: &dyn Learner,
+        buffer: Option<&dyn Replay>,
         state: &TrainState,
         config: &TrainConfig,
     ) -> Result<()> {
         let name = format!("step-{:010}", state.step);
         let dir = self.checkpoints().join(&name);
         write_checkpoint(&dir, learner, state, config)?;
+        if let Some(buffer) = buffer {
+            let saved = snapshot::save(buffer, &dir.join(snapshot::FILE))
+                .with_context(|| format!("save the replay buffer to {}", dir.display()))?;
+            tracing::info!(
+                "replay buffer: {} transitions, {:.1} MiB",
+                saved.transitions,
+                saved.bytes as f64 / (1u64 << 20) as f64
+            );
+        }
         checkpoint::write_atomic(&self.checkpoints().join("latest"), name.as_bytes())?;
         for entry in std::fs::read_dir(self.checkpoints())? {
             let entry = entry?;
@@ -192,6 +205,11 @@ impl Checkpoint {
         let state: TrainState = checkpoint::load_json(&dir.join(STATE_FILE))
             .with_context(|| format!("read {}", dir.join(STATE_FILE).display()))?;
         Ok(Checkpoint { dir, config, state })
+    }
+
+    /// The replay buffer saved here, if this checkpoint has one.
+    pub fn buffer_file(&self) -> Option<PathBuf> {
+        Some(self.dir.join(snapshot::FILE)).filter(|f| f.exists())
     }
 
     /// The learner saved here, for an env of `shape` (the checkpoint's own

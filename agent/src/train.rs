@@ -178,16 +178,30 @@ impl Trainer {
         if let Some(n) = &mut state.obs_norm {
             n.update(&obs.vector);
         }
-        // The buffer is not checkpointed: a resumed run refills it before learning again.
         let layout = shape.layout();
-        let buffer = replay::build(
-            cfg.buffer_size,
-            layout,
-            learner.action_spec(),
-            cfg.sampler,
-            &cfg.per,
-            &cfg.backtrack,
-        )?;
+        let build = || {
+            replay::build(
+                cfg.buffer_size,
+                layout,
+                learner.action_spec(),
+                cfg.sampler,
+                &cfg.per,
+                &cfg.backtrack,
+            )
+        };
+        let mut buffer = build()?;
+        // A resumed run without its buffer refills it before learning again.
+        if let Some(file) = resumed.as_ref().and_then(Checkpoint::buffer_file) {
+            match replay::snapshot::load(buffer.as_mut(), &file) {
+                Ok(n) => tracing::info!("replay buffer restored: {n} transitions"),
+                Err(e) => {
+                    tracing::warn!("replay buffer not restored ({e}); it refills");
+                    buffer = build()?;
+                }
+            }
+        }
+        // The envs start new episodes, so those running at the checkpoint end there.
+        buffer.cut_episodes();
         if layout.pixels > 0 {
             // obs and next_obs both stored (agent/REPLAY.md).
             let bytes = cfg.buffer_size as f64 * 2.0 * (layout.pixels + 4 * layout.vector) as f64;
@@ -297,9 +311,15 @@ impl Trainer {
             let mut snapshot = self.state.clone();
             snapshot.elapsed_s += self.started.elapsed().as_secs_f64();
             self.run
-                .save_latest(self.learner.as_ref(), &snapshot, &self.cfg)?;
+                .save_latest(self.learner.as_ref(), self.kept_buffer(), &snapshot, &self.cfg)?;
         }
         Ok(())
+    }
+
+    /// The buffer, when the latest checkpoint keeps it (`checkpoint_buffer`).
+    fn kept_buffer(&self) -> Option<&dyn replay::Replay> {
+        let buffer: &dyn replay::Replay = self.buffer.as_ref();
+        self.cfg.checkpoint_buffer.then_some(buffer)
     }
 
     /// One action per actor, from the normalised observations.
@@ -498,7 +518,7 @@ impl Trainer {
         let seconds = self.started.elapsed().as_secs_f64();
         self.state.elapsed_s += seconds;
         self.run
-            .save_latest(self.learner.as_ref(), &self.state, &self.cfg)?;
+            .save_latest(self.learner.as_ref(), self.kept_buffer(), &self.state, &self.cfg)?;
         progress::finish();
         self.envs.close().await;
         self.eval_env.close().await;

@@ -309,6 +309,59 @@ fn kill_9_then_resume_continues() {
     assert_eq!(config.total_steps, target);
 }
 
+/// With `checkpoint_buffer`, a killed run's checkpoint holds its replay
+/// buffer, and the resumed run restores it and learns at once: 100 steps
+/// after the checkpoint it has made its 25 updates (one per 4 steps), where
+/// the same run resumed without the buffer file is still refilling it.
+#[test]
+fn kill_9_then_resume_with_the_buffer_learns_at_once() {
+    let dir = temp_dir("resume-buffer");
+    let run = dir.path().join("run");
+    let log = std::fs::File::create(dir.path().join("train.log")).unwrap();
+    let mut child: Child = agent()
+        .args(["train", "--algo", "bt-per-dqn", "--steps", "1000000"])
+        .arg("--run-dir")
+        .arg(&run)
+        .args(sets(FAST))
+        .args(["--set", "checkpoint_buffer=true"])
+        .stdout(Stdio::null())
+        .stderr(log)
+        .spawn()
+        .unwrap();
+    let pid = server_pid_when(&run, &mut child, "no checkpoint with a buffer", || {
+        latest_checkpoint(&run).is_some_and(|c| c.join("state.json").exists())
+    });
+    child.kill().unwrap();
+    child.wait().unwrap();
+    wait_gone(pid, Duration::from_secs(10));
+    let checkpoint = latest_checkpoint(&run).unwrap();
+    assert!(checkpoint.join("replay.safetensors").exists());
+    let log = std::fs::read_to_string(dir.path().join("train.log")).unwrap();
+    assert!(log.contains("replay buffer: "), "{log}");
+    let saved = state(&checkpoint);
+    let step = saved["step"].as_u64().unwrap();
+    let updates = saved["updates"].as_u64().unwrap();
+    assert!(step >= 200);
+
+    let refill = dir.path().join("refill");
+    let copied = Command::new("cp").arg("-a").arg(&run).arg(&refill).status().unwrap();
+    assert!(copied.success());
+    let copy = latest_checkpoint(&refill).unwrap();
+    std::fs::remove_file(copy.join("replay.safetensors")).unwrap();
+
+    let (out, after) = resume(&run, step + 100);
+    let text = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        text.contains(&format!("replay buffer restored: {step} transitions")),
+        "{text}"
+    );
+    assert_eq!(after["updates"].as_u64().unwrap(), updates + 25, "{text}");
+    let (out, after) = resume(&refill, step + 100);
+    let text = String::from_utf8_lossy(&out.stderr);
+    assert!(!text.contains("restored"), "{text}");
+    assert!(after["updates"].as_u64().unwrap() <= updates + 1, "{text}");
+}
+
 /// Ctrl-C (SIGINT to the agent alone): exit 130, and the server is stopped.
 #[test]
 fn sigint_stops_the_server() {

@@ -94,6 +94,11 @@ pub struct TrainConfig {
     pub eval_episodes: usize,
     /// Env steps between checkpoints (0: only at the end).
     pub checkpoint_interval: u64,
+    /// Every latest checkpoint also holds the replay buffer (`replay.safetensors`),
+    /// so `--resume` learns on at once instead of refilling; off by default,
+    /// since a pixel buffer takes gigabytes.
+    #[serde(default)]
+    pub checkpoint_buffer: bool,
     /// Env steps between interval metrics lines.
     pub log_interval: u64,
     /// Every learner's TD settings: gamma, loss, target schedule, gradient clip.
@@ -143,6 +148,7 @@ impl Default for TrainConfig {
             eval_interval: 5_000,
             eval_episodes: 10,
             checkpoint_interval: 10_000,
+            checkpoint_buffer: false,
             log_interval: 1_000,
             td: TdConfig::default(),
             dqn: DqnConfig::default(),

@@ -37,11 +37,13 @@ use rand::{Rng, RngExt};
 pub use self::config::BacktrackConfig;
 use self::groups::{kind_of, Buckets, Groups, RUNNING};
 use super::alias::AliasTable;
-use super::storage::Storage;
+use super::snapshot::{Meta, Snapshot};
+use super::storage::{EndedEpisode, Storage};
 use super::{
     check_lengths, ActionSpec, Batch, EndKind, ObsLayout, Progress, Replay, ReplayError,
-    TdPriority, Transition,
+    SamplerKind, TdPriority, Transition,
 };
+use crate::array_file::ArrayFile;
 
 /// Where a stored transition stands in its episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -184,6 +186,17 @@ impl BacktrackReplay {
         }
     }
 
+    /// Gives an ended episode's stored transitions their distances. O(T), O(T log N) with PER.
+    fn close(&mut self, end: EndedEpisode) {
+        let last = end.slots.len().saturating_sub(1);
+        for (k, &slot) in end.slots.iter().enumerate() {
+            let d = u32::try_from(last - k).unwrap_or(u32::MAX);
+            let q = self.groups.remove(slot);
+            self.groups
+                .insert(slot, self.buckets.group(d, end.kind), d, q);
+        }
+    }
+
     /// Smallest `P(j)` over transitions that can be drawn. O(groups).
     fn min_probability(&self, mix: &Mixture) -> f64 {
         (0..self.groups.len())
@@ -208,13 +221,7 @@ impl Replay for BacktrackReplay {
         };
         self.groups.insert(pushed.slot, RUNNING, 0, priority);
         if let Some(end) = pushed.ended {
-            let last = end.slots.len() - 1;
-            for (k, &slot) in end.slots.iter().enumerate() {
-                let d = u32::try_from(last - k).unwrap_or(u32::MAX);
-                let q = self.groups.remove(slot);
-                self.groups
-                    .insert(slot, self.buckets.group(d, end.kind), d, q);
-            }
+            self.close(end);
         }
         Ok(pushed.id)
     }
@@ -280,6 +287,37 @@ impl Replay for BacktrackReplay {
             }
         }
         Ok(())
+    }
+
+    fn snapshot(&self) -> Snapshot<'_> {
+        let kind = match self.per {
+            Some(_) => SamplerKind::BtPer,
+            None => SamplerKind::Bt,
+        };
+        let mut shape = self.storage.shape(kind);
+        shape.alpha = self.per.map(|p| p.alpha);
+        shape.buckets = Some([self.buckets.exact, self.buckets.per_octave]);
+        let mut s = self.storage.snapshot(shape);
+        s.meta.max_raw = self.per.map(|_| self.max_raw);
+        self.groups.snapshot(&mut s.arrays);
+        s
+    }
+
+    fn restore(&mut self, file: &mut ArrayFile, meta: &Meta) -> crate::Result<()> {
+        self.storage.restore(file, meta)?;
+        self.groups.restore(file, self.storage.len())?;
+        if self.per.is_some() {
+            self.max_raw = meta
+                .max_raw
+                .ok_or_else(|| file.corrupt("no largest TD priority"))?;
+        }
+        Ok(())
+    }
+
+    fn cut_episodes(&mut self) {
+        for end in self.storage.cut_episodes() {
+            self.close(end);
+        }
     }
 
     storage_accessors!();

@@ -45,6 +45,7 @@ macro_rules! storage_accessors {
 mod alias;
 pub mod backtrack;
 pub mod prioritized;
+pub mod snapshot;
 mod storage;
 pub mod sum_tree;
 pub mod uniform;
@@ -54,6 +55,7 @@ mod stats;
 
 use rand::Rng;
 
+use crate::array_file::ArrayFile;
 pub use backtrack::{BacktrackConfig, BacktrackReplay};
 pub use prioritized::{PerConfig, PrioritizedReplay, TdPriority};
 pub use storage::EndKind;
@@ -422,6 +424,18 @@ pub trait Replay {
     /// Feeds back |TD error| per sampled id. A no-op for samplers without
     /// priorities; ids no longer in the buffer are skipped.
     fn update_priorities(&mut self, indices: &[u64], td_errors: &[f32]) -> Result<(), ReplayError>;
+
+    /// The whole buffer, borrowed: rows, write position, each actor's
+    /// running episode, the sampler's state ([`snapshot::save`]).
+    fn snapshot(&self) -> snapshot::Snapshot<'_>;
+
+    /// Reads what [`Replay::snapshot`] saved into this empty buffer, built
+    /// alike ([`snapshot::load`] checks that first).
+    fn restore(&mut self, file: &mut ArrayFile, meta: &snapshot::Meta) -> crate::Result<()>;
+
+    /// Ends every actor's running episode where it stands, as a truncation:
+    /// their envs restarted (a resumed run), so those episodes go no further.
+    fn cut_episodes(&mut self);
 
     fn len(&self) -> usize;
     fn capacity(&self) -> usize;

@@ -8,11 +8,14 @@
 
 use rand::{Rng, RngExt};
 
+use super::snapshot::{Meta, Snapshot};
 use super::storage::Storage;
 use super::sum_tree::SumTree;
 use super::{
-    check_lengths, ActionSpec, Batch, ObsLayout, Progress, Replay, ReplayError, Transition,
+    check_lengths, ActionSpec, Batch, ObsLayout, Progress, Replay, ReplayError, SamplerKind,
+    Transition,
 };
+use crate::array_file::{Array, ArrayFile};
 
 /// How a TD error becomes a sampling priority: `q = (|delta| + epsilon)^alpha`.
 /// Shared by PER and the BT + PER variant.
@@ -183,6 +186,32 @@ impl Replay for PrioritizedReplay {
             }
         }
         Ok(())
+    }
+
+    fn snapshot(&self) -> Snapshot<'_> {
+        let mut shape = self.storage.shape(SamplerKind::Per);
+        shape.alpha = Some(self.config.alpha);
+        let mut s = self.storage.snapshot(shape);
+        s.meta.max_raw = Some(self.max_raw);
+        s.arrays
+            .push(("per.priorities", Array::of(self.tree.leaves())));
+        s
+    }
+
+    fn restore(&mut self, file: &mut ArrayFile, meta: &Meta) -> crate::Result<()> {
+        self.storage.restore(file, meta)?;
+        let leaves: Vec<f64> = file.read("per.priorities")?;
+        self.tree = SumTree::from_leaves(&leaves)
+            .filter(|t| t.capacity() == self.storage.capacity())
+            .ok_or_else(|| file.corrupt("the PER priorities do not fit the buffer"))?;
+        self.max_raw = meta
+            .max_raw
+            .ok_or_else(|| file.corrupt("no largest PER priority"))?;
+        Ok(())
+    }
+
+    fn cut_episodes(&mut self) {
+        self.storage.cut_episodes();
     }
 
     storage_accessors!();

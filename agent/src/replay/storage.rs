@@ -6,7 +6,10 @@
 
 use std::collections::VecDeque;
 
-use super::{ActionSpec, Actions, Batch, ObsLayout, ReplayError, Transition};
+use super::snapshot::{Meta, Shape, Snapshot};
+use super::{ActionSpec, Actions, Batch, ObsLayout, ReplayError, SamplerKind, Transition};
+use crate::array_file::{Array, ArrayFile};
+use crate::Result;
 
 /// How an episode ended. Termination wins when both flags are set: the
 /// state is absorbing whatever the time limit says.
@@ -193,6 +196,128 @@ impl Storage {
             evicted,
             ended,
         })
+    }
+
+    /// The shape of this buffer under sampler `sampler` (the sampler adds its own settings).
+    pub fn shape(&self, sampler: SamplerKind) -> Shape {
+        Shape {
+            sampler: sampler.name().into(),
+            capacity: self.capacity,
+            obs_dim: self.obs_dim(),
+            pixel_len: self.pixel_len(),
+            action_dim: match self.spec() {
+                ActionSpec::Discrete => None,
+                ActionSpec::Continuous { dim } => Some(dim),
+            },
+            alpha: None,
+            buckets: None,
+        }
+    }
+
+    /// The rows, the write position and each actor's running episode.
+    pub fn snapshot(&self, shape: Shape) -> Snapshot<'_> {
+        let r = &self.rows;
+        let actions = match &r.actions {
+            Actions::Discrete(v) => Array::of(v),
+            Actions::Continuous { values, .. } => Array::of(values),
+        };
+        let slots = |e: &RunningEpisode| e.slots.iter().map(|&s| s as u32).collect::<Vec<_>>();
+        let arrays = vec![
+            ("rows.ids", Array::of(&r.indices)),
+            ("rows.obs", Array::of(&r.obs)),
+            ("rows.next_obs", Array::of(&r.next_obs)),
+            ("rows.pixels", Array::of(&r.pixels)),
+            ("rows.next_pixels", Array::of(&r.next_pixels)),
+            ("rows.actions", actions),
+            ("rows.rewards", Array::of(&r.rewards)),
+            ("rows.terminated", Array::bools(&r.terminated)),
+            ("rows.truncated", Array::bools(&r.truncated)),
+            ("rows.actors", Array::of(&self.actors)),
+            (
+                "episodes.lengths",
+                Array::owned(self.episodes.iter().map(|e| e.slots.len() as u32).collect()),
+            ),
+            ("episodes.slots", Array::owned(self.episodes.iter().flat_map(slots).collect())),
+            ("episodes.steps", Array::owned(self.episodes.iter().map(|e| e.steps).collect())),
+        ];
+        Snapshot {
+            meta: Meta {
+                shape,
+                len: self.len(),
+                next_id: self.next_id,
+                longest_episode: self.longest_episode,
+                max_raw: None,
+            },
+            arrays,
+        }
+    }
+
+    /// Reads what [`Storage::snapshot`] wrote into this empty storage, and
+    /// checks that it holds together (a slot per id, episodes of stored slots).
+    pub fn restore(&mut self, file: &mut ArrayFile, meta: &Meta) -> Result<()> {
+        let r = &mut self.rows;
+        file.read_into("rows.ids", &mut r.indices)?;
+        file.read_into("rows.obs", &mut r.obs)?;
+        file.read_into("rows.next_obs", &mut r.next_obs)?;
+        file.read_into("rows.pixels", &mut r.pixels)?;
+        file.read_into("rows.next_pixels", &mut r.next_pixels)?;
+        match &mut r.actions {
+            Actions::Discrete(v) => file.read_into("rows.actions", v)?,
+            Actions::Continuous { values, .. } => file.read_into("rows.actions", values)?,
+        }
+        file.read_into("rows.rewards", &mut r.rewards)?;
+        r.terminated = file.read_bools("rows.terminated")?;
+        r.truncated = file.read_bools("rows.truncated")?;
+        file.read_into("rows.actors", &mut self.actors)?;
+        let lengths: Vec<u32> = file.read("episodes.lengths")?;
+        let slots: Vec<u32> = file.read("episodes.slots")?;
+        let steps: Vec<u64> = file.read("episodes.steps")?;
+        self.next_id = meta.next_id;
+        self.longest_episode = meta.longest_episode;
+        let n = meta.len;
+        let (d, p, a) = (self.obs_dim(), self.pixel_len(), self.rows.actions.len());
+        let r = &self.rows;
+        let rows_fit = n <= self.capacity
+            && [r.indices.len(), r.rewards.len(), r.terminated.len(), r.truncated.len()]
+                .iter()
+                .chain([&self.actors.len(), &a])
+                .all(|&l| l == n)
+            && [r.obs.len(), r.next_obs.len()].iter().all(|&l| l == n * d)
+            && [r.pixels.len(), r.next_pixels.len()].iter().all(|&l| l == n * p)
+            && r.indices.iter().enumerate().all(|(slot, &id)| {
+                id < self.next_id && (id % self.capacity as u64) as usize == slot
+            });
+        let episodes_fit = lengths.len() == steps.len()
+            && lengths.iter().map(|&l| l as usize).sum::<usize>() == slots.len()
+            && slots.iter().all(|&s| (s as usize) < n)
+            && self.actors.iter().all(|&a| (a as usize) < lengths.len());
+        if !(rows_fit && episodes_fit) {
+            return Err(file.corrupt("the buffer's rows or episodes do not hold together"));
+        }
+        let mut rest = slots.iter().map(|&s| s as usize);
+        self.episodes = lengths
+            .iter()
+            .zip(steps)
+            .map(|(&l, steps)| RunningEpisode {
+                slots: rest.by_ref().take(l as usize).collect(),
+                steps,
+            })
+            .collect();
+        Ok(())
+    }
+
+    /// Ends every actor's running episode where it stands, as truncated.
+    pub fn cut_episodes(&mut self) -> Vec<EndedEpisode> {
+        let mut ended = Vec::new();
+        for ep in self.episodes.iter_mut().filter(|e| e.steps > 0) {
+            self.longest_episode = self.longest_episode.max(ep.steps);
+            ep.steps = 0;
+            ended.push(EndedEpisode {
+                slots: ep.slots.drain(..).collect(),
+                kind: EndKind::Truncated,
+            });
+        }
+        ended
     }
 
     /// Appends the transition in `slot` to `out`, with IS weight `weight`.

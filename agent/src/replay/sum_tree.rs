@@ -88,6 +88,29 @@ impl SumTree {
         k - self.base
     }
 
+    /// The leaves, `0..capacity`.
+    pub fn leaves(&self) -> &[f64] {
+        &self.sum[self.base..self.base + self.capacity]
+    }
+
+    /// A tree over `leaves` (each finite and non-negative, else `None`):
+    /// the same sums and minima, bit for bit, as the tree they came from,
+    /// whose parents are always recomputed from their children.
+    pub fn from_leaves(leaves: &[f64]) -> Option<SumTree> {
+        if !leaves.iter().all(|v| v.is_finite() && *v >= 0.0) {
+            return None;
+        }
+        let mut tree = SumTree::new(leaves.len());
+        for (i, &v) in leaves.iter().enumerate() {
+            tree.sum[tree.base + i] = v;
+            tree.min[tree.base + i] = if v > 0.0 { v } else { f64::INFINITY };
+        }
+        for k in (1..tree.base).rev() {
+            tree.pull(k);
+        }
+        Some(tree)
+    }
+
     /// Changes the number of leaves, keeping leaves `0..min(old, new)` and
     /// dropping the rest. O(new capacity).
     pub fn resize(&mut self, capacity: usize) {

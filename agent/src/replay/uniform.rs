@@ -2,10 +2,13 @@
 
 use rand::{Rng, RngExt};
 
+use super::snapshot::{Meta, Snapshot};
 use super::storage::Storage;
 use super::{
-    check_lengths, ActionSpec, Batch, ObsLayout, Progress, Replay, ReplayError, Transition,
+    check_lengths, ActionSpec, Batch, ObsLayout, Progress, Replay, ReplayError, SamplerKind,
+    Transition,
 };
+use crate::array_file::ArrayFile;
 
 #[derive(Debug)]
 pub struct UniformReplay {
@@ -45,6 +48,18 @@ impl Replay for UniformReplay {
 
     fn update_priorities(&mut self, indices: &[u64], td_errors: &[f32]) -> Result<(), ReplayError> {
         check_lengths(indices, td_errors)
+    }
+
+    fn snapshot(&self) -> Snapshot<'_> {
+        self.storage.snapshot(self.storage.shape(SamplerKind::Uniform))
+    }
+
+    fn restore(&mut self, file: &mut ArrayFile, meta: &Meta) -> crate::Result<()> {
+        self.storage.restore(file, meta)
+    }
+
+    fn cut_episodes(&mut self) {
+        self.storage.cut_episodes();
     }
 
     storage_accessors!();

@@ -7,8 +7,10 @@
 //! PER mode each group also keeps a sum tree over its members' priorities
 //! (indexed by position), making those operations O(log n).
 
+use crate::array_file::{Array, ArrayFile};
 use crate::replay::sum_tree::SumTree;
 use crate::replay::EndKind;
+use crate::Result;
 
 /// The group of transitions of episodes still running (weight 0).
 pub(crate) const RUNNING: usize = 0;
@@ -208,6 +210,92 @@ impl Groups {
         if let Some(t) = &mut g.tree {
             t.set(self.slot_pos[slot] as usize, priority);
         }
+    }
+
+    /// The members of every group, each slot's distance and (BT + PER) the
+    /// groups' priority trees, for a checkpoint.
+    pub fn snapshot<'a>(&'a self, arrays: &mut Vec<(&'static str, Array<'a>)>) {
+        let g = &self.groups;
+        arrays.push((
+            "bt.group_sizes",
+            Array::owned(g.iter().map(|g| g.members.len() as u32).collect()),
+        ));
+        arrays.push((
+            "bt.members",
+            Array::owned(g.iter().flat_map(|g| g.members.iter().copied()).collect()),
+        ));
+        arrays.push(("bt.distances", Array::of(&self.slot_dist)));
+        if self.prioritized {
+            let trees = || g.iter().filter_map(|g| g.tree.as_ref());
+            arrays.push((
+                "bt.tree_sizes",
+                Array::owned(trees().map(|t| t.capacity() as u32).collect()),
+            ));
+            arrays.push((
+                "bt.priorities",
+                Array::owned(trees().flat_map(|t| t.leaves().iter().copied()).collect()),
+            ));
+        }
+    }
+
+    /// Reads what [`Groups::snapshot`] wrote into these empty groups;
+    /// `stored` slots must each be in exactly one group.
+    pub fn restore(&mut self, file: &mut ArrayFile, stored: usize) -> Result<()> {
+        let sizes: Vec<u32> = file.read("bt.group_sizes")?;
+        let members: Vec<u32> = file.read("bt.members")?;
+        let distances: Vec<u32> = file.read("bt.distances")?;
+        let capacity = self.slot_group.len();
+        let fits = !sizes.is_empty()
+            && sizes.iter().map(|&s| s as usize).sum::<usize>() == members.len()
+            && members.len() == stored
+            && members.iter().all(|&m| (m as usize) < stored)
+            && distances.len() == capacity;
+        if !fits {
+            return Err(file.corrupt("the backtrack groups do not hold together"));
+        }
+        let (tree_sizes, priorities): (Vec<u32>, Vec<f64>) = if self.prioritized {
+            (file.read("bt.tree_sizes")?, file.read("bt.priorities")?)
+        } else {
+            (Vec::new(), Vec::new())
+        };
+        let mut leaves = priorities.as_slice();
+        let mut rest = members.iter().copied();
+        self.slot_dist = distances;
+        self.groups.clear();
+        for (gi, &size) in sizes.iter().enumerate() {
+            let members: Vec<u32> = rest.by_ref().take(size as usize).collect();
+            let tree = match self.prioritized {
+                false => None,
+                true => {
+                    let n = *tree_sizes.get(gi).unwrap_or(&0) as usize;
+                    let tree = (n >= members.len() && n <= leaves.len())
+                        .then(|| SumTree::from_leaves(&leaves[..n]))
+                        .flatten()
+                        .ok_or_else(|| file.corrupt("a backtrack priority tree does not fit"))?;
+                    leaves = &leaves[n..];
+                    Some(tree)
+                }
+            };
+            let mut dist_sum = 0;
+            for (pos, &slot) in members.iter().enumerate() {
+                let s = slot as usize;
+                if self.slot_group[s] != NONE {
+                    return Err(file.corrupt("a slot in two backtrack groups"));
+                }
+                self.slot_group[s] = gi as u32;
+                self.slot_pos[s] = pos as u32;
+                dist_sum += self.slot_dist[s] as u64;
+            }
+            self.groups.push(Group {
+                members,
+                dist_sum,
+                tree,
+            });
+        }
+        if self.prioritized && (tree_sizes.len() != sizes.len() || !leaves.is_empty()) {
+            return Err(file.corrupt("the backtrack priority trees do not fit"));
+        }
+        Ok(())
     }
 
     /// Checks every index against the others (tests).

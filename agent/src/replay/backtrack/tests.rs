@@ -603,3 +603,28 @@ fn bt_per_matches_its_definition() {
     assert!((q(&r, last) - 9.01f64.powf(0.7)).abs() < 1e-12);
     r.groups.check(r.len());
 }
+
+/// A resumed run's envs restart: the episodes running at the checkpoint
+/// end where they stand, as truncations, and the actors start anew.
+#[test]
+fn cut_episodes_end_the_running_ones_as_truncations() {
+    let mut r = replay(16, config(10.0, 0.0, 0.5));
+    for t in 0..3 {
+        r.push(0, &step(0, t, false, false)).unwrap();
+    }
+    r.push(1, &step(1, 0, true, false)).unwrap();
+    r.cut_episodes();
+    let ended = |distance| Some(EpisodeState::Ended { distance, kind: EndKind::Truncated });
+    assert_eq!([0, 1, 2].map(|id| r.episode_state(id)), [ended(2), ended(1), ended(0)]);
+    assert_eq!(
+        r.episode_state(3),
+        Some(EpisodeState::Ended { distance: 0, kind: EndKind::Terminated })
+    );
+    let id = r.push(0, &step(0, 0, true, false)).unwrap();
+    assert_eq!(
+        r.episode_state(id),
+        Some(EpisodeState::Ended { distance: 0, kind: EndKind::Terminated })
+    );
+    assert_eq!(r.episode_state(0), ended(2), "the cut episode is not extended");
+    r.groups.check(5);
+}

@@ -1,0 +1,202 @@
+//! The replay buffer in a checkpoint (`checkpoint_buffer = true`): the ring's
+//! rows, its write position and each actor's running episode, and the
+//! sampler's state (PER's priorities and largest priority; backtrack's
+//! groups, distances and, with PER, their priorities), as one safetensors
+//! file of plain arrays ([`crate::array_file`]). A restored buffer samples
+//! exactly the batches the saved one would have, given the same RNG.
+
+use std::path::Path;
+
+use serde::{Deserialize, Serialize};
+
+use super::Replay;
+use crate::array_file::{self, Array, ArrayFile};
+use crate::{Error, Result};
+
+/// The buffer's file in a checkpoint directory.
+pub const FILE: &str = "replay.safetensors";
+
+/// What gives the saved arrays their meaning: a buffer restores only into
+/// one built alike (a resumed run may change other settings).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Shape {
+    pub sampler: String,
+    pub capacity: usize,
+    pub obs_dim: usize,
+    pub pixel_len: usize,
+    /// `None` for discrete actions.
+    pub action_dim: Option<usize>,
+    /// The TD-priority exponent the saved priorities were raised to (PER, BT + PER).
+    pub alpha: Option<f64>,
+    /// Backtrack's `[exact_distances, buckets_per_octave]`, which fix its groups.
+    pub buckets: Option<[u32; 2]>,
+}
+
+/// The scalars beside the arrays.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Meta {
+    pub shape: Shape,
+    pub len: usize,
+    pub next_id: u64,
+    pub longest_episode: u64,
+    /// The largest raw TD priority seen (PER, BT + PER).
+    pub max_raw: Option<f64>,
+}
+
+/// A buffer's whole state, borrowed from it.
+pub struct Snapshot<'a> {
+    pub meta: Meta,
+    pub arrays: Vec<(&'static str, Array<'a>)>,
+}
+
+/// What [`save`] wrote.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Saved {
+    pub transitions: usize,
+    pub bytes: u64,
+}
+
+/// Writes `buffer` to `path` atomically.
+pub fn save(buffer: &dyn Replay, path: &Path) -> Result<Saved> {
+    let snapshot = buffer.snapshot();
+    let bytes = array_file::save(path, &snapshot.arrays, &snapshot.meta)?;
+    Ok(Saved {
+        transitions: snapshot.meta.len,
+        bytes,
+    })
+}
+
+/// Restores the buffer saved at `path` into `buffer`, an empty one built
+/// alike; returns how many transitions it holds. A file of another
+/// [`Shape`] is refused before anything is read into `buffer`.
+pub fn load(buffer: &mut dyn Replay, path: &Path) -> Result<usize> {
+    let (mut file, meta): (ArrayFile, Meta) = ArrayFile::open(path)?;
+    let want = buffer.snapshot().meta.shape;
+    if meta.shape != want {
+        return Err(Error::Checkpoint {
+            path: path.display().to_string(),
+            msg: format!("holds a buffer of {:?}, the config builds {want:?}", meta.shape),
+        });
+    }
+    buffer.restore(&mut file, &meta)?;
+    Ok(meta.len)
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{RngExt, SeedableRng};
+    use rand_pcg::Pcg64;
+
+    use super::*;
+    use crate::replay::{
+        build, Action, ActionSpec, BacktrackConfig, Batch, ObsLayout, PerConfig, Progress,
+        SamplerKind, Transition,
+    };
+
+    const LAYOUTS: [(ObsLayout, ActionSpec); 2] = [
+        (ObsLayout { vector: 3, pixels: 0 }, ActionSpec::Continuous { dim: 2 }),
+        (ObsLayout { vector: 1, pixels: 12 }, ActionSpec::Discrete),
+    ];
+
+    fn buffer(kind: SamplerKind, layout: ObsLayout, spec: ActionSpec) -> Box<dyn Replay + Send> {
+        let bt = BacktrackConfig {
+            exact_distances: 4,
+            buckets_per_octave: 2,
+            ..BacktrackConfig::default()
+        };
+        build(40, layout, spec, kind, &PerConfig::default(), &bt).unwrap()
+    }
+
+    /// Three actors' interleaved episodes of random lengths and ends, with
+    /// evictions; each actor's last episode still runs.
+    fn fill(r: &mut dyn Replay, steps: usize, rng: &mut Pcg64) {
+        let (layout, spec) = (
+            ObsLayout { vector: r.obs_dim(), pixels: r.pixel_len() },
+            r.action_spec(),
+        );
+        for _ in 0..steps {
+            let end = rng.random_range(0..10u32);
+            let t = Transition {
+                obs: (0..layout.vector).map(|_| rng.random()).collect(),
+                action: match spec {
+                    ActionSpec::Discrete => Action::Discrete(rng.random_range(0..3)),
+                    ActionSpec::Continuous { dim } => {
+                        Action::Continuous((0..dim).map(|_| rng.random()).collect())
+                    }
+                },
+                reward: rng.random(),
+                next_obs: (0..layout.vector).map(|_| rng.random()).collect(),
+                pixels: (0..layout.pixels).map(|_| rng.random()).collect(),
+                next_pixels: (0..layout.pixels).map(|_| rng.random()).collect(),
+                terminated: end == 0,
+                truncated: end == 1,
+            };
+            r.push(rng.random_range(0..3), &t).unwrap();
+        }
+    }
+
+    /// Samples, then feeds back random TD errors, `rounds` times.
+    fn learn(r: &mut dyn Replay, rng: &mut Pcg64, rounds: usize) -> Vec<Batch> {
+        (0..rounds)
+            .map(|i| {
+                let b = r.sample(16, rng, Progress::new(100 + i as u64, 400)).unwrap();
+                let td: Vec<f32> = (0..b.len()).map(|_| rng.random::<f32>() * 4.0 - 2.0).collect();
+                r.update_priorities(&b.indices, &td).unwrap();
+                b
+            })
+            .collect()
+    }
+
+    /// Every sampler, vector and pixel rows: the restored buffer writes the
+    /// same file, draws the same batches (rows, ids, IS weights) from the same
+    /// RNG and takes the same priority updates, before and after more pushes.
+    #[test]
+    fn a_restored_buffer_samples_what_the_saved_one_would() {
+        let dir = tempfile::tempdir().unwrap();
+        for kind in SamplerKind::ALL {
+            for (layout, spec) in LAYOUTS {
+                let mut rng = Pcg64::seed_from_u64(5);
+                let mut saved = buffer(kind, layout, spec);
+                fill(saved.as_mut(), 97, &mut rng);
+                learn(saved.as_mut(), &mut rng, 5);
+                let path = dir.path().join(format!("{}-{}.safetensors", kind.name(), layout.pixels));
+                let written = save(saved.as_ref(), &path).unwrap();
+                assert_eq!(written.transitions, 40);
+
+                let mut restored = buffer(kind, layout, spec);
+                assert_eq!(load(restored.as_mut(), &path).unwrap(), 40);
+                let again = dir.path().join("again.safetensors");
+                save(restored.as_ref(), &again).unwrap();
+                assert!(
+                    std::fs::read(&path).unwrap() == std::fs::read(&again).unwrap(),
+                    "{kind:?}: the restored buffer's file differs"
+                );
+                let (a, b) = (saved.as_mut(), restored.as_mut());
+                let mut rb = rng.clone();
+                assert_eq!(learn(a, &mut rng, 4), learn(b, &mut rb, 4), "{kind:?}");
+                fill(a, 23, &mut rng);
+                fill(b, 23, &mut rb);
+                assert_eq!(learn(a, &mut rng, 4), learn(b, &mut rb, 4), "{kind:?}");
+            }
+        }
+    }
+
+    /// A file of another shape is refused and leaves the buffer empty.
+    #[test]
+    fn a_buffer_of_another_shape_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("replay.safetensors");
+        let (layout, spec) = LAYOUTS[0];
+        let mut saved = buffer(SamplerKind::Per, layout, spec);
+        fill(saved.as_mut(), 10, &mut Pcg64::seed_from_u64(1));
+        save(saved.as_ref(), &path).unwrap();
+        for kind in [SamplerKind::Uniform, SamplerKind::BtPer] {
+            let mut other = buffer(kind, layout, spec);
+            let err = load(other.as_mut(), &path).unwrap_err().to_string();
+            assert!(err.contains("holds a buffer of"), "{err}");
+            assert!(other.is_empty());
+        }
+        let mut wider = buffer(SamplerKind::Per, LAYOUTS[1].0, LAYOUTS[1].1);
+        assert!(load(wider.as_mut(), &path).is_err());
+    }
+}
