@@ -18,7 +18,7 @@ use serde_json::json;
 use crate::augment::RandomShift;
 use crate::config::TrainConfig;
 use crate::env::{
-    EnvShape, Failover, GaveUp, Observations, Role, Servers, SingleEnv, VecEnv, VecStep,
+    EnvShape, Failover, GaveUp, Observations, Remote, Role, Servers, SingleEnv, VecEnv, VecStep,
 };
 use crate::eval::greedy_episodes;
 use crate::learner::{Exploration, Learner, Rows, RunPoint};
@@ -33,7 +33,8 @@ use crate::run_dir::{Checkpoint, RunDir, TrainState};
 pub struct TrainArgs {
     pub config: TrainConfig,
     pub run_dir: PathBuf,
-    pub env_urls: Vec<String>,
+    /// The `--env-url` servers (none: start a local one).
+    pub remote: Remote,
     /// Continue from the run directory's latest checkpoint.
     pub resume: bool,
 }
@@ -125,7 +126,7 @@ impl Trainer {
         };
         run.write_config(&cfg)?;
 
-        let servers = Servers::connect(&args.env_urls, Some(&run.server_log()))?;
+        let servers = Servers::connect(&args.remote, Some(&run.server_log())).await?;
         // Removed on exit; a test or a user can see which server this run owns.
         let pid_file = match (servers.local_pid(), servers.local_url()) {
             (Some(pid), Some(url)) => Some(PidFile::write(run.server_pid(), pid, url)?),
@@ -178,16 +179,30 @@ impl Trainer {
         if let Some(n) = &mut state.obs_norm {
             n.update(&obs.vector);
         }
-        // The buffer is not checkpointed: a resumed run refills it before learning again.
         let layout = shape.layout();
-        let buffer = replay::build(
-            cfg.buffer_size,
-            layout,
-            learner.action_spec(),
-            cfg.sampler,
-            &cfg.per,
-            &cfg.backtrack,
-        )?;
+        let build = || {
+            replay::build(
+                cfg.buffer_size,
+                layout,
+                learner.action_spec(),
+                cfg.sampler,
+                &cfg.per,
+                &cfg.backtrack,
+            )
+        };
+        let mut buffer = build()?;
+        // A resumed run without its buffer refills it before learning again.
+        if let Some(file) = resumed.as_ref().and_then(Checkpoint::buffer_file) {
+            match replay::snapshot::load(buffer.as_mut(), &file) {
+                Ok(n) => tracing::info!("replay buffer restored: {n} transitions"),
+                Err(e) => {
+                    tracing::warn!("replay buffer not restored ({e}); it refills");
+                    buffer = build()?;
+                }
+            }
+        }
+        // The envs start new episodes, so those running at the checkpoint end there.
+        buffer.cut_episodes();
         if layout.pixels > 0 {
             // obs and next_obs both stored (agent/REPLAY.md).
             let bytes = cfg.buffer_size as f64 * 2.0 * (layout.pixels + 4 * layout.vector) as f64;
@@ -321,12 +336,20 @@ impl Trainer {
             while self.state.next_checkpoint_at <= self.state.step {
                 self.state.next_checkpoint_at += self.cfg.checkpoint_interval;
             }
-            let mut snapshot = self.state.clone();
-            snapshot.elapsed_s += self.started.elapsed().as_secs_f64();
-            self.run
-                .save_latest(self.learner.as_ref(), &snapshot, &self.cfg)?;
+            self.save_latest()?;
         }
         Ok(())
+    }
+
+    /// The latest checkpoint, with the time run so far (and the buffer,
+    /// when `checkpoint_buffer` keeps it).
+    fn save_latest(&self) -> Result<()> {
+        let mut snapshot = self.state.clone();
+        snapshot.elapsed_s += self.started.elapsed().as_secs_f64();
+        let buffer: &dyn replay::Replay = self.buffer.as_ref();
+        let kept = self.cfg.checkpoint_buffer.then_some(buffer);
+        self.run
+            .save_latest(self.learner.as_ref(), kept, &snapshot, &self.cfg)
     }
 
     /// One action per actor, from the normalised observations.
@@ -434,13 +457,8 @@ impl Trainer {
         if !e.chain().any(|c| c.is::<GaveUp>()) {
             return e;
         }
-        let mut snapshot = self.state.clone();
-        snapshot.elapsed_s += self.started.elapsed().as_secs_f64();
-        let step = snapshot.step;
-        match self
-            .run
-            .save_latest(self.learner.as_ref(), &snapshot, &self.cfg)
-        {
+        let step = self.state.step;
+        match self.save_latest() {
             Ok(()) => e.context(format!(
                 "training stopped at step {step}; its checkpoint is saved: \
                  continue with --resume once a server answers"
@@ -593,10 +611,9 @@ impl Trainer {
 
     /// The final checkpoint.
     async fn finish(mut self) -> Result<Summary> {
+        self.save_latest()?;
         let seconds = self.started.elapsed().as_secs_f64();
         self.state.elapsed_s += seconds;
-        self.run
-            .save_latest(self.learner.as_ref(), &self.state, &self.cfg)?;
         progress::finish();
         self.envs.close().await;
         self.eval_env.close().await;
