@@ -35,7 +35,18 @@ struct Cli {
 enum Command {
     /// Train a learner; writes a run directory (config, metrics, checkpoints, plot).
     Train(Box<TrainCli>),
-    /// Play greedy episodes with a checkpoint and report the return.
+    /// Play greedy episodes with checkpoints and report the returns.
+    ///
+    /// Greedy episodes of each checkpoint on each env, spread over the servers
+    /// (one vector instance each), episode i reset with seed SEED + i whichever
+    /// server plays it. Prints a table, a row per (checkpoint, env): episodes, mean,
+    /// std, min, max, the interquartile mean (IQM: the mean of the middle 50%,
+    /// rliable's 25% trimmed mean) and a 95% confidence interval of the mean
+    /// (percentile bootstrap, 10,000 resamples, a fixed seeded RNG: the same
+    /// returns give the same interval).
+    ///
+    /// Exit status: 0; 1 on an error; 3 when --min-return is given and some
+    /// mean is below it (after the report is written); 130 on Ctrl-C / SIGTERM.
     Eval(EvalCli),
     /// List the paper's presets (Tables III and VIII) and the tuned per-env defaults.
     Presets,
@@ -130,23 +141,41 @@ struct TrainCli {
 struct EvalCli {
     /// A checkpoint directory (RUN/checkpoints/best, RUN/checkpoints/step-N), its
     /// learner file (<learner>.safetensors), or a run directory (its best
-    /// checkpoint, else its latest).
-    #[arg(long, value_name = "PATH")]
-    checkpoint: PathBuf,
-    /// Greedy episodes to play.
+    /// checkpoint, else its latest). Repeatable: each is evaluated.
+    #[arg(long = "checkpoint", value_name = "PATH", required = true)]
+    checkpoints: Vec<PathBuf>,
+    /// Env id to evaluate on (repeatable). Default: each checkpoint's own env.
+    /// Another env gets its default kwargs and must have the observation
+    /// and action shapes the checkpoint was trained on (else an error).
+    #[arg(long = "env", value_name = "ENV_ID")]
+    envs: Vec<String>,
+    /// Greedy episodes per (checkpoint, env), played in lockstep on vector
+    /// instances (in rounds beyond the servers' max_num_envs).
     #[arg(long, default_value_t = 10)]
     episodes: usize,
     /// Episode i is reset with seed SEED + i.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Also print one JSON object (mean_return, std_return, min_return,
-    /// max_return, returns, ...) as the last line.
+    /// Also print one JSON object per (checkpoint, env) (mean_return,
+    /// std_return, min_return, max_return, iqm_return, ci95_return, returns,
+    /// ...), the last lines of stdout.
     #[arg(long)]
     json: bool,
-    /// Write PNG frames of the first episode to this directory (render route).
+    /// Write PNG frames of episode 0 (the render route) to this directory;
+    /// one checkpoint and at most one env.
     #[arg(long, value_name = "DIR")]
     frames: Option<PathBuf>,
-    /// Use this env-server instead of starting one.
+    /// Write DIR/episodes.jsonl (one record per episode: checkpoint, env_id,
+    /// episode, seed, return, length, success where the env reports it,
+    /// server), DIR/summary.json and DIR/summary.md (the table).
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
+    /// Exit with status 3 when any evaluated mean return is below X (after
+    /// writing the report): a CI gate on a checkpoint.
+    #[arg(long, value_name = "X", allow_negative_numbers = true)]
+    min_return: Option<f64>,
+    /// Use this env-server instead of starting one (repeatable: the episodes
+    /// are spread over the servers, one vector instance each).
     #[arg(long = "env-url", value_name = "URL")]
     env_urls: Vec<String>,
 }
@@ -173,6 +202,10 @@ fn main() -> ExitCode {
         Err(e) if e.is::<Interrupted>() => {
             eprintln!("agent: {e}");
             ExitCode::from(130)
+        }
+        Err(e) if e.is::<eval::BelowMinReturn>() => {
+            eprintln!("agent: {e}");
+            ExitCode::from(eval::BelowMinReturn::EXIT_CODE)
         }
         Err(e) => {
             eprintln!("agent: error: {e:#}");
@@ -342,11 +375,14 @@ struct EvalArgs(eval::EvalArgs);
 impl From<EvalCli> for EvalArgs {
     fn from(e: EvalCli) -> Self {
         EvalArgs(eval::EvalArgs {
-            checkpoint: e.checkpoint,
+            checkpoints: e.checkpoints,
+            envs: e.envs,
             episodes: e.episodes,
             seed: e.seed,
             json: e.json,
             frames: e.frames,
+            report: e.report,
+            min_return: e.min_return,
             env_urls: e.env_urls,
         })
     }

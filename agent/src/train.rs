@@ -17,8 +17,8 @@ use serde_json::json;
 
 use crate::augment::RandomShift;
 use crate::config::TrainConfig;
-use crate::env::{EnvShape, Observations, Servers, SingleEnv, VecEnv, VecStep};
-use crate::eval::greedy_episodes;
+use crate::env::{EnvShape, Observations, Servers, VecEnv, VecStep};
+use crate::eval::{self, greedy_episodes};
 use crate::learner::{Exploration, Learner, Rows, RunPoint};
 use crate::metrics::{summary, Metrics};
 use crate::obs_norm::ObsNorm;
@@ -65,7 +65,8 @@ struct Trainer {
     cfg: TrainConfig,
     run: RunDir,
     envs: VecEnv,
-    eval_env: SingleEnv,
+    /// `eval_episodes` copies, one vector instance on the first server.
+    eval_env: VecEnv,
     /// The actors' current observations, raw, `[K * obs_dim]` (and their
     /// images, uint8).
     obs: Observations,
@@ -138,11 +139,12 @@ impl Trainer {
             reset_seed,
         )
         .await?;
-        let (eval_env, _) = SingleEnv::create(
-            &servers.clients[0],
+        let eval_env = eval::create(
+            &servers.clients[..1],
             &cfg.env_id,
             &kwargs,
             &observation,
+            cfg.eval_episodes,
             EVAL_SEED_OFFSET + cfg.seed,
         )
         .await?;
@@ -331,12 +333,12 @@ impl Trainer {
             refill(&mut t.pixels, &self.obs.pixels[i * p..(i + 1) * p]);
             refill(&mut t.next_pixels, &out.obs.pixels[i * p..(i + 1) * p]);
             t.action = actions.get(i);
-            t.reward = out.reward[i];
+            t.reward = out.reward[i] as f32;
             t.terminated = out.terminated[i];
             t.truncated = out.truncated[i];
             self.buffer.push(i, t)?;
             self.state.step += 1;
-            self.ep_return[i] += out.reward[i] as f64;
+            self.ep_return[i] += t.reward as f64;
             self.ep_len[i] += 1;
             if t.ends_episode() {
                 self.state.episodes += 1;
@@ -438,7 +440,7 @@ impl Trainer {
         Ok(())
     }
 
-    /// Greedy episodes on the evaluation env; a new best is checkpointed and
+    /// Greedy episodes on the evaluation env, in lockstep; a new best is checkpointed and
     /// the learning curve redrawn.
     async fn evaluate(&mut self) -> Result<()> {
         let (cfg, state) = (&self.cfg, &mut self.state);
@@ -452,11 +454,12 @@ impl Trainer {
             None,
         )
         .await?;
-        let (mean, std, min, max) = summary(&played.returns);
+        let returns = played.returns();
+        let (mean, std, min, max) = summary(&returns);
         let mut record = json!({
             "kind": "eval", "step": state.step, "episodes_done": state.episodes,
             "mean_return": mean, "std_return": std, "min_return": min, "max_return": max,
-            "eval_episodes": played.returns.len(), "seconds": t.elapsed().as_secs_f64(),
+            "eval_episodes": returns.len(), "seconds": t.elapsed().as_secs_f64(),
         });
         let success_rate = played.success_rate();
         if let Some(rate) = success_rate {
@@ -603,17 +606,12 @@ fn mean(xs: &VecDeque<f64>) -> f64 {
     }
 }
 
-async fn q_table_for(env: &SingleEnv, cfg: &TrainConfig) -> Result<Option<QTable>> {
-    let spec = env.client.env(&cfg.env_id).await?;
-    if !spec.summary.has_q_star {
-        return Ok(None);
-    }
+async fn q_table_for(env: &VecEnv, cfg: &TrainConfig) -> Result<Option<QTable>> {
     let q_star = env
-        .client
-        .q_star(&env.id, cfg.td.gamma)
+        .q_star(&cfg.env_id, cfg.td.gamma)
         .await
-        .context("fetch Q* for the Q-error metric")?;
-    Ok(Some(QTable::new(&q_star)?))
+        .context("for the Q-error metric")?;
+    Ok(q_star.map(|q| QTable::new(&q)).transpose()?)
 }
 
 /// Losses, Q and throughput since the last interval record.

@@ -1,23 +1,22 @@
 //! The env connection: a local env-server started for the run (or the
-//! `--env-url` servers), one vector instance of the K actor copies spread
-//! over the servers, and a single instance for evaluation.
+//! `--env-url` servers), and vector instances spread over the servers: the
+//! K actor copies, and the evaluation's copies.
 //!
 //! One file per job, so each can be read without the others:
 //! - `servers`: starting the local server or connecting to the given ones,
 //!   and the signals that end a run (which stop the local server);
 //! - `shape`: the env's observation widths and action space ([`EnvShape`]);
-//! - `vector`: the K actors ([`VecEnv`]), sharded over the servers;
-//! - `single`: the evaluation env ([`SingleEnv`]);
+//! - `vector`: K copies ([`VecEnv`]), sharded over the servers;
+//! - `keep_alive`: when an instance the server reaps when idle needs a touch;
 //! - `decode`: the server's observation values as f32 and image rows.
 
 mod decode;
+mod keep_alive;
 mod servers;
 mod shape;
-mod single;
 mod vector;
 
 pub use decode::{rows, Observations};
 pub use servers::{shutdown_signal, Servers};
 pub use shape::{ActionSpace, EnvShape};
-pub use single::{SingleEnv, SingleStep};
 pub use vector::{VecEnv, VecStep};

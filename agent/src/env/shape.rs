@@ -5,7 +5,7 @@ use anyhow::{bail, ensure, Result};
 use protocol::{Tensor, Value};
 
 use crate::net::conv::ImageShape;
-use crate::replay::{Action, ActionSpec, Actions, ObsLayout};
+use crate::replay::{ActionSpec, Actions, ObsLayout};
 
 /// What the learner needs to know of an env: flat observation width, the
 /// image beside it (if the observation has one) and its action space.
@@ -62,19 +62,6 @@ impl ActionSpace {
             ActionSpace::Discrete { .. } => ActionSpec::Discrete,
             ActionSpace::Box { low, .. } => ActionSpec::Continuous { dim: low.len() },
         }
-    }
-
-    /// One action as the server's JSON value.
-    pub(super) fn value(&self, action: &Action) -> Result<Value> {
-        Ok(match (self, action) {
-            (ActionSpace::Discrete { start, .. }, Action::Discrete(a)) => {
-                Value::Int(*a as i64 + start)
-            }
-            (ActionSpace::Box { .. }, Action::Continuous(v)) => {
-                Value::Tensor(Tensor::from_slice(&[v.len()], v)?)
-            }
-            _ => bail!("action {action:?} does not fit the action space {self}"),
-        })
     }
 
     /// `rows` actions (a vector step) as the server's JSON value.
