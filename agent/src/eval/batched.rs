@@ -14,6 +14,7 @@ use super::Evaluation;
 use crate::env::VecEnv;
 use crate::learner::{Learner, Rows};
 use crate::obs_norm::ObsNorm;
+use crate::replay::Actions;
 
 /// No env of ours runs this long; a guard against an env without a time limit.
 const MAX_EPISODE_STEPS: usize = 1_000_000;
@@ -103,7 +104,6 @@ async fn round(
     seed: u64,
     frames: Option<&Path>,
 ) -> Result<Vec<Episode>> {
-    let k = env.actors;
     let mut obs = env.reset(seed).await?;
     let mut episodes: Vec<Episode> = (0..copies)
         .map(|i| Episode {
@@ -128,12 +128,7 @@ async fn round(
         if let Some(n) = norm {
             n.apply(&mut scratch);
         }
-        let rows = Rows {
-            vector: &scratch,
-            pixels: &obs.pixels,
-            rows: k,
-        };
-        let actions = learner.greedy(rows)?;
+        let actions = greedy_rows(env, learner, &scratch, &obs.pixels, &ended)?;
         let step = env.step(&actions).await?;
         for (i, e) in episodes.iter_mut().enumerate() {
             if ended[i] {
@@ -158,6 +153,39 @@ async fn round(
         obs = step.obs;
     }
     bail!("an episode ran past {MAX_EPISODE_STEPS} steps")
+}
+
+/// One action per copy: a playing copy's greedy action computed on its
+/// own row (a matmul of more rows rounds differently, and the returns must
+/// be those of one episode at a time); a masked copy (ended, or beyond the
+/// round's episodes) repeats the first playing copy's.
+fn greedy_rows(
+    env: &VecEnv,
+    learner: &dyn Learner,
+    vector: &[f32],
+    pixels: &[u8],
+    ended: &[bool],
+) -> Result<Actions> {
+    let (d, p) = (env.shape.obs_dim, env.shape.layout().pixels);
+    let playing: Vec<Option<Actions>> = (0..env.actors)
+        .map(|i| {
+            if ended.get(i).is_none_or(|&e| e) {
+                return Ok(None);
+            }
+            let row = Rows {
+                vector: &vector[i * d..(i + 1) * d],
+                pixels: &pixels[i * p..(i + 1) * p],
+                rows: 1,
+            };
+            learner.greedy(row).map(Some)
+        })
+        .collect::<crate::Result<_>>()?;
+    let first = playing.iter().flatten().next().context("no copy is playing")?;
+    let mut actions = Actions::new(learner.action_spec());
+    for own in &playing {
+        actions.push_row_of(own.as_ref().unwrap_or(first), 0);
+    }
+    Ok(actions)
 }
 
 fn frame_path(dir: &Path, t: usize) -> std::path::PathBuf {

@@ -225,7 +225,7 @@ impl Actions {
     }
 
     /// Appends row `i` of `src` (same spec).
-    fn push_row_of(&mut self, src: &Actions, i: usize) {
+    pub fn push_row_of(&mut self, src: &Actions, i: usize) {
         match (self, src) {
             (Actions::Discrete(v), Actions::Discrete(s)) => v.push(s[i]),
             (Actions::Continuous { values, .. }, Actions::Continuous { dim, values: s }) => {
