@@ -35,7 +35,18 @@ struct Cli {
 enum Command {
     /// Train a learner; writes a run directory (config, metrics, checkpoints, plot).
     Train(Box<TrainCli>),
-    /// Play greedy episodes with a checkpoint and report the return.
+    /// Play greedy episodes with checkpoints and report the returns.
+    ///
+    /// Greedy episodes of each checkpoint on each env, spread over the servers
+    /// (one vector instance each), episode i reset with seed SEED + i whichever
+    /// server plays it. Prints a table, a row per (checkpoint, env): episodes, mean,
+    /// std, min, max, the interquartile mean (IQM: the mean of the middle 50%,
+    /// rliable's 25% trimmed mean) and a 95% confidence interval of the mean
+    /// (percentile bootstrap, 10,000 resamples, a fixed seeded RNG: the same
+    /// returns give the same interval).
+    ///
+    /// Exit status: 0; 1 on an error; 3 when --min-return is given and some
+    /// mean is below it (after the report is written); 130 on Ctrl-C / SIGTERM.
     Eval(EvalCli),
     /// List the paper's presets (Tables III and VIII) and the tuned per-env defaults.
     Presets,
@@ -128,22 +139,39 @@ struct TrainCli {
 struct EvalCli {
     /// A checkpoint directory (RUN/checkpoints/best, RUN/checkpoints/step-N), its
     /// learner file (<learner>.safetensors), or a run directory (its best
-    /// checkpoint, else its latest).
-    #[arg(long, value_name = "PATH")]
-    checkpoint: PathBuf,
-    /// Greedy episodes to play.
+    /// checkpoint, else its latest). Repeatable: each is evaluated.
+    #[arg(long = "checkpoint", value_name = "PATH", required = true)]
+    checkpoints: Vec<PathBuf>,
+    /// Env id to evaluate on (repeatable). Default: each checkpoint's own env.
+    /// Another env gets its default kwargs and must have the observation
+    /// and action shapes the checkpoint was trained on (else an error).
+    #[arg(long = "env", value_name = "ENV_ID")]
+    envs: Vec<String>,
+    /// Greedy episodes per (checkpoint, env), played in lockstep on vector
+    /// instances (in rounds beyond the servers' max_num_envs).
     #[arg(long, default_value_t = 10)]
     episodes: usize,
     /// Episode i is reset with seed SEED + i.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Also print one JSON object (mean_return, std_return, min_return,
-    /// max_return, returns, ...) as the last line.
+    /// Also print one JSON object per (checkpoint, env) (mean_return,
+    /// std_return, min_return, max_return, iqm_return, ci95_return, returns,
+    /// ...), the last lines of stdout.
     #[arg(long)]
     json: bool,
-    /// Write PNG frames of the first episode to this directory (render route).
+    /// Write PNG frames of episode 0 (the render route) to this directory;
+    /// one checkpoint and at most one env.
     #[arg(long, value_name = "DIR")]
     frames: Option<PathBuf>,
+    /// Write DIR/episodes.jsonl (one record per episode: checkpoint, env_id,
+    /// episode, seed, return, length, success where the env reports it,
+    /// server), DIR/summary.json and DIR/summary.md (the table).
+    #[arg(long, value_name = "DIR")]
+    report: Option<PathBuf>,
+    /// Exit with status 3 when any evaluated mean return is below X (after
+    /// writing the report): a CI gate on a checkpoint.
+    #[arg(long, value_name = "X", allow_negative_numbers = true)]
+    min_return: Option<f64>,
     #[command(flatten)]
     servers: ServerFlags,
 }
@@ -151,11 +179,12 @@ struct EvalCli {
 /// The env-servers a command uses instead of starting its own.
 #[derive(Args)]
 struct ServerFlags {
-    /// Use this env-server instead of starting one (repeatable: the actors are
-    /// spread over the servers, one vector instance each). A host name with
-    /// several addresses (a scaled compose service, a Kubernetes headless
-    /// Service) counts as one server per address. HTTP_PROXY, HTTPS_PROXY,
-    /// ALL_PROXY and NO_PROXY apply, except to loopback servers.
+    /// Use this env-server instead of starting one (repeatable: the actors,
+    /// or the evaluation's episodes, are spread over the servers, one vector
+    /// instance each). A host name with several addresses (a scaled compose
+    /// service, a Kubernetes headless Service) counts as one server per
+    /// address. HTTP_PROXY, HTTPS_PROXY, ALL_PROXY and NO_PROXY apply,
+    /// except to loopback servers.
     #[arg(long = "env-url", value_name = "URL")]
     env_urls: Vec<String>,
     /// Bearer token for the --env-url servers (started with a token).
@@ -210,6 +239,10 @@ fn main() -> ExitCode {
         Err(e) if e.is::<Interrupted>() => {
             eprintln!("agent: {e}");
             ExitCode::from(130)
+        }
+        Err(e) if e.is::<eval::BelowMinReturn>() => {
+            eprintln!("agent: {e}");
+            ExitCode::from(eval::BelowMinReturn::EXIT_CODE)
         }
         Err(e) => {
             eprintln!("agent: error: {e:#}");
@@ -381,11 +414,14 @@ impl TryFrom<EvalCli> for EvalArgs {
 
     fn try_from(e: EvalCli) -> Result<Self> {
         Ok(EvalArgs(eval::EvalArgs {
-            checkpoint: e.checkpoint,
+            checkpoints: e.checkpoints,
+            envs: e.envs,
             episodes: e.episodes,
             seed: e.seed,
             json: e.json,
             frames: e.frames,
+            report: e.report,
+            min_return: e.min_return,
             remote: e.servers.remote()?,
         }))
     }

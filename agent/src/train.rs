@@ -18,9 +18,9 @@ use serde_json::json;
 use crate::augment::RandomShift;
 use crate::config::TrainConfig;
 use crate::env::{
-    EnvShape, Failover, GaveUp, Observations, Remote, Role, Servers, SingleEnv, VecEnv, VecStep,
+    EnvShape, Failover, GaveUp, Observations, Remote, Role, Servers, VecEnv, VecStep,
 };
-use crate::eval::greedy_episodes;
+use crate::eval::{self, greedy_episodes};
 use crate::learner::{Exploration, Learner, Rows, RunPoint};
 use crate::metrics::{summary, Metrics};
 use crate::obs_norm::ObsNorm;
@@ -72,7 +72,8 @@ struct Trainer {
     cfg: TrainConfig,
     run: RunDir,
     envs: VecEnv,
-    eval_env: SingleEnv,
+    /// `eval_episodes` copies, one vector instance on the first server.
+    eval_env: VecEnv,
     /// Where the evaluation env is made again when its server is lost.
     eval_failover: Failover,
     /// The actors' current observations, raw, `[K * obs_dim]` (and their
@@ -296,7 +297,7 @@ impl Trainer {
         // reset has used: actor i's at step t is offset + K t + i.
         let fresh_seed =
             self.cfg.seed + RECREATE_SEED_OFFSET + self.cfg.actors as u64 * self.state.step;
-        let out = self.envs.step(&actions, fresh_seed).await?;
+        let out = self.envs.step_replacing_lost(&actions, fresh_seed).await?;
         self.record_server_events()?;
         self.store(&actions, &out)?;
         self.obs.vector.copy_from_slice(&out.obs.vector);
@@ -391,12 +392,12 @@ impl Trainer {
             refill(&mut t.pixels, &self.obs.pixels[i * p..(i + 1) * p]);
             refill(&mut t.next_pixels, &out.obs.pixels[i * p..(i + 1) * p]);
             t.action = actions.get(i);
-            t.reward = out.reward[i];
+            t.reward = out.reward[i] as f32;
             t.terminated = out.terminated[i];
             t.truncated = out.truncated[i];
             self.buffer.push(i, t)?;
             self.state.step += 1;
-            self.ep_return[i] += out.reward[i] as f64;
+            self.ep_return[i] += t.reward as f64;
             self.ep_len[i] += 1;
             if t.ends_episode() {
                 let (terminated, truncated) = (t.terminated, t.truncated);
@@ -550,7 +551,7 @@ impl Trainer {
         Ok(())
     }
 
-    /// Greedy episodes on the evaluation env; a new best is checkpointed and
+    /// Greedy episodes on the evaluation env, in lockstep; a new best is checkpointed and
     /// the learning curve redrawn.
     async fn evaluate(&mut self) -> Result<()> {
         let (cfg, learner) = (&self.cfg, self.learner.as_ref());
@@ -562,7 +563,7 @@ impl Trainer {
             .rerun(
                 &mut self.eval_env,
                 &Role::Evaluation,
-                |e| e.client.base_url(),
+                |e| e.server(0),
                 async |c| eval_env_on(c, cfg).await,
                 async |e| {
                     let seed = EVAL_SEED_OFFSET + cfg.seed;
@@ -572,11 +573,12 @@ impl Trainer {
             .await?;
         self.record_server_events()?;
         let (cfg, state) = (&self.cfg, &mut self.state);
-        let (mean, std, min, max) = summary(&played.returns);
+        let returns = played.returns();
+        let (mean, std, min, max) = summary(&returns);
         let mut record = json!({
             "kind": "eval", "step": state.step, "episodes_done": state.episodes,
             "mean_return": mean, "std_return": std, "min_return": min, "max_return": max,
-            "eval_episodes": played.returns.len(), "seconds": t.elapsed().as_secs_f64(),
+            "eval_episodes": returns.len(), "seconds": t.elapsed().as_secs_f64(),
         });
         let success_rate = played.success_rate();
         if let Some(rate) = success_rate {
@@ -720,30 +722,25 @@ fn mean(xs: &VecDeque<f64>) -> f64 {
     }
 }
 
-/// The evaluation env, on `client`'s server.
-async fn eval_env_on(client: &protocol::Client, cfg: &TrainConfig) -> Result<SingleEnv> {
-    let (env, _) = SingleEnv::create(
-        client,
+/// The evaluation env: `eval_episodes` copies on `client`'s server.
+async fn eval_env_on(client: &protocol::Client, cfg: &TrainConfig) -> Result<VecEnv> {
+    eval::create(
+        std::slice::from_ref(client),
         &cfg.env_id,
         &cfg.env_kwargs_json()?,
         &cfg.observation_config(),
+        cfg.eval_episodes,
         EVAL_SEED_OFFSET + cfg.seed,
     )
-    .await?;
-    Ok(env)
+    .await
 }
 
-async fn q_table_for(env: &SingleEnv, cfg: &TrainConfig) -> Result<Option<QTable>> {
-    let spec = env.client.env(&cfg.env_id).await?;
-    if !spec.summary.has_q_star {
-        return Ok(None);
-    }
+async fn q_table_for(env: &VecEnv, cfg: &TrainConfig) -> Result<Option<QTable>> {
     let q_star = env
-        .client
-        .q_star(&env.id, cfg.td.gamma)
+        .q_star(&cfg.env_id, cfg.td.gamma)
         .await
-        .context("fetch Q* for the Q-error metric")?;
-    Ok(Some(QTable::new(&q_star)?))
+        .context("for the Q-error metric")?;
+    Ok(q_star.map(|q| QTable::new(&q)).transpose()?)
 }
 
 /// Losses, Q and throughput since the last interval record.

@@ -1,11 +1,12 @@
-//! The K actor copies: one vector instance per server, made again on a
-//! live server when one is lost.
+//! K env copies: one vector instance per server (the actors, made again on
+//! a live server when one is lost; the evaluation's episodes).
 
 use anyhow::{ensure, Context, Result};
-use protocol::{Client, CreateInstance, Instance, Reset};
+use protocol::{Client, CreateInstance, Info, Instance, Reset, Tensor, VectorStepResult};
 
 use super::decode::{split, stacked, Observations, Split};
 use super::failover::{Failover, Loss, Role, ServerEvent};
+use super::keep_alive::Idle;
 use super::shape::{ActionSpace, EnvShape};
 use crate::replay::Actions;
 
@@ -16,7 +17,7 @@ pub struct VecStep {
     /// (an episode's real last one where it ended; the next episode's first
     /// where `autoreset`).
     pub obs: Observations,
-    pub reward: Vec<f32>,
+    pub reward: Vec<f64>,
     pub terminated: Vec<bool>,
     pub truncated: Vec<bool>,
     /// The copy reset on this step: not a transition.
@@ -24,6 +25,9 @@ pub struct VecStep {
     /// The server the copy's instance was lost on in this step: not a
     /// transition either; the copy was made again and reset elsewhere.
     pub lost: Vec<Option<String>>,
+    /// `info["is_success"]` per copy, where the env reports it
+    /// (gymnasium-robotics' and Stable-Baselines3's convention).
+    pub success: Vec<Option<bool>>,
 }
 
 /// One vector instance: copies `first..first + copies` of the K, on server
@@ -46,6 +50,7 @@ pub struct VecEnv {
     pub shape: EnvShape,
     pub actors: usize,
     stacked: bool,
+    idle: Idle,
 }
 
 impl VecEnv {
@@ -66,12 +71,14 @@ impl VecEnv {
         let mut action = None;
         let mut obs = Observations::default();
         let mut image = None;
+        let mut idle_timeouts_s = Vec::new();
         for (server, client) in clients.iter().take(servers).enumerate() {
             let copies = actors / servers + usize::from(server < actors % servers);
             let first = shards.iter().map(|s: &Shard| s.copies).sum();
             let (instance, split) =
                 start_shard(client, &request, copies, seed + first as u64, stacked).await?;
             action = Some(ActionSpace::from_protocol(&instance.action_space)?);
+            idle_timeouts_s.push(instance.idle_timeout_s);
             image = split.image;
             obs.extend(split);
             shards.push(Shard {
@@ -92,17 +99,80 @@ impl VecEnv {
             },
             actors,
             stacked,
+            idle: Idle::new(idle_timeouts_s),
         };
         Ok((env, obs))
     }
 
+    /// Resets every copy (copy `i` seeded `seed + i`); `[K * obs_dim]`.
+    pub async fn reset(&self, seed: u64) -> Result<Observations> {
+        self.idle.used();
+        let mut obs = Observations::default();
+        for shard in &self.shards {
+            let r = self.failover.servers()[shard.server]
+                .reset(&shard.id, &Reset::seeded(seed + shard.first as u64))
+                .await
+                .context("reset the envs")?;
+            obs.extend(split(&r.observation, shard.copies, true, self.stacked)?);
+        }
+        Ok(obs)
+    }
+
     /// Steps all copies with one action each; servers step concurrently. A
-    /// shard whose instance was lost is made again, its copies reset with
-    /// seeds `fresh_seed + i` (copy `i` of the K): their entries are then
-    /// the reset's observations, `lost` names the server, and they are no
-    /// transition. The other shards' steps are as usual.
-    pub async fn step(&mut self, actions: &Actions, fresh_seed: u64) -> Result<VecStep> {
-        ensure!(actions.len() == self.actors, "one action per actor");
+    /// lost instance is an error here, as any other (an evaluation is
+    /// played again from its start instead: `Failover::rerun`).
+    pub async fn step(&self, actions: &Actions) -> Result<VecStep> {
+        let mut out = VecStep::default();
+        for (s, result) in self.send(actions).await?.into_iter().enumerate() {
+            self.push(&mut out, s, result.context("step the envs")?)?;
+        }
+        Ok(out)
+    }
+
+    /// As [`VecEnv::step`], but a shard whose instance was lost is made
+    /// again, its copies reset with seeds `fresh_seed + i` (copy `i` of the
+    /// K): their entries are then the reset's observations, `lost` names the
+    /// server, and they are no transition. The other shards' steps are as
+    /// usual.
+    pub async fn step_replacing_lost(
+        &mut self,
+        actions: &Actions,
+        fresh_seed: u64,
+    ) -> Result<VecStep> {
+        let mut out = VecStep::default();
+        for (s, result) in self.send(actions).await?.into_iter().enumerate() {
+            let e = match result {
+                Ok(r) => {
+                    self.push(&mut out, s, r)?;
+                    continue;
+                }
+                Err(e) => anyhow::Error::new(e).context("step the actors' envs"),
+            };
+            let Some(loss) = Loss::of(&e) else {
+                return Err(e);
+            };
+            let copies = self.shards[s].copies;
+            let server = self.failover.servers()[self.shards[s].server]
+                .base_url()
+                .to_owned();
+            out.obs.extend(self.replace(s, loss, &e, fresh_seed).await?);
+            out.reward.extend(std::iter::repeat_n(0.0, copies));
+            for flags in [&mut out.terminated, &mut out.truncated, &mut out.autoreset] {
+                flags.extend(std::iter::repeat_n(false, copies));
+            }
+            out.lost.extend(std::iter::repeat_n(Some(server), copies));
+            out.success.extend(std::iter::repeat_n(None, copies));
+        }
+        Ok(out)
+    }
+
+    /// Sends each shard its actions, all at once; each shard's answer.
+    async fn send(
+        &self,
+        actions: &Actions,
+    ) -> Result<Vec<protocol::Result<VectorStepResult>>> {
+        ensure!(actions.len() == self.actors, "one action per copy");
+        self.idle.used();
         let mut handles = Vec::new();
         for shard in &self.shards {
             let action = self
@@ -115,37 +185,25 @@ impl VecEnv {
                 client.step_vector(&id, &action).await
             }));
         }
-        let mut out = VecStep::default();
-        for (s, handle) in handles.into_iter().enumerate() {
-            let copies = self.shards[s].copies;
-            match handle.await.context("the step task failed")? {
-                Ok(r) => {
-                    out.obs
-                        .extend(split(&r.observation, copies, true, self.stacked)?);
-                    out.reward.extend(r.reward.iter().map(|&x| x as f32));
-                    out.terminated.extend(&r.terminated);
-                    out.truncated.extend(&r.truncated);
-                    out.autoreset.extend(&r.autoreset);
-                    out.lost.extend(std::iter::repeat_n(None, copies));
-                }
-                Err(e) => {
-                    let e = anyhow::Error::new(e).context("step the actors' envs");
-                    let Some(loss) = Loss::of(&e) else {
-                        return Err(e);
-                    };
-                    let server = self.failover.servers()[self.shards[s].server]
-                        .base_url()
-                        .to_owned();
-                    out.obs.extend(self.replace(s, loss, &e, fresh_seed).await?);
-                    out.reward.extend(std::iter::repeat_n(0.0, copies));
-                    for flags in [&mut out.terminated, &mut out.truncated, &mut out.autoreset] {
-                        flags.extend(std::iter::repeat_n(false, copies));
-                    }
-                    out.lost.extend(std::iter::repeat_n(Some(server), copies));
-                }
-            }
+        let mut results = Vec::with_capacity(handles.len());
+        for handle in handles {
+            results.push(handle.await.context("the step task failed")?);
         }
-        Ok(out)
+        Ok(results)
+    }
+
+    /// Appends shard `s`'s step to `out`.
+    fn push(&self, out: &mut VecStep, s: usize, r: VectorStepResult) -> Result<()> {
+        let copies = self.shards[s].copies;
+        out.obs
+            .extend(split(&r.observation, copies, true, self.stacked)?);
+        out.reward.extend(&r.reward);
+        out.terminated.extend(&r.terminated);
+        out.truncated.extend(&r.truncated);
+        out.autoreset.extend(&r.autoreset);
+        out.lost.extend(std::iter::repeat_n(None, copies));
+        out.success.extend(successes(&r.info, copies)?);
+        Ok(())
     }
 
     /// Makes shard `s` again after `err` lost it, resetting its copies
@@ -200,6 +258,59 @@ impl VecEnv {
         self.failover.take_events()
     }
 
+    /// The frame of copy `copy`.
+    pub async fn render(&self, copy: usize) -> Result<Tensor> {
+        self.idle.used();
+        let (shard, index) = self.shard_of(copy);
+        self.failover.servers()[shard.server]
+            .render(&shard.id, index)
+            .await
+            .context("render a frame")
+    }
+
+    /// The base URL of the server that steps copy `copy`.
+    pub fn server(&self, copy: usize) -> &str {
+        self.failover.servers()[self.shard_of(copy).0.server].base_url()
+    }
+
+    /// Q* of the env's layout (copies share their kwargs), for an env that
+    /// has one.
+    pub async fn q_star(&self, env_id: &str, gamma: f64) -> Result<Option<protocol::QStar>> {
+        let shard = &self.shards[0];
+        let client = &self.failover.servers()[shard.server];
+        if !client.env(env_id).await?.summary.has_q_star {
+            return Ok(None);
+        }
+        self.idle.used();
+        let q = client.q_star(&shard.id, gamma).await;
+        Ok(Some(q.context("fetch Q*")?))
+    }
+
+    /// Touches the instances once half the server's idle timeout has passed
+    /// unused (the evaluation env waits `eval_interval` steps between uses).
+    pub async fn keep_alive(&self) -> Result<()> {
+        if !self.idle.due() {
+            return Ok(());
+        }
+        self.idle.used();
+        for shard in &self.shards {
+            self.failover.servers()[shard.server]
+                .instance(&shard.id)
+                .await
+                .context("keep the env instances alive")?;
+        }
+        Ok(())
+    }
+
+    fn shard_of(&self, copy: usize) -> (&Shard, usize) {
+        let shard = self
+            .shards
+            .iter()
+            .find(|s| copy < s.first + s.copies)
+            .unwrap_or_else(|| panic!("copy {copy} of {}", self.actors));
+        (shard, copy - shard.first)
+    }
+
     /// Closes the instances (the server would reap them when idle anyway).
     pub async fn close(&self) {
         for shard in &self.shards {
@@ -242,4 +353,27 @@ async fn start_shard(
     };
     let split = split(&r.observation, copies, true, stacked)?;
     Ok((instance, split))
+}
+
+/// `info["is_success"]` of `n` copies: gymnasium's vector layout, the values
+/// beside a `_is_success` mask of the copies that reported one.
+fn successes(info: &Info, n: usize) -> Result<Vec<Option<bool>>> {
+    let Some(values) = info.get("is_success") else {
+        return Ok(vec![None; n]);
+    };
+    let flags = |v: &serde_json::Value| -> Result<Vec<bool>> {
+        let t: Tensor = serde_json::from_value(v.clone()).context("info is_success")?;
+        ensure!(t.len() == n, "info is_success of {} copies, not {n}", t.len());
+        Ok(t.to_bool())
+    };
+    let values = flags(values)?;
+    let mask = match info.get("_is_success") {
+        Some(m) => flags(m)?,
+        None => vec![true; n],
+    };
+    Ok(values
+        .into_iter()
+        .zip(mask)
+        .map(|(v, m)| m.then_some(v))
+        .collect())
 }
