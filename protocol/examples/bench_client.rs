@@ -8,22 +8,33 @@
 //! bench_client vector --url U --num-envs 64 --steps N
 //! bench_client pixels --url U --steps N [--env CartPole-v1|Pendulum-v1] [--size 84]
 //! bench_client flask  --url U --steps N
+//! bench_client fleet  --url U [--url U ...] --num-envs 16 --steps N [--env E]
 //! ```
+//!
+//! Every mode takes `--token T` (default: `$ENV_SERVER_TOKEN`), the bearer
+//! token of a server that needs one. `fleet` spreads `--num-envs` copies over
+//! its servers as the agent's `VecEnv` does (one vector instance each, the
+//! first servers one copy more when it does not divide) and steps them all in
+//! lockstep, the servers concurrently (`scripts/bench_fleet.py`).
 //!
 //! Each mode prints one JSON line on stdout: `steps_per_s` (requests per second
 //! over the whole timed loop, resets included), `env_steps_per_s`, and the
-//! round-trip latency of the step requests alone (`p50_us`, `p99_us`, ...).
-//! Actions are random and valid; an episode that ends is reset.
+//! round-trip latency of the step requests alone (`p50_us`, `p99_us`, ...;
+//! in `fleet`, of a whole lockstep step). Actions are random and valid; an
+//! episode that ends is reset.
 
 use std::time::{Duration, Instant};
 
-use protocol::{Client, CreateInstance, ObservationConfig, Reset, Tensor, Value};
+use protocol::{
+    Client, CreateInstance, ObservationConfig, Reset, Space, Tensor, Value, Vectorization,
+};
 
 type Res<T> = Result<T, Box<dyn std::error::Error>>;
 
 struct Args {
     mode: String,
-    url: String,
+    urls: Vec<String>,
+    token: Option<String>,
     steps: usize,
     warmup: Option<usize>,
     num_envs: usize,
@@ -34,8 +45,9 @@ struct Args {
 
 fn usage() -> ! {
     eprintln!(
-        "usage: bench_client (single|vector|pixels|flask) --url URL --steps N \
-         [--warmup W] [--num-envs 64] [--env CartPole-v1|Pendulum-v1] [--size 84] [--seed 0]"
+        "usage: bench_client (single|vector|pixels|flask|fleet) --url URL [--url URL ...] \
+         --steps N [--token T] [--warmup W] [--num-envs 64] [--env CartPole-v1] [--size 84] \
+         [--seed 0]  (several --url in fleet mode only)"
     );
     std::process::exit(2)
 }
@@ -43,12 +55,18 @@ fn usage() -> ! {
 fn parse_args() -> Args {
     let mut it = std::env::args().skip(1);
     let mode = it.next().unwrap_or_else(|| usage());
-    if !matches!(mode.as_str(), "single" | "vector" | "pixels" | "flask") {
+    if !matches!(
+        mode.as_str(),
+        "single" | "vector" | "pixels" | "flask" | "fleet"
+    ) {
         usage()
     }
     let mut a = Args {
         mode,
-        url: String::new(),
+        urls: Vec::new(),
+        token: std::env::var("ENV_SERVER_TOKEN")
+            .ok()
+            .filter(|t| !t.is_empty()),
         steps: 10_000,
         warmup: None,
         num_envs: 64,
@@ -60,7 +78,8 @@ fn parse_args() -> Args {
         let value = it.next().unwrap_or_else(|| usage());
         let num = || value.parse::<u64>().unwrap_or_else(|_| usage());
         match flag.as_str() {
-            "--url" => a.url = value.clone(),
+            "--url" => a.urls.push(value.clone()),
+            "--token" => a.token = Some(value.clone()),
             "--steps" => a.steps = num() as usize,
             "--warmup" => a.warmup = Some(num() as usize),
             "--num-envs" => a.num_envs = num() as usize,
@@ -70,10 +89,26 @@ fn parse_args() -> Args {
             _ => usage(),
         }
     }
-    if a.url.is_empty() || a.steps == 0 {
+    if a.urls.is_empty() || a.steps == 0 || (a.urls.len() > 1 && a.mode != "fleet") {
         usage()
     }
     a
+}
+
+impl Args {
+    /// The server of the one-server modes.
+    fn url(&self) -> &str {
+        &self.urls[0]
+    }
+
+    fn client(&self, url: &str) -> Res<Client> {
+        let builder = Client::builder(url);
+        Ok(match &self.token {
+            Some(token) => builder.token(token),
+            None => builder,
+        }
+        .build()?)
+    }
 }
 
 /// xorshift64*: random actions without a dependency.
@@ -96,6 +131,79 @@ impl Rng {
     fn uniform(&mut self, lo: f32, hi: f32) -> f32 {
         lo + (hi - lo) * ((self.next() >> 40) as f32 / (1u64 << 24) as f32)
     }
+}
+
+/// Random valid actions of a discrete or bounded box space.
+enum Actions {
+    Discrete {
+        n: u64,
+        start: i64,
+    },
+    Box {
+        shape: Vec<usize>,
+        low: Vec<f32>,
+        high: Vec<f32>,
+    },
+}
+
+impl Actions {
+    fn of(space: &Space) -> Res<Actions> {
+        match space {
+            Space::Discrete { n, start } => Ok(Actions::Discrete {
+                n: *n as u64,
+                start: *start,
+            }),
+            Space::Box {
+                shape, low, high, ..
+            } => {
+                let (low, high) = (low.to_f32(), high.to_f32());
+                if low.iter().chain(&high).any(|x| !x.is_finite()) {
+                    return Err("the action space is unbounded".into());
+                }
+                Ok(Actions::Box {
+                    shape: shape.clone(),
+                    low,
+                    high,
+                })
+            }
+            _ => Err("the action space is neither discrete nor a box".into()),
+        }
+    }
+
+    /// One action.
+    fn one(&self, rng: &mut Rng) -> Res<Value> {
+        Ok(match self {
+            Actions::Discrete { n, start } => Value::Int(start + rng.below(*n) as i64),
+            Actions::Box { shape, low, high } => {
+                Value::Tensor(Tensor::from_slice(shape, &uniform(rng, low, high, 1))?)
+            }
+        })
+    }
+
+    /// The actions of `copies` copies, stacked for a vector step.
+    fn batch(&self, rng: &mut Rng, copies: usize) -> Res<Value> {
+        Ok(Value::Tensor(match self {
+            Actions::Discrete { n, start } => {
+                let a: Vec<i64> = (0..copies).map(|_| start + rng.below(*n) as i64).collect();
+                Tensor::from_slice(&[copies], &a)?
+            }
+            Actions::Box { shape, low, high } => {
+                let batched: Vec<usize> = std::iter::once(copies)
+                    .chain(shape.iter().copied())
+                    .collect();
+                Tensor::from_slice(&batched, &uniform(rng, low, high, copies))?
+            }
+        }))
+    }
+}
+
+/// `copies` draws of a box's every element, uniform in `[low, high)`.
+fn uniform(rng: &mut Rng, low: &[f32], high: &[f32], copies: usize) -> Vec<f32> {
+    let mut v = Vec::with_capacity(copies * low.len());
+    for _ in 0..copies {
+        v.extend(low.iter().zip(high).map(|(l, h)| rng.uniform(*l, *h)));
+    }
+    v
 }
 
 /// Step latencies (ns) of the timed loop and its wall time.
@@ -187,26 +295,19 @@ async fn measure(
     })
 }
 
-fn client(url: &str) -> Res<Client> {
-    Ok(Client::new(url)?)
-}
-
 /// A single CartPole-v1 (or `--env`) instance, state observations.
 async fn single(a: &Args) -> Res<serde_json::Value> {
-    let c = client(&a.url)?;
+    let c = a.client(a.url())?;
     let inst = c
         .create_instance(&CreateInstance::new(a.env.clone()).seed(a.seed))
         .await?;
     let id = inst.instance_id.clone();
-    let n_actions = inst
-        .action_space
-        .n()
-        .ok_or("single mode needs a discrete action space")? as u64;
+    let actions = Actions::of(&inst.action_space)?;
     let mut rng = Rng::new(a.seed);
     let mut checksum = 0f64;
     c.reset(&id, &Reset::seeded(a.seed)).await?;
     let t = measure(warmup_of(a, 20), a.steps, async || {
-        let action = Value::Int(rng.below(n_actions) as i64);
+        let action = actions.one(&mut rng)?;
         let start = Instant::now();
         let r = c.step(&id, &action).await?;
         let obs = r
@@ -233,7 +334,7 @@ async fn single(a: &Args) -> Res<serde_json::Value> {
 
 /// One vector instance of `num_envs` copies (server-side autoreset).
 async fn vector(a: &Args) -> Res<serde_json::Value> {
-    let c = client(&a.url)?;
+    let c = a.client(a.url())?;
     let inst = c
         .create_instance(
             &CreateInstance::new(a.env.clone())
@@ -242,21 +343,14 @@ async fn vector(a: &Args) -> Res<serde_json::Value> {
         )
         .await?;
     let id = inst.instance_id.clone();
-    let n_actions = inst
-        .action_space
-        .n()
-        .ok_or("vector mode needs a discrete action space")? as u64;
+    let actions = Actions::of(&inst.action_space)?;
     let n = a.num_envs;
     let mut rng = Rng::new(a.seed);
     c.reset(&id, &Reset::seeded(a.seed)).await?;
     let mut checksum = 0f64;
     let mut episodes = 0usize;
-    let mut actions = vec![0i64; n];
     let t = measure(warmup_of(a, 20).min(200), a.steps, async || {
-        for x in actions.iter_mut() {
-            *x = rng.below(n_actions) as i64;
-        }
-        let action = Value::Tensor(Tensor::from_slice(&[n], &actions)?);
+        let action = actions.batch(&mut rng, n)?;
         let start = Instant::now();
         let r = c.step_vector(&id, &action).await?;
         let obs = r
@@ -284,7 +378,7 @@ async fn vector(a: &Args) -> Res<serde_json::Value> {
 
 /// Pixel observations `[size, size, 3]` uint8, decoded every step.
 async fn pixels(a: &Args) -> Res<serde_json::Value> {
-    let c = client(&a.url)?;
+    let c = a.client(a.url())?;
     let inst = c
         .create_instance(
             &CreateInstance::new(a.env.clone())
@@ -293,31 +387,14 @@ async fn pixels(a: &Args) -> Res<serde_json::Value> {
         )
         .await?;
     let id = inst.instance_id.clone();
-    let discrete = inst.action_space.n();
-    let bounds = inst.action_space.bounds_f32();
-    let shape: Vec<usize> = inst
-        .action_space
-        .shape()
-        .map(|s| s.to_vec())
-        .unwrap_or_default();
+    let actions = Actions::of(&inst.action_space)?;
     let want = (a.size as usize) * (a.size as usize) * 3;
     let mut rng = Rng::new(a.seed);
     let mut checksum = 0u64;
     let mut bytes_per_frame = 0usize;
     c.reset(&id, &Reset::seeded(a.seed)).await?;
     let t = measure(warmup_of(a, 10).min(100), a.steps, async || {
-        let action = match (discrete, &bounds) {
-            (Some(k), _) => Value::Int(rng.below(k as u64) as i64),
-            (None, Some((lo, hi))) => {
-                let v: Vec<f32> = lo
-                    .iter()
-                    .zip(hi)
-                    .map(|(l, h)| rng.uniform(*l, *h))
-                    .collect();
-                Value::Tensor(Tensor::from_slice(&shape, &v)?)
-            }
-            _ => return Err("pixels mode needs a discrete or box action space".into()),
-        };
+        let action = actions.one(&mut rng)?;
         let start = Instant::now();
         let r = c.step(&id, &action).await?;
         let frame = r
@@ -343,6 +420,77 @@ async fn pixels(a: &Args) -> Res<serde_json::Value> {
     Ok(t.report("pixels", &a.env, 1, extra))
 }
 
+/// One server's vector instance in `fleet` mode.
+struct Shard {
+    client: Client,
+    id: String,
+    copies: usize,
+}
+
+/// `num_envs` copies spread over the servers, stepped in lockstep with the
+/// servers concurrently (as the agent's `VecEnv`); a step's latency is the
+/// slowest server's.
+async fn fleet(a: &Args) -> Res<serde_json::Value> {
+    let servers = a.urls.len().min(a.num_envs);
+    let mut shards = Vec::new();
+    let mut actions = None;
+    for (s, url) in a.urls.iter().take(servers).enumerate() {
+        let copies = a.num_envs / servers + usize::from(s < a.num_envs % servers);
+        let client = a.client(url)?;
+        let request = CreateInstance {
+            num_envs: Some(copies),
+            vectorization: Vectorization::Sync,
+            ..CreateInstance::new(a.env.clone())
+        };
+        let inst = client.create_instance(&request).await?;
+        actions = Some(Actions::of(&inst.action_space)?);
+        shards.push(Shard {
+            client,
+            id: inst.instance_id,
+            copies,
+        });
+    }
+    let actions = actions.ok_or("no server")?;
+    let mut offset = 0;
+    for shard in &shards {
+        let seed = a.seed + offset as u64;
+        shard.client.reset(&shard.id, &Reset::seeded(seed)).await?;
+        offset += shard.copies;
+    }
+    let mut rng = Rng::new(a.seed);
+    let mut checksum = 0f64;
+    let mut episodes = 0usize;
+    let t = measure(warmup_of(a, 20).min(200), a.steps, async || {
+        let mut handles = Vec::with_capacity(shards.len());
+        let start = Instant::now();
+        for shard in &shards {
+            let action = actions.batch(&mut rng, shard.copies)?;
+            let (client, id) = (shard.client.clone(), shard.id.clone());
+            handles.push(tokio::spawn(async move {
+                let r = client.step_vector(&id, &action).await?;
+                let obs = r.observation.as_tensor().map(|t| t.to_f32());
+                Ok::<_, protocol::Error>((r, obs))
+            }));
+        }
+        for handle in handles {
+            let (r, obs) = handle.await??;
+            let obs = obs.ok_or("observation is no tensor")?;
+            checksum += obs[0] as f64 + r.reward.iter().sum::<f64>();
+            episodes += r.autoreset.iter().filter(|&&x| x).count();
+        }
+        Ok(Stepped::since(start, false))
+    })
+    .await?;
+    for shard in &shards {
+        shard.client.close_instance(&shard.id).await?;
+    }
+    let copies: Vec<usize> = shards.iter().map(|s| s.copies).collect();
+    let extra = serde_json::json!({
+        "checksum": checksum, "episodes": episodes, "servers": servers, "copies": copies,
+    });
+    Ok(t.report("fleet", &a.env, a.num_envs, extra))
+}
+
 /// The Flask baseline: gym-http-api style routes, nested-list observations.
 async fn flask(a: &Args) -> Res<serde_json::Value> {
     use reqwest::header::CONTENT_TYPE;
@@ -353,7 +501,7 @@ async fn flask(a: &Args) -> Res<serde_json::Value> {
         .pool_idle_timeout(Duration::from_secs(4))
         .connect_timeout(Duration::from_secs(5))
         .build()?;
-    let base = a.url.trim_end_matches('/').to_string();
+    let base = a.url().trim_end_matches('/').to_string();
     async fn post(
         http: &reqwest::Client,
         url: &str,
@@ -441,6 +589,7 @@ async fn main() {
         "vector" => vector(&a).await,
         "pixels" => pixels(&a).await,
         "flask" => flask(&a).await,
+        "fleet" => fleet(&a).await,
         _ => usage(),
     };
     match result {
