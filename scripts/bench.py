@@ -329,13 +329,6 @@ def bench_encoding(reps: int) -> dict:
 
 # --------------------------------------------------------------------------- report
 
-def _loadavg() -> str | None:
-    try:
-        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
-    except OSError:
-        return None
-
-
 def machine_info() -> dict:
     def ver(pkg):
         try:
@@ -351,7 +344,7 @@ def machine_info() -> dict:
 
     gib = machine.memory_gib()
     return {
-        "loadavg_start": _loadavg(),
+        "loadavg_start": machine.loadavg(),
         "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "nproc": os.cpu_count(),
         "cpu": machine.cpu_model(),
@@ -799,7 +792,7 @@ def main(argv=None) -> int:
     r["rounds"] = series
     for key, rounds in series.items():
         r[key] = combine(rounds)
-    r["machine"]["loadavg_end"] = _loadavg()
+    r["machine"]["loadavg_end"] = machine.loadavg()
     r["targets"] = evaluate(r)
     r["elapsed_s"] = round(time.monotonic() - t_start, 1)
     if a.quick:

@@ -23,3 +23,11 @@ def memory_gib() -> float | None:
     except OSError:
         pass
     return None
+
+
+def loadavg() -> str | None:
+    """The 1, 5 and 15-minute load averages, as /proc/loadavg gives them."""
+    try:
+        return " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        return None
