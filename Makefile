@@ -10,7 +10,7 @@ CARGO  ?= cargo
 export MUJOCO_GL ?= egl
 export ENV_SERVER_PYTHON ?= $(abspath $(PY))
 
-.PHONY: setup run demo test test-fast test-learning bench bench-agent experiments lock clean
+.PHONY: setup run demo test test-fast test-learning bench bench-agent bench-fleet experiments lock clean
 
 setup: $(VENV)/.installed
 	$(CARGO) build --release --workspace
@@ -53,6 +53,11 @@ bench: setup
 # Learner vs PyTorch (set TORCH_PYTHON to a Python with torch) and K-actor scaling.
 bench-agent: setup
 	$(PY) scripts/bench_agent.py
+
+# env-server containers: container-to-container round trip and replica scaling
+# (needs docker and the image of docker/env-server.Dockerfile; never pulls).
+bench-fleet: setup
+	$(PY) scripts/bench_fleet.py
 
 # The learning experiments of docs/RESULTS.md (hours on 2 cores; complete runs are skipped).
 experiments: setup
