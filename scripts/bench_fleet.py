@@ -293,7 +293,16 @@ def write_markdown(r: dict, path: Path, json_path: Path) -> None:
           "rows measure contention, not what 4 replicas on 4 cores would give. Scaling beyond the core "
           "count needs more cores or more machines.",
           "- The lockstep step waits for its slowest replica, so one slow or shared replica holds back "
-          "all the actors.", ""]
+          "all the actors."]
+    worse = [f"{env} {n} replicas {statistics.median(d['scaling']):.2f}x" for env, by_n in r["fleet"].items()
+             for n, d in by_n.items() if 1 < int(n) <= nproc and statistics.median(d["scaling"]) < 1]
+    if worse:
+        L.append(f"- In this run even replicas within the core count gave fewer env-steps/s than one ({', '.join(worse)}): "
+                 "with the cores already busy (see the load average) a second replica got no core of its own, "
+                 "while every replica adds its own per-request work (HTTP, JSON, a wake-up) to each lockstep "
+                 "step, which waits for the slowest. So the per-replica figure above is what a replica gives "
+                 "sharing a loaded machine, less than one on a core of its own.")
+    L.append("")
     notes = list(r.get("notes", []))
     if notes:
         L += ["### Notes", "", *[f"- {n}" for n in notes], ""]
