@@ -312,7 +312,7 @@ impl Trainer {
             .rerun(
                 &mut self.eval_env,
                 &Role::Evaluation,
-                |e| e.client.base_url(),
+                |e| e.server(0),
                 async |c| eval_env_on(c, cfg).await,
                 async |e| e.keep_alive().await,
             )
