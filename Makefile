@@ -10,7 +10,7 @@ CARGO  ?= cargo
 export MUJOCO_GL ?= egl
 export ENV_SERVER_PYTHON ?= $(abspath $(PY))
 
-.PHONY: setup run demo test test-fast test-learning bench bench-agent bench-fleet experiments lock clean
+.PHONY: setup run demo test test-fast test-learning test-docker bench bench-agent bench-fleet experiments lock clean
 
 setup: $(VENV)/.installed
 	$(CARGO) build --release --workspace
@@ -47,6 +47,11 @@ test-fast: $(VENV)/.installed
 
 test-learning: $(VENV)/.installed
 	$(TEST_LEARNING)
+
+# The images built on local bases, and the fleet in real containers
+# (docker/test.sh; skipped, saying why, without a Docker engine).
+test-docker: $(VENV)/.installed
+	bash docker/test.sh
 
 bench: setup
 	$(PY) scripts/bench.py
