@@ -261,7 +261,7 @@ mod tests {
         assert_eq!(floats_view.dtype(), safetensors::Dtype::F32);
         assert_eq!(floats_view.shape(), [3]);
         assert_eq!(st.tensor("flags").unwrap().dtype(), safetensors::Dtype::BOOL);
-        assert_eq!(st.tensor("ids").unwrap().data(), bytemuck::cast_slice(&ids));
+        assert_eq!(st.tensor("ids").unwrap().data(), bytemuck::cast_slice::<u64, u8>(&ids));
 
         let (mut file, meta): (ArrayFile, Meta) = ArrayFile::open(&path).unwrap();
         assert_eq!(meta, Meta { next: 9 });

@@ -304,7 +304,7 @@ impl Replay for BacktrackReplay {
         shape.alpha = self.per.map(|p| p.alpha);
         shape.buckets = Some([self.buckets.exact, self.buckets.per_octave]);
         let mut s = self.storage.snapshot(shape);
-        s.meta.max_raw = self.per.map(|_| self.max_raw);
+        s.meta.max_raw_bits = self.per.map(|_| self.max_raw.to_bits());
         self.groups.snapshot(&mut s.arrays);
         s
     }
@@ -314,7 +314,8 @@ impl Replay for BacktrackReplay {
         self.groups.restore(file, self.storage.len())?;
         if self.per.is_some() {
             self.max_raw = meta
-                .max_raw
+                .max_raw_bits
+                .map(f64::from_bits)
                 .ok_or_else(|| file.corrupt("no largest TD priority"))?;
         }
         Ok(())

@@ -196,7 +196,7 @@ impl Replay for PrioritizedReplay {
         let mut shape = self.storage.shape(SamplerKind::Per);
         shape.alpha = Some(self.config.alpha);
         let mut s = self.storage.snapshot(shape);
-        s.meta.max_raw = Some(self.max_raw);
+        s.meta.max_raw_bits = Some(self.max_raw.to_bits());
         s.arrays
             .push(("per.priorities", Array::of(self.tree.leaves())));
         s
@@ -209,7 +209,8 @@ impl Replay for PrioritizedReplay {
             .filter(|t| t.capacity() == self.storage.capacity())
             .ok_or_else(|| file.corrupt("the PER priorities do not fit the buffer"))?;
         self.max_raw = meta
-            .max_raw
+            .max_raw_bits
+            .map(f64::from_bits)
             .ok_or_else(|| file.corrupt("no largest PER priority"))?;
         Ok(())
     }

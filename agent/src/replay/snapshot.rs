@@ -39,8 +39,10 @@ pub struct Meta {
     pub len: usize,
     pub next_id: u64,
     pub longest_episode: u64,
-    /// The largest raw TD priority seen (PER, BT + PER).
-    pub max_raw: Option<f64>,
+    /// The largest raw TD priority seen (PER, BT + PER), as `f64::to_bits`:
+    /// serde_json does not read every f64 back to the same bits, and a
+    /// restored buffer must prioritise exactly as the saved one.
+    pub max_raw_bits: Option<u64>,
 }
 
 /// A buffer's whole state, borrowed from it.

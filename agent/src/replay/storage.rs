@@ -265,7 +265,7 @@ impl Storage {
                 len: self.len(),
                 next_id: self.next_id,
                 longest_episode: self.longest_episode,
-                max_raw: None,
+                max_raw_bits: None,
             },
             arrays,
         }
