@@ -113,9 +113,15 @@ impl ClientBuilder {
             ),
             None => None,
         };
+        let base: Arc<str> = self.base_url.trim_end_matches('/').into();
+        let name = match self.pin {
+            Some(addr) => format!("{base} @ {addr}").into(),
+            None => base.clone(),
+        };
         Ok(Client {
             http,
-            base: self.base_url.trim_end_matches('/').into(),
+            base,
+            name,
             auth,
             timeout: self.timeout,
             retry: self.retry,
@@ -128,6 +134,8 @@ impl ClientBuilder {
 pub struct Client {
     http: reqwest::Client,
     base: Arc<str>,
+    /// `base`, and the address a pinned client connects to.
+    name: Arc<str>,
     auth: Option<HeaderValue>,
     timeout: Duration,
     retry: Retry,
@@ -175,6 +183,13 @@ impl Client {
 
     pub fn base_url(&self) -> &str {
         &self.base
+    }
+
+    /// The server as logs and records name it: the base URL, followed by
+    /// the address for a pinned client (`http://env-server:8000 @
+    /// 172.18.0.3:8000`), since a name's replicas share their URL.
+    pub fn name(&self) -> &str {
+        &self.name
     }
 
     pub async fn health(&self) -> Result<Health> {

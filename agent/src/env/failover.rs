@@ -279,7 +279,7 @@ impl Failover {
             self.down[from] = Some(Instant::now());
         }
         self.push(ServerEvent::Lost {
-            server: self.servers[from].base_url().to_owned(),
+            server: self.servers[from].name().to_owned(),
             role: role.clone(),
             loss,
             error: format!("{err:#}"),
@@ -309,14 +309,14 @@ impl Failover {
                     Ok(made) => {
                         if let Some(since) = self.down[j].take() {
                             self.push(ServerEvent::Recovered {
-                                server: self.servers[j].base_url().to_owned(),
+                                server: self.servers[j].name().to_owned(),
                                 after_s: since.elapsed().as_secs_f64(),
                             });
                         }
                         self.push(ServerEvent::Recreated {
                             role: role.clone(),
-                            from: self.servers[from].base_url().to_owned(),
-                            to: self.servers[j].base_url().to_owned(),
+                            from: self.servers[from].name().to_owned(),
+                            to: self.servers[j].name().to_owned(),
                             instance_id: id(&made),
                         });
                         return Ok((made, j));
@@ -338,7 +338,7 @@ impl Failover {
             }
             if !backoff.wait().await {
                 let gave_up = GaveUp {
-                    server: self.servers[from].base_url().to_owned(),
+                    server: self.servers[from].name().to_owned(),
                     role: role.clone(),
                     after_s: backoff.elapsed().as_secs_f64(),
                     error: last.map_or_else(String::new, |e| format!("{e:#}")),
@@ -372,7 +372,7 @@ impl Failover {
             let from = self
                 .servers
                 .iter()
-                .position(|c| c.base_url() == server_of(env))
+                .position(|c| c.name() == server_of(env))
                 .expect("the env is on one of the run's servers");
             self.lost(from, role, loss, &err);
             let (made, _) = self

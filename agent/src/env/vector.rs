@@ -153,7 +153,7 @@ impl VecEnv {
             };
             let copies = self.shards[s].copies;
             let server = self.failover.servers()[self.shards[s].server]
-                .base_url()
+                .name()
                 .to_owned();
             out.obs.extend(self.replace(s, loss, &e, fresh_seed).await?);
             out.reward.extend(std::iter::repeat_n(0.0, copies));
@@ -270,7 +270,7 @@ impl VecEnv {
 
     /// The base URL of the server that steps copy `copy`.
     pub fn server(&self, copy: usize) -> &str {
-        self.failover.servers()[self.shard_of(copy).0.server].base_url()
+        self.failover.servers()[self.shard_of(copy).0.server].name()
     }
 
     /// Q* of the env's layout (copies share their kwargs), for an env that
@@ -337,7 +337,7 @@ async fn start_shard(
         format!(
             "create {copies} x {} on {}",
             request.env_id,
-            client.base_url()
+            client.name()
         )
     })?;
     let reset = client
