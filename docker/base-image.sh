@@ -14,7 +14,13 @@ have() { docker image inspect "$1" >/dev/null 2>&1; }
 say() { echo "base-image: $*" >&2; }
 
 if ! have "$debian"; then
-    command -v debootstrap >/dev/null || { say "debootstrap is missing (apt-get install debootstrap)"; exit 1; }
+    if ! command -v debootstrap >/dev/null; then
+        say "installing debootstrap"
+        sudo=""
+        [ "$(id -u)" -eq 0 ] || sudo="sudo"
+        $sudo apt-get install -y -q debootstrap >/dev/null \
+            || { say "debootstrap is missing and could not be installed"; exit 1; }
+    fi
     root=$(mktemp -d)
     trap 'rm -rf "$root"' EXIT
     say "debootstrap bookworm (a minute or two)"
