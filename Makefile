@@ -1,7 +1,7 @@
 # Two commands for a new user (see README.md):
 #   make run    set everything up, then run the main job
 #   make test   set everything up, then run every test (this is what CI runs):
-#               make test-fast, then make test-learning
+#               make test-fast, make test-learning, then make test-docker
 
 PYTHON ?= python3
 VENV   ?= .venv
@@ -36,9 +36,11 @@ demo: setup
 # (agent/tests/learning.rs, a test target that plain `cargo test` skips).
 TEST_LEARNING = $(CARGO) test -p agent --test learning
 
-# Every test: the fast tier first, then the learning tier.
+# Every test: the fast tier first, then the learning tier, then the containers
+# (which skip, saying why, without a Docker engine).
 test: test-fast
 	$(TEST_LEARNING)
+	bash docker/test.sh
 
 # The fast tier: every unit test, pytest, and the short end-to-end runs.
 test-fast: $(VENV)/.installed
