@@ -8,8 +8,9 @@ CartPole-v1 (the tuned defaults), 20,000 steps, per seed
 - `resumed-refill`: a copy of that killed run without the buffer file,
   resumed (the buffer refills to `learning_starts` before learning again).
 
-Writes docs/results/resume-buffer.json (every run's eval records) and the
-"Resume with the replay buffer" section of docs/RESULTS.md.
+Writes docs/results/resume-buffer.json (every run's eval records), the plot
+docs/results/resume-buffer.png and the "Resume with the replay buffer"
+section of docs/RESULTS.md.
 
 Usage (from the repository root; at most two runs at once):
 
@@ -91,6 +92,28 @@ def summary(run: Path) -> dict:
             "evals": [{"step": e["step"], "mean_return": e["mean_return"]} for e in evals]}
 
 
+def plot(results: dict) -> Path:
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for variant, color in zip(VARIANTS, ("tab:blue", "tab:green", "tab:red")):
+        curves = [{e["step"]: e["mean_return"] for e in seed[variant]["evals"]}
+                  for seed in results.values()]
+        steps = sorted(set.intersection(*(set(c) for c in curves)))
+        mean = [statistics.fmean(c[st] for c in curves) for st in steps]
+        sd = [statistics.stdev([c[st] for c in curves]) if len(curves) > 1 else 0.0 for st in steps]
+        ax.plot(steps, mean, color=color, marker="o", ms=3, label=variant)
+        ax.fill_between(steps, [m - d for m, d in zip(mean, sd)], [m + d for m, d in zip(mean, sd)],
+                        color=color, alpha=0.15)
+    ax.axvline(KILL_AT, color="grey", ls="--", lw=0.8)
+    ax.set_xlabel("env steps")
+    ax.set_ylabel("greedy eval return (20 episodes)")
+    ax.set_title(f"BT DQN on CartPole-v1, killed at {KILL_AT:,} and resumed "
+                 f"(mean ± std over {len(results)} seeds)")
+    ax.legend(fontsize=8)
+    return sweep.save_figure(fig, "resume-buffer", dpi=110)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -105,7 +128,7 @@ def main() -> int:
     (RESULTS_DIR / "resume-buffer.json").write_text(json.dumps(
         {"task": f"bt-dqn on CartPole-v1, {STEPS} steps, killed at {KILL_AT}", "seeds": a.seeds,
          "binary": sweep.agent_version(), "results": results}, indent=1) + "\n")
-    log(f"wrote {RESULTS_DIR / 'resume-buffer.json'}")
+    log(f"wrote {RESULTS_DIR / 'resume-buffer.json'} and {plot(results)}")
     rows = ["| seed | " + " | ".join(f"{v}: final / mean" for v in VARIANTS) + " |",
             "|---|" + "---|" * len(VARIANTS)]
     for s in a.seeds:
@@ -126,6 +149,8 @@ def main() -> int:
         "killed run's); raw numbers in [results/resume-buffer.json](results/resume-buffer.json).",
         "",
         *rows,
+        "",
+        "![resume](results/resume-buffer.png)",
         "",
         f"- Reproduce: `.venv/bin/python {SCRIPT} --seeds {' '.join(map(str, a.seeds))} --jobs 2`.",
         f"- Binary: {sweep.agent_version()}; machine: {sweep.machine_line()}.",
