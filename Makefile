@@ -16,11 +16,12 @@ setup: $(VENV)/.installed
 	$(CARGO) build --release --workspace
 
 # The venv is rebuilt when the pinned versions change.
-$(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml docker/tests/requirements.txt
+$(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml env-server/client/pyproject.toml \
+		docker/tests/requirements.txt
 	bash scripts/system-deps.sh
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c env-server/requirements.lock -e 'env-server[test,bench]' \
+	$(PY) -m pip install -q -c env-server/requirements.lock -e env-server/client -e 'env-server[test,bench]' \
 		-r docker/tests/requirements.txt
 	touch $@
 

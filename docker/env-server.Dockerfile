@@ -26,15 +26,17 @@ ENV PIP_CERT=/etc/ssl/certs/ca-certificates.crt
 
 RUN python3 -m venv /opt/env-server
 ENV PATH=/opt/env-server/bin:$PATH
-# The dependencies first, at the lock's versions, so that a change to the
-# server's code reuses this layer.
+# The dependencies of both distributions (server and client) first, at the
+# lock's versions, so that a change to the code reuses this layer; the client
+# distribution itself is installed from its folder below, never from an index.
 COPY env-server/requirements.lock env-server/pyproject.toml /tmp/pins/
+COPY env-server/client/pyproject.toml /tmp/pins/client/
 RUN python3 -m pip install -q --upgrade pip \
-    && python3 -c "import tomllib; print('\n'.join(tomllib.load(open('/tmp/pins/pyproject.toml', 'rb'))['project']['dependencies']))" > /tmp/pins/deps.txt \
+    && python3 -c "import re, tomllib; deps = [d for p in ('/tmp/pins', '/tmp/pins/client') for d in tomllib.load(open(p + '/pyproject.toml', 'rb'))['project']['dependencies']]; print('\n'.join(d for d in deps if re.split('[^A-Za-z0-9_.-]', d)[0] != 'env-server-client'))" > /tmp/pins/deps.txt \
     && python3 -m pip install -q -c /tmp/pins/requirements.lock -r /tmp/pins/deps.txt \
     && rm -rf /tmp/pins
 COPY env-server/ /src/env-server/
-RUN python3 -m pip install -q --no-deps /src/env-server && rm -rf /src
+RUN python3 -m pip install -q --no-deps /src/env-server/client /src/env-server && rm -rf /src
 
 RUN useradd --system --uid 10001 --create-home --home-dir /home/env-server env-server
 USER 10001:10001
