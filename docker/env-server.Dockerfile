@@ -36,6 +36,8 @@ RUN python3 -m pip install -q --upgrade pip \
     && python3 -m pip install -q -c /tmp/pins/requirements.lock -r /tmp/pins/deps.txt \
     && rm -rf /tmp/pins
 COPY env-server/ /src/env-server/
+# env_server/openapi.yaml links to the protocol's document; the build copies it in.
+COPY protocol/openapi.yaml /src/protocol/openapi.yaml
 RUN python3 -m pip install -q --no-deps /src/env-server/client /src/env-server && rm -rf /src
 
 RUN useradd --system --uid 10001 --create-home --home-dir /home/env-server env-server

@@ -29,6 +29,13 @@ info:
     Requests to one instance are served one at a time, in arrival order. No
     request, however malformed, may crash the server or change another
     instance; a request that fails with a 4xx changes nothing.
+
+    Paths are exactly those below: one with a trailing slash (`/v1/info/`)
+    is another path, `not_found`. Clients ignore response members they do
+    not know (a minor protocol version may add some). What a server must
+    implement and what it may leave out is in PROTOCOL.md, "Required and
+    optional"; this document describes the project's Python server, which
+    implements all of it.
   license:
     name: Apache-2.0
     identifier: Apache-2.0
@@ -75,6 +82,29 @@ paths:
             application/json:
               schema:
                 $ref: "#/components/schemas/ServerInfo"
+        "401":
+          $ref: "#/components/responses/Unauthorized"
+        "500":
+          $ref: "#/components/responses/ServerError"
+  /v1/openapi.json:
+    get:
+      operationId: getOpenapi
+      tags: [server]
+      summary: This document, as JSON.
+      responses:
+        "200":
+          description: The OpenAPI document of the protocol the server speaks (protocol/openapi.yaml).
+          content:
+            application/json:
+              schema:
+                type: object
+                required: [openapi, info, paths]
+                properties:
+                  openapi: {type: string, pattern: "^3\\.1\\."}
+                  info:
+                    type: object
+                    required: [version]
+                  paths: {type: object}
         "401":
           $ref: "#/components/responses/Unauthorized"
         "500":
@@ -799,12 +829,18 @@ components:
       type: object
       required: [protocol_version, server_version, versions, limits, auth_required, autoreset_mode]
       properties:
-        protocol_version: {const: "1"}
+        protocol_version:
+          description: "`MAJOR` or `MAJOR.MINOR`: a minor version only adds, so a client refuses only another major version."
+          type: string
+          pattern: "^1(\\.[0-9]+)?$"
         server_version: {type: string}
         versions:
-          description: A version is null when that package is not installed.
+          description: |
+            Open: the names and versions of what the server is built on, none
+            required. The Python server lists python, numpy, gymnasium, mujoco
+            and dm_control, null for a package not installed; another server
+            lists its own (`rust`, `axum`, ...).
           type: object
-          required: [python, numpy, gymnasium, mujoco, dm_control]
           additionalProperties:
             type: [string, "null"]
         limits:
@@ -812,7 +848,10 @@ components:
           required: [max_instances, max_num_envs, max_body_bytes, idle_timeout_s]
           properties:
             max_instances: {type: integer, minimum: 1}
-            max_num_envs: {type: integer, minimum: 1}
+            max_num_envs:
+              description: The most copies of a vector instance; 1 for a server that offers no vector instance of more than one copy.
+              type: integer
+              minimum: 1
             max_body_bytes: {type: integer, minimum: 1}
             idle_timeout_s: {type: number, minimum: 0, description: 0 means never.}
           additionalProperties: false
@@ -863,8 +902,10 @@ components:
       properties:
         id: {type: string, minLength: 1}
         source:
+          description: Open; where the env comes from. The Python server's are `gymnasium`, `dm_control` and `project`; other servers name their own.
           type: string
-          enum: [gymnasium, dm_control, project]
+          minLength: 1
+          examples: [gymnasium, dm_control, project]
         description: {type: string}
         kwargs:
           description: The only keyword arguments `CreateInstance.kwargs` may carry.
@@ -889,7 +930,16 @@ components:
           type: [integer, "null"]
           minimum: 1
         reward_range: {$ref: "#/components/schemas/RewardRange"}
+        render_fps:
+          $ref: "#/components/schemas/RenderFps"
       unevaluatedProperties: false
+    RenderFps:
+      description: |
+        Optional. The env's frames per second (gymnasium's `metadata["render_fps"]`,
+        which a client's gymnasium.Env declares); null when the env cannot render
+        or declares none.
+      type: [number, "null"]
+      exclusiveMinimum: 0
     EnvList:
       type: object
       required: [envs]
@@ -952,7 +1002,7 @@ components:
         observation:
           $ref: "#/components/schemas/ObservationConfig"
         tensor_encoding:
-          description: "`auto`: `data` for at most 32 elements, `b64` otherwise."
+          description: "`json` and `base64` force one form; `auto` is the server's choice for each tensor (the Python server: `data` for at most 32 elements, `b64` otherwise). Clients accept both forms."
           type: string
           enum: [auto, json, base64]
           default: auto
@@ -1009,6 +1059,8 @@ components:
         last_used_at: {type: number}
         idle_timeout_s: {type: number, minimum: 0, description: 0 means never.}
         autoreset_mode: {const: next_step}
+        render_fps:
+          $ref: "#/components/schemas/RenderFps"
       additionalProperties: false
       allOf:
         - if:

@@ -16,9 +16,9 @@ from urllib.parse import parse_qsl
 
 import orjson
 
-from . import PROTOCOL_VERSION, __version__, catalog, errors, spaces, tensors
+from . import PROTOCOL_VERSION, __version__, catalog, errors, openapi, spaces, tensors
 from .config import ServerConfig, parse_host
-from .instances import AUTORESET_MODE, InstanceManager, build
+from .instances import AUTORESET_MODE, InstanceManager, build, render_fps
 
 log = logging.getLogger("env_server")
 
@@ -181,11 +181,13 @@ class App:
             "auth_required": self._token is not None, "autoreset_mode": AUTORESET_MODE,
         })
         self._env_list: bytes | None = None
+        self._openapi: bytes | None = None
         self._env_specs: dict[str, bytes] = {}
         self._reaper: asyncio.Task | None = None
         self._static = {
             "/v1/health": {"GET": self._health},
             "/v1/info": {"GET": self._get_info},
+            "/v1/openapi.json": {"GET": self._get_openapi},
             "/v1/envs": {"GET": self._list_envs},
             "/v1/instances": {"GET": self._list_instances, "POST": self._create},
         }
@@ -362,6 +364,11 @@ class App:
     async def _get_info(self, _arg, _scope, _receive):
         return 200, self._info
 
+    async def _get_openapi(self, _arg, _scope, _receive):
+        if self._openapi is None:  # parsed on first use: most servers are never asked
+            self._openapi = await asyncio.to_thread(openapi.document_json)
+        return 200, self._openapi
+
     async def _list_envs(self, _arg, _scope, _receive):
         if self._env_list is None:
             summaries = [self.catalog.get(i).summary() for i in self.catalog.ids()]
@@ -454,6 +461,7 @@ def _build_spec(entry: catalog.EnvEntry, debug: bool) -> dict[str, Any]:
             "action_space": spaces.to_json(env.action_space),
             "max_episode_steps": steps,
             "reward_range": [tensors.json_float(low), tensors.json_float(high)],
+            "render_fps": render_fps(entry, env),
         }
     finally:
         env.close()

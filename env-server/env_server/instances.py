@@ -89,6 +89,7 @@ class Instance:
         single_obs = env.single_observation_space if vector else env.observation_space
         single_act = env.single_action_space if vector else env.action_space
         self._space_json = (spaces.to_json(single_obs), spaces.to_json(single_act))
+        self.render_fps = render_fps(entry, env)
         self._encode_obs = spaces.encoder(env.observation_space, encoding)
         self._decode_action = spaces.decoder(env.action_space)
         self._pending = np.zeros(num_envs or 0, dtype=bool)  # copies that autoreset next step
@@ -106,6 +107,7 @@ class Instance:
             "status": self.status, "episode_steps": self.episode_steps,
             "created_at": self.created_at, "last_used_at": self.last_used_at,
             "idle_timeout_s": self.idle_timeout_s, "autoreset_mode": AUTORESET_MODE,
+            "render_fps": self.render_fps,
         }
 
     @property
@@ -267,6 +269,12 @@ class Instance:
         if self.vectorization == "async":
             return self.env.call("q_star", gamma)[0]
         return self._copy(0).get_wrapper_attr("q_star")(gamma)
+
+
+def render_fps(entry: catalog.EnvEntry, env: Any) -> float | None:
+    """The env's metadata["render_fps"] (a vector env has its copies'); None if it cannot render."""
+    fps = env.metadata.get("render_fps") if entry.supports_pixels else None
+    return fps if fps is None or type(fps) in (int, float) else float(fps)
 
 
 async def _dead_workers(env: AsyncVectorEnv, grace_s: float) -> list[int]:

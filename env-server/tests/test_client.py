@@ -4,6 +4,7 @@ RemoteVectorEnv vs gymnasium's SyncVectorEnv, error mapping, closing."""
 from __future__ import annotations
 
 import gc
+import warnings
 
 import gymnasium
 import numpy as np
@@ -65,12 +66,34 @@ def assert_same(a, b) -> None:
 def test_check_env(url, env_id):
     env = RemoteEnv(env_id, url=url, seed=0, render_mode="rgb_array")
     try:
-        check_env(env)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(env)
+        # the server's render_fps is the client's metadata, as a gymnasium.Env declares it
+        assert not [w for w in caught if "render fps" in str(w.message)], caught
+        assert env.metadata["render_fps"] == env.instance["render_fps"] > 0
         frame = env.render()
         assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
     finally:
         env.close()
     assert env.instance_id not in open_instances(url)
+
+
+def test_render_fps_is_the_local_envs(url):
+    for env_id in ("CartPole-v1", "RobotGridWorld-v0"):
+        env = RemoteEnv(env_id, url=url)
+        envs = RemoteVectorEnv(env_id, num_envs=2, url=url)
+        try:
+            want = gymnasium.make(env_id).metadata["render_fps"]
+            assert env.metadata["render_fps"] == envs.metadata["render_fps"] == want
+        finally:
+            env.close()
+            envs.close()
+    env = RemoteEnv("test/Spaces-v0", url=url)  # cannot render: no fps to declare
+    try:
+        assert env.instance["render_fps"] is None and "render_fps" not in env.metadata
+    finally:
+        env.close()
 
 
 def test_check_env_on_every_space_kind(url):

@@ -338,6 +338,10 @@ def test_env_list_and_specs(call):
     assert body["env_id"] == "dm_control/nope/x"
 
 
+def test_the_server_serves_this_document(call, document):
+    assert call("GET", "/v1/openapi.json", 200).json() == document
+
+
 def test_info_and_health(call):
     assert call("GET", "/v1/health", 200).json() == {"status": "ok"}
     info = call("GET", "/v1/info", 200).json()

@@ -233,6 +233,16 @@ class _Remote:
         return tensors.decode(self._call("GET", "/render", query=query)["frame"], "frame")
 
 
+def _metadata(instance: dict[str, Any]) -> dict[str, Any]:
+    """gymnasium's Env.metadata: frames come as rgb_array, at the env's render_fps (which a
+    server may leave out: it is optional in the protocol)."""
+    metadata: dict[str, Any] = {"render_modes": ["rgb_array"]}
+    fps = instance.get("render_fps")
+    if fps is not None:
+        metadata["render_fps"] = fps
+    return metadata
+
+
 def _observation_body(observation: dict[str, Any] | None, kwargs: dict[str, Any] | None,
                       seed: int | None, tensor_encoding: str) -> dict[str, Any]:
     body: dict[str, Any] = {"seed": None if seed is None else int(seed), "kwargs": dict(kwargs or {}),
@@ -268,9 +278,9 @@ class RemoteEnv(_Remote, gymnasium.Env):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.env_id = env_id
         self.render_mode = render_mode
-        self.metadata = {"render_modes": ["rgb_array"]}
         instance = self._create(env_id, url, token, timeout,
                                 _observation_body(observation, kwargs, seed, tensor_encoding))
+        self.metadata = _metadata(instance)
         self.observation_space = spaces.from_json(instance["observation_space"])
         self.action_space = spaces.from_json(instance["action_space"])
         if seed is not None:
@@ -343,10 +353,10 @@ class RemoteVectorEnv(_Remote, VectorEnv):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.env_id = env_id
         self.render_mode = render_mode
-        self.metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP}
         body = _observation_body(observation, kwargs, seed, tensor_encoding)
         body.update(num_envs=int(num_envs), vectorization=vectorization)
         instance = self._create(env_id, url, token, timeout, body)
+        self.metadata = {**_metadata(instance), "autoreset_mode": AutoresetMode.NEXT_STEP}
         self.num_envs = int(instance["num_envs"])
         self.single_observation_space = spaces.from_json(instance["observation_space"])
         self.single_action_space = spaces.from_json(instance["action_space"])
