@@ -15,12 +15,17 @@ pub struct EnvSummary {
     pub has_q_star: bool,
 }
 
+/// `EnvSummary.source`: open (PROTOCOL.md); the Python server's three, or
+/// any other a server names.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Source {
     Gymnasium,
     DmControl,
     Project,
+    /// A source of another server (deserialized only; its name is not kept).
+    #[serde(other)]
+    Other,
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

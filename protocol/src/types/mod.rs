@@ -69,6 +69,15 @@ mod tests {
     }
 
     #[test]
+    fn a_source_of_another_server_is_other() {
+        let summary: EnvSummary = serde_json::from_value(json!({"id": "Foo-v0",
+            "source": "rust", "description": "", "kwargs": {}, "supports_pixels": false,
+            "has_q_star": false}))
+        .unwrap();
+        assert_eq!(summary.source, Source::Other);
+    }
+
+    #[test]
     fn create_instance_sends_only_what_is_set() {
         let minimal = serde_json::to_value(CreateInstance::new("CartPole-v1")).unwrap();
         assert_eq!(
