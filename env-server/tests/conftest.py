@@ -107,8 +107,16 @@ def alive(pid: int) -> bool:
         return False
 
 
+PYTHON_SERVER = [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
+                 "--log-level", "warning"]
+
+
 class Server:
-    def __init__(self, *args: str, env: dict[str, str] | None = None) -> None:
+    """A server process on a free port: the Python one with args added, or any command that
+    prints the same readiness line (`env-server listening on http://127.0.0.1:PORT`)."""
+
+    def __init__(self, *args: str, env: dict[str, str] | None = None,
+                 command: list[str] | None = None) -> None:
         full_env = dict(os.environ)
         full_env["PYTHONPATH"] = os.pathsep.join(
             filter(None, [str(PLUGINS_DIR), full_env.get("PYTHONPATH")])
@@ -117,8 +125,7 @@ class Server:
         full_env.pop("ENV_SERVER_TOKEN", None)
         full_env.update(env or {})
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
-             "--log-level", "warning", *args],
+            [*(command or PYTHON_SERVER), *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env,
         )
         self.stderr: list[str] = []
