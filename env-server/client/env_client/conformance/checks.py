@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import base64
 import json
 import math
 import threading
@@ -441,7 +442,8 @@ def _action_forms(ctx: Context):
     value = np.asarray(actions.sample())
     forms = {
         "data": {"dtype": space["dtype"], "shape": list(value.shape), "data": value.ravel().tolist()},
-        "b64": actions.json(value) if value.size > 32 else _b64(value),
+        "b64": {"dtype": value.dtype.name, "shape": list(value.shape),
+                "b64": base64.b64encode(value.astype(value.dtype.newbyteorder("<")).tobytes()).decode()},
         "float64 data": {"dtype": "float64", "shape": list(value.shape),
                          "data": value.astype(np.float64).ravel().tolist()},
         "plain list": value.tolist(),
@@ -465,12 +467,6 @@ def _action_forms(ctx: Context):
                     "invalid_request", f"a malformed tensor: {why}")
     ctx.delete(iid)
     return env_id
-
-
-def _b64(value: np.ndarray) -> dict:
-    import base64
-    return {"dtype": value.dtype.name, "shape": list(value.shape),
-            "b64": base64.b64encode(np.ascontiguousarray(value, value.dtype.newbyteorder("<")).tobytes()).decode()}
 
 
 @check("invalid_action")
@@ -731,8 +727,10 @@ def _concurrent_one(ctx: Context):
             for _ in range(k):
                 answer = wire.request("POST", instance_path(iid, "step"), {"action": action})
                 with lock:
-                    (got.append(_canonical(answer.json)) if answer.status == 200
-                     else problems.append(repr(answer)))
+                    if answer.status == 200:
+                        got.append(_canonical(answer.json))
+                    else:
+                        problems.append(repr(answer))
         finally:
             wire.close()
 
