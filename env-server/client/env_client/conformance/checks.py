@@ -889,7 +889,7 @@ def _idle(ctx: Context):
     env_id = next(iter(ctx.specs))
     kept = ctx.create(env_id)["instance_id"]
     left = ctx.create(env_id)["instance_id"]
-    deadline = time.monotonic() + 1.5 * timeout + 1  # past the timeout, and a reaper's round
+    deadline = time.monotonic() + 2 * timeout + 1  # past the timeout, and a reaper's round
     while time.monotonic() < deadline:
         ctx.ok(ctx.request("GET", instance_path(kept)), 200, "a GET keeps the instance")
         time.sleep(min(timeout / 4, 0.5))
