@@ -1,9 +1,9 @@
 """What a resumed run gains from the replay buffer in its checkpoint: BT DQN on
-CartPole-v1 (the tuned defaults), 20,000 steps, per seed
+CartPole-v1 (the tuned defaults), 50,000 steps (the main job), per seed
 
-- `uninterrupted`: one run to 20,000 steps;
+- `uninterrupted`: one run to 50,000 steps;
 - `resumed-buffer`: the same run with `checkpoint_buffer = true`, killed
-  (SIGKILL) once its checkpoint at 10,000 steps is written, then resumed
+  (SIGKILL) once its checkpoint at 25,000 steps is written, then resumed
   with `--resume` (the buffer restored, learning goes on at once);
 - `resumed-refill`: a copy of that killed run without the buffer file,
   resumed (the buffer refills to `learning_starts` before learning again).
@@ -33,7 +33,7 @@ import sweep
 from sweep import AGENT, RESULTS_DIR, ROOT, log, records
 
 SCRIPT = "scripts/experiments/resume_buffer.py"
-STEPS, KILL_AT = 20_000, 10_000
+STEPS, KILL_AT = 50_000, 25_000
 VARIANTS = ("uninterrupted", "resumed-buffer", "resumed-refill")
 SETS = ["checkpoint_interval=5000"]
 
@@ -88,8 +88,13 @@ def seed_runs(seed: int, out: Path) -> None:
 def summary(run: Path) -> dict:
     evals = records(run, "eval")
     returns = [e["mean_return"] for e in evals]
-    return {"final": returns[-1], "mean": statistics.fmean(returns),
+    after = [e["mean_return"] for e in evals if e["step"] > KILL_AT]
+    return {"final": returns[-1], "after_kill": statistics.fmean(after),
             "evals": [{"step": e["step"], "mean_return": e["mean_return"]} for e in evals]}
+
+
+def spread(xs: list[float]) -> float:
+    return statistics.stdev(xs) if len(xs) > 1 else 0.0
 
 
 def plot(results: dict) -> Path:
@@ -101,7 +106,7 @@ def plot(results: dict) -> Path:
                   for seed in results.values()]
         steps = sorted(set.intersection(*(set(c) for c in curves)))
         mean = [statistics.fmean(c[st] for c in curves) for st in steps]
-        sd = [statistics.stdev([c[st] for c in curves]) if len(curves) > 1 else 0.0 for st in steps]
+        sd = [spread([c[st] for c in curves]) for st in steps]
         ax.plot(steps, mean, color=color, marker="o", ms=3, label=variant)
         ax.fill_between(steps, [m - d for m, d in zip(mean, sd)], [m + d for m, d in zip(mean, sd)],
                         color=color, alpha=0.15)
@@ -129,14 +134,15 @@ def main() -> int:
         {"task": f"bt-dqn on CartPole-v1, {STEPS} steps, killed at {KILL_AT}", "seeds": a.seeds,
          "binary": sweep.agent_version(), "results": results}, indent=1) + "\n")
     log(f"wrote {RESULTS_DIR / 'resume-buffer.json'} and {plot(results)}")
-    rows = ["| seed | " + " | ".join(f"{v}: final / mean" for v in VARIANTS) + " |",
+    rows = ["| seed | " + " | ".join(f"{v}: final / mean after {KILL_AT:,}" for v in VARIANTS) + " |",
             "|---|" + "---|" * len(VARIANTS)]
     for s in a.seeds:
-        cells = [f"{results[str(s)][v]['final']:.1f} / {results[str(s)][v]['mean']:.1f}" for v in VARIANTS]
+        cells = [f"{results[str(s)][v]['final']:.1f} / {results[str(s)][v]['after_kill']:.1f}" for v in VARIANTS]
         rows.append(f"| {s} | " + " | ".join(cells) + " |")
     means = [f"{statistics.fmean(results[str(s)][v]['final'] for s in a.seeds):.1f} / "
-             f"{statistics.fmean(results[str(s)][v]['mean'] for s in a.seeds):.1f}" for v in VARIANTS]
+             f"{statistics.fmean(results[str(s)][v]['after_kill'] for s in a.seeds):.1f}" for v in VARIANTS]
     rows.append("| mean | " + " | ".join(means) + " |")
+    after = {v: [results[str(s)][v]["after_kill"] for s in a.seeds] for v in VARIANTS}
     body = [
         "## Resume with the replay buffer",
         "",
@@ -145,12 +151,21 @@ def main() -> int:
         f"`checkpoint_buffer = true`, SIGKILLed once its checkpoint at {KILL_AT:,} steps was written, "
         "then `--resume`d with the buffer restored; `resumed-refill`: the same killed run resumed "
         "without the buffer file (it refills 1,000 transitions before learning again). Greedy "
-        "evaluation return, final and mean over the run's evaluations (the one at 10,000 is the "
-        "killed run's); raw numbers in [results/resume-buffer.json](results/resume-buffer.json).",
+        f"evaluation return: the final one, and the mean of the evaluations after {KILL_AT:,} "
+        f"(up to {KILL_AT:,} the three runs of a seed are the same run, bit for bit); raw numbers "
+        "in [results/resume-buffer.json](results/resume-buffer.json).",
         "",
         *rows,
         "",
         "![resume](results/resume-buffer.png)",
+        "",
+        f"Reading: up to {KILL_AT:,} steps the three runs of a seed are one run; after it they part, "
+        "since a resumed run starts new episodes (the envs' states are not in a checkpoint), so "
+        "even the run with its buffer is not the uninterrupted one step for step. Mean greedy "
+        f"return after {KILL_AT:,} (mean ± std over seeds): "
+        + "; ".join(f"{v} {statistics.fmean(after[v]):.0f} ± {spread(after[v]):.0f}" for v in VARIANTS)
+        + ". A difference between the variants smaller than the spread between seeds is not "
+        "one this experiment can tell.",
         "",
         f"- Reproduce: `.venv/bin/python {SCRIPT} --seeds {' '.join(map(str, a.seeds))} --jobs 2`.",
         f"- Binary: {sweep.agent_version()}; machine: {sweep.machine_line()}.",
