@@ -24,7 +24,16 @@ info:
     `host_not_allowed` problem (`#/components/responses/HostNotAllowed`),
     checked first, `/v1/health` included. A request that is not valid HTTP/1.1
     (malformed request line or header, bad framing) is a 400 `invalid_request`
-    problem on any path, and the connection is closed.
+    problem on any path, and the connection is closed. So is a request whose
+    head does not arrive within `limits.header_timeout_s`, or whose body not
+    within `limits.body_timeout_s` after it: a 408 `request_timeout` problem
+    (`#/components/responses/RequestTimeout`). A connection over
+    `limits.max_connections` is answered a 503 `too_many_connections` problem
+    (`#/components/responses/TooManyConnections`) and closed; a request still
+    in flight when a shutdown's grace period (`limits.shutdown_timeout_s`) ends
+    is a 503 `shutting_down` problem. Any response over
+    `budget.response_bytes.cap` is a 413 `response_too_large` problem
+    (`#/components/responses/ResponseTooLarge`) instead.
 
     Requests to one instance are served one at a time, in arrival order. No
     request, however malformed, may crash the server or change another
@@ -119,6 +128,8 @@ paths:
                 $ref: "#/components/schemas/ProblemUnknownEnv"
         "500":
           $ref: "#/components/responses/ServerError"
+        "504":
+          $ref: "#/components/responses/EnvTimeout"
   /v1/instances:
     post:
       operationId: createInstance
@@ -151,7 +162,18 @@ paths:
               schema:
                 $ref: "#/components/schemas/ProblemUnknownEnv"
         "413":
-          $ref: "#/components/responses/BodyTooLarge"
+          description: "`body_too_large`, or `over_budget`: this create alone passes a cap of the server's budget (see `budget` in the body)."
+          content:
+            application/problem+json:
+              schema:
+                oneOf:
+                  - $ref: "#/components/schemas/ProblemBodyTooLarge"
+                  - $ref: "#/components/schemas/ProblemOverBudget"
+                discriminator:
+                  propertyName: code
+                  mapping:
+                    body_too_large: "#/components/schemas/ProblemBodyTooLarge"
+                    over_budget: "#/components/schemas/ProblemOverBudget"
         "415":
           $ref: "#/components/responses/UnsupportedMediaType"
         "422":
@@ -168,13 +190,22 @@ paths:
                     invalid_kwargs: "#/components/schemas/ProblemInvalidKwargs"
                     pixels_unsupported: "#/components/schemas/ProblemPixelsUnsupported"
         "429":
-          description: "`too_many_instances`: `limits.max_instances` are open."
+          description: "`too_many_instances`: `limits.max_instances` are open (or being built); `budget_full`: the open instances hold so much of a cap of the budget that this create does not fit now."
           content:
             application/problem+json:
               schema:
-                $ref: "#/components/schemas/ProblemTooManyInstances"
+                oneOf:
+                  - $ref: "#/components/schemas/ProblemTooManyInstances"
+                  - $ref: "#/components/schemas/ProblemBudgetFull"
+                discriminator:
+                  propertyName: code
+                  mapping:
+                    too_many_instances: "#/components/schemas/ProblemTooManyInstances"
+                    budget_full: "#/components/schemas/ProblemBudgetFull"
         "500":
           $ref: "#/components/responses/ServerError"
+        "504":
+          $ref: "#/components/responses/EnvTimeout"
     get:
       operationId: listInstances
       tags: [instances]
@@ -271,6 +302,8 @@ paths:
                 $ref: "#/components/schemas/ProblemInvalidOptions"
         "500":
           $ref: "#/components/responses/ServerError"
+        "504":
+          $ref: "#/components/responses/EnvTimeout"
   /v1/instances/{instance_id}/step:
     parameters:
       - $ref: "#/components/parameters/InstanceId"
@@ -327,6 +360,8 @@ paths:
                 $ref: "#/components/schemas/ProblemInvalidAction"
         "500":
           $ref: "#/components/responses/ServerError"
+        "504":
+          $ref: "#/components/responses/EnvTimeout"
   /v1/instances/{instance_id}/render:
     parameters:
       - $ref: "#/components/parameters/InstanceId"
@@ -366,6 +401,8 @@ paths:
                 $ref: "#/components/schemas/ProblemPixelsUnsupported"
         "500":
           $ref: "#/components/responses/ServerError"
+        "504":
+          $ref: "#/components/responses/EnvTimeout"
   /v1/instances/{instance_id}/q_star:
     parameters:
       - $ref: "#/components/parameters/InstanceId"
@@ -399,13 +436,22 @@ paths:
         "409":
           $ref: "#/components/responses/NotResetOrBroken"
         "422":
-          description: "`no_q_star`: the env has no Q*."
+          description: "`no_q_star`: the env has no Q*; `q_star_too_costly`: value iteration at this gamma on this grid would pass `limits.q_star_max_work` (the instance stays usable)."
           content:
             application/problem+json:
               schema:
-                $ref: "#/components/schemas/ProblemNoQStar"
+                oneOf:
+                  - $ref: "#/components/schemas/ProblemNoQStar"
+                  - $ref: "#/components/schemas/ProblemQStarTooCostly"
+                discriminator:
+                  propertyName: code
+                  mapping:
+                    no_q_star: "#/components/schemas/ProblemNoQStar"
+                    q_star_too_costly: "#/components/schemas/ProblemQStarTooCostly"
         "500":
           $ref: "#/components/responses/ServerError"
+        "504":
+          $ref: "#/components/responses/EnvTimeout"
 
 components:
   securitySchemes:
@@ -523,6 +569,30 @@ components:
                 env_error: "#/components/schemas/ProblemEnvError"
                 worker_died: "#/components/schemas/ProblemWorkerDied"
                 internal_error: "#/components/schemas/ProblemInternalError"
+    EnvTimeout:
+      description: "`env_timeout`: the env call did not return within `limits.call_timeout_s`; the instance is now broken (its worker processes killed), or for a create, nothing was made."
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/ProblemEnvTimeout"
+    RequestTimeout:
+      description: "`request_timeout`: the request head or body did not arrive in time (any path); the connection is closed."
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/ProblemRequestTimeout"
+    TooManyConnections:
+      description: "`too_many_connections`: the server has `limits.max_connections` open (any path); the connection is closed."
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/ProblemTooManyConnections"
+    ResponseTooLarge:
+      description: "`response_too_large`: the answer would pass `budget.response_bytes.cap` (any path)."
+      content:
+        application/problem+json:
+          schema:
+            $ref: "#/components/schemas/ProblemResponseTooLarge"
     NotFound:
       description: "`not_found`: no such route (any path not listed here)."
       content:
@@ -797,7 +867,7 @@ components:
     # ------------------------------------------------------------------- server
     ServerInfo:
       type: object
-      required: [protocol_version, server_version, versions, limits, auth_required, autoreset_mode]
+      required: [protocol_version, server_version, versions, limits, budget, auth_required, autoreset_mode]
       properties:
         protocol_version: {const: "1"}
         server_version: {type: string}
@@ -808,16 +878,63 @@ components:
           additionalProperties:
             type: [string, "null"]
         limits:
+          description: The per-request limits and the clock; every timeout is in seconds, 0 means none.
           type: object
-          required: [max_instances, max_num_envs, max_body_bytes, idle_timeout_s]
+          required: [max_instances, max_num_envs, max_body_bytes, idle_timeout_s,
+                     q_star_max_work, max_connections, env_threads, call_timeout_s,
+                     header_timeout_s, body_timeout_s, keep_alive_timeout_s, shutdown_timeout_s]
           properties:
             max_instances: {type: integer, minimum: 1}
             max_num_envs: {type: integer, minimum: 1}
             max_body_bytes: {type: integer, minimum: 1}
             idle_timeout_s: {type: number, minimum: 0, description: 0 means never.}
+            q_star_max_work: {type: integer, minimum: 1, description: "Most value-iteration work of one Q*, in cells x sweeps."}
+            max_connections: {type: integer, minimum: 1}
+            env_threads: {type: integer, minimum: 1, description: "Most env calls running at once (each instance's on a thread of its own)."}
+            call_timeout_s: {type: number, minimum: 0, description: "Deadline of one env call (build, reset, step, render, Q*, close)."}
+            header_timeout_s: {type: number, minimum: 0}
+            body_timeout_s: {type: number, minimum: 0}
+            keep_alive_timeout_s: {type: number, minimum: 0}
+            shutdown_timeout_s: {type: number, minimum: 0}
           additionalProperties: false
+        budget:
+          $ref: "#/components/schemas/Budget"
         auth_required: {type: boolean}
         autoreset_mode: {const: next_step}
+      additionalProperties: false
+
+    Budget:
+      description: |
+        Server-wide caps over all open instances, and what they use now. A
+        create is costed before it is built (copies x frame bytes x frame
+        stack; worker processes: its copies, when async) and again once built
+        (its real observation space), and refused when it would pass a cap.
+        `requested` appears only in an `over_budget` or `budget_full` problem.
+      type: object
+      required: [observation_bytes, worker_processes, instances, response_bytes]
+      properties:
+        observation_bytes: {$ref: "#/components/schemas/BudgetItem"}
+        worker_processes: {$ref: "#/components/schemas/BudgetItem"}
+        instances: {$ref: "#/components/schemas/BudgetItem"}
+        env_threads:
+          description: "Only in `/v1/info`: how many env calls may run at once, and how many threads are in one now (timed-out calls still in theirs included)."
+          $ref: "#/components/schemas/BudgetItem"
+        response_bytes:
+          description: A step's observations, encoded, must fit under the cap; so must any response.
+          type: object
+          required: [cap]
+          properties:
+            cap: {type: integer, minimum: 1}
+            requested: {type: integer, minimum: 0}
+          additionalProperties: false
+      additionalProperties: false
+    BudgetItem:
+      type: object
+      required: [cap, used]
+      properties:
+        cap: {type: integer, minimum: 1}
+        used: {type: integer, minimum: 0}
+        requested: {type: integer, minimum: 0}
       additionalProperties: false
 
     # --------------------------------------------------------------------- envs
@@ -1168,10 +1285,13 @@ components:
         - unknown_env
         - unknown_instance
         - method_not_allowed
+        - request_timeout
         - episode_ended
         - not_reset
         - instance_broken
         - body_too_large
+        - over_budget
+        - response_too_large
         - unsupported_media_type
         - host_not_allowed
         - invalid_kwargs
@@ -1179,10 +1299,15 @@ components:
         - invalid_action
         - pixels_unsupported
         - no_q_star
+        - q_star_too_costly
         - too_many_instances
+        - budget_full
         - env_error
         - worker_died
         - internal_error
+        - too_many_connections
+        - shutting_down
+        - env_timeout
     ProblemBase:
       description: RFC 9457 problem details with a stable `code`; `type` is `urn:env-server:problem:<code>`.
       type: object
@@ -1202,10 +1327,13 @@ components:
         - $ref: "#/components/schemas/ProblemUnknownEnv"
         - $ref: "#/components/schemas/ProblemUnknownInstance"
         - $ref: "#/components/schemas/ProblemMethodNotAllowed"
+        - $ref: "#/components/schemas/ProblemRequestTimeout"
         - $ref: "#/components/schemas/ProblemEpisodeEnded"
         - $ref: "#/components/schemas/ProblemNotReset"
         - $ref: "#/components/schemas/ProblemInstanceBroken"
         - $ref: "#/components/schemas/ProblemBodyTooLarge"
+        - $ref: "#/components/schemas/ProblemOverBudget"
+        - $ref: "#/components/schemas/ProblemResponseTooLarge"
         - $ref: "#/components/schemas/ProblemUnsupportedMediaType"
         - $ref: "#/components/schemas/ProblemHostNotAllowed"
         - $ref: "#/components/schemas/ProblemInvalidKwargs"
@@ -1213,10 +1341,15 @@ components:
         - $ref: "#/components/schemas/ProblemInvalidAction"
         - $ref: "#/components/schemas/ProblemPixelsUnsupported"
         - $ref: "#/components/schemas/ProblemNoQStar"
+        - $ref: "#/components/schemas/ProblemQStarTooCostly"
         - $ref: "#/components/schemas/ProblemTooManyInstances"
+        - $ref: "#/components/schemas/ProblemBudgetFull"
         - $ref: "#/components/schemas/ProblemEnvError"
         - $ref: "#/components/schemas/ProblemWorkerDied"
         - $ref: "#/components/schemas/ProblemInternalError"
+        - $ref: "#/components/schemas/ProblemTooManyConnections"
+        - $ref: "#/components/schemas/ProblemShuttingDown"
+        - $ref: "#/components/schemas/ProblemEnvTimeout"
       discriminator:
         propertyName: code
         mapping:
@@ -1226,10 +1359,13 @@ components:
           unknown_env: "#/components/schemas/ProblemUnknownEnv"
           unknown_instance: "#/components/schemas/ProblemUnknownInstance"
           method_not_allowed: "#/components/schemas/ProblemMethodNotAllowed"
+          request_timeout: "#/components/schemas/ProblemRequestTimeout"
           episode_ended: "#/components/schemas/ProblemEpisodeEnded"
           not_reset: "#/components/schemas/ProblemNotReset"
           instance_broken: "#/components/schemas/ProblemInstanceBroken"
           body_too_large: "#/components/schemas/ProblemBodyTooLarge"
+          over_budget: "#/components/schemas/ProblemOverBudget"
+          response_too_large: "#/components/schemas/ProblemResponseTooLarge"
           unsupported_media_type: "#/components/schemas/ProblemUnsupportedMediaType"
           host_not_allowed: "#/components/schemas/ProblemHostNotAllowed"
           invalid_kwargs: "#/components/schemas/ProblemInvalidKwargs"
@@ -1237,10 +1373,15 @@ components:
           invalid_action: "#/components/schemas/ProblemInvalidAction"
           pixels_unsupported: "#/components/schemas/ProblemPixelsUnsupported"
           no_q_star: "#/components/schemas/ProblemNoQStar"
+          q_star_too_costly: "#/components/schemas/ProblemQStarTooCostly"
           too_many_instances: "#/components/schemas/ProblemTooManyInstances"
+          budget_full: "#/components/schemas/ProblemBudgetFull"
           env_error: "#/components/schemas/ProblemEnvError"
           worker_died: "#/components/schemas/ProblemWorkerDied"
           internal_error: "#/components/schemas/ProblemInternalError"
+          too_many_connections: "#/components/schemas/ProblemTooManyConnections"
+          shutting_down: "#/components/schemas/ProblemShuttingDown"
+          env_timeout: "#/components/schemas/ProblemEnvTimeout"
     ProblemInvalidRequest:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]
       properties:
@@ -1293,6 +1434,13 @@ components:
           items: {type: string, enum: [GET, POST, DELETE, PUT, PATCH, HEAD, OPTIONS]}
           minItems: 1
       unevaluatedProperties: false
+    ProblemRequestTimeout:
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      properties:
+        type: {const: "urn:env-server:problem:request_timeout"}
+        status: {const: 408}
+        code: {const: request_timeout}
+      unevaluatedProperties: false
     ProblemEpisodeEnded:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]
       required: [instance_id]
@@ -1328,6 +1476,25 @@ components:
         status: {const: 413}
         code: {const: body_too_large}
         limit: {type: integer, minimum: 0}
+      unevaluatedProperties: false
+    ProblemOverBudget:
+      description: This create alone passes a cap of the budget (more than the server would ever hold at once); `budget` says which.
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [budget]
+      properties:
+        type: {const: "urn:env-server:problem:over_budget"}
+        status: {const: 413}
+        code: {const: over_budget}
+        budget: {$ref: "#/components/schemas/Budget"}
+      unevaluatedProperties: false
+    ProblemResponseTooLarge:
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [limit]
+      properties:
+        type: {const: "urn:env-server:problem:response_too_large"}
+        status: {const: 413}
+        code: {const: response_too_large}
+        limit: {type: integer, minimum: 1}
       unevaluatedProperties: false
     ProblemUnsupportedMediaType:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]
@@ -1396,6 +1563,18 @@ components:
         code: {const: no_q_star}
         env_id: {type: string}
       unevaluatedProperties: false
+    ProblemQStarTooCostly:
+      description: Refused before it began (its estimate `work` passes `max_work`), or stopped at `max_work` cell-sweeps unconverged; the instance stays usable.
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [instance_id, work, max_work]
+      properties:
+        type: {const: "urn:env-server:problem:q_star_too_costly"}
+        status: {const: 422}
+        code: {const: q_star_too_costly}
+        instance_id: {type: string}
+        work: {type: integer, minimum: 0, description: "The estimate, in cells x sweeps."}
+        max_work: {type: integer, minimum: 1}
+      unevaluatedProperties: false
     ProblemTooManyInstances:
       allOf: [{$ref: "#/components/schemas/ProblemBase"}]
       required: [limit]
@@ -1404,6 +1583,16 @@ components:
         status: {const: 429}
         code: {const: too_many_instances}
         limit: {type: integer, minimum: 0}
+      unevaluatedProperties: false
+    ProblemBudgetFull:
+      description: The open instances hold so much of a cap that this create does not fit now; it would once others are deleted. `budget` says which.
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [budget]
+      properties:
+        type: {const: "urn:env-server:problem:budget_full"}
+        status: {const: 429}
+        code: {const: budget_full}
+        budget: {$ref: "#/components/schemas/Budget"}
       unevaluatedProperties: false
     ProblemEnvError:
       description: |
@@ -1444,4 +1633,41 @@ components:
         type: {const: "urn:env-server:problem:internal_error"}
         status: {const: 500}
         code: {const: internal_error}
+      unevaluatedProperties: false
+    ProblemTooManyConnections:
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [limit]
+      properties:
+        type: {const: "urn:env-server:problem:too_many_connections"}
+        status: {const: 503}
+        code: {const: too_many_connections}
+        limit: {type: integer, minimum: 1}
+      unevaluatedProperties: false
+    ProblemShuttingDown:
+      description: The server stopped (SIGTERM/SIGINT) while this request was in flight, past `limits.shutdown_timeout_s`.
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      properties:
+        type: {const: "urn:env-server:problem:shutting_down"}
+        status: {const: 503}
+        code: {const: shutting_down}
+      unevaluatedProperties: false
+    ProblemEnvTimeout:
+      description: |
+        An env call passed `limits.call_timeout_s`: during reset/step/render/q_star
+        (`instance_id`; the instance is now broken and its worker processes
+        killed: delete it), or while being built for a create (`env_id`).
+      allOf: [{$ref: "#/components/schemas/ProblemBase"}]
+      required: [timeout_s]
+      oneOf:
+        - required: [instance_id]
+          not: {required: [env_id]}
+        - required: [env_id]
+          not: {required: [instance_id]}
+      properties:
+        type: {const: "urn:env-server:problem:env_timeout"}
+        status: {const: 504}
+        code: {const: env_timeout}
+        instance_id: {type: string}
+        env_id: {type: string}
+        timeout_s: {type: number, minimum: 0}
       unevaluatedProperties: false

@@ -18,7 +18,7 @@ import orjson
 
 from . import PROTOCOL_VERSION, __version__, catalog, errors, spaces, tensors
 from .config import ServerConfig, parse_host
-from .instances import AUTORESET_MODE, InstanceManager, build
+from .instances import AUTORESET_MODE, InstanceManager, build, build_on
 
 log = logging.getLogger("env_server")
 
@@ -170,16 +170,22 @@ class App:
         self._token = config.token.encode() if config.token else None
         self._hosts = {parse_host(entry) for entry in config.allowed_hosts}
         self._hosts_seen: set[bytes] = set()  # Host values already found allowed
-        self._info = orjson.dumps({
+        self._info = {
             "protocol_version": PROTOCOL_VERSION, "server_version": __version__,
             "versions": _versions(),
             "limits": {
                 "max_instances": config.max_instances, "max_num_envs": config.max_num_envs,
                 "max_body_bytes": config.max_body_bytes,
                 "idle_timeout_s": float(config.idle_timeout_s),
+                "q_star_max_work": config.q_star_max_work,
+                "max_connections": config.max_connections, "env_threads": config.env_threads,
+                **{name: float(getattr(config, name)) for name in (
+                    "call_timeout_s", "header_timeout_s", "body_timeout_s",
+                    "keep_alive_timeout_s", "shutdown_timeout_s")},
             },
             "auth_required": self._token is not None, "autoreset_mode": AUTORESET_MODE,
-        })
+        }
+        self._max_response = config.max_response_bytes
         self._env_list: bytes | None = None
         self._env_specs: dict[str, bytes] = {}
         self._reaper: asyncio.Task | None = None
@@ -231,11 +237,19 @@ class App:
                     f"{scope['method']} is not allowed on {path}", allowed=allowed
                 )
             status, body = await handler(arg, scope, receive)
+            if len(body) > self._max_response:
+                raise errors.ResponseTooLarge(
+                    f"the response would be {len(body)} bytes, over the server's cap of "
+                    f"{self._max_response}", limit=self._max_response)
         except errors.Problem as problem:
             await self._send_problem(send, problem)
             return
         except _Disconnected:
             return
+        except asyncio.CancelledError:  # the shutdown's grace period ended mid-request
+            await self._send_problem(send, errors.ShuttingDown(
+                "the server is shutting down; this request was cut short"))
+            raise
         except Exception:
             log.exception("internal error on %s %s", scope.get("method"), scope.get("path"))
             await self._send_problem(send, errors.InternalError("internal server error"))
@@ -360,7 +374,10 @@ class App:
         return 200, b'{"status":"ok"}'
 
     async def _get_info(self, _arg, _scope, _receive):
-        return 200, self._info
+        pool = self.manager.pool
+        budget = {**self.manager.budget.to_json(),
+                  "env_threads": {"cap": pool.threads, "used": pool.running}}
+        return 200, orjson.dumps({**self._info, "budget": budget})
 
     async def _list_envs(self, _arg, _scope, _receive):
         if self._env_list is None:
@@ -372,7 +389,12 @@ class App:
         entry = self.catalog.get(env_id)
         spec = self._env_specs.get(env_id)
         if spec is None:
-            spec = orjson.dumps(await asyncio.to_thread(_build_spec, entry, self.config.debug))
+            lane = self.manager.pool.lane()
+            try:
+                spec = orjson.dumps(await build_on(lane, env_id, _build_spec, entry,
+                                                   self.config.debug))
+            finally:
+                lane.close()
             self._env_specs[env_id] = spec
         return 200, spec
 

@@ -106,6 +106,9 @@ class EnvEntry:
     supports_pixels: bool
     has_q_star: bool
     reward_range: tuple[float, float] = (-INF, INF)
+    # Its calls take microseconds: they run on the event loop, where a thread hop would
+    # cost more than the call (only code of gymnasium's and this project's, never a plugin).
+    inline: bool = False
 
     def summary(self) -> dict:
         return {"id": self.id, "source": self.source, "description": self.description,
@@ -229,6 +232,8 @@ DECLARED: dict[str, tuple[str, dict[str, KwargSpec]]] = {
 PROJECT_IDS = ("RobotGridWorld-v0", "Robot2DReach-v0", "RobotGrasp-v0", "RobotGraspDiscrete-v0")
 REWARD_RANGES = {"RobotGridWorld-v0": (0.0, 1.0), "RobotGrasp-v0": (-1.0, 0.0), "RobotGraspDiscrete-v0": (-1.0, 0.0)}
 
+INLINE_MODULES = ("gymnasium.envs.classic_control.", "gymnasium.envs.toy_text.",
+                  "env_server.tasks.grid_world:", "env_server.tasks.robot_arm:")
 DEFAULT_ALLOWLIST: list[str] = [
     "CartPole-v1", "LunarLander-v3", "BipedalWalker-v3", "Pendulum-v1", "Reacher-v5",
     *PROJECT_IDS, "dm_control/*",
@@ -262,6 +267,7 @@ def _gymnasium_entry(env_id: str) -> EnvEntry:
         heavy=_is_mujoco(env_id) or any(word in str(spec.entry_point).lower() for word in ("mujoco", "box2d")),
         supports_pixels="rgb_array" in render_modes, has_q_star=hasattr(creator, "q_star"),
         reward_range=REWARD_RANGES.get(env_id, (-INF, INF)),
+        inline=str(spec.entry_point).startswith(INLINE_MODULES),
     )
 
 

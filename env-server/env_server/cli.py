@@ -19,7 +19,7 @@ import sys  # noqa: E402
 import uvicorn  # noqa: E402
 import uvloop  # noqa: E402
 
-from . import busy_poll  # noqa: E402
+from . import busy_poll, http_protocol  # noqa: E402
 from .app import App  # noqa: E402
 from .config import (  # noqa: E402
     ALLOW_HOSTS_VAR, WILDCARD_ADDRESSES, ServerConfig, host_entry, hosts_from_env,
@@ -124,6 +124,56 @@ def parser() -> argparse.ArgumentParser:
     serve.add_argument("--idle-timeout", type=_seconds, default=d.idle_timeout_s, metavar="SECONDS",
                        help="close instances unused this long; 0 never does "
                             "(default: %(default)s)")
+    budget = serve.add_argument_group(
+        "budget", "server-wide totals over all open instances; a create that would pass one "
+        "is refused before it is built: over_budget (413) if it could never fit, "
+        "budget_full (429) while other instances hold the room")
+    budget.add_argument("--max-observation-bytes", type=_positive, default=d.max_observation_bytes,
+                        metavar="BYTES",
+                        help="observation bytes held: copies x frame bytes x frame stack, "
+                             "summed over instances (default: %(default)s)")
+    budget.add_argument("--max-worker-processes", type=_positive, default=d.max_worker_processes,
+                        metavar="N",
+                        help="worker processes of async vector instances, summed (default: "
+                             "4 x the CPU count, here %(default)s)")
+    budget.add_argument("--max-response-bytes", type=_positive, default=d.max_response_bytes,
+                        metavar="BYTES",
+                        help="largest response; an instance whose steps would answer more "
+                             "is not created (default: %(default)s)")
+    budget.add_argument("--q-star-max-work", type=_positive, default=d.q_star_max_work,
+                        metavar="CELL_SWEEPS",
+                        help="most value-iteration work for one Q*, in cells x sweeps; more "
+                             "is q_star_too_costly (422) (default: %(default)s, a few seconds)")
+    clock = serve.add_argument_group("timeouts", "every one in seconds; 0 turns it off")
+    clock.add_argument("--call-timeout", type=_seconds, default=d.call_timeout_s, metavar="SECONDS",
+                       help="most time an env call (build, reset, step, render, Q*, close) "
+                            "may take; then the instance is broken (env_timeout, 504) and its "
+                            "worker processes killed (default: %(default)s)")
+    clock.add_argument("--env-threads", type=_positive, default=d.env_threads, metavar="N",
+                       help="most env calls running at once, off the event loop, each on "
+                            "its instance's own thread; Q* takes at most half (default: "
+                            "max(8, 4 x the CPU count), here %(default)s)")
+    clock.add_argument("--header-timeout", type=_seconds, default=d.header_timeout_s,
+                       metavar="SECONDS",
+                       help="a request head must arrive within this of its first byte (or of "
+                            "the connection); else request_timeout (408) and the connection "
+                            "is closed (default: %(default)s)")
+    clock.add_argument("--body-timeout", type=_seconds, default=d.body_timeout_s, metavar="SECONDS",
+                       help="a request body must arrive within this of its head "
+                            "(default: %(default)s)")
+    clock.add_argument("--keep-alive-timeout", type=_seconds, default=d.keep_alive_timeout_s,
+                       metavar="SECONDS",
+                       help="close a connection idle between requests this long "
+                            "(default: %(default)s)")
+    clock.add_argument("--max-connections", type=_positive, default=d.max_connections,
+                       metavar="N",
+                       help="most open connections; one more is answered too_many_connections "
+                            "(503) and closed (default: below the open-file limit, here "
+                            "%(default)s)")
+    clock.add_argument("--shutdown-timeout", type=_seconds, default=d.shutdown_timeout_s,
+                       metavar="SECONDS",
+                       help="on SIGTERM/SIGINT, wait this long for requests in flight, then "
+                            "cancel them and kill worker processes (default: %(default)s)")
     serve.add_argument("--busy-poll", type=_busy_poll_us, default=busy_poll.DEFAULT_WINDOW_S * 1e6,
                        metavar="MICROSECONDS",
                        help="after a response, poll the sockets up to this long before the "
@@ -196,6 +246,13 @@ def serve(args: argparse.Namespace) -> None:
             host=args.host, port=args.port, max_body_bytes=args.max_body_bytes,
             max_instances=args.max_instances, max_num_envs=args.max_num_envs,
             idle_timeout_s=args.idle_timeout, debug=args.debug,
+            max_observation_bytes=args.max_observation_bytes,
+            max_worker_processes=args.max_worker_processes,
+            max_response_bytes=args.max_response_bytes, q_star_max_work=args.q_star_max_work,
+            call_timeout_s=args.call_timeout, env_threads=args.env_threads,
+            header_timeout_s=args.header_timeout, body_timeout_s=args.body_timeout,
+            keep_alive_timeout_s=args.keep_alive_timeout, max_connections=args.max_connections,
+            shutdown_timeout_s=args.shutdown_timeout,
         )
         insecure = args.insecure_no_token or insecure_from_env()
     except ValueError as e:
@@ -225,18 +282,27 @@ def serve(args: argparse.Namespace) -> None:
     sock.listen(2048)
     app = App(config)
     uv_config = uvicorn.Config(
-        app, http=busy_poll.protocol_class(args.busy_poll / 1e6, sock.fileno()),
+        app, http=http_protocol.configured(
+            busy_poll.protocol_class(args.busy_poll / 1e6, sock.fileno()), config),
         loop="uvloop", lifespan="on", access_log=False, log_level=args.log_level,
         # No WebSocket: browsers open those to any origin without CORS; the protocol has none.
         ws="none",
         # No proxy in front to trust, and no server name to tell: less work per request.
         proxy_headers=False, server_header=False,
-        # Learners pause between steps (updates, evaluation); keep their connections.
-        timeout_keep_alive=75,
+        timeout_keep_alive=config.keep_alive_timeout_s,
+        timeout_graceful_shutdown=config.shutdown_timeout_s or None,
     )
     server = uvicorn.Server(uv_config)
     print(f"env-server listening on http://{shown}:{port}", flush=True)
-    uvloop.run(_serve(server, sock, parent))
+    try:
+        uvloop.run(_serve(server, sock, parent))
+    finally:
+        stuck = app.manager.pool.running
+        if stuck:  # a thread inside a hung env call would hold up the interpreter's exit
+            logging.getLogger("env_server").error(
+                "exiting with %d env call(s) that never returned", stuck)
+            logging.shutdown()
+            os._exit(130 if isinstance(sys.exception(), KeyboardInterrupt) else 0)
 
 
 def main(argv: list[str] | None = None) -> None:

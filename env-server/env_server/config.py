@@ -5,6 +5,7 @@ from __future__ import annotations
 import importlib
 import ipaddress
 import os
+import resource
 from dataclasses import dataclass, field
 
 from . import catalog
@@ -95,6 +96,19 @@ def hosts_from_env() -> list[str]:
     return [host_entry(h) for h in os.environ.get(ALLOW_HOSTS_VAR, "").split(",") if h.strip()]
 
 
+def _cpus() -> int:
+    return os.cpu_count() or 1
+
+
+def default_max_connections() -> int:
+    """Below the open-file limit, with room for env files and worker pipes: a server out of
+    descriptors cannot even accept a connection to refuse it."""
+    soft, _ = resource.getrlimit(resource.RLIMIT_NOFILE)
+    if soft == resource.RLIM_INFINITY:
+        return 4096
+    return max(16, min(4096, soft - max(64, soft // 4)))
+
+
 @dataclass
 class ServerConfig:
     host: str = "127.0.0.1"
@@ -108,6 +122,20 @@ class ServerConfig:
     # Host header values answered (`host` with any port, or `host:port`); others are 421.
     allowed_hosts: list[str] = field(default_factory=lambda: list(LOOPBACK_HOSTS))
     debug: bool = False
+    # The budget (budget.py): totals over all open instances.
+    max_observation_bytes: int = 256 * 1024 * 1024
+    max_worker_processes: int = field(default_factory=lambda: 4 * _cpus())
+    max_response_bytes: int = 64 * 1024 * 1024
+    q_star_max_work: int = 20_000_000  # cell-sweeps of value iteration: a few seconds
+    # The clock: every env call (build, reset, step, render, Q*, close) runs off the event
+    # loop, at most env_threads at once, and has call_timeout_s to return (0: no deadline).
+    env_threads: int = field(default_factory=lambda: max(8, 4 * _cpus()))
+    call_timeout_s: float = 60.0
+    header_timeout_s: float = 10.0  # a request head must arrive within this
+    body_timeout_s: float = 30.0  # and its body within this after the head
+    keep_alive_timeout_s: float = 75.0  # learners pause between steps; keep their connections
+    max_connections: int = field(default_factory=default_max_connections)
+    shutdown_timeout_s: float = 10.0  # for calls in flight; then workers are killed
 
 
 def read_allowlist_file(path: str) -> list[str]:

@@ -26,25 +26,125 @@ from uvicorn.protocols.http.httptools_impl import STATUS_LINE, HttpToolsProtocol
 from . import errors
 
 PROBLEM = b"application/problem+json"
+MAX_HEAD_BYTES = 64 * 1024  # request line and headers; llhttp itself has no cap
+LINGER_S = 1.0  # after an answer of our own, input is read and dropped this long
 log = logging.getLogger("env_server")
 
 
 class ProblemProtocol(HttpToolsProtocol):
+    # Set on a subclass by configured().
+    header_timeout_s = 0.0
+    body_timeout_s = 0.0
+    max_connections = 0
+
+    def connection_made(self, transport) -> None:
+        self._timer = None
+        self._head_bytes = 0
+        self._discard = False
+        super().connection_made(transport)
+        if self.max_connections and len(self.connections) > self.max_connections:
+            # Closed at once, no lingering: under a flood, descriptors are what is short.
+            self._answer(errors.TooManyConnections(
+                f"the server has {self.max_connections} connections open; try again later",
+                limit=self.max_connections), linger=False)
+            return
+        self._arm(self.header_timeout_s, self._head_timed_out)
+
+    def connection_lost(self, exc) -> None:
+        self._disarm()
+        super().connection_lost(exc)
+
+    def data_received(self, data: bytes) -> None:
+        if not self._discard:
+            super().data_received(data)
+
+    def on_message_begin(self) -> None:
+        super().on_message_begin()
+        self._head_bytes = 0
+        if self._timer is None:
+            self._arm(self.header_timeout_s, self._head_timed_out)
+
+    def on_url(self, url: bytes) -> None:
+        self._count_head(len(url))
+        super().on_url(url)
+
+    def on_header(self, name: bytes, value: bytes) -> None:
+        self._count_head(len(name) + len(value))
+        super().on_header(name, value)
+
+    def on_headers_complete(self) -> None:
+        self._disarm()
+        super().on_headers_complete()
+        self._arm(self.body_timeout_s, self._body_timed_out)
+
+    def on_message_complete(self) -> None:
+        self._disarm()
+        super().on_message_complete()
+
+    def _count_head(self, size: int) -> None:
+        self._head_bytes += size
+        if self._head_bytes > MAX_HEAD_BYTES:  # raised through httptools: send_400_response
+            raise ValueError(f"its head is over {MAX_HEAD_BYTES} bytes")
+
+    def _arm(self, delay: float, callback) -> None:
+        if delay > 0:
+            self._timer = self.loop.call_later(delay, callback)
+
+    def _disarm(self) -> None:
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+
+    def _head_timed_out(self) -> None:
+        self._timer = None
+        self._answer(errors.RequestTimeout(
+            f"no whole request head within {self.header_timeout_s:g} s"))
+
+    def _body_timed_out(self) -> None:
+        self._timer = None
+        cycle = self.cycle
+        if cycle is not None and not cycle.response_complete:
+            # The app is waiting for the body: it reads a disconnect and answers nothing.
+            cycle.disconnected = True
+            cycle.message_event.set()
+            if cycle.response_started:
+                self.transport.close()
+                return
+        self._answer(errors.RequestTimeout(
+            f"the request body did not arrive within {self.body_timeout_s:g} s"))
+
     def send_400_response(self, msg: str) -> None:
         # uvicorn calls this inside its `except httptools.HttpParserError`: the parser's own
         # message (e.g. "Invalid header value char") says what was wrong.
         error = sys.exc_info()[1]
-        reason = f": {error}" if isinstance(error, httptools.HttpParserError) and str(error) else ""
-        problem = errors.InvalidRequest(f"the request is not valid HTTP/1.1{reason}")
+        if isinstance(error, httptools.HttpParserCallbackError) and error.__context__:
+            error = error.__context__  # one of ours, e.g. _count_head's
+        reason = f": {error}" if str(error) and isinstance(
+            error, (httptools.HttpParserError, ValueError)) else ""
+        self._answer(errors.InvalidRequest(f"the request is not valid HTTP/1.1{reason}"))
+
+    def _answer(self, problem: errors.Problem, linger: bool = True) -> None:
+        """Answer a problem outside any request cycle, and close the connection."""
+        self._disarm()
+        if self.transport.is_closing():
+            return
         body = orjson.dumps(problem.body())
-        head = [STATUS_LINE[400]]
+        head = [STATUS_LINE[problem.status]]
         for name, value in self.server_state.default_headers:
             head += [name, b": ", value, b"\r\n"]
         head += [b"content-type: ", PROBLEM, b"\r\n",
                  b"content-length: ", str(len(body)).encode(), b"\r\n",
                  b"connection: close\r\n\r\n"]
         self.transport.write(b"".join(head) + body)
-        self.transport.close()
+        if not linger:
+            self.transport.close()
+            return
+        # Closing with unread input would reset the connection, and the client could
+        # lose the answer: send FIN, and drop what still comes for a moment.
+        self._discard = True
+        if self.transport.can_write_eof():
+            self.transport.write_eof()
+        self.loop.call_later(LINGER_S, self.transport.close)
 
     def _unsupported_upgrade_warning(self) -> None:
         # The server runs with ws="none": it answers an Upgrade request as plain HTTP
@@ -56,3 +156,11 @@ class ProblemProtocol(HttpToolsProtocol):
             self.cycle.keep_alive = False
         else:
             self.transport.close()
+
+
+def configured(base: type[ProblemProtocol], config) -> type[ProblemProtocol]:
+    """base with the server's read timeouts and connection cap."""
+    return type(base.__name__, (base,), {
+        "header_timeout_s": config.header_timeout_s, "body_timeout_s": config.body_timeout_s,
+        "max_connections": config.max_connections,
+    })

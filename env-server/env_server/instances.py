@@ -17,8 +17,9 @@ from gymnasium.vector import AsyncVectorEnv, AutoresetMode, SyncVectorEnv
 from gymnasium.vector.async_vector_env import AsyncState
 from gymnasium.wrappers import PassiveEnvChecker
 
-from . import catalog, errors, spaces, tensors
+from . import budget, catalog, errors, spaces, tensors
 from .config import ServerConfig, load_plugins
+from .pool import CallTimedOut, EnvPool, Lane
 
 log = logging.getLogger("env_server")
 
@@ -28,6 +29,12 @@ OPTION_ERRORS = (TypeError, ValueError, AssertionError)
 REJECTED_OPTIONS = "env_server.rejected_options"  # the info key _OptionsGuard reports with
 # What talking to a dead AsyncVectorEnv worker raises.
 PIPE_ERRORS = (EOFError, BrokenPipeError, ConnectionResetError)
+# Observations larger than this are encoded off the event loop, with the env call.
+INLINE_OBSERVATION_BYTES = 64 * 1024
+
+
+class _EncodingFailed(Exception):
+    """Encoding a result failed after the env call returned: not the env's fault."""
 
 
 class _OptionsGuard(gymnasium.Wrapper):
@@ -64,7 +71,8 @@ def _guarded(make, kwargs: dict, observation) -> gymnasium.Env:
 class Instance:
     def __init__(self, instance_id: str, entry: catalog.EnvEntry, kwargs: dict, env: Any, *,
                  num_envs: int | None, vectorization: str, seed: int | None, encoding: str,
-                 max_episode_steps: int | None, idle_timeout_s: float, debug: bool) -> None:
+                 max_episode_steps: int | None, config: ServerConfig, lane: Lane,
+                 cost: budget.Cost, pixels: bool) -> None:
         self.id = instance_id
         self.entry = entry
         self.kwargs = kwargs
@@ -74,10 +82,16 @@ class Instance:
         self.seed = seed
         self.encoding = encoding
         self.max_episode_steps = max_episode_steps
-        self.idle_timeout_s = idle_timeout_s
-        self.debug = debug
-        # Heavy envs and worker pipes would block the event loop; light envs step inline.
-        self.offload = entry.heavy or vectorization == "async"
+        self.idle_timeout_s = config.idle_timeout_s
+        self.debug = config.debug
+        self.q_star_max_work = config.q_star_max_work
+        self.lane = lane
+        self.timeout_s = lane.pool.timeout_s
+        self.cost = cost
+        # Only the calls of a known light env with small state observations run on the
+        # event loop; everything else runs on the instance's lane, with a deadline.
+        self.offload = (not entry.inline or vectorization == "async" or pixels
+                        or cost.observation_bytes > INLINE_OBSERVATION_BYTES)
         self.lock = asyncio.Lock()
         self.was_reset = False
         self.ended = False
@@ -128,9 +142,8 @@ class Instance:
                 )
             if seed is None and not self.was_reset:
                 seed = self.seed
-            reset = functools.partial(self.env.reset, seed=seed, options=options)
-            obs, info = await self._run(reset)
-            rejected = _rejected_options(info, self.num_envs)
+            reset = functools.partial(self._reset_call, seed, options)
+            obs, info, rejected = await self._run(reset)
             if rejected is not None:
                 # Not broken: a reset with good options starts afresh. But the env may have
                 # begun this reset (a time limit's count is zeroed first): no stepping on.
@@ -142,7 +155,7 @@ class Instance:
             self.was_reset, self.ended = True, False
             self.episode_steps = 0
             self._pending[:] = False
-            return {"observation": self._encode_obs(obs), "info": encode_info(info, self.encoding)}
+            return {"observation": obs, "info": info}
 
     async def step(self, action: Any) -> dict[str, Any]:
         async with self.lock:
@@ -155,14 +168,13 @@ class Instance:
                     instance_id=self.id,
                 )
             value = self._decode_action(action, "action")
-            obs, reward, terminated, truncated, info = await self._run(self.env.step, value)
+            obs, reward, terminated, truncated, encoded_info = await self._run(self._step_call, value)
             self.episode_steps += 1
-            encoded_info = encode_info(info, self.encoding) if info else {}
             if self.num_envs is None:
                 if terminated or truncated:
                     self.ended = True
                 return {
-                    "observation": self._encode_obs(obs),
+                    "observation": obs,
                     "reward": tensors.json_float(float(reward)),
                     "terminated": bool(terminated), "truncated": bool(truncated),
                     "info": encoded_info,
@@ -170,7 +182,7 @@ class Instance:
             autoreset = self._pending.tolist()
             self._pending = np.logical_or(terminated, truncated)
             return {
-                "observation": self._encode_obs(obs),
+                "observation": obs,
                 "reward": tensors.encode(np.asarray(reward, dtype=np.float64), self.encoding),
                 "terminated": terminated.tolist(), "truncated": truncated.tolist(),
                 "autoreset": autoreset, "info": encoded_info,
@@ -191,7 +203,19 @@ class Instance:
             if not self.entry.has_q_star:
                 raise errors.NoQStar(f"{self.entry.id} has no Q*", env_id=self.entry.id)
             self._check_usable()
-            result = await self._run(self._q_star, gamma)
+            work = await self._run(self._q_star_work, gamma)
+            if work > self.q_star_max_work:
+                raise errors.QStarTooCostly(
+                    f"Q* at gamma {gamma} would take about {work} cell-sweeps on this grid, "
+                    f"more than the server's cap of {self.q_star_max_work}; a smaller gamma "
+                    "or grid converges sooner", instance_id=self.id, work=work,
+                    max_work=self.q_star_max_work)
+            result = await self._run(self._q_star, gamma, q_star=True)
+            if result is None:
+                raise errors.QStarTooCostly(
+                    f"Q* at gamma {gamma} did not converge within the server's cap of "
+                    f"{self.q_star_max_work} cell-sweeps", instance_id=self.id, work=work,
+                    max_work=self.q_star_max_work)
             enc = self.encoding
             return {
                 "gamma": gamma, "actions": list(result["actions"]),
@@ -201,18 +225,38 @@ class Instance:
                 "terminal": np.asarray(result["terminal"], bool).tolist(),
             }
 
-    def close(self) -> None:
+    async def close(self, kill: bool = False) -> None:
+        """Close the env, within the call deadline. Workers are killed first when broken (a
+        call may be stuck in them), or when asked (at shutdown, calls in flight or not: a
+        stopped worker ignores SIGTERM)."""
         self.closed = True
+        if self.vectorization == "async" and (kill or self.broken):
+            self.broken = True  # its pipes are dead now
+            self._kill_workers()
         try:
-            if self.broken and self.vectorization == "async":
-                # Its pipes may be dead: a polite close, or one that first waits for the
-                # pending step, raises on them and leaves the live workers running.
-                self.env._state = AsyncState.DEFAULT
-                self.env.close(terminate=True)
-            else:
-                self.env.close()
+            await self.lane.run(self._close_env)
+        except CallTimedOut:
+            log.error("closing instance %s timed out; left to its thread", self.id)
         except Exception:
             log.exception("closing instance %s failed", self.id)
+        finally:
+            self.lane.close()
+
+    def _close_env(self) -> None:
+        if self.broken and self.vectorization == "async":
+            # Its pipes may be dead: a polite close, or one that first waits for the
+            # pending step, raises on them and leaves the live workers running.
+            self.env._state = AsyncState.DEFAULT
+            self.env.close(terminate=True)
+        else:
+            self.env.close()
+
+    def _kill_workers(self) -> None:
+        """SIGKILL, which a stopped or hung worker cannot ignore: the thread waiting on its
+        pipe gets EOFError and is free."""
+        for process in self.env.processes:
+            if process.is_alive():
+                process.kill()
 
     def _check_usable(self) -> None:
         if self.closed:
@@ -230,15 +274,26 @@ class Instance:
         if not self.was_reset:
             raise errors.NotReset("reset the instance first", instance_id=self.id)
 
-    async def _run(self, fn, *args):
-        """Call into the env; if it raises, the instance is broken (env_error)."""
+    async def _run(self, fn, *args, q_star: bool = False):
+        """Call into the env; if it raises or times out, the instance is broken."""
+        what = f"instance {self.id} ({self.entry.id})"
         try:
-            if self.offload:
-                return await asyncio.to_thread(fn, *args)
-            return fn(*args)
+            if not self.offload and not q_star:
+                return fn(*args)
+            run = self.lane.run_q_star if q_star else self.lane.run
+            return await run(fn, *args)
+        except _EncodingFailed as e:
+            raise e.__cause__ from None
+        except CallTimedOut:
+            self.broken = True
+            log.error("%s did not answer within %g s", what, self.timeout_s)
+            if self.vectorization == "async":
+                self._kill_workers()
+            raise errors.EnvTimeout(
+                f"{what} did not answer within {self.timeout_s:g} s; it is broken, "
+                "delete it", instance_id=self.id, timeout_s=self.timeout_s) from None
         except Exception as e:
             self.broken = True
-            what = f"instance {self.id} ({self.entry.id})"
             dead = []
             if self.vectorization == "async":
                 dead = await _dead_workers(self.env, 1.0 if isinstance(e, PIPE_ERRORS) else 0.0)
@@ -249,6 +304,22 @@ class Instance:
                     instance_id=self.id, worker_pids=dead,
                 ) from None
             raise _env_error(what, e, self.debug, instance_id=self.id) from None
+
+    def _reset_call(self, seed, options) -> tuple[Any, Any, str | None]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        rejected = _rejected_options(info, self.num_envs)
+        try:
+            return self._encode_obs(obs), encode_info(info, self.encoding), rejected
+        except Exception as e:
+            raise _EncodingFailed from e
+
+    def _step_call(self, value) -> tuple:
+        obs, reward, terminated, truncated, info = self.env.step(value)
+        try:
+            encoded_info = encode_info(info, self.encoding) if info else {}
+            return self._encode_obs(obs), reward, terminated, truncated, encoded_info
+        except Exception as e:
+            raise _EncodingFailed from e
 
     def _copy(self, index: int) -> gymnasium.Env:
         return self.env if self.num_envs is None else self.env.envs[index]
@@ -262,11 +333,17 @@ class Instance:
             raise RuntimeError("render() returned no frame")
         return np.ascontiguousarray(frame, dtype=np.uint8)
 
-    def _q_star(self, gamma: float) -> dict[str, Any]:
+    def _q_star(self, gamma: float) -> dict[str, Any] | None:
+        return self._call_copy_0("q_star", gamma, self.q_star_max_work)
+
+    def _q_star_work(self, gamma: float) -> int:
+        return self._call_copy_0("q_star_work", gamma)
+
+    def _call_copy_0(self, name: str, *args):
         # Copies share their kwargs, so copy 0's layout is every copy's.
         if self.vectorization == "async":
-            return self.env.call("q_star", gamma)[0]
-        return self._copy(0).get_wrapper_attr("q_star")(gamma)
+            return self.env.call(name, *args)[0]
+        return self._copy(0).get_wrapper_attr(name)(*args)
 
 
 async def _dead_workers(env: AsyncVectorEnv, grace_s: float) -> list[int]:
@@ -359,42 +436,61 @@ def _build(entry: catalog.EnvEntry, kwargs: dict, observation: catalog.Observati
         probe.close()
 
 
+async def build_on(lane: Lane, env_id: str, fn, *args, on_late=None):
+    """fn(*args), which builds env_id, on lane; env_timeout past the deadline."""
+    try:
+        return await lane.run(fn, *args, on_late=on_late)
+    except CallTimedOut:
+        timeout = lane.pool.timeout_s
+        raise errors.EnvTimeout(f"building {env_id} took more than {timeout:g} s",
+                                env_id=env_id, timeout_s=timeout) from None
+
+
 class InstanceManager:
     def __init__(self, config: ServerConfig, envs: catalog.Catalog) -> None:
         self.config = config
         self.catalog = envs
         self.instances: dict[str, Instance] = {}
-        self._creating = 0  # slots held by instances still being built
+        self.pool = EnvPool(config.env_threads, config.call_timeout_s)
+        self.budget = budget.Budget(config.max_observation_bytes, config.max_worker_processes,
+                                    config.max_instances, config.max_response_bytes)
 
     async def create(self, env_id: str, *, seed: int | None, kwargs: dict, num_envs: int | None,
                      vectorization: str, observation: catalog.ObservationConfig,
                      encoding: str) -> Instance:
         entry = self.catalog.get(env_id)
         resolved = entry.validate_kwargs(kwargs)
-        limit = self.config.max_instances
-        if len(self.instances) + self._creating >= limit:
-            raise errors.TooManyInstances(f"{limit} instances are open", limit=limit)
         if num_envs is None:
             vectorization = "none"
         elif vectorization == "auto":
             heavy = entry.heavy or observation.mode != "state"
             vectorization = "async" if heavy else "sync"
-        self._creating += 1
+        copies = num_envs or 1
+        workers = copies if vectorization == "async" else 0
+        held = budget.requested_cost(observation, copies, workers)
+        self.budget.reserve(held)  # before building: the build is what takes the memory
+        env, lane = None, self.pool.lane()
         try:
-            env, steps = await asyncio.to_thread(
-                build, entry, resolved, observation, num_envs, vectorization, self.config.debug
-            )
-        finally:
-            self._creating -= 1
-        try:
+            env, steps = await build_on(
+                lane, entry.id, build, entry, resolved, observation, num_envs, vectorization,
+                self.config.debug, on_late=lambda built: built[0].close())
+            # Now costed from the real observation space (a state part, a frame stack).
+            self.budget.release(held)
+            held = budget.NOTHING
+            real = budget.Cost(budget.space_bytes(env.observation_space), workers)
+            self.budget.reserve(real)
+            held = real
             instance = Instance(
                 secrets.token_hex(8), entry, resolved, env, num_envs=num_envs,
                 vectorization=vectorization, seed=seed, encoding=encoding,
-                max_episode_steps=steps, idle_timeout_s=self.config.idle_timeout_s,
-                debug=self.config.debug,
+                max_episode_steps=steps, config=self.config, lane=lane, cost=real,
+                pixels=observation.mode != "state",
             )
         except BaseException:
-            await asyncio.to_thread(env.close)  # e.g. a space with no JSON form; free workers
+            self.budget.release(held)
+            if env is not None:  # e.g. over budget, or a space with no JSON form: free workers
+                await lane.run(env.close)
+            lane.close()
             raise
         self.instances[instance.id] = instance
         return instance
@@ -408,14 +504,22 @@ class InstanceManager:
 
     async def delete(self, instance_id: str) -> None:
         instance = self.get(instance_id)
-        async with instance.lock:  # let a running call finish first
+        async with instance.lock:  # let a running call finish (or time out) first
             if self.instances.pop(instance_id, None) is not None:
-                await asyncio.to_thread(instance.close)
+                await self._close(instance)
+
+    async def _close(self, instance: Instance, kill: bool = False) -> None:
+        try:
+            await instance.close(kill)
+        finally:
+            self.budget.release(instance.cost)
 
     async def close_all(self) -> None:
-        while self.instances:
-            _, instance = self.instances.popitem()
-            await asyncio.to_thread(instance.close)
+        """At shutdown: close every instance, not waiting for calls in flight, each close
+        bounded by the call deadline; worker processes are killed."""
+        closing = list(self.instances.values())
+        self.instances.clear()
+        await asyncio.gather(*(self._close(i, kill=True) for i in closing))
 
     async def reap_forever(self) -> None:
         """Close instances unused for idle_timeout_s; busy ones are left alone."""
@@ -437,4 +541,4 @@ class InstanceManager:
         for instance in idle:
             if self.instances.pop(instance.id, None) is not None:
                 log.info("closing instance %s: idle for %.1f s", instance.id, timeout)
-                await asyncio.to_thread(instance.close)
+                await self._close(instance)

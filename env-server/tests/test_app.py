@@ -1,6 +1,7 @@
 """Every route of protocol/PROTOCOL.md against the session server."""
 
 import base64
+import os
 import socket
 from importlib.metadata import version
 
@@ -54,8 +55,14 @@ def test_info(client):
     assert info["versions"]["numpy"] == version("numpy")
     assert info["versions"]["gymnasium"] == version("gymnasium")
     assert set(info["versions"]) == {"python", "numpy", "gymnasium", "mujoco", "dm_control"}
-    assert info["limits"] == {"max_instances": 64, "max_num_envs": 256,
-                              "max_body_bytes": 8 * 1024 * 1024, "idle_timeout_s": 600.0}
+    limits = info["limits"]
+    assert {name: limits[name] for name in ("max_instances", "max_num_envs", "max_body_bytes",
+                                            "idle_timeout_s", "call_timeout_s")} == {
+        "max_instances": 64, "max_num_envs": 256, "max_body_bytes": 8 * 1024 * 1024,
+        "idle_timeout_s": 600.0, "call_timeout_s": 60.0}
+    cpus = os.cpu_count()
+    assert info["budget"]["worker_processes"]["cap"] == 4 * cpus
+    assert info["budget"]["instances"]["cap"] == 64
     assert info["auth_required"] is False and info["autoreset_mode"] == "next_step"
 
 

@@ -109,40 +109,62 @@ pub enum ProblemCode {
     UnknownEnv,
     UnknownInstance,
     MethodNotAllowed,
+    RequestTimeout,
     EpisodeEnded,
     NotReset,
     InstanceBroken,
     BodyTooLarge,
+    OverBudget,
+    ResponseTooLarge,
+    UnsupportedMediaType,
+    HostNotAllowed,
     InvalidKwargs,
+    InvalidOptions,
     InvalidAction,
     PixelsUnsupported,
     NoQStar,
+    QStarTooCostly,
     TooManyInstances,
+    BudgetFull,
     EnvError,
     WorkerDied,
     InternalError,
+    TooManyConnections,
+    ShuttingDown,
+    EnvTimeout,
     Unknown(String),
 }
 
-const CODES: [(ProblemCode, &str); 18] = [
+const CODES: [(ProblemCode, &str); 29] = [
     (ProblemCode::InvalidRequest, "invalid_request"),
     (ProblemCode::Unauthorized, "unauthorized"),
     (ProblemCode::NotFound, "not_found"),
     (ProblemCode::UnknownEnv, "unknown_env"),
     (ProblemCode::UnknownInstance, "unknown_instance"),
     (ProblemCode::MethodNotAllowed, "method_not_allowed"),
+    (ProblemCode::RequestTimeout, "request_timeout"),
     (ProblemCode::EpisodeEnded, "episode_ended"),
     (ProblemCode::NotReset, "not_reset"),
     (ProblemCode::InstanceBroken, "instance_broken"),
     (ProblemCode::BodyTooLarge, "body_too_large"),
+    (ProblemCode::OverBudget, "over_budget"),
+    (ProblemCode::ResponseTooLarge, "response_too_large"),
+    (ProblemCode::UnsupportedMediaType, "unsupported_media_type"),
+    (ProblemCode::HostNotAllowed, "host_not_allowed"),
     (ProblemCode::InvalidKwargs, "invalid_kwargs"),
+    (ProblemCode::InvalidOptions, "invalid_options"),
     (ProblemCode::InvalidAction, "invalid_action"),
     (ProblemCode::PixelsUnsupported, "pixels_unsupported"),
     (ProblemCode::NoQStar, "no_q_star"),
+    (ProblemCode::QStarTooCostly, "q_star_too_costly"),
     (ProblemCode::TooManyInstances, "too_many_instances"),
+    (ProblemCode::BudgetFull, "budget_full"),
     (ProblemCode::EnvError, "env_error"),
     (ProblemCode::WorkerDied, "worker_died"),
     (ProblemCode::InternalError, "internal_error"),
+    (ProblemCode::TooManyConnections, "too_many_connections"),
+    (ProblemCode::ShuttingDown, "shutting_down"),
+    (ProblemCode::EnvTimeout, "env_timeout"),
 ];
 
 impl ProblemCode {
@@ -221,27 +243,17 @@ mod tests {
     }
 
     #[test]
-    fn every_code_of_the_table_round_trips() {
-        let table = [
-            "invalid_request",
-            "unauthorized",
-            "not_found",
-            "unknown_env",
-            "unknown_instance",
-            "method_not_allowed",
-            "episode_ended",
-            "not_reset",
-            "instance_broken",
-            "body_too_large",
-            "invalid_kwargs",
-            "invalid_action",
-            "pixels_unsupported",
-            "no_q_star",
-            "too_many_instances",
-            "env_error",
-            "worker_died",
-            "internal_error",
-        ];
+    fn every_code_of_the_openapi_document_round_trips() {
+        // The `ProblemCode` enum of openapi.yaml: its `- code` lines after the heading.
+        let document = include_str!("../openapi.yaml");
+        let table: Vec<&str> = document
+            .split_once("\n    ProblemCode:\n      type: string\n      enum:\n")
+            .expect("openapi.yaml has a ProblemCode enum")
+            .1
+            .lines()
+            .map_while(|line| line.strip_prefix("        - "))
+            .collect();
+        assert_eq!(table.len(), CODES.len());
         for code in table {
             let parsed = ProblemCode::from(code.to_owned());
             assert!(!matches!(parsed, ProblemCode::Unknown(_)), "{code}");

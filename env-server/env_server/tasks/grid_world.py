@@ -30,6 +30,8 @@ that force an S-shaped path::
 
 from __future__ import annotations
 
+import math
+
 import gymnasium
 import numpy as np
 from gymnasium import spaces
@@ -44,6 +46,8 @@ DEFAULT_START = [0, 0]
 DEFAULT_GOAL = [9, 9]
 
 CELL_PX = 16
+Q_STAR_TOLERANCE = 1e-10
+SWEEP_CELLS = 200  # measured: a sweep of 180 cells took 39 µs, of 2,500 cells 315 µs
 COLORS = {"free": (255, 255, 255), "wall": (60, 60, 60), "goal": (0, 190, 0), "robot": (30, 60, 230)}
 
 
@@ -114,21 +118,35 @@ class RobotGridWorldEnv(gymnasium.Env):
     def _info(self):
         return {"cell": self.cells[self.state].tolist()}
 
-    def q_star(self, gamma):
-        """Exact Q* by value iteration (tolerance 1e-10); the goal is terminal, so its Q is 0."""
+    def q_star_work(self, gamma):
+        """What Q* costs, in cell-sweeps: Q* is at most 1 and the error after k sweeps at most
+        gamma^k, so k reaches the tolerance by log(tol) / log(gamma). A sweep costs as much
+        as SWEEP_CELLS cells even on a small grid (numpy's per-call overhead)."""
+        sweeps = 1 if gamma <= 0.0 else math.log(Q_STAR_TOLERANCE) / math.log(gamma) + 1
+        return math.ceil(min(sweeps, 2.0**40)) * max(len(self.cells), SWEEP_CELLS)  # 2^40: never
+
+    def q_star(self, gamma, max_work=None):
+        """Exact Q* by value iteration (tolerance 1e-10); the goal is terminal, so its Q is 0.
+
+        None when max_work cell-sweeps (q_star_work) did not reach the tolerance."""
         if not 0.0 <= gamma < 1.0:
             raise ValueError(f"gamma must be in [0, 1), got {gamma}")
+        max_sweeps = None if max_work is None else max_work // max(len(self.cells), SWEEP_CELLS)
         reward = (self.next_index == self.goal_index).astype(np.float64)
         mix = np.full((4, 4), self.slip / 3.0)  # mix[a, b] = P(action b is taken | a chosen)
         np.fill_diagonal(mix, 1.0 - self.slip)
         q = np.zeros((len(self.cells), 4))
+        sweeps = 0
         while True:
+            if max_sweeps is not None and sweeps >= max_sweeps:
+                return None
+            sweeps += 1
             v = q.max(axis=1)
             v[self.goal_index] = 0.0
             # new[s, a] = sum over taken actions b of P(b | a) (r(s, b) + gamma V(next(s, b))).
             new = (reward + gamma * v[self.next_index]) @ mix.T
             new[self.goal_index] = 0.0
-            done = np.max(np.abs(new - q)) < 1e-10
+            done = np.max(np.abs(new - q)) < Q_STAR_TOLERANCE
             q = new
             if done:
                 break
