@@ -108,7 +108,9 @@ def alive(pid: int) -> bool:
 
 
 class Server:
-    def __init__(self, *args: str, env: dict[str, str] | None = None) -> None:
+    def __init__(self, *args: str, env: dict[str, str] | None = None,
+                 prefix: tuple[str, ...] = ()) -> None:
+        """prefix: a command the server runs under, e.g. prlimit's."""
         full_env = dict(os.environ)
         full_env["PYTHONPATH"] = os.pathsep.join(
             filter(None, [str(PLUGINS_DIR), full_env.get("PYTHONPATH")])
@@ -117,7 +119,7 @@ class Server:
         full_env.pop("ENV_SERVER_TOKEN", None)
         full_env.update(env or {})
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
+            [*prefix, sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
              "--log-level", "warning", *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env,
         )
@@ -197,8 +199,8 @@ def start_server():
     """Start extra short-lived servers with options; all are stopped at teardown."""
     started: list[Server] = []
 
-    def start(*args: str, env: dict[str, str] | None = None) -> Server:
-        s = Server(*args, env=env)
+    def start(*args: str, env: dict[str, str] | None = None, prefix: tuple[str, ...] = ()) -> Server:
+        s = Server(*args, env=env, prefix=prefix)
         started.append(s)
         return s
 
