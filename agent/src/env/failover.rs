@@ -24,7 +24,8 @@ pub enum Loss {
     /// No answer: connection refused or reset, a timeout, a gateway's 502-504.
     Unreachable,
     /// The server answers, but the instance is gone: 404 `unknown_instance`
-    /// (the server restarted, or reaped it) or 500 `worker_died`.
+    /// (the server restarted, or reaped it), 500 `worker_died` or 504
+    /// `env_timeout` (a hung env; the server broke the instance).
     InstanceGone,
 }
 
@@ -39,7 +40,8 @@ impl Loss {
                 status: 502..=504, ..
             } => Some(Loss::Unreachable),
             E::Problem {
-                code: ProblemCode::UnknownInstance | ProblemCode::WorkerDied,
+                code:
+                    ProblemCode::UnknownInstance | ProblemCode::WorkerDied | ProblemCode::EnvTimeout,
                 ..
             } => Some(Loss::InstanceGone),
             _ => None,
@@ -322,8 +324,10 @@ impl Failover {
                         return Ok((made, j));
                     }
                     Err(e) => {
-                        let full = protocol_error(&e).and_then(protocol::Error::code)
-                            == Some(&ProblemCode::TooManyInstances);
+                        let full = matches!(
+                            protocol_error(&e).and_then(protocol::Error::code),
+                            Some(ProblemCode::TooManyInstances | ProblemCode::BudgetFull)
+                        );
                         match Loss::of(&e) {
                             Some(Loss::Unreachable) => {
                                 self.down[j].get_or_insert_with(Instant::now);
