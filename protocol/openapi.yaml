@@ -920,7 +920,7 @@ components:
           description: "Only in `/v1/info`: how many env calls may run at once, and how many threads are in one now (timed-out calls still in theirs included)."
           $ref: "#/components/schemas/BudgetItem"
         response_bytes:
-          description: A step's observations, encoded, must fit under the cap; so must any response.
+          description: "A step's observations, base64-encoded, plus 256 KiB for the rest, must fit under the cap; so must any response."
           type: object
           required: [cap]
           properties:

@@ -16,8 +16,10 @@ from gymnasium import spaces
 
 from . import errors
 
-# A JSON step response carries the observation base64-encoded (4/3) plus its framing.
+# A JSON step response carries the observation base64-encoded (4/3), and its framing:
+# rewards, flags and info of up to 256 copies fit in FRAMING_BYTES.
 ENCODED_PER_BYTE = 4 / 3
+FRAMING_BYTES = 256 * 1024
 
 
 @dataclass(frozen=True)
@@ -96,7 +98,7 @@ class Budget:
         self.used = self.used - cost
 
     def _check_response(self, cost: Cost) -> None:
-        encoded = int(cost.observation_bytes * ENCODED_PER_BYTE)
+        encoded = _response_bytes(cost)
         if encoded > self.max_response_bytes:
             raise errors.OverBudget(
                 f"a step would answer about {encoded} bytes of observations, more than the "
@@ -106,5 +108,9 @@ class Budget:
         shown = self.to_json()
         for name in ("observation_bytes", "worker_processes", "instances"):
             shown[name]["requested"] = getattr(cost, name)
-        shown["response_bytes"]["requested"] = int(cost.observation_bytes * ENCODED_PER_BYTE)
+        shown["response_bytes"]["requested"] = _response_bytes(cost)
         return shown
+
+
+def _response_bytes(cost: Cost) -> int:
+    return int(cost.observation_bytes * ENCODED_PER_BYTE) + FRAMING_BYTES

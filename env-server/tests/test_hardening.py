@@ -13,6 +13,7 @@ import time
 
 import pytest
 from conftest import alive, descendants
+from env_server import budget
 
 CARTPOLE_PIXELS = {"mode": "pixels", "width": 64, "height": 64}
 
@@ -117,17 +118,19 @@ def test_a_create_over_the_budget_is_refused_before_it_is_built(start_server):
 
 
 def test_responses_over_the_cap_are_refused_and_lose_nothing(start_server):
-    server = start_server("--max-response-bytes", "20000")
+    cap = budget.FRAMING_BYTES + 20000
+    server = start_server("--max-response-bytes", str(cap))
     c = server.client()
     # A 64 x 64 RGB frame is 12,288 bytes, 16,384 encoded: one copy fits, two do not.
+    c.create("CartPole-v1", num_envs=1, observation=CARTPOLE_PIXELS)
     big = {"env_id": "CartPole-v1", "num_envs": 2, "observation": CARTPOLE_PIXELS}
-    assert _problem(c.post("/v1/instances", big), "over_budget", 413)[
-        "budget"]["response_bytes"] == {"cap": 20000, "requested": 2 * 64 * 64 * 4}
+    assert _problem(c.post("/v1/instances", big), "over_budget", 413)["budget"][
+        "response_bytes"] == {"cap": cap, "requested": 2 * 64 * 64 * 4 + budget.FRAMING_BYTES}
     iid = c.create("CartPole-v1", seed=0)
     c.reset(iid)
     # CartPole renders 600 x 400 frames: over the cap, and the instance goes on.
     r = c.get(f"/v1/instances/{iid}/render")
-    assert _problem(r, "response_too_large", 413)["limit"] == 20000
+    assert _problem(r, "response_too_large", 413)["limit"] == cap
     c.step(iid, 0)
     c.close()
 
