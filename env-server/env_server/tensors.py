@@ -21,6 +21,7 @@ DTYPES = {
 _NAMES = {dtype: name for name, dtype in DTYPES.items()}  # dtype.name is slow on the hot path
 INLINE_MAX = 32  # "auto" writes `data` up to this many elements, `b64` beyond
 ENCODINGS = ("auto", "json", "base64")
+B64_PIECE = 3 * 256 * 1024  # a multiple of 3, so pieces join into one base64 string
 
 _NONFINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
 _KEYS = {"dtype", "shape", "data", "b64"}
@@ -48,8 +49,18 @@ def encode(array: np.ndarray, encoding: str = "auto") -> dict[str, Any]:
     return {
         "dtype": name,
         "shape": list(array.shape),
-        "b64": base64.b64encode(raw).decode("ascii"),
+        "b64": _b64(raw),
     }
+
+
+def _b64(raw: bytes) -> str:
+    """base64 in pieces when large: each piece holds the GIL, the event loop's too, for
+    milliseconds (36 MiB in one piece held it for 220 ms)."""
+    if len(raw) <= B64_PIECE:
+        return base64.b64encode(raw).decode("ascii")
+    view = memoryview(raw)
+    return "".join(base64.b64encode(view[i:i + B64_PIECE]).decode("ascii")
+                   for i in range(0, len(raw), B64_PIECE))
 
 
 def is_tensor(obj: Any) -> bool:

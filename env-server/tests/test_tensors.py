@@ -98,3 +98,11 @@ def test_json_float():
     assert [tensors.json_float(x) for x in (float("inf"), float("-inf"), float("nan"))] == [
         "inf", "-inf", "nan"
     ]
+
+
+@pytest.mark.parametrize("extra", [-1, 0, 1, tensors.B64_PIECE + 2])
+def test_large_arrays_encode_in_pieces_to_one_base64_string(extra):
+    raw = np.random.default_rng(0).integers(0, 256, 2 * tensors.B64_PIECE + extra, np.uint8)
+    encoded = tensors.encode(raw)
+    assert encoded["b64"] == base64.b64encode(raw.tobytes()).decode("ascii")
+    assert np.array_equal(tensors.decode(encoded, "observation"), raw)
