@@ -96,6 +96,7 @@ class Instance:
         self.was_reset = False
         self.ended = False
         self.broken = False
+        self.stuck = False  # a call timed out in this process, and may still be running
         self.closed = False
         self.episode_steps = 0
         self.created_at = self.last_used_at = time.time()
@@ -233,6 +234,10 @@ class Instance:
         if self.vectorization == "async" and (kill or self.broken):
             self.broken = True  # its pipes are dead now
             self._kill_workers()
+        elif self.stuck:  # its thread is still inside the env: a close would queue behind
+            log.error("instance %s dropped unclosed: a call of its never returned", self.id)
+            self.lane.close()
+            return
         try:
             await self.lane.run(self._close_env)
         except CallTimedOut:
@@ -289,6 +294,8 @@ class Instance:
             log.error("%s did not answer within %g s", what, self.timeout_s)
             if self.vectorization == "async":
                 self._kill_workers()
+            else:
+                self.stuck = True
             raise errors.EnvTimeout(
                 f"{what} did not answer within {self.timeout_s:g} s; it is broken, "
                 "delete it", instance_id=self.id, timeout_s=self.timeout_s) from None

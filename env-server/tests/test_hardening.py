@@ -294,3 +294,30 @@ def test_a_browser_simple_request_creates_nothing_and_gets_no_cors(client):
     assert listed() == before
     r = client.get("/v1/info", headers={"Origin": "http://evil.example"})
     assert r.status == 200 and not any(name.startswith("access-control-") for name in r.headers)
+
+
+def test_a_hung_env_call_times_out_and_its_thread_is_left_alone(start_server, tmp_path):
+    # Slow-v0's step lasts until the gate file exists (plugins/plugin_envs.py).
+    gate = tmp_path / "gate"
+    server = start_server("--allow", "test/Slow-v0", "--call-timeout", "1",
+                          env={"ENV_SERVER_TEST_GATE": str(gate)})
+    c = server.client()
+    iid = c.create("test/Slow-v0")
+    c.reset(iid)
+    problem = _problem(c.post(f"/v1/instances/{iid}/step", {"action": 0}), "env_timeout", 504)
+    assert problem["instance_id"] == iid
+    # DELETE does not wait for the thread, which is still inside the step.
+    assert c.request("DELETE", f"/v1/instances/{iid}").status == 204
+    c.created.clear()
+    assert c.ok("GET", "/v1/info")["budget"]["env_threads"]["used"] == 1
+    other = c.create("CartPole-v1")
+    c.reset(other)
+    c.step(other, 0)
+    gate.touch()  # the step returns, to nobody
+    for _ in range(1000):  # bounds the wait only
+        if c.ok("GET", "/v1/info")["budget"]["env_threads"]["used"] == 0:
+            break
+        time.sleep(0.01)
+    else:
+        pytest.fail("the step's thread never came back")
+    c.close()
