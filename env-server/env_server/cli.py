@@ -125,8 +125,8 @@ def parser() -> argparse.ArgumentParser:
                        help="close instances unused this long; 0 never does "
                             "(default: %(default)s)")
     budget = serve.add_argument_group(
-        "budget", "server-wide totals over all open instances; a create that would pass one "
-        "is refused before it is built: over_budget (413) if it could never fit, "
+        "budget", "server-wide totals over all open instances; a create that would pass one\n"
+        "is refused before it is built: over_budget (413) if it could never fit,\n"
         "budget_full (429) while other instances hold the room")
     budget.add_argument("--max-observation-bytes", type=_positive, default=d.max_observation_bytes,
                         metavar="BYTES",
@@ -144,7 +144,8 @@ def parser() -> argparse.ArgumentParser:
                         metavar="CELL_SWEEPS",
                         help="most value-iteration work for one Q*, in cells x sweeps; more "
                              "is q_star_too_costly (422) (default: %(default)s, a few seconds)")
-    clock = serve.add_argument_group("timeouts", "every one in seconds; 0 turns it off")
+    clock = serve.add_argument_group("timeouts and concurrency",
+                                     "timeouts in seconds; a timeout of 0 turns it off")
     clock.add_argument("--call-timeout", type=_seconds, default=d.call_timeout_s, metavar="SECONDS",
                        help="most time an env call (build, reset, step, render, Q*, close) "
                             "may take; then the instance is broken (env_timeout, 504) and its "

@@ -288,7 +288,11 @@ def test_help_explains_the_flags():
                  "--insecure-no-token",
                  "--max-instances", "ENV_SERVER_ALLOW_HOSTS",
                  "--max-body-bytes", "--max-num-envs", "--idle-timeout", "--debug",
-                 "--exit-with-parent", "--log-level", "ENV_SERVER_PLUGINS", "ENV_SERVER_TOKEN"):
+                 "--exit-with-parent", "--log-level", "ENV_SERVER_PLUGINS", "ENV_SERVER_TOKEN",
+                 "--max-observation-bytes", "--max-worker-processes", "--max-response-bytes",
+                 "--q-star-max-work", "--call-timeout", "--env-threads", "--header-timeout",
+                 "--body-timeout", "--keep-alive-timeout", "--max-connections",
+                 "--shutdown-timeout"):
         assert flag in out
 
 
