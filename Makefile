@@ -1,7 +1,7 @@
 # Two commands for a new user (see README.md):
 #   make run    set everything up, then run the main job
 #   make test   set everything up, then run every test (this is what CI runs):
-#               make test-fast, then make test-learning
+#               make test-fast, make test-learning, then make test-docker
 
 PYTHON ?= python3
 VENV   ?= .venv
@@ -16,11 +16,12 @@ setup: $(VENV)/.installed
 	$(CARGO) build --release --workspace
 
 # The venv is rebuilt when the pinned versions change.
-$(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml docker/tests/requirements.txt
+$(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml env-server/client/pyproject.toml \
+		docker/tests/requirements.txt
 	bash scripts/system-deps.sh
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -c env-server/requirements.lock -e 'env-server[test,bench]' \
+	$(PY) -m pip install -q -c env-server/requirements.lock -e env-server/client -e 'env-server[test,bench]' \
 		-r docker/tests/requirements.txt
 	touch $@
 
@@ -36,9 +37,11 @@ demo: setup
 # (agent/tests/learning.rs, a test target that plain `cargo test` skips).
 TEST_LEARNING = $(CARGO) test -p agent --test learning
 
-# Every test: the fast tier first, then the learning tier.
+# Every test: the fast tier first, then the learning tier, then the containers
+# (which skip, saying why, without a Docker engine).
 test: test-fast
 	$(TEST_LEARNING)
+	bash docker/test.sh
 
 # The fast tier: every unit test, pytest, and the short end-to-end runs.
 test-fast: $(VENV)/.installed

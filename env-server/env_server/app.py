@@ -16,9 +16,9 @@ from urllib.parse import parse_qsl
 
 import orjson
 
-from . import PROTOCOL_VERSION, __version__, catalog, errors, spaces, tensors
+from . import PROTOCOL_VERSION, __version__, catalog, errors, openapi, spaces, tensors
 from .config import ServerConfig, parse_host
-from .instances import AUTORESET_MODE, InstanceManager, build, build_on
+from .instances import AUTORESET_MODE, InstanceManager, build, build_on, render_fps
 
 log = logging.getLogger("env_server")
 
@@ -187,11 +187,13 @@ class App:
         }
         self._max_response = config.max_response_bytes
         self._env_list: bytes | None = None
+        self._openapi: bytes | None = None
         self._env_specs: dict[str, bytes] = {}
         self._reaper: asyncio.Task | None = None
         self._static = {
             "/v1/health": {"GET": self._health},
             "/v1/info": {"GET": self._get_info},
+            "/v1/openapi.json": {"GET": self._get_openapi},
             "/v1/envs": {"GET": self._list_envs},
             "/v1/instances": {"GET": self._list_instances, "POST": self._create},
         }
@@ -379,6 +381,11 @@ class App:
                   "env_threads": {"cap": pool.threads, "used": pool.running}}
         return 200, orjson.dumps({**self._info, "budget": budget})
 
+    async def _get_openapi(self, _arg, _scope, _receive):
+        if self._openapi is None:  # parsed on first use: most servers are never asked
+            self._openapi = await asyncio.to_thread(openapi.document_json)
+        return 200, self._openapi
+
     async def _list_envs(self, _arg, _scope, _receive):
         if self._env_list is None:
             summaries = [self.catalog.get(i).summary() for i in self.catalog.ids()]
@@ -476,6 +483,7 @@ def _build_spec(entry: catalog.EnvEntry, debug: bool) -> dict[str, Any]:
             "action_space": spaces.to_json(env.action_space),
             "max_episode_steps": steps,
             "reward_range": [tensors.json_float(low), tensors.json_float(high)],
+            "render_fps": render_fps(entry, env),
         }
     finally:
         env.close()

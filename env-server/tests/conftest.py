@@ -107,10 +107,16 @@ def alive(pid: int) -> bool:
         return False
 
 
+PYTHON_SERVER = [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
+                 "--log-level", "warning"]
+
+
 class Server:
+    """A server process on a free port: the Python one with args added, or any command that
+    prints the same readiness line (`env-server listening on http://127.0.0.1:PORT`)."""
+
     def __init__(self, *args: str, env: dict[str, str] | None = None,
-                 prefix: tuple[str, ...] = ()) -> None:
-        """prefix: a command the server runs under, e.g. prlimit's."""
+                 command: list[str] | None = None) -> None:
         full_env = dict(os.environ)
         full_env["PYTHONPATH"] = os.pathsep.join(
             filter(None, [str(PLUGINS_DIR), full_env.get("PYTHONPATH")])
@@ -119,8 +125,7 @@ class Server:
         full_env.pop("ENV_SERVER_TOKEN", None)
         full_env.update(env or {})
         self.proc = subprocess.Popen(
-            [*prefix, sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
-             "--log-level", "warning", *args],
+            [*(command or PYTHON_SERVER), *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env,
         )
         self.stderr: list[str] = []
@@ -199,8 +204,9 @@ def start_server():
     """Start extra short-lived servers with options; all are stopped at teardown."""
     started: list[Server] = []
 
-    def start(*args: str, env: dict[str, str] | None = None, prefix: tuple[str, ...] = ()) -> Server:
-        s = Server(*args, env=env, prefix=prefix)
+    def start(*args: str, env: dict[str, str] | None = None,
+              command: list[str] | None = None) -> Server:
+        s = Server(*args, env=env, command=command)
         started.append(s)
         return s
 

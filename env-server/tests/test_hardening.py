@@ -12,7 +12,7 @@ import threading
 import time
 
 import pytest
-from conftest import alive, descendants
+from conftest import PYTHON_SERVER, alive, descendants
 from env_server import budget
 
 CARTPOLE_PIXELS = {"mode": "pixels", "width": 64, "height": 64}
@@ -259,7 +259,8 @@ def test_q_star_refuses_what_it_cannot_do_in_time(client):
 
 def test_a_flood_of_idle_connections_cannot_exhaust_the_descriptors(start_server):
     # 128 descriptors: the server keeps max_connections below that (64 here).
-    server = start_server("--header-timeout", "0", prefix=("prlimit", "--nofile=128:128", "--"))
+    server = start_server("--header-timeout", "0",
+                          command=["prlimit", "--nofile=128:128", "--", *PYTHON_SERVER])
     assert server.client().ok("GET", "/v1/info")["limits"]["max_connections"] == 64
     flood = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(150)]
     # Beyond the cap each one is told so and closed, not reset, nor left hanging.
