@@ -236,8 +236,10 @@ class Instance:
         if self.vectorization == "async" and (kill or self.broken):
             self.broken = True  # its pipes are dead now
             self._kill_workers()
-        elif self.stuck:  # its thread is still inside the env: a close would queue behind
-            log.error("instance %s dropped unclosed: a call of its never returned", self.id)
+        elif self.stuck or (kill and self.lane.in_call):
+            # Its thread is still inside the env (hung, or a Q* cut short by a shutdown):
+            # a close would queue behind it.
+            log.error("instance %s dropped unclosed: a call of its has not returned", self.id)
             self.lane.close()
             return
         try:

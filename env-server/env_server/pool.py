@@ -52,6 +52,7 @@ class Lane:
     def __init__(self, pool: EnvPool) -> None:
         self.pool = pool
         self._executor = concurrent.futures.ThreadPoolExecutor(1, "env-call")
+        self.in_call = False  # its thread is inside a call now
 
     async def run(self, fn: Callable[..., Any], *args: Any,
                   on_late: Callable[[Any], None] | None = None) -> Any:
@@ -66,13 +67,20 @@ class Lane:
 
     async def _run(self, fn, args, on_late):
         late: list[bool] = []  # not empty once the caller stopped waiting
-        call = functools.partial(self.pool._call, late, on_late, fn, args)
+        call = functools.partial(self._call, late, on_late, fn, args)
         future = asyncio.get_running_loop().run_in_executor(self._executor, call)
         try:
             return await asyncio.wait_for(asyncio.shield(future), self.pool.timeout_s or None)
         except TimeoutError:
             late.append(True)
             raise CallTimedOut(f"no answer within {self.pool.timeout_s:g} s") from None
+
+    def _call(self, *args):
+        self.in_call = True
+        try:
+            return self.pool._call(*args)
+        finally:
+            self.in_call = False
 
     def close(self) -> None:
         """No more calls; the thread ends once it is out of its last one."""

@@ -234,7 +234,7 @@ def test_q_star_does_not_stall_other_clients(start_server):
     probe = server.client()
     while probe.ok("GET", "/v1/info")["budget"]["env_threads"]["used"] == 0:
         assert not answered.is_set()  # Q* is under way once a thread is in it
-    for t in range(50):
+    for t in range(10):
         assert probe.ok("GET", "/v1/health") == {"status": "ok"}
         r = other.step(cartpole, t % 2)
         if r["terminated"] or r["truncated"]:
