@@ -214,7 +214,8 @@ def main() -> None:
                     help="another flag for the server (repeatable)")
     a = ap.parse_args()
 
-    env = dict(os.environ, PYTHONPATH=str(ROOT / "env-server"))
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        str(ROOT / d) for d in ("env-server", "env-server/client")))
     cmd = [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
            "--log-level", "error", "--max-instances", str(a.clients + 16), *a.server_arg]
     server = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)

@@ -29,7 +29,9 @@ SERPENTINE = {"rows": 9, "cols": 20, "start": [0, 0], "goal": [8, 19], "slip": 0
 
 
 def start(tree: Path, *args: str, prefix: tuple[str, ...] = ()) -> tuple[subprocess.Popen, int]:
-    env = dict(os.environ, PYTHONPATH=str(tree / "env-server"))
+    # The tree's server and its client distribution (the codecs and problem codes).
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        str(tree / d) for d in ("env-server", "env-server/client")))
     proc = subprocess.Popen([*prefix, sys.executable, "-m", "env_server", "serve", "--port", "0",
                              "--exit-with-parent", "--log-level", "error", *args],
                             stdout=subprocess.PIPE, text=True, env=env)
