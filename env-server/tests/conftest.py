@@ -204,8 +204,9 @@ def start_server():
     """Start extra short-lived servers with options; all are stopped at teardown."""
     started: list[Server] = []
 
-    def start(*args: str, env: dict[str, str] | None = None) -> Server:
-        s = Server(*args, env=env)
+    def start(*args: str, env: dict[str, str] | None = None,
+              command: list[str] | None = None) -> Server:
+        s = Server(*args, env=env, command=command)
         started.append(s)
         return s
 
