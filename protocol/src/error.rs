@@ -113,7 +113,10 @@ pub enum ProblemCode {
     NotReset,
     InstanceBroken,
     BodyTooLarge,
+    UnsupportedMediaType,
+    HostNotAllowed,
     InvalidKwargs,
+    InvalidOptions,
     InvalidAction,
     PixelsUnsupported,
     NoQStar,
@@ -124,7 +127,7 @@ pub enum ProblemCode {
     Unknown(String),
 }
 
-const CODES: [(ProblemCode, &str); 18] = [
+const CODES: [(ProblemCode, &str); 21] = [
     (ProblemCode::InvalidRequest, "invalid_request"),
     (ProblemCode::Unauthorized, "unauthorized"),
     (ProblemCode::NotFound, "not_found"),
@@ -135,7 +138,10 @@ const CODES: [(ProblemCode, &str); 18] = [
     (ProblemCode::NotReset, "not_reset"),
     (ProblemCode::InstanceBroken, "instance_broken"),
     (ProblemCode::BodyTooLarge, "body_too_large"),
+    (ProblemCode::UnsupportedMediaType, "unsupported_media_type"),
+    (ProblemCode::HostNotAllowed, "host_not_allowed"),
     (ProblemCode::InvalidKwargs, "invalid_kwargs"),
+    (ProblemCode::InvalidOptions, "invalid_options"),
     (ProblemCode::InvalidAction, "invalid_action"),
     (ProblemCode::PixelsUnsupported, "pixels_unsupported"),
     (ProblemCode::NoQStar, "no_q_star"),
@@ -233,7 +239,10 @@ mod tests {
             "not_reset",
             "instance_broken",
             "body_too_large",
+            "unsupported_media_type",
+            "host_not_allowed",
             "invalid_kwargs",
+            "invalid_options",
             "invalid_action",
             "pixels_unsupported",
             "no_q_star",

@@ -13,6 +13,7 @@ use serde::ser::{SerializeMap, SerializeSeq};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
 use crate::error::{Error, Result};
+use crate::types::TensorEncoding;
 
 /// The largest tensor written with `data`; larger ones go as `b64` (the server's rule).
 pub const MAX_JSON_ELEMENTS: usize = 32;
@@ -231,6 +232,50 @@ impl Tensor {
         }
     }
 
+    /// Tensors of one dtype and shape stacked on a new leading axis (`np.stack`).
+    pub fn stack(items: &[Tensor]) -> Result<Tensor> {
+        let first = items
+            .first()
+            .ok_or_else(|| Error::decode("stack of no tensors"))?;
+        if let Some(odd) = items
+            .iter()
+            .find(|t| t.dtype != first.dtype || t.shape != first.shape)
+        {
+            return Err(Error::decode(format!(
+                "stack of {} {:?} and {} {:?}",
+                first.dtype, first.shape, odd.dtype, odd.shape
+            )));
+        }
+        let mut shape = Vec::with_capacity(first.shape.len() + 1);
+        shape.push(items.len());
+        shape.extend_from_slice(&first.shape);
+        Ok(Tensor {
+            dtype: first.dtype,
+            shape,
+            bytes: items.iter().flat_map(|t| t.bytes.iter().copied()).collect(),
+        })
+    }
+
+    /// Row `i` along the leading axis (`t[i]`); `None` for a scalar or past the end.
+    pub fn row(&self, i: usize) -> Option<Tensor> {
+        let (&n, rest) = self.shape.split_first()?;
+        if i >= n {
+            return None;
+        }
+        let width = numel(rest) * self.dtype.size();
+        Some(Tensor {
+            dtype: self.dtype,
+            shape: rest.to_vec(),
+            bytes: self.bytes[i * width..(i + 1) * width].to_vec(),
+        })
+    }
+
+    /// A tensor of a float dtype from `f64`s (cast as numpy's `astype`).
+    pub(crate) fn from_f64_as(dtype: DType, shape: &[usize], data: &[f64]) -> Result<Self> {
+        let nums: Vec<Num> = data.iter().map(|&x| Num::Float(x)).collect();
+        Self::from_nums(dtype, shape.to_vec(), &nums)
+    }
+
     /// A tensor of any dtype from integers, range-checked.
     pub(crate) fn from_i64_as(dtype: DType, shape: &[usize], data: &[i64]) -> Result<Self> {
         let nums: Vec<Num> = data.iter().map(|&x| Num::Int(x)).collect();
@@ -406,13 +451,29 @@ impl Serialize for Data<'_> {
 impl Serialize for Tensor {
     /// `data` for small tensors, `b64` for large ones, like the server.
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        Encoded(self, TensorEncoding::Auto).serialize(s)
+    }
+}
+
+/// A tensor written in the given form (`CreateInstance.tensor_encoding`).
+#[derive(Debug, Clone, Copy)]
+pub struct Encoded<'a>(pub &'a Tensor, pub TensorEncoding);
+
+impl Serialize for Encoded<'_> {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        let Encoded(t, encoding) = *self;
         let mut map = s.serialize_map(Some(3))?;
-        map.serialize_entry("dtype", &self.dtype)?;
-        map.serialize_entry("shape", &self.shape)?;
-        if self.len() <= MAX_JSON_ELEMENTS {
-            map.serialize_entry("data", &Data(self))?;
+        map.serialize_entry("dtype", &t.dtype)?;
+        map.serialize_entry("shape", &t.shape)?;
+        let inline = match encoding {
+            TensorEncoding::Auto => t.len() <= MAX_JSON_ELEMENTS,
+            TensorEncoding::Json => true,
+            TensorEncoding::Base64 => false,
+        };
+        if inline {
+            map.serialize_entry("data", &Data(t))?;
         } else {
-            map.serialize_entry("b64", &BASE64.encode(&self.bytes))?;
+            map.serialize_entry("b64", &BASE64.encode(&t.bytes))?;
         }
         map.end()
     }

@@ -15,12 +15,16 @@ pub struct EnvSummary {
     pub has_q_star: bool,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// Where an env comes from; open, since a third-party server names its own
+/// (`Other` keeps any name besides the Python server's three).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Source {
     Gymnasium,
     DmControl,
     Project,
+    #[serde(untagged)]
+    Other(String),
 }
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
