@@ -8,6 +8,8 @@ mod float;
 #[cfg(unix)]
 pub mod local;
 mod proxy;
+#[cfg(feature = "server")]
+pub mod server;
 mod space;
 mod tensor;
 pub mod types;
@@ -19,6 +21,6 @@ pub use proxy::{is_loopback, proxy_for};
 pub use reqwest::Url;
 pub use half::f16;
 pub use space::Space;
-pub use tensor::{numel, DType, Element, Tensor, MAX_JSON_ELEMENTS};
+pub use tensor::{numel, DType, Element, Encoded, Tensor, MAX_JSON_ELEMENTS};
 pub use types::*;
 pub use value::Value;

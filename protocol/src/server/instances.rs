@@ -1,0 +1,205 @@
+//! The open instances: creation within the limits, lookup, deletion.
+
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::{Arc, Mutex};
+
+use super::env::entropy;
+use super::instance::{Instance, Setup};
+use super::kwargs::Kwargs;
+use super::problem::ApiProblem;
+use super::registry::EnvEntry;
+use super::time_limit::TimeLimit;
+use super::vector::{Envs, VectorEnv};
+use crate::error::ProblemCode;
+use crate::types::{Limits, TensorEncoding, Vectorization};
+
+/// A validated `CreateInstance`.
+pub(crate) struct Create {
+    pub seed: Option<u64>,
+    pub kwargs: Kwargs,
+    pub num_envs: Option<usize>,
+    pub vectorization: Vectorization,
+    pub encoding: TensorEncoding,
+}
+
+pub(crate) struct Instances {
+    map: Mutex<HashMap<String, Arc<Instance>>>,
+    /// Slots held by instances still being built.
+    creating: AtomicUsize,
+    limits: Limits,
+}
+
+impl Instances {
+    pub fn new(limits: Limits) -> Self {
+        Instances {
+            map: Mutex::new(HashMap::new()),
+            creating: AtomicUsize::new(0),
+            limits,
+        }
+    }
+
+    fn map(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Instance>>> {
+        self.map.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
+    pub async fn create(
+        &self,
+        entry: &EnvEntry,
+        request: Create,
+    ) -> Result<Arc<Instance>, ApiProblem> {
+        let limit = self.limits.max_instances;
+        {
+            let map = self.map();
+            if map.len() + self.creating.load(Ordering::SeqCst) >= limit {
+                let detail = format!("{limit} instances are open");
+                return Err(
+                    ApiProblem::new(ProblemCode::TooManyInstances, detail).with("limit", limit)
+                );
+            }
+            self.creating.fetch_add(1, Ordering::SeqCst);
+        }
+        let built = build(
+            entry.clone(),
+            request.kwargs.clone(),
+            request.num_envs,
+            request.vectorization,
+        )
+        .await;
+        self.creating.fetch_sub(1, Ordering::SeqCst);
+        let (envs, vectorization, observation_space, action_space) = built?;
+        let setup = Setup {
+            id: format!("{:016x}", entropy()),
+            env_id: entry.id().to_owned(),
+            max_episode_steps: entry.time_limit(&request.kwargs),
+            kwargs: request.kwargs,
+            num_envs: request.num_envs,
+            vectorization,
+            seed: request.seed,
+            encoding: request.encoding,
+            observation_space,
+            action_space,
+            reward_range: entry.reward_range,
+            idle_timeout_s: self.limits.idle_timeout_s,
+            heavy: entry.heavy,
+            supports_pixels: entry.summary.supports_pixels,
+            has_q_star: entry.summary.has_q_star,
+        };
+        let instance = Arc::new(Instance::new(setup, envs)?);
+        self.map()
+            .insert(instance.setup.id.clone(), instance.clone());
+        Ok(instance)
+    }
+
+    /// The instance, marked used now.
+    pub fn get(&self, id: &str) -> Result<Arc<Instance>, ApiProblem> {
+        let instance = self
+            .map()
+            .get(id)
+            .cloned()
+            .ok_or_else(|| ApiProblem::unknown_instance(id))?;
+        instance.touch();
+        Ok(instance)
+    }
+
+    pub fn list(&self) -> Vec<Arc<Instance>> {
+        let mut all: Vec<_> = self.map().values().cloned().collect();
+        all.sort_by(|a, b| a.setup.id.cmp(&b.setup.id));
+        all
+    }
+
+    pub async fn delete(&self, id: &str) -> Result<(), ApiProblem> {
+        let instance = self.get(id)?;
+        instance.close().await; // lets a running call finish first
+        self.map().remove(id);
+        Ok(())
+    }
+
+    /// Closes instances unused for `timeout_s`; busy ones are left alone.
+    pub async fn reap(&self, timeout_s: f64) {
+        let now = super::instance::now();
+        let idle: Vec<Arc<Instance>> = self
+            .map()
+            .values()
+            .filter(|i| i.idle_s(now) > timeout_s && !i.busy())
+            .cloned()
+            .collect();
+        for instance in idle {
+            let id = &instance.setup.id;
+            if self.map().remove(id).is_some() {
+                tracing::info!("closing instance {id}: idle for {timeout_s:.1} s");
+                instance.close().await;
+            }
+        }
+    }
+}
+
+type Built = (
+    Envs,
+    Vectorization,
+    crate::space::Space,
+    crate::space::Space,
+);
+
+/// The env or its copies, each under its time limit; built on the blocking
+/// pool when heavy. A constructor's `Err` is `invalid_kwargs`.
+async fn build(
+    entry: EnvEntry,
+    kwargs: Kwargs,
+    num_envs: Option<usize>,
+    vectorization: Vectorization,
+) -> Result<Built, ApiProblem> {
+    let heavy = entry.heavy;
+    let make = move || -> Result<Built, ApiProblem> {
+        let limit = entry.time_limit(&kwargs);
+        let one = || {
+            entry
+                .build(&kwargs)
+                .map(|env| TimeLimit::new(env, limit))
+                .map_err(|why| {
+                    let detail = format!(
+                        "{} rejected kwargs {}: {why}",
+                        entry.id(),
+                        serde_json::Value::Object(kwargs.clone())
+                    );
+                    ApiProblem::new(ProblemCode::InvalidKwargs, detail).with("field", "kwargs")
+                })
+        };
+        use super::env::Env as _;
+        match num_envs {
+            None => {
+                let env = one()?;
+                let spaces = (env.observation_space(), env.action_space());
+                Ok((Envs::Single(env), Vectorization::None, spaces.0, spaces.1))
+            }
+            Some(n) => {
+                let copies = (0..n).map(|_| one()).collect::<Result<Vec<_>, _>>()?;
+                let spaces = (copies[0].observation_space(), copies[0].action_space());
+                let parallel = match vectorization {
+                    Vectorization::Auto => heavy,
+                    Vectorization::Async => true,
+                    Vectorization::Sync | Vectorization::None => false,
+                };
+                let reported = if parallel {
+                    Vectorization::Async
+                } else {
+                    Vectorization::Sync
+                };
+                Ok((
+                    Envs::Vector(VectorEnv::new(copies, parallel)),
+                    reported,
+                    spaces.0,
+                    spaces.1,
+                ))
+            }
+        }
+    };
+    if !heavy {
+        return make();
+    }
+    tokio::task::spawn_blocking(make).await.unwrap_or_else(|e| {
+        Err(ApiProblem::internal(format!(
+            "building the env failed: {e}"
+        )))
+    })
+}

@@ -1,0 +1,186 @@
+//! The server side of the protocol on axum (feature `server`): implement
+//! [`Env`] for an environment, list it in a [`Registry`], and
+//! [`serve`] it, or set limits and a token with [`Server`] first.
+//!
+//! ```no_run
+//! # async fn run(registry: protocol::server::Registry) -> std::io::Result<()> {
+//! protocol::server::serve(registry, "127.0.0.1:8000".parse().unwrap()).await
+//! # }
+//! ```
+
+mod action;
+mod auth;
+mod batch;
+mod body;
+mod encode;
+mod env;
+mod instance;
+mod instances;
+mod kwargs;
+mod openapi;
+mod problem;
+mod registry;
+mod routes;
+mod time_limit;
+mod vector;
+
+use std::future::Future;
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use tokio::net::TcpListener;
+
+pub use env::{Env, EnvError, EnvRng, Transition};
+pub use kwargs::Kwargs;
+pub use problem::ApiProblem;
+pub use registry::{EnvEntry, Registry};
+
+use crate::types::{Limits, PROTOCOL_VERSION};
+
+pub(crate) const AUTORESET_MODE: &str = "next_step";
+
+/// Serves `registry` on `addr` with the default limits and no token until
+/// ctrl-c or SIGTERM.
+pub async fn serve(registry: Registry, addr: SocketAddr) -> std::io::Result<()> {
+    let listener = TcpListener::bind(addr).await?;
+    Server::new(registry)
+        .serve(listener, shutdown_signal())
+        .await
+}
+
+/// A server's settings: limits, token and the extra Host names it answers.
+pub struct Server {
+    registry: Registry,
+    limits: Limits,
+    token: Option<String>,
+    allow_hosts: Vec<String>,
+}
+
+impl Server {
+    /// The Python server's default limits: 64 instances, 256 copies, 8 MiB bodies, 600 s idle.
+    pub fn new(registry: Registry) -> Self {
+        Server {
+            registry,
+            limits: Limits {
+                max_instances: 64,
+                max_num_envs: 256,
+                max_body_bytes: 8 * 1024 * 1024,
+                idle_timeout_s: 600.0,
+            },
+            token: None,
+            allow_hosts: Vec::new(),
+        }
+    }
+
+    pub fn max_instances(mut self, n: usize) -> Self {
+        self.limits.max_instances = n;
+        self
+    }
+
+    /// The most copies of a vector instance; 1 tells clients to use single instances.
+    pub fn max_num_envs(mut self, n: usize) -> Self {
+        self.limits.max_num_envs = n;
+        self
+    }
+
+    pub fn max_body_bytes(mut self, n: u64) -> Self {
+        self.limits.max_body_bytes = n;
+        self
+    }
+
+    /// Instances unused this long are closed; 0 never closes them.
+    pub fn idle_timeout_s(mut self, seconds: f64) -> Self {
+        self.limits.idle_timeout_s = seconds;
+        self
+    }
+
+    /// Every route but `/v1/health` then needs `Authorization: Bearer <token>`.
+    pub fn token(mut self, token: Option<String>) -> Self {
+        self.token = token.filter(|t| !t.is_empty());
+        self
+    }
+
+    /// A Host name (`host` or `host:port`) answered besides the loopback names
+    /// and the listening address.
+    pub fn allow_host(mut self, host: impl Into<String>) -> Self {
+        self.allow_hosts.push(host.into());
+        self
+    }
+
+    /// Serves on `listener` until `shutdown` completes, then lets open requests finish.
+    pub async fn serve(
+        self,
+        listener: TcpListener,
+        shutdown: impl Future<Output = ()> + Send + 'static,
+    ) -> std::io::Result<()> {
+        let addr = listener.local_addr()?;
+        let mut hosts = self.allow_hosts;
+        if !addr.ip().is_unspecified() {
+            hosts.push(match addr.ip() {
+                std::net::IpAddr::V6(ip) => format!("[{ip}]"),
+                ip => ip.to_string(),
+            });
+        }
+        let access = auth::Access::new(&hosts, self.token.as_deref())
+            .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
+        let info = serde_json::json!({
+            "protocol_version": PROTOCOL_VERSION,
+            "server_version": env!("CARGO_PKG_VERSION"),
+            "versions": {"env-server-rs": env!("CARGO_PKG_VERSION")},
+            "limits": self.limits,
+            "auth_required": access.auth_required(),
+            "autoreset_mode": AUTORESET_MODE,
+        });
+        let openapi = openapi::document().map_err(std::io::Error::other)?;
+        let app = Arc::new(routes::App::new(
+            self.registry,
+            self.limits.clone(),
+            info.to_string().into_bytes(),
+            openapi,
+        ));
+        let router = routes::router(app.clone()).layer(axum::middleware::from_fn_with_state(
+            Arc::new(access),
+            auth::guard,
+        ));
+        let reaper = tokio::spawn(reap_forever(app.clone(), self.limits.idle_timeout_s));
+        let served = axum::serve(listener, router)
+            .with_graceful_shutdown(shutdown)
+            .await;
+        reaper.abort();
+        served
+    }
+}
+
+async fn reap_forever(app: Arc<routes::App>, timeout_s: f64) {
+    if timeout_s <= 0.0 {
+        return;
+    }
+    let period = Duration::from_secs_f64((timeout_s / 4.0).clamp(0.05, 5.0));
+    loop {
+        tokio::time::sleep(period).await;
+        app.instances.reap(timeout_s).await;
+    }
+}
+
+/// Completes on ctrl-c or, on unix, SIGTERM.
+pub async fn shutdown_signal() {
+    let ctrl_c = async {
+        let _ = tokio::signal::ctrl_c().await;
+    };
+    #[cfg(unix)]
+    let term = async {
+        match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(mut s) => {
+                s.recv().await;
+            }
+            Err(_) => std::future::pending().await,
+        }
+    };
+    #[cfg(not(unix))]
+    let term = std::future::pending::<()>();
+    tokio::select! {
+        () = ctrl_c => {}
+        () = term => {}
+    }
+}
