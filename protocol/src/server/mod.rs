@@ -3,8 +3,9 @@
 //! [`serve`] it, or set limits and a token with [`Server`] first.
 //!
 //! ```no_run
-//! # async fn run(registry: protocol::server::Registry) -> std::io::Result<()> {
-//! protocol::server::serve(registry, "127.0.0.1:8000".parse().unwrap()).await
+//! # async fn run() -> std::io::Result<()> {
+//! use protocol::server::{envs, serve};
+//! serve(envs::registry(), "127.0.0.1:8000".parse().unwrap()).await
 //! # }
 //! ```
 
@@ -14,6 +15,7 @@ mod batch;
 mod body;
 mod encode;
 mod env;
+pub mod envs;
 mod instance;
 mod instances;
 mod kwargs;
