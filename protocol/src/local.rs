@@ -22,6 +22,7 @@ const READY_PREFIX: &str = "env-server listening on ";
 #[derive(Debug, Clone)]
 pub struct LocalServerBuilder {
     python: Option<PathBuf>,
+    program: Option<PathBuf>,
     args: Vec<OsString>,
     envs: Vec<(OsString, OsString)>,
     token: Option<String>,
@@ -35,6 +36,14 @@ impl LocalServerBuilder {
     /// `.venv/bin/python`, else `python3`.
     pub fn python(mut self, python: impl Into<PathBuf>) -> Self {
         self.python = Some(python.into());
+        self
+    }
+
+    /// Runs this server program instead of `python -m env_server`, as
+    /// `PROGRAM serve --host 127.0.0.1 --port N --exit-with-parent ARGS`
+    /// (the Rust `env-server-rs` takes those flags).
+    pub fn program(mut self, program: impl Into<PathBuf>) -> Self {
+        self.program = Some(program.into());
         self
     }
 
@@ -87,9 +96,13 @@ impl LocalServerBuilder {
                     .filter(|p| p.exists())
             })
             .unwrap_or_else(|| PathBuf::from("python3"));
-        let mut command = Command::new(&python);
+        let mut command = Command::new(self.program.as_ref().unwrap_or(&python));
+        if self.program.is_none() {
+            command.args(["-m", "env_server"]);
+        }
+        let program = self.program.clone().unwrap_or_else(|| python.clone());
         command
-            .args(["-m", "env_server", "serve", "--host", "127.0.0.1", "--port"])
+            .args(["serve", "--host", "127.0.0.1", "--port"])
             .arg(self.port.to_string())
             .arg("--exit-with-parent")
             .args(&self.args)
@@ -141,7 +154,7 @@ impl LocalServerBuilder {
 
         let mut child = command
             .spawn()
-            .map_err(|e| Error::Launch(format!("cannot run {}: {e}", python.display())))?;
+            .map_err(|e| Error::Launch(format!("cannot run {}: {e}", program.display())))?;
         let stdout = child.stdout.take().expect("stdout is piped");
         // From here on, dropping `server` stops the child whatever fails.
         let mut server = LocalServer {
@@ -160,14 +173,14 @@ impl LocalServerBuilder {
                 return Err(Error::Launch(format!(
                     "no readiness line within {:?} from {}",
                     self.startup_timeout,
-                    python.display()
+                    program.display()
                 )))
             }
             Err(mpsc::RecvTimeoutError::Disconnected) => {
                 let status = server.child.wait()?;
                 return Err(Error::Launch(format!(
                     "{} exited ({status}) before it was ready; its stderr says why",
-                    python.display()
+                    program.display()
                 )));
             }
         };
@@ -188,6 +201,7 @@ impl LocalServer {
     pub fn builder() -> LocalServerBuilder {
         LocalServerBuilder {
             python: None,
+            program: None,
             args: Vec::new(),
             envs: Vec::new(),
             token: None,
