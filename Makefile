@@ -9,11 +9,15 @@ PY     := $(VENV)/bin/python
 CARGO  ?= cargo
 export MUJOCO_GL ?= egl
 export ENV_SERVER_PYTHON ?= $(abspath $(PY))
+# The Rust server (env-server-rs), which the tests start as a real process.
+export ENV_SERVER_RS ?= $(abspath $(or $(CARGO_TARGET_DIR),target)/release/env-server-rs)
+BUILD_RUST_SERVER = $(CARGO) build --release -p protocol --features server --bin env-server-rs
 
-.PHONY: setup run demo test test-fast test-learning test-docker bench bench-agent bench-fleet experiments lock clean
+.PHONY: setup run demo test test-fast test-learning test-docker bench bench-agent bench-fleet bench-servers experiments lock clean
 
 setup: $(VENV)/.installed
 	$(CARGO) build --release --workspace
+	$(BUILD_RUST_SERVER)
 
 # The venv is rebuilt when the pinned versions change.
 $(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml docker/tests/requirements.txt
@@ -42,10 +46,12 @@ test: test-fast
 
 # The fast tier: every unit test, pytest, and the short end-to-end runs.
 test-fast: $(VENV)/.installed
+	$(BUILD_RUST_SERVER)
 	$(PY) -m pytest -q env-server/tests docker/tests/test_manifests.py
 	$(CARGO) test --workspace
 
 test-learning: $(VENV)/.installed
+	$(BUILD_RUST_SERVER)
 	$(TEST_LEARNING)
 
 # The images built on local bases, and the fleet in real containers
@@ -64,6 +70,10 @@ bench-agent: setup
 # (needs docker and the image of docker/env-server.Dockerfile; never pulls).
 bench-fleet: setup
 	$(PY) scripts/bench_fleet.py
+
+# The Rust server vs the Python server vs a TCP floor vs in-process gymnasium.
+bench-servers: setup
+	$(PY) scripts/bench_servers.py
 
 # The learning experiments of docs/RESULTS.md (hours on 2 cores; complete runs are skipped).
 experiments: setup

@@ -108,7 +108,10 @@ def alive(pid: int) -> bool:
 
 
 class Server:
-    def __init__(self, *args: str, env: dict[str, str] | None = None) -> None:
+    """`command` runs another server program with the same flags (the Rust env-server-rs)."""
+
+    def __init__(self, *args: str, env: dict[str, str] | None = None,
+                 command: list[str] | None = None) -> None:
         full_env = dict(os.environ)
         full_env["PYTHONPATH"] = os.pathsep.join(
             filter(None, [str(PLUGINS_DIR), full_env.get("PYTHONPATH")])
@@ -117,7 +120,7 @@ class Server:
         full_env.pop("ENV_SERVER_TOKEN", None)
         full_env.update(env or {})
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
+            [*(command or [sys.executable, "-m", "env_server"]), "serve", "--port", "0", "--exit-with-parent",
              "--log-level", "warning", *args],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env,
         )
