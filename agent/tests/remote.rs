@@ -246,3 +246,18 @@ fn a_server_of_another_protocol_version_is_refused() {
         "{err}"
     );
 }
+
+/// The Rust server declaring `max_num_envs: 1`: the agent plays its K = 4
+/// actors and its evaluation in single instances (a vector instance of 4
+/// would be refused), and the run completes.
+#[test]
+fn a_server_of_max_num_envs_1_gets_single_instances() {
+    let server = e2e::rust_server().arg("--max-num-envs").arg("1").start().unwrap();
+    let dir = temp_dir("single");
+    let run = dir.path().join("run");
+    let out = run_ok(train(&run, server.url()).args(sets(&["actors=4", "eval_episodes=3"])));
+    let lines = metrics(&run);
+    let evals = of_kind(&lines, "eval");
+    assert!(!evals.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(evals.iter().all(|e| e["mean_return"].as_f64().unwrap() > 0.0));
+}

@@ -20,6 +20,32 @@ pub fn start() -> Server {
     start_with(quiet())
 }
 
+/// The Rust server binary: `$ENV_SERVER_RS`, else the workspace's release
+/// build (the Makefile builds it before the tests:
+/// `cargo build --release -p protocol --features server --bin env-server-rs`).
+pub fn rust_server_program() -> std::path::PathBuf {
+    let path = std::env::var_os("ENV_SERVER_RS")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| {
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/release/env-server-rs")
+        });
+    assert!(
+        path.exists(),
+        "no env-server-rs at {}: build it with `cargo build --release -p protocol --features server \
+         --bin env-server-rs` (make test does), or set ENV_SERVER_RS",
+        path.display()
+    );
+    path
+}
+
+/// A builder for the Rust server (env-server-rs) that only logs errors.
+pub fn rust_server() -> LocalServerBuilder {
+    LocalServer::builder()
+        .program(rust_server_program())
+        .arg("--log-level")
+        .arg("error")
+}
+
 pub fn start_with(builder: LocalServerBuilder) -> Server {
     let local = builder.start().expect("start the Python env-server");
     let client = local.client().expect("build a client");

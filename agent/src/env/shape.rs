@@ -84,6 +84,21 @@ impl ActionSpace {
     }
 }
 
+impl ActionSpace {
+    /// The action of copy `copy` alone, for a single (unbatched) instance.
+    pub(super) fn single_value(&self, actions: &Actions, copy: usize) -> Result<Value> {
+        Ok(match (self, actions) {
+            (ActionSpace::Discrete { start, .. }, Actions::Discrete(a)) => {
+                Value::Int(a[copy] as i64 + start)
+            }
+            (ActionSpace::Box { .. }, Actions::Continuous { dim, values }) => Value::Tensor(
+                Tensor::from_slice(&[*dim], &values[copy * dim..(copy + 1) * dim])?,
+            ),
+            _ => bail!("actions do not fit the action space {self}"),
+        })
+    }
+}
+
 impl std::fmt::Display for ActionSpace {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         match self {

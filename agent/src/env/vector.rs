@@ -1,5 +1,10 @@
 //! K env copies: one vector instance per server (the actors, made again on
-//! a live server when one is lost; the evaluation's episodes).
+//! a live server when one is lost; the evaluation's episodes). A server whose
+//! `limits.max_num_envs` is below its share gets several vector instances,
+//! or, at `max_num_envs: 1`, one single instance per copy, stepped with the
+//! same next-step autoreset as a vector's copies.
+
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use anyhow::{ensure, Context, Result};
 use protocol::{Client, CreateInstance, Info, Instance, Reset, Tensor, VectorStepResult};
@@ -30,13 +35,18 @@ pub struct VecStep {
     pub success: Vec<Option<bool>>,
 }
 
-/// One vector instance: copies `first..first + copies` of the K, on server
+/// One instance: copies `first..first + copies` of the K, on server
 /// `server` of the failover's list.
 struct Shard {
     server: usize,
     id: String,
     first: usize,
     copies: usize,
+    /// A single instance (one copy, values unbatched) rather than a vector one.
+    single: bool,
+    /// A single instance's episode ended on the last step: it resets on the
+    /// next, as a vector copy autoresets.
+    pending: AtomicBool,
 }
 
 /// The K actors: one vector instance per server, next-step autoreset. A
@@ -55,8 +65,9 @@ pub struct VecEnv {
 
 impl VecEnv {
     /// Spreads `actors` copies over the failover's servers (the first
-    /// servers get one more when it does not divide), each shard one
-    /// instance of `request`, and resets them with seeds `seed + i`.
+    /// servers get one more when it does not divide), each server's share in
+    /// instances of `request` of at most its `max_num_envs` copies (single
+    /// instances where that is 1), and resets them with seeds `seed + i`.
     pub async fn create(
         failover: Failover,
         request: CreateInstance,
@@ -73,20 +84,39 @@ impl VecEnv {
         let mut image = None;
         let mut idle_timeouts_s = Vec::new();
         for (server, client) in clients.iter().take(servers).enumerate() {
-            let copies = actors / servers + usize::from(server < actors % servers);
-            let first = shards.iter().map(|s: &Shard| s.copies).sum();
-            let (instance, split) =
-                start_shard(client, &request, copies, seed + first as u64, stacked).await?;
-            action = Some(ActionSpace::from_protocol(&instance.action_space)?);
-            idle_timeouts_s.push(instance.idle_timeout_s);
-            image = split.image;
-            obs.extend(split);
-            shards.push(Shard {
-                server,
-                id: instance.instance_id,
-                first,
-                copies,
-            });
+            let share = actors / servers + usize::from(server < actors % servers);
+            let most = client
+                .info()
+                .await
+                .with_context(|| format!("read the limits of {}", client.name()))?
+                .limits
+                .max_num_envs
+                .max(1);
+            let single = most == 1;
+            for copies in chunks(share, most) {
+                let first = shards.iter().map(|s: &Shard| s.copies).sum();
+                let (instance, split) = start_shard(
+                    client,
+                    &request,
+                    copies,
+                    seed + first as u64,
+                    stacked,
+                    single,
+                )
+                .await?;
+                action = Some(ActionSpace::from_protocol(&instance.action_space)?);
+                idle_timeouts_s.push(instance.idle_timeout_s);
+                image = split.image;
+                obs.extend(split);
+                shards.push(Shard {
+                    server,
+                    id: instance.instance_id,
+                    first,
+                    copies,
+                    single,
+                    pending: AtomicBool::new(false),
+                });
+            }
         }
         let env = VecEnv {
             shards,
@@ -113,7 +143,13 @@ impl VecEnv {
                 .reset(&shard.id, &Reset::seeded(seed + shard.first as u64))
                 .await
                 .context("reset the envs")?;
-            obs.extend(split(&r.observation, shard.copies, true, self.stacked)?);
+            shard.pending.store(false, Ordering::Relaxed);
+            obs.extend(split(
+                &r.observation,
+                shard.copies,
+                !shard.single,
+                self.stacked,
+            )?);
         }
         Ok(obs)
     }
@@ -167,20 +203,25 @@ impl VecEnv {
     }
 
     /// Sends each shard its actions, all at once; each shard's answer.
-    async fn send(
-        &self,
-        actions: &Actions,
-    ) -> Result<Vec<protocol::Result<VectorStepResult>>> {
+    async fn send(&self, actions: &Actions) -> Result<Vec<protocol::Result<VectorStepResult>>> {
         ensure!(actions.len() == self.actors, "one action per copy");
         self.idle.used();
         let mut handles = Vec::new();
         for shard in &self.shards {
+            let client = self.failover.servers()[shard.server].clone();
+            let id = shard.id.clone();
+            if shard.single {
+                let action = self.shape.action.single_value(actions, shard.first)?;
+                let pending = shard.pending.load(Ordering::Relaxed);
+                handles.push(tokio::spawn(async move {
+                    step_single(&client, &id, &action, pending).await
+                }));
+                continue;
+            }
             let action = self
                 .shape
                 .action
                 .batch_value(actions, shard.first..shard.first + shard.copies)?;
-            let client = self.failover.servers()[shard.server].clone();
-            let id = shard.id.clone();
             handles.push(tokio::spawn(async move {
                 client.step_vector(&id, &action).await
             }));
@@ -194,15 +235,26 @@ impl VecEnv {
 
     /// Appends shard `s`'s step to `out`.
     fn push(&self, out: &mut VecStep, s: usize, r: VectorStepResult) -> Result<()> {
-        let copies = self.shards[s].copies;
+        let shard = &self.shards[s];
+        let copies = shard.copies;
+        if shard.single {
+            let ended = r.terminated[0] || r.truncated[0];
+            shard.pending.store(ended, Ordering::Relaxed);
+            let success = r
+                .info
+                .get("is_success")
+                .and_then(serde_json::Value::as_bool);
+            out.success.push(success);
+        } else {
+            out.success.extend(successes(&r.info, copies)?);
+        }
         out.obs
-            .extend(split(&r.observation, copies, true, self.stacked)?);
+            .extend(split(&r.observation, copies, !shard.single, self.stacked)?);
         out.reward.extend(&r.reward);
         out.terminated.extend(&r.terminated);
         out.truncated.extend(&r.truncated);
         out.autoreset.extend(&r.autoreset);
         out.lost.extend(std::iter::repeat_n(None, copies));
-        out.success.extend(successes(&r.info, copies)?);
         Ok(())
     }
 
@@ -215,9 +267,9 @@ impl VecEnv {
         err: &anyhow::Error,
         fresh_seed: u64,
     ) -> Result<Split> {
-        let (from, copies, first) = {
+        let (from, copies, first, single) = {
             let shard = &self.shards[s];
-            (shard.server, shard.copies, shard.first)
+            (shard.server, shard.copies, shard.first, shard.single)
         };
         let role = Role::Actors(first..first + copies);
         self.failover.lost(from, &role, loss, err);
@@ -237,7 +289,7 @@ impl VecEnv {
                 loss,
                 &role,
                 |(i, _): &(Instance, Split)| i.instance_id.clone(),
-                async |client| start_shard(client, request, copies, seed, stacked).await,
+                async |client| start_shard(client, request, copies, seed, stacked, single).await,
             )
             .await?;
         ensure!(
@@ -250,6 +302,7 @@ impl VecEnv {
         );
         self.shards[s].server = server;
         self.shards[s].id = instance.instance_id;
+        self.shards[s].pending.store(false, Ordering::Relaxed);
         Ok(split)
     }
 
@@ -320,26 +373,33 @@ impl VecEnv {
     }
 }
 
-/// One shard's instance of `copies` copies, made on `client` and reset
-/// with seeds `seed + i`; an instance whose reset fails is closed.
+/// `share` copies in instances of at most `most` copies, as even as may be.
+fn chunks(share: usize, most: usize) -> Vec<usize> {
+    let n = share.div_ceil(most);
+    (0..n)
+        .map(|i| share / n + usize::from(i < share % n))
+        .collect()
+}
+
+/// One shard's instance of `copies` copies (a single instance of one copy
+/// where `single`), made on `client` and reset with seeds `seed + i`; an
+/// instance whose reset fails is closed.
 async fn start_shard(
     client: &Client,
     request: &CreateInstance,
     copies: usize,
     seed: u64,
     stacked: bool,
+    single: bool,
 ) -> Result<(Instance, Split)> {
     let request = CreateInstance {
-        num_envs: Some(copies),
+        num_envs: (!single).then_some(copies),
         ..request.clone()
     };
-    let instance = client.create_instance(&request).await.with_context(|| {
-        format!(
-            "create {copies} x {} on {}",
-            request.env_id,
-            client.name()
-        )
-    })?;
+    let instance = client
+        .create_instance(&request)
+        .await
+        .with_context(|| format!("create {copies} x {} on {}", request.env_id, client.name()))?;
     let reset = client
         .reset(&instance.instance_id, &Reset::seeded(seed))
         .await
@@ -351,8 +411,39 @@ async fn start_shard(
             return Err(e);
         }
     };
-    let split = split(&r.observation, copies, true, stacked)?;
+    let split = split(&r.observation, copies, !single, stacked)?;
     Ok((instance, split))
+}
+
+/// One step of a single instance with a vector copy's next-step autoreset:
+/// after its episode ended (`pending`), it ignores the action and resets.
+/// The result is one copy's, its observation unbatched.
+async fn step_single(
+    client: &Client,
+    id: &str,
+    action: &protocol::Value,
+    pending: bool,
+) -> protocol::Result<VectorStepResult> {
+    if pending {
+        let r = client.reset(id, &Reset::default()).await?;
+        return Ok(VectorStepResult {
+            observation: r.observation,
+            reward: vec![0.0],
+            terminated: vec![false],
+            truncated: vec![false],
+            autoreset: vec![true],
+            info: r.info,
+        });
+    }
+    let r = client.step(id, action).await?;
+    Ok(VectorStepResult {
+        observation: r.observation,
+        reward: vec![r.reward],
+        terminated: vec![r.terminated],
+        truncated: vec![r.truncated],
+        autoreset: vec![false],
+        info: r.info,
+    })
 }
 
 /// `info["is_success"]` of `n` copies: gymnasium's vector layout, the values

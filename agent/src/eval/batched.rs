@@ -36,7 +36,8 @@ pub struct Episode {
 
 /// The copies that play `episodes` on `clients`: all of them at once
 /// where every server takes its share in one vector instance
-/// (`limits.max_num_envs`), else balanced rounds.
+/// (`limits.max_num_envs`) or in single instances (`max_num_envs: 1`), else
+/// balanced rounds.
 pub async fn copies_for(clients: &[Client], episodes: usize) -> Result<usize> {
     ensure!(!clients.is_empty(), "no env-server to use");
     ensure!(episodes > 0, "no episodes to play");
@@ -47,7 +48,12 @@ pub async fn copies_for(clients: &[Client], episodes: usize) -> Result<usize> {
             .info()
             .await
             .with_context(|| format!("read the limits of {}", client.base_url()))?;
-        per_server = per_server.min(info.limits.max_num_envs.max(1));
+        // A server of max_num_envs 1 plays its share in single instances at once.
+        let most = match info.limits.max_num_envs {
+            0 | 1 => usize::MAX,
+            n => n,
+        };
+        per_server = per_server.min(most);
     }
     let most = episodes.min(servers.saturating_mul(per_server));
     let rounds = episodes.div_ceil(most);
