@@ -146,6 +146,13 @@ impl Server {
             auth::guard,
         ));
         let reaper = tokio::spawn(reap_forever(app.clone(), self.limits.idle_timeout_s));
+        // Answers go out at once: a step's answer is one small write, and Nagle's
+        // algorithm would hold it for the client's delayed ACK.
+        let listener = axum::serve::ListenerExt::tap_io(listener, |tcp: &mut tokio::net::TcpStream| {
+            if let Err(e) = tcp.set_nodelay(true) {
+                tracing::warn!("TCP_NODELAY: {e}");
+            }
+        });
         let served = axum::serve(listener, router)
             .with_graceful_shutdown(shutdown)
             .await;
