@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 import urllib3
 
-from conftest import PYTHON_SERVER, Server
+from conftest import PYTHON_SERVER, RUST_SERVER, Server
 
 MAX_INSTANCES = 16
 MAX_BODY = 65536
@@ -42,6 +42,11 @@ SERVERS = {
     "python": UnderTest(PYTHON_SERVER, LIMITS + ["--allow", "test/Spaces-v0"],
                         ["CartPole-v1", "Pendulum-v1", "RobotGridWorld-v0", "test/Spaces-v0"],
                         schemathesis=False),
+    # env-server-rs serves four native envs: none has a space of these kinds.
+    "rust": UnderTest(RUST_SERVER, LIMITS, ["CartPole-v1", "MountainCar-v0", "Pendulum-v1",
+                                            "RobotGridWorld-v0"],
+                      skips={"token", "space multi_discrete", "space multi_binary", "space dict",
+                             "space tuple"}),
 }
 
 

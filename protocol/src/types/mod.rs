@@ -74,7 +74,7 @@ mod tests {
             "source": "rust", "description": "", "kwargs": {}, "supports_pixels": false,
             "has_q_star": false}))
         .unwrap();
-        assert_eq!(summary.source, Source::Other);
+        assert_eq!(summary.source, Source::Other("rust".into()));
     }
 
     #[test]

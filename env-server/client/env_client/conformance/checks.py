@@ -586,9 +586,20 @@ def _seeding(ctx: Context):
     expect(len(a) == len(b), f"{env_id}: the same seed gave episodes of {len(a) - 1} and {len(b) - 1} steps")
     for t, (x, y) in enumerate(zip(a, b)):
         expect(all(same(p, q) for p, q in zip(x, y)), f"{env_id}: the same seed differs at step {t}")
-    c = _play(ctx, env_id, SEED + 1, 1)
-    expect(not same(a[0][0], c[0][0]), f"{env_id}: seeds {SEED} and {SEED + 1} give the same first observation")
-    return f"{env_id}, {len(a) - 1} steps"
+    if not _random_start(ctx, env_id):  # a fixed start (a grid's corner): seeds cannot show in it
+        return f"{env_id}, {len(a) - 1} steps; its start is fixed"
+    others = [_play(ctx, env_id, SEED + k, 0)[0][0] for k in (1, 2, 3)]
+    expect(not all(same(a[0][0], o) for o in others),
+           f"{env_id}: its start is random, but seeds {SEED} to {SEED + 3} give the same first observation")
+    return f"{env_id}, {len(a) - 1} steps; other seeds, other starts"
+
+
+def _random_start(ctx: Context, env_id: str) -> bool:
+    """Whether two unseeded resets of one instance start apart."""
+    iid = ctx.create(env_id)["instance_id"]
+    first, second = (decoded(ctx.reset(iid)["observation"]) for _ in range(2))
+    ctx.delete(iid)
+    return not same(first, second)
 
 
 @check("terminated, truncated, episode_ended")
