@@ -464,7 +464,11 @@ paths:
         "404":
           $ref: "#/components/responses/UnknownInstance"
         "409":
-          $ref: "#/components/responses/NotResetOrBroken"
+          description: "`instance_broken` (Q* needs no reset)."
+          content:
+            application/problem+json:
+              schema:
+                $ref: "#/components/schemas/ProblemInstanceBroken"
         "422":
           description: "`no_q_star`: the env has no Q*; `q_star_too_costly`: value iteration at this gamma on this grid would pass `limits.q_star_max_work` (the instance stays usable)."
           content:
