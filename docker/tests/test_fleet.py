@@ -24,6 +24,7 @@ ENV_SERVER_IMAGE = os.environ.get("ENV_SERVER_IMAGE", "env-server:test")
 AGENT_IMAGE = os.environ.get("AGENT_IMAGE", "bt-agent:test")
 RUN = "fleet-cartpole"
 STEPS = 20_000
+ACTORS = 2
 # BT DQN's tuned CartPole-v1 defaults at 20,000 steps (of the 50,000 they
 # are for), two actors: a learned policy, not a converged one. A random
 # policy scores about 22; uninterrupted runs of seeds 0-2 on the host end
@@ -45,7 +46,7 @@ class Fleet:
         self.project = f"btfleet{os.getpid()}"
         self.token = token
         self.env = {**os.environ, "ENV_TOKEN_FILE": str(token_file), "RUN": RUN,
-                    "STEPS": str(STEPS), "ACTORS": "2", "SEED": "0",
+                    "STEPS": str(STEPS), "ACTORS": str(ACTORS), "SEED": "0",
                     # Two actors: a training round every 128 vector steps keeps the
                     # tuned defaults' updates per transition (256 steps of one actor).
                     "TRAIN_FLAGS": "--set train_freq=128"}
@@ -145,9 +146,23 @@ def test_training_completes_through_a_lost_replica(trained):
 
 def test_no_episode_of_the_lost_replica_ends_as_terminated_by_the_loss(trained):
     _, _, metrics, _ = trained
-    interrupted = [r for r in metrics if r["kind"] == "episode" and r.get("interrupted")]
-    assert interrupted, "the killed replica's actors had episodes under way"
-    assert all(r["truncated"] and not r["terminated"] for r in interrupted)
+    episodes = [r for r in metrics if r["kind"] == "episode"]
+    lost = [r for r in metrics if r["kind"] == "server" and r["event"] == "lost"
+            and r["role"] == "actors"]
+    assert lost, [r for r in metrics if r["kind"] == "server"]
+    for event in lost:
+        for actor in event["actors"]:
+            mine = [r for r in episodes if r["actor"] == actor]
+            # Steps count every actor's stored transitions: the cut episode's
+            # record comes after the other actors' transitions of that step.
+            cut = [r for r in mine if r.get("interrupted")
+                   and event["step"] <= r["step"] <= event["step"] + ACTORS]
+            # An actor whose episode had just ended (its next-step autoreset was
+            # due) had none under way: nothing to cut.
+            before = [r for r in mine if r["step"] <= event["step"]]
+            just_ended = bool(before) and before[-1]["step"] >= event["step"] - ACTORS
+            assert cut or just_ended, (event, mine[-3:])
+            assert all(r["truncated"] and not r["terminated"] for r in cut), cut
 
 
 def test_the_final_evaluation_reaches_the_bound(trained):
