@@ -15,6 +15,8 @@ import pytest
 
 PLUGINS_DIR = Path(__file__).parent / "plugins"
 sys.path.insert(0, str(PLUGINS_DIR))  # the tests build the plugin envs locally too
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+from procs import descendants  # noqa: E402  (re-exported to the tests)
 TEST_ENVS = ["test/Raising-v0", "test/Spaces-v0", "test/Slow-v0", "test/BrokenBuild-v0"]
 
 
@@ -80,23 +82,6 @@ class Client:
 
 def env_path(env_id: str) -> str:
     return "/v1/envs/" + quote(env_id, safe="")
-
-
-def descendants(pid: int) -> set[int]:
-    """pid's descendants, read from /proc."""
-    parents = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as f:
-                    parents[int(entry)] = int(f.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                pass
-    found, frontier = set(), {pid}
-    while frontier:
-        frontier = {p for p, parent in parents.items() if parent in frontier} - found
-        found |= frontier
-    return found
 
 
 def alive(pid: int) -> bool:

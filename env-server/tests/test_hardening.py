@@ -13,21 +13,10 @@ import time
 
 import pytest
 from conftest import PYTHON_SERVER, alive, descendants
+from procs import rss_kib
 from env_server import budget
 
 CARTPOLE_PIXELS = {"mode": "pixels", "width": 64, "height": 64}
-
-
-def _rss_kib(pid: int) -> int:
-    """Resident memory of pid and its descendants (worker processes)."""
-    total = 0
-    for p in {pid, *descendants(pid)}:
-        try:
-            with open(f"/proc/{p}/status") as f:
-                total += next(int(line.split()[1]) for line in f if line.startswith("VmRSS:"))
-        except (OSError, StopIteration):
-            pass
-    return total
 
 
 def _workers(pid: int) -> set[int]:
@@ -79,7 +68,7 @@ def test_a_create_over_the_budget_is_refused_before_it_is_built(start_server):
     server = start_server("--max-worker-processes", "3",
                           "--max-observation-bytes", str(4 * 64 * 64 * 3))
     c = server.client()
-    before = _rss_kib(server.proc.pid)
+    before = rss_kib(server.proc.pid)
     # The issue's reproductions, each inside every per-field limit.
     huge = {"env_id": "CartPole-v1", "num_envs": 16, "vectorization": "sync",
             "observation": {"mode": "pixels", "width": 1024, "height": 1024, "frame_stack": 16}}
@@ -92,7 +81,7 @@ def test_a_create_over_the_budget_is_refused_before_it_is_built(start_server):
         assert budget["worker_processes"] == {"cap": 3, "used": 0, "requested": 256}
     # Neither was built: no worker started, and memory stayed where it was.
     assert not _workers(server.proc.pid)
-    assert _rss_kib(server.proc.pid) < before + 100 * 1024
+    assert rss_kib(server.proc.pid) < before + 100 * 1024
 
     # What fits is made; what fits only once others are gone is budget_full, until they are.
     first = c.create("CartPole-v1", num_envs=2, vectorization="sync", observation=CARTPOLE_PIXELS)
