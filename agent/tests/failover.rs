@@ -125,6 +125,30 @@ fn check_episodes<'a>(lines: &'a [Value], log: &Path, run: &Path) -> Vec<&'a Val
     interrupted
 }
 
+/// Each actor lost in `event` had its episode cut there as truncated, or
+/// had none under way: its episode had just ended (its next-step autoreset
+/// was due or done). Steps count every actor's stored transitions, so a
+/// cut record comes up to `actors` steps after the event, and an episode
+/// that ended on either of the last two env steps up to `2 actors` before.
+fn assert_each_lost_actor_cut(lines: &[Value], event: &Value, actors: u64) {
+    let at = event["step"].as_u64().unwrap();
+    let episodes = of_kind(lines, "episode");
+    for actor in actors_of(event) {
+        let mine: Vec<&&Value> = episodes.iter().filter(|e| e["actor"] == actor).collect();
+        let step = |e: &Value| e["step"].as_u64().unwrap();
+        let cut = mine
+            .iter()
+            .any(|e| e.get("interrupted").is_some() && (at..=at + actors).contains(&step(e)));
+        let just_ended = mine
+            .iter()
+            .rev()
+            .find(|e| step(e) <= at)
+            .is_some_and(|e| step(e) + 2 * actors >= at);
+        let last: Vec<_> = mine.iter().rev().take(3).collect();
+        assert!(cut || just_ended, "actor {actor}, {event}: {last:?}");
+    }
+}
+
 fn actors_of(event: &Value) -> Vec<u64> {
     event["actors"]
         .as_array()
@@ -165,18 +189,11 @@ fn a_killed_server_moves_its_actors_and_the_run_completes() {
     assert_eq!(actors_of(moved[0]), [2, 3]);
     assert!(server_events(&lines, "gave_up").is_empty());
 
-    let interrupted = check_episodes(&lines, &log, &run);
-    let actors: BTreeSet<u64> = interrupted
-        .iter()
-        .map(|e| e["actor"].as_u64().unwrap())
-        .collect();
-    assert!(
-        !actors.is_empty() && actors.iter().all(|a| [2, 3].contains(a)),
-        "{interrupted:?}"
-    );
-    for e in &interrupted {
+    for e in check_episodes(&lines, &log, &run) {
+        assert!([2, 3].contains(&e["actor"].as_u64().unwrap()), "{e}");
         assert_eq!(e["server"], urls[1].as_str());
     }
+    assert_each_lost_actor_cut(&lines, lost[0], 4);
     // The moved actors go on: episodes of theirs end after the loss.
     let lost_at = lost[0]["step"].as_u64().unwrap();
     for actor in [2, 3] {
@@ -365,7 +382,8 @@ fn a_dead_worker_process_is_recovered() {
         server_events(&lines, "recovered").is_empty(),
         "the server never went away"
     );
-    assert!(!check_episodes(&lines, &log, &run).is_empty());
+    check_episodes(&lines, &log, &run);
+    assert_each_lost_actor_cut(&lines, lost[0], 2);
     // The broken instance's other worker went with it, and the new
     // instance's with the run.
     let deadline = Instant::now() + Duration::from_secs(30);

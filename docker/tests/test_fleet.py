@@ -158,9 +158,9 @@ def test_no_episode_of_the_lost_replica_ends_as_terminated_by_the_loss(trained):
             cut = [r for r in mine if r.get("interrupted")
                    and event["step"] <= r["step"] <= event["step"] + ACTORS]
             # An actor whose episode had just ended (its next-step autoreset was
-            # due) had none under way: nothing to cut.
+            # due or done: the last two env steps) had none under way.
             before = [r for r in mine if r["step"] <= event["step"]]
-            just_ended = bool(before) and before[-1]["step"] >= event["step"] - ACTORS
+            just_ended = bool(before) and before[-1]["step"] >= event["step"] - 2 * ACTORS
             assert cut or just_ended, (event, mine[-3:])
             assert all(r["truncated"] and not r["terminated"] for r in cut), cut
 
