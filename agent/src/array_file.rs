@@ -205,13 +205,15 @@ impl ArrayFile {
             .get(name)
             .ok_or_else(|| error(&self.path, format!("no array {name}")))?;
         let [start, end] = e.data_offsets;
-        if e.dtype != dtype || e.shape.len() != 1 || end < start || end - start != e.shape[0] * size {
+        if e.dtype != dtype || e.shape.len() != 1 || end < start || end - start != e.shape[0] * size
+        {
             return Err(error(
                 &self.path,
                 format!("{name} is {} {:?}, not a {dtype} vector", e.dtype, e.shape),
             ));
         }
-        self.file.seek(SeekFrom::Start(self.data_start + start as u64))?;
+        self.file
+            .seek(SeekFrom::Start(self.data_start + start as u64))?;
         Ok(e.shape[0])
     }
 }
@@ -260,8 +262,14 @@ mod tests {
         let floats_view = st.tensor("floats").unwrap();
         assert_eq!(floats_view.dtype(), safetensors::Dtype::F32);
         assert_eq!(floats_view.shape(), [3]);
-        assert_eq!(st.tensor("flags").unwrap().dtype(), safetensors::Dtype::BOOL);
-        assert_eq!(st.tensor("ids").unwrap().data(), bytemuck::cast_slice::<u64, u8>(&ids));
+        assert_eq!(
+            st.tensor("flags").unwrap().dtype(),
+            safetensors::Dtype::BOOL
+        );
+        assert_eq!(
+            st.tensor("ids").unwrap().data(),
+            bytemuck::cast_slice::<u64, u8>(&ids)
+        );
 
         let (mut file, meta): (ArrayFile, Meta) = ArrayFile::open(&path).unwrap();
         assert_eq!(meta, Meta { next: 9 });

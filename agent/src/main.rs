@@ -188,11 +188,21 @@ struct ServerFlags {
     #[arg(long = "env-url", value_name = "URL")]
     env_urls: Vec<String>,
     /// Bearer token for the --env-url servers (started with a token).
-    #[arg(long, env = "ENV_SERVER_TOKEN", hide_env_values = true, value_name = "TOKEN")]
+    #[arg(
+        long,
+        env = "ENV_SERVER_TOKEN",
+        hide_env_values = true,
+        value_name = "TOKEN"
+    )]
     env_token: Option<String>,
     /// Read the --env-url servers' token from this file (a Docker or
     /// Kubernetes secret); a trailing newline is dropped.
-    #[arg(long, env = "ENV_SERVER_TOKEN_FILE", value_name = "PATH", conflicts_with = "env_token")]
+    #[arg(
+        long,
+        env = "ENV_SERVER_TOKEN_FILE",
+        value_name = "PATH",
+        conflicts_with = "env_token"
+    )]
     env_token_file: Option<PathBuf>,
 }
 

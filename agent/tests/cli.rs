@@ -344,7 +344,12 @@ fn kill_9_then_resume_with_the_buffer_learns_at_once() {
     assert!(step >= 200);
 
     let refill = dir.path().join("refill");
-    let copied = Command::new("cp").arg("-a").arg(&run).arg(&refill).status().unwrap();
+    let copied = Command::new("cp")
+        .arg("-a")
+        .arg(&run)
+        .arg(&refill)
+        .status()
+        .unwrap();
     assert!(copied.success());
     let copy = latest_checkpoint(&refill).unwrap();
     std::fs::remove_file(copy.join("replay.safetensors")).unwrap();

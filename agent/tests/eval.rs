@@ -129,17 +129,29 @@ fn both_ways(
         let env = create(client.clone()).await;
         assert_eq!(env.actors, episodes, "one copy per episode");
         let learner = learner(&env.shape);
-        let play = |env| agent::eval::greedy_episodes(env, learner.as_ref(), norm, episodes, seed, None);
+        let play =
+            |env| agent::eval::greedy_episodes(env, learner.as_ref(), norm, episodes, seed, None);
         let lockstep = play(&env).await.unwrap().returns();
         env.close().await;
         let rounds_env = create(chunked).await;
         assert!(rounds_env.actors < episodes, "{} copies", rounds_env.actors);
         let rounds = play(&rounds_env).await.unwrap();
         rounds_env.close().await;
-        let one_by_one =
-            sequential(&client, cfg, &rounds_env.shape.action, learner.as_ref(), norm, episodes, seed)
-                .await;
-        assert_eq!(lockstep, one_by_one, "{}: lockstep vs sequential", cfg.env_id);
+        let one_by_one = sequential(
+            &client,
+            cfg,
+            &rounds_env.shape.action,
+            learner.as_ref(),
+            norm,
+            episodes,
+            seed,
+        )
+        .await;
+        assert_eq!(
+            lockstep, one_by_one,
+            "{}: lockstep vs sequential",
+            cfg.env_id
+        );
         assert_eq!(rounds.returns(), one_by_one, "{}: in rounds", cfg.env_id);
         let seeds: Vec<u64> = rounds.episodes.iter().map(|e| e.seed).collect();
         assert_eq!(seeds, (seed..seed + episodes as u64).collect::<Vec<_>>());
@@ -161,13 +173,18 @@ fn lockstep_episodes_return_what_sequential_ones_do() {
         let norm = ckpt.state.obs_norm.as_ref();
         let returns = both_ways(&ckpt.config, load, norm, urls, episodes, 1_000_000_000);
         let distinct: BTreeSet<u64> = returns.iter().map(|r| r.to_bits()).collect();
-        assert!(distinct.len() > 1, "{learner}: the seeds give different episodes: {returns:?}");
+        assert!(
+            distinct.len() > 1,
+            "{learner}: the seeds give different episodes: {returns:?}"
+        );
     }
     let mut pixels = TrainConfig::default();
-    pixels = pixels.set("observation=pixels").unwrap().set("pixel_size=36").unwrap();
-    let fresh = |shape: &_| {
-        (pixels.learner.family().build)(&pixels.setup(shape, 0)).unwrap()
-    };
+    pixels = pixels
+        .set("observation=pixels")
+        .unwrap()
+        .set("pixel_size=36")
+        .unwrap();
+    let fresh = |shape: &_| (pixels.learner.family().build)(&pixels.setup(shape, 0)).unwrap();
     both_ways(&pixels, fresh, None, urls, 4, 0);
 }
 
@@ -184,7 +201,10 @@ fn episode_lines(report: &Path) -> Vec<Json> {
 }
 
 fn returns_of(lines: &[Json]) -> Vec<f64> {
-    lines.iter().map(|e| e["return"].as_f64().unwrap()).collect()
+    lines
+        .iter()
+        .map(|e| e["return"].as_f64().unwrap())
+        .collect()
 }
 
 /// `agent eval --report` over two servers: every episode recorded once,
@@ -208,23 +228,47 @@ fn eval_spreads_the_episodes_and_gates_on_the_mean() {
         cmd.output().unwrap()
     };
     let two = dir.path().join("two");
-    let out = eval(&two, &[servers[0].url(), servers[1].url()], &["--min-return", "0", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let out = eval(
+        &two,
+        &[servers[0].url(), servers[1].url()],
+        &["--min-return", "0", "--json"],
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let stdout = String::from_utf8_lossy(&out.stdout);
     assert!(stdout.contains("| IQM |"), "{stdout}");
 
     let lines = episode_lines(&two);
-    let index: Vec<u64> = lines.iter().map(|e| e["episode"].as_u64().unwrap()).collect();
+    let index: Vec<u64> = lines
+        .iter()
+        .map(|e| e["episode"].as_u64().unwrap())
+        .collect();
     assert_eq!(index, (0..7).collect::<Vec<_>>());
     for e in &lines {
-        assert_eq!(e["seed"].as_u64(), Some(5 + e["episode"].as_u64().unwrap()), "{e}");
+        assert_eq!(
+            e["seed"].as_u64(),
+            Some(5 + e["episode"].as_u64().unwrap()),
+            "{e}"
+        );
         assert_eq!(e["env_id"], "CartPole-v1");
         // CartPole pays 1 a step.
         assert_eq!(e["length"].as_f64(), e["return"].as_f64(), "{e}");
-        assert!(e.get("success").is_none(), "CartPole reports no success: {e}");
+        assert!(
+            e.get("success").is_none(),
+            "CartPole reports no success: {e}"
+        );
     }
-    let used: BTreeSet<&str> = lines.iter().map(|e| e["server"].as_str().unwrap()).collect();
-    assert_eq!(used, servers.iter().map(|s| s.url()).collect::<BTreeSet<_>>());
+    let used: BTreeSet<&str> = lines
+        .iter()
+        .map(|e| e["server"].as_str().unwrap())
+        .collect();
+    assert_eq!(
+        used,
+        servers.iter().map(|s| s.url()).collect::<BTreeSet<_>>()
+    );
 
     let returns = returns_of(&lines);
     let summary = read_json(&two.join("summary.json"));
@@ -233,7 +277,10 @@ fn eval_spreads_the_episodes_and_gates_on_the_mean() {
     let mean = returns.iter().sum::<f64>() / 7.0;
     assert!((r["mean"].as_f64().unwrap() - mean).abs() < 1e-9, "{r}");
     assert_eq!(r["episodes"], 7);
-    let ci = [r["ci95"][0].as_f64().unwrap(), r["ci95"][1].as_f64().unwrap()];
+    let ci = [
+        r["ci95"][0].as_f64().unwrap(),
+        r["ci95"][1].as_f64().unwrap(),
+    ];
     assert!(ci[0] <= mean && mean <= ci[1], "{r}");
     let md = std::fs::read_to_string(two.join("summary.md")).unwrap();
     assert!(md.contains("| CartPole-v1 | 7 |"), "{md}");
@@ -243,14 +290,23 @@ fn eval_spreads_the_episodes_and_gates_on_the_mean() {
     // One server plays the same seeds to the same returns.
     let one = dir.path().join("one");
     let out = eval(&one, &[servers[0].url()], &[]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     assert_eq!(returns_of(&episode_lines(&one)), returns);
 
     // The gate: a mean below the bound is exit status 3, the report written.
     let gated = dir.path().join("gated");
     let bound = format!("{}", mean + 1.0);
     let out = eval(&gated, &[servers[0].url()], &["--min-return", &bound]);
-    assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
+    assert_eq!(
+        out.status.code(),
+        Some(3),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let summary = read_json(&gated.join("summary.json"));
     assert_eq!(summary["passed"], false, "{summary}");
     assert_eq!(summary["results"][0]["passed"], false, "{summary}");
@@ -287,13 +343,24 @@ fn eval_takes_several_checkpoints_and_refuses_an_unfit_env() {
 
     for (learner, env) in [("dqn", "Pendulum-v1"), ("ddpg", "Robot2DReach-v0")] {
         let out = agent()
-            .args(["eval", "--episodes", "1", "--env-url", server.url(), "--env", env])
+            .args([
+                "eval",
+                "--episodes",
+                "1",
+                "--env-url",
+                server.url(),
+                "--env",
+                env,
+            ])
             .arg("--checkpoint")
             .arg(fixture(learner))
             .output()
             .unwrap();
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(1), "{stderr}");
-        assert!(stderr.contains(&format!("{env} does not fit the checkpoint")), "{stderr}");
+        assert!(
+            stderr.contains(&format!("{env} does not fit the checkpoint")),
+            "{stderr}"
+        );
     }
 }

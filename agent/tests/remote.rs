@@ -57,7 +57,10 @@ fn train(run: &Path, url: &str) -> Command {
 fn run_err(cmd: &mut Command) -> String {
     let out: Output = cmd.output().expect("run the agent");
     let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(!out.status.success(), "the agent should have failed:\n{stderr}");
+    assert!(
+        !out.status.success(),
+        "the agent should have failed:\n{stderr}"
+    );
     stderr
 }
 
@@ -72,7 +75,9 @@ fn a_server_with_a_token_is_reached_with_the_token() {
 
     let err = run_err(&mut train(&dir.path().join("none"), url));
     assert!(
-        err.contains(&format!("the server at {url} wants a token: --env-token / ENV_SERVER_TOKEN")),
+        err.contains(&format!(
+            "the server at {url} wants a token: --env-token / ENV_SERVER_TOKEN"
+        )),
         "{err}"
     );
     let err = run_err(train(&dir.path().join("wrong"), url).env("ENV_SERVER_TOKEN", "guess"));
@@ -144,7 +149,10 @@ fn forward(client: TcpStream) -> Option<String> {
     let rest = target.strip_prefix("http://")?;
     let (authority, path) = rest.split_at(rest.find('/').unwrap_or(rest.len()));
     let port = authority.rsplit_once(':')?.1;
-    let mut head = format!("{method} {} HTTP/1.1\r\n", if path.is_empty() { "/" } else { path });
+    let mut head = format!(
+        "{method} {} HTTP/1.1\r\n",
+        if path.is_empty() { "/" } else { path }
+    );
     let (mut length, mut host) = (0, String::new());
     loop {
         let mut header = String::new();
@@ -184,7 +192,11 @@ fn forward(client: TcpStream) -> Option<String> {
 /// proxy (and `envs.test` then resolves nowhere).
 #[test]
 fn http_proxy_carries_every_request_but_loopback_ones() {
-    let server = quiet().arg("--allow-host").arg("envs.test").start().unwrap();
+    let server = quiet()
+        .arg("--allow-host")
+        .arg("envs.test")
+        .start()
+        .unwrap();
     let port = server.url().rsplit_once(':').unwrap().1.to_owned();
     let named = format!("http://envs.test:{port}");
     let proxy = Proxy::start();
@@ -252,12 +264,22 @@ fn a_server_of_another_protocol_version_is_refused() {
 /// would be refused), and the run completes.
 #[test]
 fn a_server_of_max_num_envs_1_gets_single_instances() {
-    let server = e2e::rust_server().arg("--max-num-envs").arg("1").start().unwrap();
+    let server = e2e::rust_server()
+        .arg("--max-num-envs")
+        .arg("1")
+        .start()
+        .unwrap();
     let dir = temp_dir("single");
     let run = dir.path().join("run");
     let out = run_ok(train(&run, server.url()).args(sets(&["actors=4", "eval_episodes=3"])));
     let lines = metrics(&run);
     let evals = of_kind(&lines, "eval");
-    assert!(!evals.is_empty(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(evals.iter().all(|e| e["mean_return"].as_f64().unwrap() > 0.0));
+    assert!(
+        !evals.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(evals
+        .iter()
+        .all(|e| e["mean_return"].as_f64().unwrap() > 0.0));
 }

@@ -17,9 +17,9 @@ mod value;
 
 pub use client::{Client, ClientBuilder, Retry};
 pub use error::{Error, Problem, ProblemCode, Result};
+pub use half::f16;
 pub use proxy::{is_loopback, proxy_for};
 pub use reqwest::Url;
-pub use half::f16;
 pub use space::Space;
 pub use tensor::{numel, DType, Element, Encoded, Tensor, MAX_JSON_ELEMENTS};
 pub use types::*;

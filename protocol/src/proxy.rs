@@ -28,7 +28,11 @@ pub fn is_loopback(url: &Url) -> bool {
     let Some(host) = url.host_str() else {
         return false;
     };
-    match host.trim_start_matches('[').trim_end_matches(']').parse::<IpAddr>() {
+    match host
+        .trim_start_matches('[')
+        .trim_end_matches(']')
+        .parse::<IpAddr>()
+    {
         Ok(ip) => ip.is_loopback(),
         Err(_) => {
             let name = host.trim_end_matches('.').to_ascii_lowercase();
@@ -58,7 +62,11 @@ mod tests {
         ] {
             assert_eq!(proxy_in(&all, &url(direct)), None, "{direct}");
         }
-        for proxied in ["http://10.0.0.5:8000", "http://env-server:8000", "https://envs.example"] {
+        for proxied in [
+            "http://10.0.0.5:8000",
+            "http://env-server:8000",
+            "https://envs.example",
+        ] {
             assert_eq!(
                 proxy_in(&all, &url(proxied)).as_deref(),
                 Some("http://proxy.example:3128/"),
@@ -86,6 +94,9 @@ mod tests {
             proxy_in(&rules, &url("http://10.2.0.1:8000")).as_deref(),
             Some("http://web-proxy:3128/")
         );
-        assert_eq!(proxy_in(&Matcher::builder().build(), &url("http://envs.example")), None);
+        assert_eq!(
+            proxy_in(&Matcher::builder().build(), &url("http://envs.example")),
+            None
+        );
     }
 }

@@ -28,7 +28,12 @@ pub async fn expand(url: &str, builder: impl Fn(&str) -> ClientBuilder) -> Resul
     let (Some(host), Some(port)) = (parsed.host_str(), parsed.port_or_known_default()) else {
         return one();
     };
-    if host.trim_start_matches('[').trim_end_matches(']').parse::<IpAddr>().is_ok() {
+    if host
+        .trim_start_matches('[')
+        .trim_end_matches(']')
+        .parse::<IpAddr>()
+        .is_ok()
+    {
         return one();
     }
     let found = tokio::net::lookup_host((host, port))
@@ -85,7 +90,13 @@ mod tests {
 
     #[test]
     fn replicas_are_the_distinct_addresses_of_the_first_family_sorted() {
-        let found = ["10.0.0.9:80", "[fd00::2]:80", "10.0.0.3:80", "10.0.0.9:80", "10.0.0.5:80"];
+        let found = [
+            "10.0.0.9:80",
+            "[fd00::2]:80",
+            "10.0.0.3:80",
+            "10.0.0.9:80",
+            "10.0.0.5:80",
+        ];
         assert_eq!(
             replicas(found.map(addr)),
             ["10.0.0.3:80", "10.0.0.5:80", "10.0.0.9:80"].map(addr)
@@ -119,13 +130,20 @@ mod tests {
         let _servers: Vec<LocalServer> = hosts
             .iter()
             .map(|host| {
-                ["--log-level", "warning", "--host", host, "--allow-host", "envs.test"]
-                    .iter()
-                    .fold(LocalServer::builder(), |b, a| b.arg(a))
-                    .arg("--port")
-                    .arg(port.to_string())
-                    .start()
-                    .unwrap()
+                [
+                    "--log-level",
+                    "warning",
+                    "--host",
+                    host,
+                    "--allow-host",
+                    "envs.test",
+                ]
+                .iter()
+                .fold(LocalServer::builder(), |b, a| b.arg(a))
+                .arg("--port")
+                .arg(port.to_string())
+                .start()
+                .unwrap()
             })
             .collect();
         let url = format!("http://envs.test:{port}");

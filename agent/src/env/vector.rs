@@ -454,7 +454,11 @@ fn successes(info: &Info, n: usize) -> Result<Vec<Option<bool>>> {
     };
     let flags = |v: &serde_json::Value| -> Result<Vec<bool>> {
         let t: Tensor = serde_json::from_value(v.clone()).context("info is_success")?;
-        ensure!(t.len() == n, "info is_success of {} copies, not {n}", t.len());
+        ensure!(
+            t.len() == n,
+            "info is_success of {} copies, not {n}",
+            t.len()
+        );
         Ok(t.to_bool())
     };
     let values = flags(values)?;

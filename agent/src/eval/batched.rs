@@ -149,7 +149,10 @@ async fn round(
             if ended[i] {
                 continue;
             }
-            ensure!(!step.autoreset[i], "copy {i} reset in the middle of its episode");
+            ensure!(
+                !step.autoreset[i],
+                "copy {i} reset in the middle of its episode"
+            );
             e.ret += step.reward[i];
             e.length += 1;
             if step.terminated[i] || step.truncated[i] {
@@ -195,7 +198,11 @@ fn greedy_rows(
             learner.greedy(row).map(Some)
         })
         .collect::<crate::Result<_>>()?;
-    let first = playing.iter().flatten().next().context("no copy is playing")?;
+    let first = playing
+        .iter()
+        .flatten()
+        .next()
+        .context("no copy is playing")?;
     let mut actions = Actions::new(learner.action_spec());
     for own in &playing {
         actions.push_row_of(own.as_ref().unwrap_or(first), 0);

@@ -63,7 +63,11 @@ pub async fn run(args: EvalArgs) -> Result<()> {
     let mut outcomes = Vec::with_capacity(pairs);
     for ckpt in &checkpoints {
         let own = std::slice::from_ref(&ckpt.config.env_id);
-        let envs = if args.envs.is_empty() { own } else { &args.envs[..] };
+        let envs = if args.envs.is_empty() {
+            own
+        } else {
+            &args.envs[..]
+        };
         for env_id in envs {
             outcomes.push(evaluate(ckpt, env_id, &servers, &args).await?);
         }
@@ -83,7 +87,10 @@ pub async fn run(args: EvalArgs) -> Result<()> {
         }
     }
     if let Some(min_return) = args.min_return {
-        let failed = outcomes.iter().filter(|o| o.stats.mean < min_return).count();
+        let failed = outcomes
+            .iter()
+            .filter(|o| o.stats.mean < min_return)
+            .count();
         if failed > 0 {
             return Err(BelowMinReturn {
                 failed,
@@ -98,7 +105,12 @@ pub async fn run(args: EvalArgs) -> Result<()> {
 
 /// One checkpoint on one env: its own env's kwargs only on its own env,
 /// its observation settings everywhere.
-async fn evaluate(ckpt: &Checkpoint, env_id: &str, servers: &Servers, args: &EvalArgs) -> Result<Outcome> {
+async fn evaluate(
+    ckpt: &Checkpoint,
+    env_id: &str,
+    servers: &Servers,
+    args: &EvalArgs,
+) -> Result<Outcome> {
     let config = &ckpt.config;
     let own = env_id == config.env_id;
     let kwargs = if own {
@@ -137,7 +149,12 @@ async fn evaluate(ckpt: &Checkpoint, env_id: &str, servers: &Servers, args: &Eva
 }
 
 /// Loads the checkpoint's learner for `env` and plays the episodes.
-async fn play(ckpt: &Checkpoint, env_id: &str, env: &VecEnv, args: &EvalArgs) -> Result<Evaluation> {
+async fn play(
+    ckpt: &Checkpoint,
+    env_id: &str,
+    env: &VecEnv,
+    args: &EvalArgs,
+) -> Result<Evaluation> {
     let learner = load_for(ckpt, env_id, env)?;
     greedy_episodes(
         env,
@@ -162,9 +179,18 @@ fn load_for(ckpt: &Checkpoint, env_id: &str, env: &VecEnv) -> Result<Box<dyn Lea
         )
     };
     if !config.learner.fits(&shape.action) {
-        return Err(unfit(format!("{} cannot act in {}", config.algo(), shape.action)));
+        return Err(unfit(format!(
+            "{} cannot act in {}",
+            config.algo(),
+            shape.action
+        )));
     }
-    if let Some(n) = ckpt.state.obs_norm.as_ref().filter(|n| n.mean.len() != shape.obs_dim) {
+    if let Some(n) = ckpt
+        .state
+        .obs_norm
+        .as_ref()
+        .filter(|n| n.mean.len() != shape.obs_dim)
+    {
         return Err(unfit(format!(
             "observations of {} values, its normaliser takes {}",
             shape.obs_dim,

@@ -77,7 +77,10 @@ pub fn load(buffer: &mut dyn Replay, path: &Path) -> Result<usize> {
     if meta.shape != want {
         return Err(Error::Checkpoint {
             path: path.display().to_string(),
-            msg: format!("holds a buffer of {:?}, the config builds {want:?}", meta.shape),
+            msg: format!(
+                "holds a buffer of {:?}, the config builds {want:?}",
+                meta.shape
+            ),
         });
     }
     buffer.restore(&mut file, &meta)?;
@@ -96,8 +99,20 @@ mod tests {
     };
 
     const LAYOUTS: [(ObsLayout, ActionSpec); 2] = [
-        (ObsLayout { vector: 3, pixels: 0 }, ActionSpec::Continuous { dim: 2 }),
-        (ObsLayout { vector: 1, pixels: 12 }, ActionSpec::Discrete),
+        (
+            ObsLayout {
+                vector: 3,
+                pixels: 0,
+            },
+            ActionSpec::Continuous { dim: 2 },
+        ),
+        (
+            ObsLayout {
+                vector: 1,
+                pixels: 12,
+            },
+            ActionSpec::Discrete,
+        ),
     ];
 
     fn buffer(kind: SamplerKind, layout: ObsLayout, spec: ActionSpec) -> Box<dyn Replay + Send> {
@@ -113,7 +128,10 @@ mod tests {
     /// evictions; each actor's last episode still runs.
     fn fill(r: &mut dyn Replay, steps: usize, rng: &mut Pcg64) {
         let (layout, spec) = (
-            ObsLayout { vector: r.obs_dim(), pixels: r.pixel_len() },
+            ObsLayout {
+                vector: r.obs_dim(),
+                pixels: r.pixel_len(),
+            },
             r.action_spec(),
         );
         for _ in 0..steps {
@@ -141,8 +159,12 @@ mod tests {
     fn learn(r: &mut dyn Replay, rng: &mut Pcg64, rounds: usize) -> Vec<Batch> {
         (0..rounds)
             .map(|i| {
-                let b = r.sample(16, rng, Progress::new(100 + i as u64, 400)).unwrap();
-                let td: Vec<f32> = (0..b.len()).map(|_| rng.random::<f32>() * 4.0 - 2.0).collect();
+                let b = r
+                    .sample(16, rng, Progress::new(100 + i as u64, 400))
+                    .unwrap();
+                let td: Vec<f32> = (0..b.len())
+                    .map(|_| rng.random::<f32>() * 4.0 - 2.0)
+                    .collect();
                 r.update_priorities(&b.indices, &td).unwrap();
                 b
             })
@@ -161,7 +183,9 @@ mod tests {
                 let mut saved = buffer(kind, layout, spec);
                 fill(saved.as_mut(), 97, &mut rng);
                 learn(saved.as_mut(), &mut rng, 5);
-                let path = dir.path().join(format!("{}-{}.safetensors", kind.name(), layout.pixels));
+                let path =
+                    dir.path()
+                        .join(format!("{}-{}.safetensors", kind.name(), layout.pixels));
                 let written = save(saved.as_ref(), &path).unwrap();
                 assert_eq!(written.transitions, 40);
 

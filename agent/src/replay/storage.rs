@@ -256,8 +256,14 @@ impl Storage {
                 "episodes.lengths",
                 Array::owned(self.episodes.iter().map(|e| e.slots.len() as u32).collect()),
             ),
-            ("episodes.slots", Array::owned(self.episodes.iter().flat_map(slots).collect())),
-            ("episodes.steps", Array::owned(self.episodes.iter().map(|e| e.steps).collect())),
+            (
+                "episodes.slots",
+                Array::owned(self.episodes.iter().flat_map(slots).collect()),
+            ),
+            (
+                "episodes.steps",
+                Array::owned(self.episodes.iter().map(|e| e.steps).collect()),
+            ),
         ];
         Snapshot {
             meta: Meta {
@@ -297,12 +303,19 @@ impl Storage {
         let (d, p, a) = (self.obs_dim(), self.pixel_len(), self.rows.actions.len());
         let r = &self.rows;
         let rows_fit = n <= self.capacity
-            && [r.indices.len(), r.rewards.len(), r.terminated.len(), r.truncated.len()]
-                .iter()
-                .chain([&self.actors.len(), &a])
-                .all(|&l| l == n)
+            && [
+                r.indices.len(),
+                r.rewards.len(),
+                r.terminated.len(),
+                r.truncated.len(),
+            ]
+            .iter()
+            .chain([&self.actors.len(), &a])
+            .all(|&l| l == n)
             && [r.obs.len(), r.next_obs.len()].iter().all(|&l| l == n * d)
-            && [r.pixels.len(), r.next_pixels.len()].iter().all(|&l| l == n * p)
+            && [r.pixels.len(), r.next_pixels.len()]
+                .iter()
+                .all(|&l| l == n * p)
             && r.indices.iter().enumerate().all(|(slot, &id)| {
                 id < self.next_id && (id % self.capacity as u64) as usize == slot
             });

@@ -55,7 +55,8 @@ impl Replay for UniformReplay {
     }
 
     fn snapshot(&self) -> Snapshot<'_> {
-        self.storage.snapshot(self.storage.shape(SamplerKind::Uniform))
+        self.storage
+            .snapshot(self.storage.shape(SamplerKind::Uniform))
     }
 
     fn restore(&mut self, file: &mut ArrayFile, meta: &Meta) -> crate::Result<()> {

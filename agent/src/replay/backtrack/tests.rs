@@ -635,17 +635,35 @@ fn cut_episodes_end_the_running_ones_as_truncations() {
     }
     r.push(1, &step(1, 0, true, false)).unwrap();
     r.cut_episodes();
-    let ended = |distance| Some(EpisodeState::Ended { distance, kind: EndKind::Truncated });
-    assert_eq!([0, 1, 2].map(|id| r.episode_state(id)), [ended(2), ended(1), ended(0)]);
+    let ended = |distance| {
+        Some(EpisodeState::Ended {
+            distance,
+            kind: EndKind::Truncated,
+        })
+    };
+    assert_eq!(
+        [0, 1, 2].map(|id| r.episode_state(id)),
+        [ended(2), ended(1), ended(0)]
+    );
     assert_eq!(
         r.episode_state(3),
-        Some(EpisodeState::Ended { distance: 0, kind: EndKind::Terminated })
+        Some(EpisodeState::Ended {
+            distance: 0,
+            kind: EndKind::Terminated
+        })
     );
     let id = r.push(0, &step(0, 0, true, false)).unwrap();
     assert_eq!(
         r.episode_state(id),
-        Some(EpisodeState::Ended { distance: 0, kind: EndKind::Terminated })
+        Some(EpisodeState::Ended {
+            distance: 0,
+            kind: EndKind::Terminated
+        })
     );
-    assert_eq!(r.episode_state(0), ended(2), "the cut episode is not extended");
+    assert_eq!(
+        r.episode_state(0),
+        ended(2),
+        "the cut episode is not extended"
+    );
     r.groups.check(5);
 }
