@@ -1,9 +1,6 @@
 //! What a Rust environment implements to be served: gymnasium's `Env` in
 //! small, with values in the protocol's own [`Value`] form.
 
-use rand::SeedableRng as _;
-use rand_pcg::Pcg64Mcg;
-
 use crate::space::Space;
 use crate::tensor::Tensor;
 use crate::types::{Info, QStar};
@@ -37,7 +34,7 @@ pub trait Env: Send + 'static {
     fn observation_space(&self) -> Space;
     fn action_space(&self) -> Space;
     /// gymnasium's `reset(seed=..., options=...)`: a seed reseeds the env's
-    /// generator, `None` goes on with it (see [`EnvRng`]).
+    /// generator, `None` goes on with it (see [`EnvRng`](super::EnvRng)).
     fn reset(
         &mut self,
         seed: Option<u64>,
@@ -54,46 +51,4 @@ pub trait Env: Send + 'static {
     fn q_star(&self, _gamma: f64) -> Result<QStar, EnvError> {
         Err(EnvError::Failed("this env has no Q*".into()))
     }
-}
-
-/// An env's random generator with gymnasium's seeding rule: seeded from the
-/// OS until the first seed, reseeded by every reset that carries one.
-#[derive(Debug, Clone)]
-pub struct EnvRng(Pcg64Mcg);
-
-impl EnvRng {
-    pub fn new() -> Self {
-        EnvRng(Pcg64Mcg::seed_from_u64(entropy()))
-    }
-
-    pub fn reseed(&mut self, seed: Option<u64>) {
-        if let Some(seed) = seed {
-            self.0 = Pcg64Mcg::seed_from_u64(seed);
-        }
-    }
-
-    /// Uniform in `[low, high)`, like numpy's `uniform`.
-    pub fn uniform(&mut self, low: f64, high: f64) -> f64 {
-        use rand::RngExt as _;
-        low + (high - low) * self.0.random::<f64>()
-    }
-
-    /// Uniform integer in `[0, n)`.
-    pub fn below(&mut self, n: u64) -> u64 {
-        use rand::RngExt as _;
-        self.0.random_range(0..n)
-    }
-}
-
-impl Default for EnvRng {
-    fn default() -> Self {
-        Self::new()
-    }
-}
-
-/// 64 bits from the OS (ids, unseeded generators).
-pub(crate) fn entropy() -> u64 {
-    let mut bytes = [0u8; 8];
-    getrandom::fill(&mut bytes).expect("the OS has a random source");
-    u64::from_le_bytes(bytes)
 }

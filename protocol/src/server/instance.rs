@@ -41,6 +41,7 @@ pub(crate) struct Setup {
     pub action_space: Space,
     pub max_episode_steps: Option<u64>,
     pub reward_range: (f64, f64),
+    pub render_fps: Option<f64>,
     pub idle_timeout_s: f64,
     pub heavy: bool,
     pub supports_pixels: bool,
@@ -137,6 +138,7 @@ impl Instance {
             last_used_at: f64::from_bits(self.last_used.load(Ordering::Relaxed)),
             idle_timeout_s: s.idle_timeout_s,
             autoreset_mode: super::AUTORESET_MODE.to_owned(),
+            render_fps: s.render_fps,
         }
     }
 

@@ -4,11 +4,11 @@ use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
-use super::env::entropy;
 use super::instance::{Instance, Setup};
 use super::kwargs::Kwargs;
 use super::problem::ApiProblem;
 use super::registry::EnvEntry;
+use super::rng::entropy;
 use super::time_limit::TimeLimit;
 use super::vector::{Envs, VectorEnv};
 use crate::error::ProblemCode;
@@ -80,6 +80,7 @@ impl Instances {
             observation_space,
             action_space,
             reward_range: entry.reward_range,
+            render_fps: entry.render_fps,
             idle_timeout_s: self.limits.idle_timeout_s,
             heavy: entry.heavy,
             supports_pixels: entry.summary.supports_pixels,

@@ -22,6 +22,7 @@ mod kwargs;
 mod openapi;
 mod problem;
 mod registry;
+mod rng;
 mod routes;
 mod time_limit;
 mod vector;
@@ -33,10 +34,11 @@ use std::time::Duration;
 
 use tokio::net::TcpListener;
 
-pub use env::{Env, EnvError, EnvRng, Transition};
+pub use env::{Env, EnvError, Transition};
 pub use kwargs::Kwargs;
 pub use problem::ApiProblem;
 pub use registry::{EnvEntry, Registry};
+pub use rng::EnvRng;
 
 use crate::types::{Limits, PROTOCOL_VERSION};
 
@@ -148,11 +150,12 @@ impl Server {
         let reaper = tokio::spawn(reap_forever(app.clone(), self.limits.idle_timeout_s));
         // Answers go out at once: a step's answer is one small write, and Nagle's
         // algorithm would hold it for the client's delayed ACK.
-        let listener = axum::serve::ListenerExt::tap_io(listener, |tcp: &mut tokio::net::TcpStream| {
-            if let Err(e) = tcp.set_nodelay(true) {
-                tracing::warn!("TCP_NODELAY: {e}");
-            }
-        });
+        let listener =
+            axum::serve::ListenerExt::tap_io(listener, |tcp: &mut tokio::net::TcpStream| {
+                if let Err(e) = tcp.set_nodelay(true) {
+                    tracing::warn!("TCP_NODELAY: {e}");
+                }
+            });
         let served = axum::serve(listener, router)
             .with_graceful_shutdown(shutdown)
             .await;

@@ -17,6 +17,7 @@ pub struct EnvEntry {
     pub(crate) summary: EnvSummary,
     pub(crate) max_episode_steps: Option<u64>,
     pub(crate) reward_range: (f64, f64),
+    pub(crate) render_fps: Option<f64>,
     pub(crate) heavy: bool,
     make: Arc<Make>,
 }
@@ -39,6 +40,7 @@ impl EnvEntry {
             },
             max_episode_steps: None,
             reward_range: (f64::NEG_INFINITY, f64::INFINITY),
+            render_fps: None,
             heavy: false,
             make: Arc::new(make),
         }
@@ -74,6 +76,13 @@ impl EnvEntry {
     /// The env implements [`Env::render`].
     pub fn renders(mut self) -> Self {
         self.summary.supports_pixels = true;
+        self
+    }
+
+    /// gymnasium's `metadata["render_fps"]` of an env that renders, which
+    /// clients declare in their own metadata.
+    pub fn render_fps(mut self, fps: f64) -> Self {
+        self.render_fps = Some(fps);
         self
     }
 

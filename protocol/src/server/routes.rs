@@ -180,6 +180,7 @@ async fn env_spec(State(app): Shared, env_id: Result<Path<String>, PathRejection
         action_space: env.action_space(),
         max_episode_steps: entry.time_limit(&kwargs),
         reward_range: entry.reward_range,
+        render_fps: entry.render_fps,
     })?;
     app.specs
         .lock()

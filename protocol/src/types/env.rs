@@ -66,4 +66,8 @@ pub struct EnvSpec {
     pub max_episode_steps: Option<u64>,
     #[serde(with = "crate::float::range")]
     pub reward_range: (f64, f64),
+    /// gymnasium's `metadata["render_fps"]`; `None` when the env cannot render
+    /// or declares none (or the server does not say).
+    #[serde(default)]
+    pub render_fps: Option<f64>,
 }

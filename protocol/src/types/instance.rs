@@ -150,6 +150,9 @@ pub struct Instance {
     pub last_used_at: f64,
     pub idle_timeout_s: f64,
     pub autoreset_mode: String,
+    /// As in [`EnvSpec`](crate::EnvSpec).
+    #[serde(default)]
+    pub render_fps: Option<f64>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

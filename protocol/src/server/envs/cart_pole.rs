@@ -1,8 +1,9 @@
 //! CartPole-v1 as gymnasium's `CartPoleEnv` (euler integrator, float64 state).
 
 use super::{discrete_action, f32_box, f32_value, kwarg, native, reset_bounds};
-use crate::server::env::{Env, EnvError, EnvRng, Transition};
+use crate::server::env::{Env, EnvError, Transition};
 use crate::server::registry::EnvEntry;
+use crate::server::EnvRng;
 use crate::space::Space;
 use crate::types::{Info, KwargType};
 use crate::value::Value;

@@ -6,9 +6,10 @@ use std::collections::{HashMap, HashSet};
 use serde_json::{json, Value as Json};
 
 use super::{discrete_action, f32_box, f32_value, kwarg, native};
-use crate::server::env::{Env, EnvError, EnvRng, Transition};
+use crate::server::env::{Env, EnvError, Transition};
 use crate::server::kwargs::Kwargs;
 use crate::server::registry::EnvEntry;
+use crate::server::EnvRng;
 use crate::space::Space;
 use crate::tensor::Tensor;
 use crate::types::{Info, KwargType, QStar, Source};
@@ -105,6 +106,7 @@ pub(super) fn entry() -> EnvEntry {
     )
     .reward_range(0.0, 1.0)
     .renders()
+    .render_fps(4.0) // the Python task's metadata
     .q_star();
     native(
         entry,

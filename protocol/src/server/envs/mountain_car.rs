@@ -1,8 +1,9 @@
 //! MountainCar-v0 as gymnasium's `MountainCarEnv` (float64 state).
 
 use super::{discrete_action, f32_box, f32_value, native, reset_bounds};
-use crate::server::env::{Env, EnvError, EnvRng, Transition};
+use crate::server::env::{Env, EnvError, Transition};
 use crate::server::registry::EnvEntry;
+use crate::server::EnvRng;
 use crate::space::Space;
 use crate::types::Info;
 use crate::value::Value;

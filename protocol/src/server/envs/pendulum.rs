@@ -4,8 +4,9 @@
 use std::f64::consts::PI;
 
 use super::{f32_box, f32_value, kwarg, native, option_float};
-use crate::server::env::{Env, EnvError, EnvRng, Transition};
+use crate::server::env::{Env, EnvError, Transition};
 use crate::server::registry::EnvEntry;
+use crate::server::EnvRng;
 use crate::space::Space;
 use crate::types::{Info, KwargType};
 use crate::value::Value;
