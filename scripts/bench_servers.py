@@ -100,6 +100,11 @@ def write_markdown(r: dict, path: Path, json_path: Path) -> None:
     L.append("Both servers serve CartPole-v1 on one instance (single) and one 64-copy vector instance "
              "(`sync`, next-step autoreset) to the same client; the Rust one steps its native port of "
              "gymnasium's CartPole. The ratios are per round, then the median.")
+    single_met = next((t["met"] for t in r["targets"] if "single-step" in t["target"]), None)
+    if single_met is False:
+        L.append("")
+        L.append("Where the single step's time goes, and what was tried against it: "
+                 "[notes/rust-server-latency.md](notes/rust-server-latency.md).")
     doc_sections.write_section(path, SECTION, "scripts/bench_servers.py", L, bench.PAGE_INTRO)
 
 
