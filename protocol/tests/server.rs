@@ -654,3 +654,41 @@ async fn the_spec_is_served_from_openapi_yaml() {
     assert_eq!(document, yaml);
     assert!(document["components"]["schemas"]["StepResult"].is_object());
 }
+
+#[tokio::test]
+async fn pixels_need_an_env_that_renders_and_stacks_stop_at_16() {
+    let (server, _client) = start(builder());
+    let (status, problem) = post(
+        &server,
+        "/v1/instances",
+        r#"{"env_id": "CartPole-v1", "observation": {"mode": "both", "frame_stack": 2}}"#,
+    )
+    .await;
+    assert_eq!(
+        (status, problem["code"].as_str(), problem["env_id"].as_str()),
+        (422, Some("pixels_unsupported"), Some("CartPole-v1"))
+    );
+    for mode in ["state", "pixels"] {
+        let body = json!({
+            "env_id": "RobotGridWorld-v0",
+            "observation": {"mode": mode, "frame_stack": 17},
+        });
+        let (status, problem) = post(&server, "/v1/instances", &body.to_string()).await;
+        assert_eq!(
+            (status, problem["code"].as_str(), problem["field"].as_str()),
+            (
+                400,
+                Some("invalid_request"),
+                Some("observation.frame_stack")
+            ),
+            "{mode}"
+        );
+    }
+    let body = json!({
+        "env_id": "RobotGridWorld-v0",
+        "observation": {"mode": "pixels", "width": 8, "height": 6, "grayscale": true, "frame_stack": 16},
+    });
+    let (status, instance) = post(&server, "/v1/instances", &body.to_string()).await;
+    assert_eq!(status, 201, "{instance}");
+    assert_eq!(instance["observation_space"]["shape"], json!([16, 6, 8]));
+}

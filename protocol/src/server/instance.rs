@@ -12,7 +12,7 @@ use tokio::sync::OwnedMutexGuard;
 
 use super::action;
 use super::encode::EncodedValue;
-use super::env::{Env as _, EnvError};
+use super::env::EnvError;
 use super::kwargs::Kwargs;
 use super::problem::ApiProblem;
 use super::vector::Envs;

@@ -6,6 +6,7 @@ use std::sync::{Arc, Mutex};
 
 use super::instance::{Instance, Setup};
 use super::kwargs::Kwargs;
+use super::observation::{self, Config};
 use super::problem::ApiProblem;
 use super::registry::EnvEntry;
 use super::rng::entropy;
@@ -21,6 +22,7 @@ pub(crate) struct Create {
     pub num_envs: Option<usize>,
     pub vectorization: Vectorization,
     pub encoding: TensorEncoding,
+    pub observation: Config,
 }
 
 pub(crate) struct Instances {
@@ -64,6 +66,7 @@ impl Instances {
             request.kwargs.clone(),
             request.num_envs,
             request.vectorization,
+            request.observation,
         )
         .await;
         self.creating.fetch_sub(1, Ordering::SeqCst);
@@ -142,31 +145,35 @@ type Built = (
     crate::space::Space,
 );
 
-/// The env or its copies, each under its time limit; built on the blocking
-/// pool when heavy. A constructor's `Err` is `invalid_kwargs`.
+/// The env or its copies, each under its time limit and then the observation
+/// wrappers; built on the blocking pool when heavy. A constructor's `Err` is
+/// `invalid_kwargs`.
 async fn build(
     entry: EnvEntry,
     kwargs: Kwargs,
     num_envs: Option<usize>,
     vectorization: Vectorization,
+    config: Config,
 ) -> Result<Built, ApiProblem> {
     let heavy = entry.heavy;
     let make = move || -> Result<Built, ApiProblem> {
         let limit = entry.time_limit(&kwargs);
         let one = || {
-            entry
-                .build(&kwargs)
-                .map(|env| TimeLimit::new(env, limit))
-                .map_err(|why| {
-                    let detail = format!(
-                        "{} rejected kwargs {}: {why}",
-                        entry.id(),
-                        serde_json::Value::Object(kwargs.clone())
-                    );
-                    ApiProblem::new(ProblemCode::InvalidKwargs, detail).with("field", "kwargs")
-                })
+            let env = entry.build(&kwargs).map_err(|why| {
+                let detail = format!(
+                    "{} rejected kwargs {}: {why}",
+                    entry.id(),
+                    serde_json::Value::Object(kwargs.clone())
+                );
+                ApiProblem::new(ProblemCode::InvalidKwargs, detail).with("field", "kwargs")
+            })?;
+            observation::wrap(Box::new(TimeLimit::new(env, limit)), config).map_err(|why| {
+                ApiProblem::internal(format!(
+                    "wrapping {} for its observation: {why}",
+                    entry.id()
+                ))
+            })
         };
-        use super::env::Env as _;
         match num_envs {
             None => {
                 let env = one()?;

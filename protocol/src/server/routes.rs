@@ -16,6 +16,7 @@ use serde_json::{Map, Value as Json};
 use super::body::{json_object, no_unknown_fields};
 use super::instance::{to_json, SeedArg};
 use super::instances::{Create, Instances};
+use super::observation::{Config, Mode};
 use super::problem::ApiProblem;
 use super::registry::Registry;
 use crate::error::ProblemCode;
@@ -262,8 +263,8 @@ fn bool_field(body: &Map<String, Json>, name: &str, prefix: &str) -> Result<bool
     }
 }
 
-/// `CreateInstance.observation`: this server serves state observations, one at a time.
-fn observation(body: &Map<String, Json>) -> Result<bool, ApiProblem> {
+/// `CreateInstance.observation`, with the Python server's defaults.
+fn observation(body: &Map<String, Json>) -> Result<Config, ApiProblem> {
     let empty = Map::new();
     let obs = match body.get("observation") {
         None => &empty,
@@ -277,19 +278,23 @@ fn observation(body: &Map<String, Json>) -> Result<bool, ApiProblem> {
     };
     let prefix = "observation.";
     no_unknown_fields(obs, &OBSERVATION_FIELDS, prefix)?;
-    int_field(obs, "width", 1, Some(1024), prefix)?;
-    int_field(obs, "height", 1, Some(1024), prefix)?;
-    let stack = int_field(obs, "frame_stack", 1, Some(16), prefix)?;
-    let mode = choice_field(obs, "mode", &["state", "pixels", "both"], prefix)?;
-    bool_field(obs, "grayscale", prefix)?;
+    let width = int_field(obs, "width", 1, Some(1024), prefix)?.unwrap_or(84);
+    let height = int_field(obs, "height", 1, Some(1024), prefix)?.unwrap_or(84);
+    let frame_stack = int_field(obs, "frame_stack", 1, Some(16), prefix)?.unwrap_or(1);
+    let mode = match choice_field(obs, "mode", &["state", "pixels", "both"], prefix)? {
+        "pixels" => Mode::Pixels,
+        "both" => Mode::Both,
+        _ => Mode::State,
+    };
+    let grayscale = bool_field(obs, "grayscale", prefix)?;
     bool_field(obs, "flatten", prefix)?;
-    if stack.unwrap_or(1) > 1 {
-        return Err(ApiProblem::field(
-            "observation.frame_stack",
-            "this server does not stack frames: frame_stack must be 1",
-        ));
-    }
-    Ok(mode != "state")
+    Ok(Config {
+        mode,
+        height: height as usize,
+        width: width as usize,
+        grayscale,
+        frame_stack: frame_stack as usize,
+    })
 }
 
 async fn create(State(app): Shared, headers: HeaderMap, body: Body) -> Answer {
@@ -318,7 +323,7 @@ async fn create(State(app): Shared, headers: HeaderMap, body: Body) -> Answer {
         "async" => Vectorization::Async,
         _ => Vectorization::Auto,
     };
-    let pixels = observation(&body)?;
+    let observation = observation(&body)?;
     let encoding = match choice_field(&body, "tensor_encoding", &["auto", "json", "base64"], "")? {
         "json" => TensorEncoding::Json,
         "base64" => TensorEncoding::Base64,
@@ -329,8 +334,8 @@ async fn create(State(app): Shared, headers: HeaderMap, body: Body) -> Answer {
         .get(env_id)
         .ok_or_else(|| unknown_env(env_id))?;
     let kwargs = super::kwargs::resolve(env_id, &entry.summary.kwargs, &kwargs)?;
-    if pixels {
-        let detail = format!("{env_id}: this server serves state observations only");
+    if observation.mode != Mode::State && !entry.summary.supports_pixels {
+        let detail = format!("{env_id} cannot render rgb_array frames");
         return Err(
             ApiProblem::new(ProblemCode::PixelsUnsupported, detail).with("env_id", env_id.clone())
         );
@@ -341,6 +346,7 @@ async fn create(State(app): Shared, headers: HeaderMap, body: Body) -> Answer {
         num_envs,
         vectorization,
         encoding,
+        observation,
     };
     let instance = app.instances.create(entry, request).await?;
     Ok(json(StatusCode::CREATED, to_json(&instance.to_body())?))

@@ -5,14 +5,13 @@ use rayon::prelude::*;
 
 use super::batch::{batch, batch_infos, unbatch};
 use super::env::{Env, EnvError, Transition};
-use super::time_limit::TimeLimit;
 use crate::space::Space;
 use crate::tensor::Tensor;
 use crate::types::{Info, QStar};
 use crate::value::Value;
 
 pub(crate) enum Envs {
-    Single(TimeLimit),
+    Single(Box<dyn Env>),
     Vector(VectorEnv),
 }
 
@@ -27,7 +26,7 @@ pub(crate) struct VectorStep {
 }
 
 pub(crate) struct VectorEnv {
-    copies: Vec<TimeLimit>,
+    copies: Vec<Box<dyn Env>>,
     /// Copies whose episode ended on the last step: they reset on the next.
     pending: Vec<bool>,
     parallel: bool,
@@ -36,7 +35,7 @@ pub(crate) struct VectorEnv {
 }
 
 impl VectorEnv {
-    pub fn new(copies: Vec<TimeLimit>, parallel: bool) -> Self {
+    pub fn new(copies: Vec<Box<dyn Env>>, parallel: bool) -> Self {
         let observation_space = copies[0].observation_space();
         let action_space = copies[0].action_space();
         VectorEnv {
@@ -55,7 +54,7 @@ impl VectorEnv {
     /// Runs `f` on every copy, in parallel when the env is heavy.
     fn each<T: Send>(
         &mut self,
-        f: impl Fn(usize, &mut TimeLimit) -> Result<T, EnvError> + Sync + Send,
+        f: impl Fn(usize, &mut Box<dyn Env>) -> Result<T, EnvError> + Sync + Send,
     ) -> Result<Vec<T>, EnvError> {
         if self.parallel {
             self.copies

@@ -1,0 +1,215 @@
+//! `CreateInstance.observation` as wrappers around one env, in the Python
+//! server's order (env_server/pixels.py): the rendered frame (`pixels`, or
+//! `both` beside the state), then gymnasium's `FrameStackObservation`.
+
+use std::collections::VecDeque;
+
+use indexmap::IndexMap;
+
+use super::batch::batch;
+use super::env::{Env, EnvError, Transition};
+use super::pixels::{resize_area, rgb_to_gray, Image};
+use crate::space::Space;
+use crate::tensor::{DType, Tensor};
+use crate::types::{Info, QStar};
+use crate::value::Value;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Mode {
+    State,
+    Pixels,
+    Both,
+}
+
+/// A validated `CreateInstance.observation`.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Config {
+    pub mode: Mode,
+    pub height: usize,
+    pub width: usize,
+    pub grayscale: bool,
+    pub frame_stack: usize,
+}
+
+pub(crate) fn wrap(env: Box<dyn Env>, config: Config) -> Result<Box<dyn Env>, String> {
+    let env = match config.mode {
+        Mode::State => env,
+        _ => Box::new(Rendered::new(env, config)?),
+    };
+    Ok(match config.frame_stack {
+        0 | 1 => env,
+        k => Box::new(FrameStack::new(env, k)?),
+    })
+}
+
+/// The env's frame resized (and grayed) as the observation, or beside it.
+struct Rendered {
+    env: Box<dyn Env>,
+    config: Config,
+    space: Space,
+}
+
+impl Rendered {
+    fn new(env: Box<dyn Env>, config: Config) -> Result<Self, String> {
+        let shape = if config.grayscale {
+            vec![config.height, config.width]
+        } else {
+            vec![config.height, config.width, 3]
+        };
+        let n = crate::tensor::numel(&shape);
+        let bound = |v: u8| Tensor::from_slice(&shape, &vec![v; n]).map_err(|e| e.to_string());
+        let image = Space::Box {
+            low: bound(0)?,
+            high: bound(255)?,
+            shape,
+            dtype: DType::Uint8,
+        };
+        let space = match config.mode {
+            Mode::Both => Space::Dict {
+                spaces: IndexMap::from([
+                    ("state".to_owned(), env.observation_space()),
+                    ("pixels".to_owned(), image),
+                ]),
+            },
+            _ => image,
+        };
+        Ok(Rendered { env, config, space })
+    }
+
+    fn observe(&mut self, state: Value) -> Result<Value, EnvError> {
+        let frame = self.env.render()?;
+        let &[height, width, 3] = frame.shape() else {
+            return Err(EnvError::Failed(format!(
+                "render gave a frame of shape {:?}, not [H, W, 3]",
+                frame.shape()
+            )));
+        };
+        let c = &self.config;
+        let mut pixels = frame.into_bytes();
+        if (height, width) != (c.height, c.width) {
+            let image = Image {
+                data: &pixels,
+                height,
+                width,
+                channels: 3,
+            };
+            pixels = resize_area(&image, c.height, c.width);
+        }
+        let shape = if c.grayscale {
+            pixels = rgb_to_gray(&pixels);
+            vec![c.height, c.width]
+        } else {
+            vec![c.height, c.width, 3]
+        };
+        let image = Value::Tensor(
+            Tensor::new(DType::Uint8, shape, pixels)
+                .map_err(|e| EnvError::Failed(e.to_string()))?,
+        );
+        Ok(match c.mode {
+            Mode::Both => Value::Dict(IndexMap::from([
+                ("state".to_owned(), state),
+                ("pixels".to_owned(), image),
+            ])),
+            _ => image,
+        })
+    }
+}
+
+/// The last `k` observations on a new leading axis; a reset fills all `k`.
+struct FrameStack {
+    env: Box<dyn Env>,
+    frames: VecDeque<Value>,
+    k: usize,
+    inner: Space,
+    space: Space,
+}
+
+impl FrameStack {
+    fn new(env: Box<dyn Env>, k: usize) -> Result<Self, String> {
+        let inner = env.observation_space();
+        let space = inner.batch(k).map_err(|e| e.to_string())?;
+        Ok(FrameStack {
+            env,
+            frames: VecDeque::with_capacity(k),
+            k,
+            inner,
+            space,
+        })
+    }
+
+    fn stacked(&self) -> Result<Value, EnvError> {
+        batch(self.frames.iter().cloned().collect(), &self.inner)
+            .map_err(|why| EnvError::Failed(format!("stacking observations: {why}")))
+    }
+}
+
+impl Env for Rendered {
+    fn observation_space(&self) -> Space {
+        self.space.clone()
+    }
+
+    fn action_space(&self) -> Space {
+        self.env.action_space()
+    }
+
+    fn reset(
+        &mut self,
+        seed: Option<u64>,
+        options: Option<&serde_json::Value>,
+    ) -> Result<(Value, Info), EnvError> {
+        let (observation, info) = self.env.reset(seed, options)?;
+        Ok((self.observe(observation)?, info))
+    }
+
+    fn step(&mut self, action: &Value) -> Result<Transition, EnvError> {
+        let mut t = self.env.step(action)?;
+        t.observation = self.observe(t.observation)?;
+        Ok(t)
+    }
+
+    fn render(&mut self) -> Result<Tensor, EnvError> {
+        self.env.render()
+    }
+
+    fn q_star(&self, gamma: f64) -> Result<QStar, EnvError> {
+        self.env.q_star(gamma)
+    }
+}
+
+impl Env for FrameStack {
+    fn observation_space(&self) -> Space {
+        self.space.clone()
+    }
+
+    fn action_space(&self) -> Space {
+        self.env.action_space()
+    }
+
+    fn reset(
+        &mut self,
+        seed: Option<u64>,
+        options: Option<&serde_json::Value>,
+    ) -> Result<(Value, Info), EnvError> {
+        let (observation, info) = self.env.reset(seed, options)?;
+        self.frames.clear();
+        self.frames.extend(std::iter::repeat_n(observation, self.k));
+        Ok((self.stacked()?, info))
+    }
+
+    fn step(&mut self, action: &Value) -> Result<Transition, EnvError> {
+        let mut t = self.env.step(action)?;
+        self.frames.pop_front();
+        self.frames
+            .push_back(std::mem::replace(&mut t.observation, Value::Int(0)));
+        t.observation = self.stacked()?;
+        Ok(t)
+    }
+
+    fn render(&mut self) -> Result<Tensor, EnvError> {
+        self.env.render()
+    }
+
+    fn q_star(&self, gamma: f64) -> Result<QStar, EnvError> {
+        self.env.q_star(gamma)
+    }
+}
