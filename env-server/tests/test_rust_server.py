@@ -110,3 +110,98 @@ def test_vector_copies_are_seeded_as_the_python_servers(rust_url, python_url):
         finally:
             env.close()
     np.testing.assert_array_equal(*starts)
+
+
+def _render(url: str, seed: int, actions) -> list:
+    env = RemoteEnv("RobotGridWorld-v0", url=url, kwargs={"slip": 0.0}, render_mode="rgb_array")
+    try:
+        env.reset(seed=seed)
+        frames = [env.render()]
+        for a in actions:
+            env.step(a)
+            frames.append(env.render())
+        return frames
+    finally:
+        env.close()
+
+
+def test_grid_world_frames_are_the_python_servers(rust_url, python_url):
+    # The pixel observations below resize these frames: they must start out the same.
+    actions = [1, 1, 2, 3, 0]
+    for r, p in zip(_render(rust_url, 5, actions), _render(python_url, 5, actions), strict=True):
+        assert r.dtype == p.dtype == np.uint8
+        np.testing.assert_array_equal(r, p)
+
+
+# Observation configs of the grid world (160 x 160 frames by default): shrinking by a
+# fraction and by whole factors, growing (bilinear in OpenCV's INTER_AREA), gray, state
+# beside pixels, stacks, and vector copies.
+PIXEL_CONFIGS = [
+    ("pixels-84", {"mode": "pixels"}, None),
+    ("pixels-40x30-gray", {"mode": "pixels", "width": 40, "height": 30, "grayscale": True}, None),
+    ("pixels-upscaled", {"mode": "pixels", "width": 180, "height": 176}, None),
+    ("pixels-wider-lower", {"mode": "pixels", "width": 200, "height": 120}, None),
+    ("both", {"mode": "both", "width": 64, "height": 48}, None),
+    ("pixels-stack-4", {"mode": "pixels", "width": 32, "height": 32, "frame_stack": 4}, None),
+    ("state-stack-3", {"frame_stack": 3}, None),
+    ("vector-3-pixels", {"mode": "pixels", "width": 42, "height": 42}, 3),
+    ("vector-2-both-stack-2", {"mode": "both", "width": 20, "height": 20, "grayscale": True,
+                               "frame_stack": 2}, 2),
+]
+# The shortest way to the default goal (Q*'s greedy actions), then some steps of the next episode.
+GRID_ACTIONS = [1] * 7 + [3] * 4 + [0] * 5 + [3] * 3 + [1] * 7 + [3] * 2 + [1, 3, 2, 0, 1] * 2
+
+
+def _observed_episode(url: str, observation: dict, num_envs: int | None, seed: int):
+    kwargs = {"slip": 0.0}
+    if num_envs is None:
+        env = RemoteEnv("RobotGridWorld-v0", url=url, kwargs=kwargs, observation=observation)
+    else:
+        env = RemoteVectorEnv("RobotGridWorld-v0", num_envs, url=url, kwargs=kwargs,
+                              observation=observation)
+    try:
+        space = spaces.from_json(env.instance["observation_space"])
+        obs, _ = env.reset(seed=seed)
+        out = [obs]
+        for a in GRID_ACTIONS:
+            obs, reward, terminated, truncated, _ = env.step(a if num_envs is None else [a] * num_envs)
+            out.append((obs, reward, terminated, truncated))
+            if num_envs is None and (terminated or truncated):
+                out.append(env.reset()[0])
+        return space, out
+    finally:
+        env.close()
+
+
+def _assert_observations_close(r, p):
+    if isinstance(p, dict):
+        assert list(r) == list(p)
+        for key in p:
+            _assert_observations_close(r[key], p[key])
+        return
+    r, p = np.asarray(r), np.asarray(p)
+    assert r.dtype == p.dtype and r.shape == p.shape
+    if p.dtype == np.uint8:  # resized by hand in Rust, by OpenCV in Python
+        assert np.abs(r.astype(int) - p.astype(int)).max(initial=0) <= 1
+    else:
+        np.testing.assert_allclose(r, p, rtol=1e-6)
+
+
+@pytest.mark.parametrize("observation, num_envs", [c[1:] for c in PIXEL_CONFIGS],
+                         ids=[c[0] for c in PIXEL_CONFIGS])
+def test_observation_configs_are_the_python_servers(rust_url, python_url, observation, num_envs):
+    rust_space, rust = _observed_episode(rust_url, observation, num_envs, seed=3)
+    python_space, python = _observed_episode(python_url, observation, num_envs, seed=3)
+    assert rust_space == python_space
+    assert len(rust) == len(python)
+    ended = False
+    for r, p in zip(rust, python):
+        if isinstance(p, tuple):
+            _assert_observations_close(r[0], p[0])
+            np.testing.assert_array_equal(r[1], p[1])
+            np.testing.assert_array_equal(r[2], p[2])
+            np.testing.assert_array_equal(r[3], p[3])
+            ended = ended or np.any(p[2]) or np.any(p[3])
+        else:
+            _assert_observations_close(r, p)
+    assert ended, "the actions should reach the goal at least once"
