@@ -953,10 +953,12 @@ components:
         (its real observation space), and refused when it would pass a cap.
         `requested` appears only in an `over_budget` or `budget_full` problem.
       type: object
-      required: [observation_bytes, worker_processes, instances, response_bytes]
+      required: [observation_bytes, instances, response_bytes]
       properties:
         observation_bytes: {$ref: "#/components/schemas/BudgetItem"}
-        worker_processes: {$ref: "#/components/schemas/BudgetItem"}
+        worker_processes:
+          description: "Only from a server that runs envs in worker processes (the Python server's async vector instances)."
+          $ref: "#/components/schemas/BudgetItem"
         instances: {$ref: "#/components/schemas/BudgetItem"}
         env_threads:
           description: "Only in `/v1/info`: how many env calls may run at once, and how many threads are in one now (timed-out calls still in theirs included)."

@@ -692,3 +692,62 @@ async fn pixels_need_an_env_that_renders_and_stacks_stop_at_16() {
     assert_eq!(status, 201, "{instance}");
     assert_eq!(instance["observation_space"]["shape"], json!([16, 6, 8]));
 }
+
+/// The budget bounds what all instances' observations hold together: a
+/// create that never fits is 413, one that fits once others go is 429, and
+/// a deleted instance gives its share back.
+#[tokio::test]
+async fn the_budget_bounds_all_observations_together() {
+    const FRAME: u64 = 84 * 84 * 3;
+    let (server, client) = start(
+        builder()
+            .arg("--max-observation-bytes")
+            .arg((2 * FRAME + 100).to_string()),
+    );
+    let used = || async {
+        let (_, info) = send(&server, "GET", "/v1/info", None, b"").await;
+        info["budget"]["observation_bytes"]["used"]
+            .as_u64()
+            .unwrap()
+    };
+    let huge = json!({
+        "env_id": "RobotGridWorld-v0", "num_envs": 256,
+        "observation": {"mode": "pixels", "width": 1024, "height": 1024, "frame_stack": 16},
+    });
+    let (status, problem) = post(&server, "/v1/instances", &huge.to_string()).await;
+    assert_eq!(
+        (status, problem["code"].as_str()),
+        (413, Some("over_budget"))
+    );
+    assert_eq!(
+        problem["budget"]["observation_bytes"]["requested"],
+        json!(256u64 * 1024 * 1024 * 3 * 16)
+    );
+    let pixels = r#"{"env_id": "RobotGridWorld-v0", "observation": {"mode": "pixels"}}"#;
+    let (_, first) = post(&server, "/v1/instances", pixels).await;
+    let (status, _) = post(&server, "/v1/instances", pixels).await;
+    assert_eq!((status, used().await), (201, 2 * FRAME));
+    let (status, problem) = post(&server, "/v1/instances", pixels).await;
+    assert_eq!(
+        (status, problem["code"].as_str()),
+        (429, Some("budget_full"))
+    );
+    assert_eq!(
+        problem["budget"]["observation_bytes"],
+        json!({"cap": 2 * FRAME + 100, "used": 2 * FRAME, "requested": FRAME})
+    );
+    // A state observation takes its floats: CartPole's four float32s.
+    client
+        .create_instance(&CreateInstance::new("CartPole-v1"))
+        .await
+        .unwrap();
+    assert_eq!(used().await, 2 * FRAME + 16);
+    client
+        .close_instance(first["instance_id"].as_str().unwrap())
+        .await
+        .unwrap();
+    assert_eq!(used().await, FRAME + 16);
+    let (status, _) = post(&server, "/v1/instances", pixels).await;
+    assert_eq!(status, 201);
+    assert_eq!(client.instances().await.unwrap().len(), 3);
+}

@@ -52,6 +52,12 @@ struct Serve {
     max_num_envs: usize,
     #[arg(long, default_value_t = 8 * 1024 * 1024)]
     max_body_bytes: u64,
+    /// The budget: bytes the observations of all open instances hold together.
+    #[arg(long, default_value_t = 256 << 20)]
+    max_observation_bytes: u64,
+    /// The budget: bytes of one step's answer (observations base64-encoded + 256 KiB).
+    #[arg(long, default_value_t = 64 << 20)]
+    max_response_bytes: u64,
     /// Seconds an unused instance lives; 0 never closes one (the Python server's flag).
     #[arg(long = "idle-timeout", value_name = "SECONDS", default_value_t = 600.0)]
     idle_timeout_s: f64,
@@ -93,6 +99,8 @@ fn main() -> anyhow::Result<()> {
         .max_instances(args.max_instances)
         .max_num_envs(args.max_num_envs)
         .max_body_bytes(args.max_body_bytes)
+        .max_observation_bytes(args.max_observation_bytes)
+        .max_response_bytes(args.max_response_bytes)
         .idle_timeout_s(args.idle_timeout_s)
         .token(token);
     for host in args.allow_hosts {

@@ -46,6 +46,8 @@ pub(crate) struct Setup {
     pub heavy: bool,
     pub supports_pixels: bool,
     pub has_q_star: bool,
+    /// What its observations take of the server's budget.
+    pub observation_bytes: u64,
 }
 
 #[derive(Default)]

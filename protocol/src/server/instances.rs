@@ -4,9 +4,10 @@ use std::collections::HashMap;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Mutex};
 
+use super::budget::{space_bytes, Budget};
 use super::instance::{Instance, Setup};
 use super::kwargs::Kwargs;
-use super::observation::{self, Config};
+use super::observation::{self, Config, Mode};
 use super::problem::ApiProblem;
 use super::registry::EnvEntry;
 use super::rng::entropy;
@@ -30,15 +31,23 @@ pub(crate) struct Instances {
     /// Slots held by instances still being built.
     creating: AtomicUsize,
     limits: Limits,
+    budget: Budget,
 }
 
 impl Instances {
-    pub fn new(limits: Limits) -> Self {
+    pub fn new(limits: Limits, budget: Budget) -> Self {
         Instances {
             map: Mutex::new(HashMap::new()),
             creating: AtomicUsize::new(0),
             limits,
+            budget,
         }
+    }
+
+    /// `ServerInfo.budget` now.
+    pub fn budget(&self) -> serde_json::Value {
+        let open = self.map().len() + self.creating.load(Ordering::SeqCst);
+        self.budget.to_json(open)
     }
 
     fn map(&self) -> std::sync::MutexGuard<'_, HashMap<String, Arc<Instance>>> {
@@ -59,6 +68,11 @@ impl Instances {
                     ApiProblem::new(ProblemCode::TooManyInstances, detail).with("limit", limit)
                 );
             }
+            // Costed from the request before anything is built (the frames it
+            // asks for), and again from the built observation space below.
+            let copies = request.num_envs.unwrap_or(1) as u64;
+            self.budget
+                .check(requested_bytes(&request.observation) * copies, map.len())?;
             self.creating.fetch_add(1, Ordering::SeqCst);
         }
         let built = build(
@@ -71,6 +85,8 @@ impl Instances {
         .await;
         self.creating.fetch_sub(1, Ordering::SeqCst);
         let (envs, vectorization, observation_space, action_space) = built?;
+        let observation_bytes =
+            space_bytes(&observation_space) * request.num_envs.unwrap_or(1) as u64;
         let setup = Setup {
             id: format!("{:016x}", entropy()),
             env_id: entry.id().to_owned(),
@@ -88,11 +104,22 @@ impl Instances {
             heavy: entry.heavy,
             supports_pixels: entry.summary.supports_pixels,
             has_q_star: entry.summary.has_q_star,
+            observation_bytes,
         };
         let instance = Arc::new(Instance::new(setup, envs)?);
-        self.map()
-            .insert(instance.setup.id.clone(), instance.clone());
+        let mut map = self.map();
+        self.budget.reserve(observation_bytes, map.len())?;
+        map.insert(instance.setup.id.clone(), instance.clone());
         Ok(instance)
+    }
+
+    /// Removes an instance from the map and gives its budget back.
+    fn remove(&self, id: &str) -> Option<Arc<Instance>> {
+        let removed = self.map().remove(id);
+        if let Some(instance) = &removed {
+            self.budget.release(instance.setup.observation_bytes);
+        }
+        removed
     }
 
     /// The instance, marked used now.
@@ -115,7 +142,7 @@ impl Instances {
     pub async fn delete(&self, id: &str) -> Result<(), ApiProblem> {
         let instance = self.get(id)?;
         instance.close().await; // lets a running call finish first
-        self.map().remove(id);
+        self.remove(id);
         Ok(())
     }
 
@@ -130,7 +157,7 @@ impl Instances {
             .collect();
         for instance in idle {
             let id = &instance.setup.id;
-            if self.map().remove(id).is_some() {
+            if self.remove(id).is_some() {
                 tracing::info!("closing instance {id}: idle for {timeout_s:.1} s");
                 instance.close().await;
             }
@@ -210,4 +237,14 @@ async fn build(
             "building the env failed: {e}"
         )))
     })
+}
+
+/// The frames a create asks for (a state part is not known before the env
+/// exists); the built observation space is costed again.
+fn requested_bytes(config: &Config) -> u64 {
+    if config.mode == Mode::State {
+        return 0;
+    }
+    let channels = if config.grayscale { 1 } else { 3 };
+    (config.height * config.width * channels * config.frame_stack.max(1)) as u64
 }

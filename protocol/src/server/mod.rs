@@ -13,6 +13,7 @@ mod action;
 mod auth;
 mod batch;
 mod body;
+mod budget;
 mod encode;
 mod env;
 pub mod envs;
@@ -61,10 +62,13 @@ pub struct Server {
     limits: Limits,
     token: Option<String>,
     allow_hosts: Vec<String>,
+    max_observation_bytes: u64,
+    max_response_bytes: u64,
 }
 
 impl Server {
-    /// The Python server's default limits: 64 instances, 256 copies, 8 MiB bodies, 600 s idle.
+    /// The Python server's default limits: 64 instances, 256 copies, 8 MiB
+    /// bodies, 600 s idle, a budget of 256 MiB of observations and 64 MiB answers.
     pub fn new(registry: Registry) -> Self {
         Server {
             registry,
@@ -76,6 +80,8 @@ impl Server {
             },
             token: None,
             allow_hosts: Vec::new(),
+            max_observation_bytes: budget::DEFAULT_MAX_OBSERVATION_BYTES,
+            max_response_bytes: budget::DEFAULT_MAX_RESPONSE_BYTES,
         }
     }
 
@@ -98,6 +104,20 @@ impl Server {
     /// Instances unused this long are closed; 0 never closes them.
     pub fn idle_timeout_s(mut self, seconds: f64) -> Self {
         self.limits.idle_timeout_s = seconds;
+        self
+    }
+
+    /// The most bytes the observations of all open instances hold together
+    /// (copies x observation bytes, a frame stack included).
+    pub fn max_observation_bytes(mut self, n: u64) -> Self {
+        self.max_observation_bytes = n;
+        self
+    }
+
+    /// The most bytes of one step's answer (its observations base64-encoded,
+    /// plus 256 KiB), checked when an instance is created.
+    pub fn max_response_bytes(mut self, n: u64) -> Self {
+        self.max_response_bytes = n;
         self
     }
 
@@ -139,10 +159,16 @@ impl Server {
             "autoreset_mode": AUTORESET_MODE,
         });
         let openapi = openapi::document().map_err(std::io::Error::other)?;
+        let budget = budget::Budget::new(
+            self.max_observation_bytes,
+            self.max_response_bytes,
+            self.limits.max_instances,
+        );
         let app = Arc::new(routes::App::new(
             self.registry,
             self.limits.clone(),
-            info.to_string().into_bytes(),
+            budget,
+            info,
             openapi,
         ));
         let router = routes::router(app.clone()).layer(axum::middleware::from_fn_with_state(

@@ -14,6 +14,7 @@ use axum::Router;
 use serde_json::{Map, Value as Json};
 
 use super::body::{json_object, no_unknown_fields};
+use super::budget::Budget;
 use super::instance::{to_json, SeedArg};
 use super::instances::{Create, Instances};
 use super::observation::{Config, Mode};
@@ -44,16 +45,23 @@ pub(crate) struct App {
     pub registry: Registry,
     pub instances: Instances,
     pub limits: Limits,
-    pub info: Vec<u8>,
+    /// `/v1/info` but its `budget`, which changes.
+    pub info: Json,
     pub openapi: Vec<u8>,
     specs: Mutex<HashMap<String, Vec<u8>>>,
 }
 
 impl App {
-    pub fn new(registry: Registry, limits: Limits, info: Vec<u8>, openapi: Vec<u8>) -> Self {
+    pub fn new(
+        registry: Registry,
+        limits: Limits,
+        budget: Budget,
+        info: Json,
+        openapi: Vec<u8>,
+    ) -> Self {
         App {
             registry,
-            instances: Instances::new(limits.clone()),
+            instances: Instances::new(limits.clone(), budget),
             limits,
             info,
             openapi,
@@ -104,7 +112,11 @@ pub(crate) fn router(app: Arc<App>) -> Router {
         .route(
             "/v1/info",
             only(
-                get(|State(app): Shared| async move { ok(app.info.clone()) }),
+                get(|State(app): Shared| async move {
+                    let mut info = app.info.clone();
+                    info["budget"] = app.instances.budget();
+                    ok(to_json(&info)?)
+                }),
                 &["GET"],
             ),
         )
