@@ -751,3 +751,60 @@ async fn the_budget_bounds_all_observations_together() {
     assert_eq!(status, 201);
     assert_eq!(client.instances().await.unwrap().len(), 3);
 }
+
+/// A request head or body that does not arrive in time ends its request
+/// (a slow head: the connection closed; a slow body: 408), and the server
+/// serves others meanwhile.
+#[tokio::test]
+async fn slow_heads_and_bodies_are_cut_off() {
+    let (server, client) = start(
+        builder()
+            .arg("--header-timeout")
+            .arg("1")
+            .arg("--body-timeout")
+            .arg("1"),
+    );
+    let (_, info) = send(&server, "GET", "/v1/info", None, b"").await;
+    assert_eq!(
+        (
+            &info["limits"]["header_timeout_s"],
+            &info["limits"]["body_timeout_s"]
+        ),
+        (&json!(1.0), &json!(1.0))
+    );
+    let addr = server.url().trim_start_matches("http://").to_owned();
+    let connect = || {
+        let stream = TcpStream::connect(&addr).unwrap();
+        // Only bounds the test if the server never acts.
+        stream
+            .set_read_timeout(Some(std::time::Duration::from_secs(60)))
+            .unwrap();
+        stream
+    };
+    let mut head = connect();
+    head.write_all(b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+        .unwrap();
+    let mut body = connect();
+    body.write_all(
+        b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n\
+          Content-Type: application/json\r\nContent-Length: 100\r\n\r\n{\"env_id\"",
+    )
+    .unwrap();
+    client.health().await.unwrap();
+    let mut answer = String::new();
+    head.read_to_string(&mut answer).unwrap();
+    assert_eq!(answer, "", "a slow head is closed without an answer");
+    let mut answer = vec![0u8; 4096];
+    let n = body.read(&mut answer).unwrap();
+    let answer = String::from_utf8_lossy(&answer[..n]);
+    assert!(
+        answer.starts_with("HTTP/1.1 408") && answer.contains(r#""code":"request_timeout""#),
+        "{answer}"
+    );
+    // A fresh connection: the client's pooled one idled past the 1 s deadline.
+    let (status, listed) = send(&server, "GET", "/v1/instances", None, b"").await;
+    assert_eq!(
+        (status, listed["instances"].as_array().map(Vec::len)),
+        (200, Some(0))
+    );
+}

@@ -61,6 +61,18 @@ struct Serve {
     /// Seconds an unused instance lives; 0 never closes one (the Python server's flag).
     #[arg(long = "idle-timeout", value_name = "SECONDS", default_value_t = 600.0)]
     idle_timeout_s: f64,
+    /// A request head must be complete within this of the connection or of the
+    /// last answer, else the connection is closed: idle keep-alive connections
+    /// too, so keep it above clients' pool idle timeouts (0: never).
+    #[arg(
+        long = "header-timeout",
+        value_name = "SECONDS",
+        default_value_t = 75.0
+    )]
+    header_timeout_s: f64,
+    /// A request body must arrive within this of its head, else 408 (0: never).
+    #[arg(long = "body-timeout", value_name = "SECONDS", default_value_t = 30.0)]
+    body_timeout_s: f64,
     /// `error`, `warning`, `info` or `debug` (or a tracing filter; RUST_LOG wins).
     #[arg(long, default_value = "info")]
     log_level: String,
@@ -101,6 +113,8 @@ fn main() -> anyhow::Result<()> {
         .max_body_bytes(args.max_body_bytes)
         .max_observation_bytes(args.max_observation_bytes)
         .max_response_bytes(args.max_response_bytes)
+        .header_timeout(seconds(args.header_timeout_s, "--header-timeout")?)
+        .body_timeout(seconds(args.body_timeout_s, "--body-timeout")?)
         .idle_timeout_s(args.idle_timeout_s)
         .token(token);
     for host in args.allow_hosts {
@@ -124,6 +138,11 @@ fn main() -> anyhow::Result<()> {
         tracing::info!("stopped");
         Ok(())
     })
+}
+
+fn seconds(value: f64, flag: &str) -> anyhow::Result<std::time::Duration> {
+    std::time::Duration::try_from_secs_f64(value)
+        .with_context(|| format!("{flag} {value}: not a number of seconds >= 0"))
 }
 
 #[cfg(target_os = "linux")]

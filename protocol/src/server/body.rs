@@ -1,6 +1,8 @@
 //! Request bodies: JSON only (415 otherwise), at most `max_body_bytes` (413),
 //! an object (400 otherwise), read before anything changes.
 
+use std::time::Duration;
+
 use axum::body::Body;
 use axum::http::{header, HeaderMap};
 use serde_json::{Map, Value as Json};
@@ -34,6 +36,7 @@ pub(crate) async fn json_object(
     headers: &HeaderMap,
     body: Body,
     limit: u64,
+    timeout: Duration,
     allow_empty: bool,
 ) -> Result<Map<String, Json>, ApiProblem> {
     // A non-JSON Content-Type is refused before the body is read: a browser can
@@ -55,9 +58,21 @@ pub(crate) async fn json_object(
             return Err(too_large(limit));
         }
     }
-    let raw = axum::body::to_bytes(body, usize::try_from(limit).unwrap_or(usize::MAX))
-        .await
-        .map_err(|_| too_large(limit))?;
+    let read = axum::body::to_bytes(body, usize::try_from(limit).unwrap_or(usize::MAX));
+    let read = if timeout.is_zero() {
+        read.await
+    } else {
+        tokio::time::timeout(timeout, read).await.map_err(|_| {
+            ApiProblem::new(
+                ProblemCode::RequestTimeout,
+                format!(
+                    "the body did not arrive within {} s of the head",
+                    timeout.as_secs_f64()
+                ),
+            )
+        })?
+    };
+    let raw = read.map_err(|_| too_large(limit))?;
     if !raw.is_empty() && types.is_empty() {
         return Err(ApiProblem::new(
             ProblemCode::UnsupportedMediaType,

@@ -14,6 +14,7 @@ mod auth;
 mod batch;
 mod body;
 mod budget;
+mod connections;
 mod encode;
 mod env;
 pub mod envs;
@@ -64,11 +65,14 @@ pub struct Server {
     allow_hosts: Vec<String>,
     max_observation_bytes: u64,
     max_response_bytes: u64,
+    header_timeout: Duration,
+    body_timeout: Duration,
 }
 
 impl Server {
     /// The Python server's default limits: 64 instances, 256 copies, 8 MiB
-    /// bodies, 600 s idle, a budget of 256 MiB of observations and 64 MiB answers.
+    /// bodies, 600 s idle, a budget of 256 MiB of observations and 64 MiB
+    /// answers, request heads within 75 s and bodies within 30 s.
     pub fn new(registry: Registry) -> Self {
         Server {
             registry,
@@ -82,6 +86,8 @@ impl Server {
             allow_hosts: Vec::new(),
             max_observation_bytes: budget::DEFAULT_MAX_OBSERVATION_BYTES,
             max_response_bytes: budget::DEFAULT_MAX_RESPONSE_BYTES,
+            header_timeout: Duration::from_secs(75),
+            body_timeout: Duration::from_secs(30),
         }
     }
 
@@ -121,6 +127,22 @@ impl Server {
         self
     }
 
+    /// A request head must be complete within this of the connection or of
+    /// the last answer, else the connection is closed: the deadline of a
+    /// slow head and of an idle keep-alive connection both (hyper times
+    /// them as one); zero: no deadline.
+    pub fn header_timeout(mut self, timeout: Duration) -> Self {
+        self.header_timeout = timeout;
+        self
+    }
+
+    /// A request's body must arrive within this of its head, else
+    /// `request_timeout` (408); zero: no deadline.
+    pub fn body_timeout(mut self, timeout: Duration) -> Self {
+        self.body_timeout = timeout;
+        self
+    }
+
     /// Every route but `/v1/health` then needs `Authorization: Bearer <token>`.
     pub fn token(mut self, token: Option<String>) -> Self {
         self.token = token.filter(|t| !t.is_empty());
@@ -150,7 +172,7 @@ impl Server {
         }
         let access = auth::Access::new(&hosts, self.token.as_deref())
             .map_err(|e| std::io::Error::new(std::io::ErrorKind::InvalidInput, e))?;
-        let info = serde_json::json!({
+        let mut info = serde_json::json!({
             "protocol_version": PROTOCOL_VERSION,
             "server_version": env!("CARGO_PKG_VERSION"),
             "versions": {"env-server-rs": env!("CARGO_PKG_VERSION")},
@@ -158,6 +180,10 @@ impl Server {
             "auth_required": access.auth_required(),
             "autoreset_mode": AUTORESET_MODE,
         });
+        let head = self.header_timeout.as_secs_f64();
+        info["limits"]["header_timeout_s"] = head.into();
+        info["limits"]["keep_alive_timeout_s"] = head.into();
+        info["limits"]["body_timeout_s"] = self.body_timeout.as_secs_f64().into();
         let openapi = openapi::document().map_err(std::io::Error::other)?;
         let budget = budget::Budget::new(
             self.max_observation_bytes,
@@ -168,6 +194,7 @@ impl Server {
             self.registry,
             self.limits.clone(),
             budget,
+            self.body_timeout,
             info,
             openapi,
         ));
@@ -176,19 +203,9 @@ impl Server {
             auth::guard,
         ));
         let reaper = tokio::spawn(reap_forever(app.clone(), self.limits.idle_timeout_s));
-        // Answers go out at once: a step's answer is one small write, and Nagle's
-        // algorithm would hold it for the client's delayed ACK.
-        let listener =
-            axum::serve::ListenerExt::tap_io(listener, |tcp: &mut tokio::net::TcpStream| {
-                if let Err(e) = tcp.set_nodelay(true) {
-                    tracing::warn!("TCP_NODELAY: {e}");
-                }
-            });
-        let served = axum::serve(listener, router)
-            .with_graceful_shutdown(shutdown)
-            .await;
+        connections::serve(listener, router, self.header_timeout, shutdown).await;
         reaper.abort();
-        served
+        Ok(())
     }
 }
 

@@ -3,6 +3,7 @@
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
+use std::time::Duration;
 
 use axum::body::Body;
 use axum::extract::rejection::PathRejection;
@@ -45,6 +46,7 @@ pub(crate) struct App {
     pub registry: Registry,
     pub instances: Instances,
     pub limits: Limits,
+    pub body_timeout: Duration,
     /// `/v1/info` but its `budget`, which changes.
     pub info: Json,
     pub openapi: Vec<u8>,
@@ -56,6 +58,7 @@ impl App {
         registry: Registry,
         limits: Limits,
         budget: Budget,
+        body_timeout: Duration,
         info: Json,
         openapi: Vec<u8>,
     ) -> Self {
@@ -63,6 +66,7 @@ impl App {
             registry,
             instances: Instances::new(limits.clone(), budget),
             limits,
+            body_timeout,
             info,
             openapi,
             specs: Mutex::new(HashMap::new()),
@@ -310,7 +314,14 @@ fn observation(body: &Map<String, Json>) -> Result<Config, ApiProblem> {
 }
 
 async fn create(State(app): Shared, headers: HeaderMap, body: Body) -> Answer {
-    let body = json_object(&headers, body, app.limits.max_body_bytes, false).await?;
+    let body = json_object(
+        &headers,
+        body,
+        app.limits.max_body_bytes,
+        app.body_timeout,
+        false,
+    )
+    .await?;
     no_unknown_fields(&body, &CREATE_FIELDS, "")?;
     let Some(Json::String(env_id)) = body.get("env_id") else {
         return Err(ApiProblem::field("env_id", "env_id is required, a string"));
@@ -403,7 +414,14 @@ async fn reset(
     body: Body,
 ) -> Answer {
     let id = path(id)?;
-    let body = json_object(&headers, body, app.limits.max_body_bytes, true).await?;
+    let body = json_object(
+        &headers,
+        body,
+        app.limits.max_body_bytes,
+        app.body_timeout,
+        true,
+    )
+    .await?;
     no_unknown_fields(&body, &["seed", "options"], "")?;
     let seed = reset_seed(&body)?;
     let options = match body.get("options") {
@@ -422,7 +440,14 @@ async fn step(
     body: Body,
 ) -> Answer {
     let id = path(id)?;
-    let body = json_object(&headers, body, app.limits.max_body_bytes, false).await?;
+    let body = json_object(
+        &headers,
+        body,
+        app.limits.max_body_bytes,
+        app.body_timeout,
+        false,
+    )
+    .await?;
     let Some(action) = body.get("action").filter(|_| body.len() == 1) else {
         no_unknown_fields(&body, &["action"], "")?;
         return Err(ApiProblem::field("action", "action is required"));
