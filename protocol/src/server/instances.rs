@@ -71,8 +71,9 @@ impl Instances {
             // Costed from the request before anything is built (the frames it
             // asks for), and again from the built observation space below.
             let copies = request.num_envs.unwrap_or(1) as u64;
+            let open = map.len() + self.creating.load(Ordering::SeqCst);
             self.budget
-                .check(requested_bytes(&request.observation) * copies, map.len())?;
+                .check(requested_bytes(&request.observation) * copies, open)?;
             self.creating.fetch_add(1, Ordering::SeqCst);
         }
         let built = build(

@@ -54,6 +54,17 @@ pub(crate) struct App {
 }
 
 impl App {
+    /// A request's JSON object body within this server's size and time limits.
+    async fn json_body(
+        &self,
+        headers: &HeaderMap,
+        body: Body,
+        allow_empty: bool,
+    ) -> Result<Map<String, Json>, ApiProblem> {
+        let limit = self.limits.max_body_bytes;
+        json_object(headers, body, limit, self.body_timeout, allow_empty).await
+    }
+
     pub fn new(
         registry: Registry,
         limits: Limits,
@@ -314,14 +325,7 @@ fn observation(body: &Map<String, Json>) -> Result<Config, ApiProblem> {
 }
 
 async fn create(State(app): Shared, headers: HeaderMap, body: Body) -> Answer {
-    let body = json_object(
-        &headers,
-        body,
-        app.limits.max_body_bytes,
-        app.body_timeout,
-        false,
-    )
-    .await?;
+    let body = app.json_body(&headers, body, false).await?;
     no_unknown_fields(&body, &CREATE_FIELDS, "")?;
     let Some(Json::String(env_id)) = body.get("env_id") else {
         return Err(ApiProblem::field("env_id", "env_id is required, a string"));
@@ -414,14 +418,7 @@ async fn reset(
     body: Body,
 ) -> Answer {
     let id = path(id)?;
-    let body = json_object(
-        &headers,
-        body,
-        app.limits.max_body_bytes,
-        app.body_timeout,
-        true,
-    )
-    .await?;
+    let body = app.json_body(&headers, body, true).await?;
     no_unknown_fields(&body, &["seed", "options"], "")?;
     let seed = reset_seed(&body)?;
     let options = match body.get("options") {
@@ -440,14 +437,7 @@ async fn step(
     body: Body,
 ) -> Answer {
     let id = path(id)?;
-    let body = json_object(
-        &headers,
-        body,
-        app.limits.max_body_bytes,
-        app.body_timeout,
-        false,
-    )
-    .await?;
+    let body = app.json_body(&headers, body, false).await?;
     let Some(action) = body.get("action").filter(|_| body.len() == 1) else {
         no_unknown_fields(&body, &["action"], "")?;
         return Err(ApiProblem::field("action", "action is required"));
