@@ -12,12 +12,22 @@ export ENV_SERVER_PYTHON ?= $(abspath $(PY))
 # The Rust server (env-server-rs), which the tests start as a real process.
 export ENV_SERVER_RS ?= $(abspath $(or $(CARGO_TARGET_DIR),target)/release/env-server-rs)
 BUILD_RUST_SERVER = $(CARGO) build --release -p protocol --features server --bin env-server-rs
+# The main job's binary, built by one cargo invocation with one feature set
+# (a build of the workspace would add the server feature and build twice);
+# pytest runs it too (env-server/tests/test_tensorboard.py).
+AGENT  := $(abspath $(or $(CARGO_TARGET_DIR),target)/release/agent)
+export AGENT_BIN ?= $(AGENT)
+BUILD_AGENT = $(CARGO) build --release -p agent --bin agent
 
-.PHONY: setup run demo test test-fast test-learning test-docker bench bench-agent bench-fleet bench-servers experiments lock clean
+.PHONY: setup build-agent run demo test test-fast test-learning test-docker bench bench-agent bench-fleet bench-servers bench-run bench-sb3 experiments lock clean
 
-setup: $(VENV)/.installed
-	$(CARGO) build --release --workspace
-	$(BUILD_RUST_SERVER)
+# The venv (mostly downloads) and the agent's build (compiling) side by
+# side: on a fresh clone the one hides most of the other.
+setup:
+	$(MAKE) --no-print-directory -j2 $(VENV)/.installed build-agent
+
+build-agent:
+	$(BUILD_AGENT)
 
 # The venv is rebuilt when the pinned versions change.
 $(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml env-server/client/pyproject.toml \
@@ -32,7 +42,7 @@ $(VENV)/.installed: env-server/requirements.lock env-server/pyproject.toml env-s
 # The main job: BT DQN on CartPole-v1 with the tuned defaults (about a minute
 # here); the agent starts and stops its own env-server.
 run: setup
-	$(CARGO) run --release -p agent -- train --algo bt-dqn --env CartPole-v1 --steps 50000
+	$(AGENT) train --algo bt-dqn --env CartPole-v1 --steps 50000
 
 demo: setup
 	$(CARGO) run --release -p protocol --example demo
@@ -50,6 +60,7 @@ test: test-fast
 # The fast tier: every unit test, pytest, and the short end-to-end runs.
 test-fast: $(VENV)/.installed
 	$(BUILD_RUST_SERVER)
+	$(BUILD_AGENT)
 	$(PY) -m pytest -q env-server/tests docker/tests/test_manifests.py
 	$(CARGO) test --workspace
 
