@@ -77,6 +77,12 @@ impl<'a> Array<'a> {
     pub fn bytes(&self) -> usize {
         self.bytes.len()
     }
+
+    /// Its bytes, as they will be written.
+    #[cfg(test)]
+    pub fn data(&self) -> &[u8] {
+        &self.bytes
+    }
 }
 
 #[derive(Serialize, Deserialize)]
@@ -193,6 +199,36 @@ impl ArrayFile {
             .collect()
     }
 
+    /// Whether the file holds array `name`.
+    pub fn contains(&self, name: &str) -> bool {
+        self.entries.contains_key(name)
+    }
+
+    /// Reads the u8 array `name` as `rows` rows of `row` bytes, handing each
+    /// to `each` in order through one row's buffer (a large array is never
+    /// held whole); `Err` before reading anything if it has another length.
+    pub fn read_rows(
+        &mut self,
+        name: &str,
+        rows: usize,
+        row: usize,
+        mut each: impl FnMut(usize, &[u8]) -> Result<()>,
+    ) -> Result<()> {
+        let len = self.seek(name, u8::DTYPE, 1)?;
+        if len != rows * row {
+            return Err(error(
+                &self.path,
+                format!("{name} holds {len} bytes, not {rows} rows of {row}"),
+            ));
+        }
+        let mut buf = vec![0u8; row];
+        for i in 0..rows {
+            self.file.read_exact(&mut buf)?;
+            each(i, &buf)?;
+        }
+        Ok(())
+    }
+
     /// An error about this file's contents.
     pub fn corrupt(&self, msg: &str) -> Error {
         error(&self.path, msg.into())
@@ -283,5 +319,17 @@ mod tests {
         assert!(file.read::<f64>("none").unwrap().is_empty());
         assert!(file.read::<u32>("floats").is_err(), "the dtype is checked");
         assert!(file.read::<u8>("missing").is_err());
+        assert!(file.contains("bytes") && !file.contains("missing"));
+        let mut rows = Vec::new();
+        let mut rows_of = |i: usize, r: &[u8]| {
+            rows.push((i, r.to_vec()));
+            Ok(())
+        };
+        assert!(
+            file.read_rows("bytes", 2, 2, &mut rows_of).is_err(),
+            "4 != 3"
+        );
+        file.read_rows("bytes", 3, 1, &mut rows_of).unwrap();
+        assert_eq!(rows, [(0, vec![7]), (1, vec![0]), (2, vec![255])]);
     }
 }

@@ -6,10 +6,13 @@
 //! BT DDPG, optionally combined with PER). Costs of every operation are in
 //! `agent/REPLAY.md`.
 //!
-//! Observations are stored twice, as `obs` and `next_obs`, instead of being
-//! shared between consecutive transitions: with vector autoreset the next
-//! observation of an episode's last step is not the next row's observation,
-//! and storing both keeps every row self-contained (at 2x observation memory).
+//! Vector observations are stored twice, as `obs` and `next_obs`, instead of
+//! being shared between consecutive transitions: with vector autoreset the
+//! next observation of an episode's last step is not the next row's
+//! observation, and storing both keeps every row self-contained (at 2x the
+//! vector memory, which is small). Images are stored once (`frames`): a
+//! transition's `next_pixels` and the same actor's next `pixels` share a
+//! frame, and an episode's final image has a frame of its own.
 //!
 //! An observation is an f32 vector (a state task's whole observation, or the
 //! proprioceptive part beside an image) and optionally a uint8 image (HWC,
@@ -36,6 +39,10 @@ macro_rules! storage_accessors {
             self.storage.pixel_len()
         }
 
+        fn image_bytes(&self) -> usize {
+            self.storage.image_bytes()
+        }
+
         fn action_spec(&self) -> ActionSpec {
             self.storage.spec()
         }
@@ -44,6 +51,7 @@ macro_rules! storage_accessors {
 
 mod alias;
 pub mod backtrack;
+mod frames;
 pub mod prioritized;
 pub mod snapshot;
 mod storage;
@@ -100,6 +108,33 @@ pub(crate) fn check_lengths(indices: &[u64], td_errors: &[f32]) -> Result<(), Re
 pub struct ObsLayout {
     pub vector: usize,
     pub pixels: usize,
+}
+
+impl ObsLayout {
+    /// Image frames a full buffer of `capacity` transitions from `actors`
+    /// actors holds when its stored episodes average `episode_len` steps:
+    /// one per transition (its `next_pixels`), one per episode begun (its
+    /// first `pixels`) and at most one per actor (an episode whose start was
+    /// evicted); never more than `2 * capacity`. 0 without images.
+    pub fn frames_at_capacity(&self, capacity: usize, episode_len: f64, actors: usize) -> usize {
+        if self.pixels == 0 {
+            return 0;
+        }
+        let starts = (capacity as f64 / episode_len.max(1.0)).ceil() as usize;
+        (capacity + starts + actors).min(2 * capacity)
+    }
+
+    /// Bytes of observations in a full buffer (as
+    /// [`ObsLayout::frames_at_capacity`]): the f32 vectors twice (`obs`,
+    /// `next_obs`), the frames, and two u32 frame pointers per transition.
+    /// The frames' most is `2 * capacity` (episodes of one step), as many
+    /// as when each image was stored twice.
+    pub fn bytes_at_capacity(&self, capacity: usize, episode_len: f64, actors: usize) -> u64 {
+        let frames = self.frames_at_capacity(capacity, episode_len, actors) as u64;
+        let pointers = if self.pixels > 0 { 8 } else { 0 };
+        let n = capacity as u64;
+        n * (8 * self.vector as u64 + pointers) + frames * self.pixels as u64
+    }
 }
 
 impl From<usize> for ObsLayout {
@@ -448,6 +483,10 @@ pub trait Replay {
     fn obs_dim(&self) -> usize;
     /// uint8 bytes of each stored image, 0 without images.
     fn pixel_len(&self) -> usize;
+    /// Bytes of image frames allocated: the most frames ever in use at once
+    /// (about `len * (1 + 1 / episode length)`, at most `2 * capacity`),
+    /// `pixel_len` bytes each. The memory the images take now.
+    fn image_bytes(&self) -> usize;
     fn action_spec(&self) -> ActionSpec;
 
     fn is_empty(&self) -> bool {
@@ -643,6 +682,24 @@ mod tests {
             bad.next_pixels.clear();
             assert!(r.push(0, &bad).is_err());
         }
+    }
+
+    /// The `robotic-grasping` preset's buffer: 150,000 transitions of
+    /// 84x84 RGB frames beside 4 floats, from 8 actors.
+    #[test]
+    fn bytes_at_capacity_of_the_grasp_buffer() {
+        let layout = ObsLayout {
+            vector: 4,
+            pixels: 84 * 84 * 3,
+        };
+        assert_eq!(layout.frames_at_capacity(150_000, 50.0, 8), 153_008);
+        let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+        let full = layout.bytes_at_capacity(150_000, 50.0, 8);
+        assert_eq!(full, 150_000 * (32 + 8) + 153_008 * 21_168);
+        assert!((gib(full) - 3.02).abs() < 0.01, "{}", gib(full));
+        // Episodes of one step: every image twice, as before frames were shared.
+        assert_eq!(layout.frames_at_capacity(150_000, 1.0, 8), 300_000);
+        assert_eq!(ObsLayout::from(3).bytes_at_capacity(10, 5.0, 1), 10 * 24);
     }
 
     #[test]

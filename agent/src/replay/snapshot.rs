@@ -89,13 +89,16 @@ pub fn load(buffer: &mut dyn Replay, path: &Path) -> Result<usize> {
 
 #[cfg(test)]
 mod tests {
+    use std::collections::HashMap;
+
     use rand::{RngExt, SeedableRng};
     use rand_pcg::Pcg64;
 
     use super::*;
+    use crate::replay::storage::tests::Envs;
     use crate::replay::{
-        build, Action, ActionSpec, BacktrackConfig, Batch, ObsLayout, PerConfig, Progress,
-        SamplerKind, Transition,
+        build, ActionSpec, BacktrackConfig, Batch, ObsLayout, PerConfig, Progress, SamplerKind,
+        Transition,
     };
 
     const LAYOUTS: [(ObsLayout, ActionSpec); 2] = [
@@ -125,33 +128,17 @@ mod tests {
     }
 
     /// Three actors' interleaved episodes of random lengths and ends, with
-    /// evictions; each actor's last episode still runs.
+    /// evictions; each actor's last episode still runs. Images chain as an
+    /// env's do (`Envs`), so frames are shared.
     fn fill(r: &mut dyn Replay, steps: usize, rng: &mut Pcg64) {
-        let (layout, spec) = (
-            ObsLayout {
-                vector: r.obs_dim(),
-                pixels: r.pixel_len(),
-            },
-            r.action_spec(),
-        );
+        let layout = ObsLayout {
+            vector: r.obs_dim(),
+            pixels: r.pixel_len(),
+        };
+        let mut envs = Envs::new(layout, r.action_spec(), 3, rng);
         for _ in 0..steps {
-            let end = rng.random_range(0..10u32);
-            let t = Transition {
-                obs: (0..layout.vector).map(|_| rng.random()).collect(),
-                action: match spec {
-                    ActionSpec::Discrete => Action::Discrete(rng.random_range(0..3)),
-                    ActionSpec::Continuous { dim } => {
-                        Action::Continuous((0..dim).map(|_| rng.random()).collect())
-                    }
-                },
-                reward: rng.random(),
-                next_obs: (0..layout.vector).map(|_| rng.random()).collect(),
-                pixels: (0..layout.pixels).map(|_| rng.random()).collect(),
-                next_pixels: (0..layout.pixels).map(|_| rng.random()).collect(),
-                terminated: end == 0,
-                truncated: end == 1,
-            };
-            r.push(rng.random_range(0..3), &t).unwrap();
+            let a = rng.random_range(0..3);
+            r.push(a, &envs.step(a, rng)).unwrap();
         }
     }
 
@@ -204,6 +191,99 @@ mod tests {
                 fill(b, 23, &mut rb);
                 assert_eq!(learn(a, &mut rng, 4), learn(b, &mut rb, 4), "{kind:?}");
             }
+        }
+    }
+
+    /// Writes `buffer` as today's binary did before frames were shared:
+    /// each slot's images whole in `rows.pixels` and `rows.next_pixels`,
+    /// from the transitions `pushed` by id, every other array as it is.
+    fn save_legacy(buffer: &dyn Replay, pushed: &HashMap<u64, Transition>, path: &Path) {
+        let s = buffer.snapshot();
+        let ids: Vec<u64> = s
+            .arrays
+            .iter()
+            .find(|(name, _)| *name == "rows.ids")
+            .map(|(_, a)| bytemuck::pod_collect_to_vec(a.data()))
+            .unwrap();
+        let rows = |next: bool| {
+            let rows = ids.iter().flat_map(|id| {
+                let t = &pushed[id];
+                if next { &t.next_pixels } else { &t.pixels }.clone()
+            });
+            Array::owned(rows.collect::<Vec<u8>>())
+        };
+        let mut arrays = Vec::new();
+        for (name, a) in s.arrays {
+            match name {
+                "rows.frame" | "frames.pixels" | "frames.free" => {}
+                "rows.next_frame" => {
+                    arrays.push(("rows.pixels", rows(false)));
+                    arrays.push(("rows.next_pixels", rows(true)));
+                }
+                _ => arrays.push((name, a)),
+            }
+        }
+        array_file::save(path, &arrays, &s.meta).unwrap();
+    }
+
+    /// A snapshot of the layout before frames were shared loads, every
+    /// sampler: the restored buffer samples what the saved one would, holds
+    /// no more frames, and saves the new layout, which loads again. One
+    /// whose image rows do not fit is refused, saying which.
+    #[test]
+    fn a_snapshot_of_images_stored_whole_is_converted() {
+        let dir = tempfile::tempdir().unwrap();
+        let (layout, spec) = LAYOUTS[1];
+        for kind in SamplerKind::ALL {
+            let mut rng = Pcg64::seed_from_u64(9);
+            let mut saved = buffer(kind, layout, spec);
+            let mut envs = Envs::new(layout, spec, 3, &mut rng);
+            let mut pushed = HashMap::new();
+            for _ in 0..97 {
+                let a = rng.random_range(0..3);
+                let t = envs.step(a, &mut rng);
+                pushed.insert(saved.push(a, &t).unwrap(), t);
+            }
+            learn(saved.as_mut(), &mut rng, 3);
+            let legacy = dir.path().join("legacy.safetensors");
+            save_legacy(saved.as_ref(), &pushed, &legacy);
+            let (file, _): (ArrayFile, Meta) = ArrayFile::open(&legacy).unwrap();
+            assert!(file.contains("rows.next_pixels") && !file.contains("frames.pixels"));
+
+            // One image row short.
+            let mut short = pushed.clone();
+            let last = saved.snapshot().meta.next_id - 1;
+            short.get_mut(&last).unwrap().next_pixels.pop();
+            let bad = dir.path().join("short.safetensors");
+            save_legacy(saved.as_ref(), &short, &bad);
+            let mut refused = buffer(kind, layout, spec);
+            let err = load(refused.as_mut(), &bad).unwrap_err().to_string();
+            assert!(err.contains("rows.next_pixels holds 479 bytes"), "{err}");
+
+            let mut restored = buffer(kind, layout, spec);
+            assert_eq!(load(restored.as_mut(), &legacy).unwrap(), 40);
+            let frames = restored.image_bytes() / 12;
+            assert!(
+                frames <= saved.image_bytes() / 12 && frames < 60,
+                "{kind:?}: {frames}"
+            );
+            let again = dir.path().join("again.safetensors");
+            save(restored.as_ref(), &again).unwrap();
+            let mut reloaded = buffer(kind, layout, spec);
+            load(reloaded.as_mut(), &again).unwrap();
+            let mut rb = rng.clone();
+            let mut rc = rng.clone();
+            let a = learn(saved.as_mut(), &mut rng, 4);
+            assert_eq!(a, learn(restored.as_mut(), &mut rb, 4), "{kind:?}");
+            assert_eq!(a, learn(reloaded.as_mut(), &mut rc, 4), "{kind:?}");
+            let more = |r: &mut dyn Replay, rng: &mut Pcg64| {
+                fill(r, 23, rng);
+                learn(r, rng, 4)
+            };
+            let (mut rb, mut rc) = (rng.clone(), rng.clone());
+            let a = more(saved.as_mut(), &mut rng);
+            assert_eq!(a, more(restored.as_mut(), &mut rb), "{kind:?}");
+            assert_eq!(a, more(reloaded.as_mut(), &mut rc), "{kind:?}");
         }
     }
 

@@ -3,9 +3,14 @@
 //! Slots fill `0..N_m` in order, then the oldest is overwritten, so the id of
 //! a transition (a serial number) gives its slot as `id % capacity` and the
 //! occupied slots are always `0..len`.
+//!
+//! Images are not in the rows: each slot points at its `pixels` and
+//! `next_pixels` frames in [`Frames`], where an actor's transitions of one
+//! episode share the frame one ends on and the next starts from.
 
 use std::collections::VecDeque;
 
+use super::frames::Frames;
 use super::snapshot::{Meta, Shape, Snapshot};
 use super::{ActionSpec, Actions, Batch, ObsLayout, ReplayError, SamplerKind, Transition};
 use crate::array_file::{Array, ArrayFile};
@@ -44,13 +49,25 @@ struct RunningEpisode {
     slots: VecDeque<usize>,
     /// Steps taken so far, evicted ones included.
     steps: u64,
+    /// The id of the actor's latest transition (of this episode or the one
+    /// before): the next may start from its `next_pixels` frame.
+    last: Option<u64>,
 }
 
 #[derive(Debug)]
 pub(crate) struct Storage {
     capacity: usize,
-    /// The stored rows by slot: `indices` holds their ids, `weights` stays empty.
+    /// The stored rows by slot, images aside: `indices` holds their ids,
+    /// `weights`, `pixels` and `next_pixels` stay empty.
     rows: Batch,
+    /// uint8 bytes per image, 0 without images.
+    pixel_len: usize,
+    /// The images, each stored once.
+    frames: Frames,
+    /// Per slot, the frame of its `pixels` (empty without images).
+    frame: Vec<u32>,
+    /// Per slot, the frame of its `next_pixels` (empty without images).
+    next_frame: Vec<u32>,
     actors: Vec<u32>,
     next_id: u64,
     episodes: Vec<RunningEpisode>,
@@ -62,14 +79,34 @@ impl Storage {
         if capacity == 0 || capacity > u32::MAX as usize {
             return Err(ReplayError::Capacity(capacity));
         }
-        let mut rows = Batch::new(layout, spec);
-        // Exactly the capacity: doubling growth could reserve up to twice the
-        // frames a full buffer holds. Pages are only touched when written.
-        rows.pixels.reserve_exact(capacity * layout.pixels);
-        rows.next_pixels.reserve_exact(capacity * layout.pixels);
+        if layout.pixels > 0 && 2 * capacity > u32::MAX as usize {
+            // Frame numbers are u32, and up to two frames per slot are in use.
+            return Err(ReplayError::Config(format!(
+                "a buffer of images holds at most {} transitions, not {capacity}",
+                u32::MAX / 2
+            )));
+        }
+        let rows = Batch::new(
+            ObsLayout {
+                vector: layout.vector,
+                pixels: 0,
+            },
+            spec,
+        );
+        // The frames' reserve is taken once: at most two per slot are ever
+        // in use, and pages are only touched when written (frames.rs).
+        let (frame, next_frame) = if layout.pixels > 0 {
+            (Vec::with_capacity(capacity), Vec::with_capacity(capacity))
+        } else {
+            (Vec::new(), Vec::new())
+        };
         Ok(Storage {
             capacity,
             rows,
+            pixel_len: layout.pixels,
+            frames: Frames::new(layout.pixels, 2 * capacity),
+            frame,
+            next_frame,
             actors: Vec::new(),
             next_id: 0,
             episodes: Vec::new(),
@@ -90,7 +127,13 @@ impl Storage {
     }
 
     pub fn pixel_len(&self) -> usize {
-        self.rows.pixel_len
+        self.pixel_len
+    }
+
+    /// Bytes of frames allocated: the most ever in use at once, each
+    /// `pixel_len` bytes (at most `2 * capacity` of them).
+    pub fn image_bytes(&self) -> usize {
+        self.frames.bytes_len()
     }
 
     pub fn spec(&self) -> ActionSpec {
@@ -143,6 +186,9 @@ impl Storage {
         self.next_id += 1;
         let slot = (id % self.capacity as u64) as usize;
         let evicted = slot < self.len();
+        if p > 0 {
+            self.store_images(actor, slot, evicted, t);
+        }
         if evicted {
             // The globally oldest transition is also the oldest of its
             // episode, so if that episode still runs it sits at the front.
@@ -153,8 +199,6 @@ impl Storage {
             let r = &mut self.rows;
             r.obs[slot * d..(slot + 1) * d].copy_from_slice(&t.obs);
             r.next_obs[slot * d..(slot + 1) * d].copy_from_slice(&t.next_obs);
-            r.pixels[slot * p..(slot + 1) * p].copy_from_slice(&t.pixels);
-            r.next_pixels[slot * p..(slot + 1) * p].copy_from_slice(&t.next_pixels);
             r.rewards[slot] = t.reward;
             r.terminated[slot] = t.terminated;
             r.truncated[slot] = t.truncated;
@@ -164,8 +208,6 @@ impl Storage {
             let r = &mut self.rows;
             r.obs.extend_from_slice(&t.obs);
             r.next_obs.extend_from_slice(&t.next_obs);
-            r.pixels.extend_from_slice(&t.pixels);
-            r.next_pixels.extend_from_slice(&t.next_pixels);
             r.rewards.push(t.reward);
             r.terminated.push(t.terminated);
             r.truncated.push(t.truncated);
@@ -177,6 +219,7 @@ impl Storage {
         let ep = &mut self.episodes[actor];
         ep.slots.push_back(slot);
         ep.steps += 1;
+        ep.last = Some(id);
         let ended = t.ends_episode().then(|| {
             let kind = if t.terminated {
                 EndKind::Terminated
@@ -196,6 +239,37 @@ impl Storage {
             evicted,
             ended,
         })
+    }
+
+    /// Points `slot` at `t`'s images, before its row is overwritten. Its
+    /// `pixels` share the frame of the actor's latest `next_pixels` when
+    /// that transition is still stored and the bytes are equal (the same
+    /// episode going on), else get a frame of their own; its `next_pixels`
+    /// always get a new one. The old tenant's frames are released before
+    /// any is added, so at most `2 * capacity` are ever in use.
+    fn store_images(&mut self, actor: usize, slot: usize, evicted: bool, t: &Transition) {
+        let shared = self.episodes[actor]
+            .last
+            .and_then(|id| self.slot_of(id))
+            .map(|q| self.next_frame[q])
+            .filter(|&f| self.frames.get(f) == t.pixels.as_slice());
+        if let Some(f) = shared {
+            // Counted before the old tenant lets go: it may be the actor's latest.
+            self.frames.share(f);
+        }
+        if evicted {
+            self.frames.release(self.frame[slot]);
+            self.frames.release(self.next_frame[slot]);
+        }
+        let obs = shared.unwrap_or_else(|| self.frames.add(&t.pixels));
+        let next = self.frames.add(&t.next_pixels);
+        if evicted {
+            self.frame[slot] = obs;
+            self.next_frame[slot] = next;
+        } else {
+            self.frame.push(obs);
+            self.next_frame.push(next);
+        }
     }
 
     /// Ends `actor`'s running episode as truncated at its last stored
@@ -241,17 +315,20 @@ impl Storage {
             Actions::Continuous { values, .. } => Array::of(values),
         };
         let slots = |e: &RunningEpisode| e.slots.iter().map(|&s| s as u32).collect::<Vec<_>>();
+        let (frames, free) = self.frames.arrays();
         let arrays = vec![
             ("rows.ids", Array::of(&r.indices)),
             ("rows.obs", Array::of(&r.obs)),
             ("rows.next_obs", Array::of(&r.next_obs)),
-            ("rows.pixels", Array::of(&r.pixels)),
-            ("rows.next_pixels", Array::of(&r.next_pixels)),
+            ("rows.frame", Array::of(&self.frame)),
+            ("rows.next_frame", Array::of(&self.next_frame)),
             ("rows.actions", actions),
             ("rows.rewards", Array::of(&r.rewards)),
             ("rows.terminated", Array::bools(&r.terminated)),
             ("rows.truncated", Array::bools(&r.truncated)),
             ("rows.actors", Array::of(&self.actors)),
+            ("frames.pixels", Array::of(frames)),
+            ("frames.free", Array::of(free)),
             (
                 "episodes.lengths",
                 Array::owned(self.episodes.iter().map(|e| e.slots.len() as u32).collect()),
@@ -278,14 +355,15 @@ impl Storage {
     }
 
     /// Reads what [`Storage::snapshot`] wrote into this empty storage, and
-    /// checks that it holds together (a slot per id, episodes of stored slots).
+    /// checks that it holds together (a slot per id, episodes of stored
+    /// slots, frames of stored slots). A snapshot of the layout before
+    /// frames were shared (`rows.pixels` and `rows.next_pixels`, each slot's
+    /// images whole) is converted as it is read.
     pub fn restore(&mut self, file: &mut ArrayFile, meta: &Meta) -> Result<()> {
         let r = &mut self.rows;
         file.read_into("rows.ids", &mut r.indices)?;
         file.read_into("rows.obs", &mut r.obs)?;
         file.read_into("rows.next_obs", &mut r.next_obs)?;
-        file.read_into("rows.pixels", &mut r.pixels)?;
-        file.read_into("rows.next_pixels", &mut r.next_pixels)?;
         match &mut r.actions {
             Actions::Discrete(v) => file.read_into("rows.actions", v)?,
             Actions::Continuous { values, .. } => file.read_into("rows.actions", values)?,
@@ -300,7 +378,7 @@ impl Storage {
         self.next_id = meta.next_id;
         self.longest_episode = meta.longest_episode;
         let n = meta.len;
-        let (d, p, a) = (self.obs_dim(), self.pixel_len(), self.rows.actions.len());
+        let (d, a) = (self.obs_dim(), self.rows.actions.len());
         let r = &self.rows;
         let rows_fit = n <= self.capacity
             && [
@@ -313,9 +391,6 @@ impl Storage {
             .chain([&self.actors.len(), &a])
             .all(|&l| l == n)
             && [r.obs.len(), r.next_obs.len()].iter().all(|&l| l == n * d)
-            && [r.pixels.len(), r.next_pixels.len()]
-                .iter()
-                .all(|&l| l == n * p)
             && r.indices.iter().enumerate().all(|(slot, &id)| {
                 id < self.next_id && (id % self.capacity as u64) as usize == slot
             });
@@ -333,9 +408,85 @@ impl Storage {
             .map(|(&l, steps)| RunningEpisode {
                 slots: rest.by_ref().take(l as usize).collect(),
                 steps,
+                last: None,
             })
             .collect();
-        Ok(())
+        // Each actor's latest transition is its stored one of the largest
+        // id: if it was evicted, so were all the actor's others.
+        for (slot, &actor) in self.actors.iter().enumerate() {
+            let last = &mut self.episodes[actor as usize].last;
+            let id = self.rows.indices[slot];
+            *last = Some(last.map_or(id, |l| l.max(id)));
+        }
+        if file.contains("rows.next_pixels") {
+            self.convert_images(file, n)
+        } else {
+            self.restore_images(file, n)
+        }
+    }
+
+    /// The frames and each slot's pointers into them, as saved.
+    fn restore_images(&mut self, file: &mut ArrayFile, n: usize) -> Result<()> {
+        file.read_into("rows.frame", &mut self.frame)?;
+        file.read_into("rows.next_frame", &mut self.next_frame)?;
+        file.read_into("frames.pixels", self.frames.bytes_mut())?;
+        let free: Vec<u32> = file.read("frames.free")?;
+        let rows = if self.pixel_len > 0 { n } else { 0 };
+        if self.frame.len() != rows || self.next_frame.len() != rows {
+            return Err(file.corrupt("the buffer's frame pointers are not one per slot"));
+        }
+        let pointers = self.frame.iter().chain(&self.next_frame).copied();
+        self.frames
+            .rebuild(pointers, free)
+            .map_err(|msg| file.corrupt(msg))
+    }
+
+    /// A snapshot of the layout before frames were shared: `rows.pixels`
+    /// become frames 0..n (slot i's is frame i), then each
+    /// `rows.next_pixels` row, streamed, shares the frame of the same
+    /// actor's next stored transition when the bytes are equal, or gets its
+    /// own. The batches are the saved buffer's; the frames are at most
+    /// those of today's layout, as if its pushes had been made here.
+    fn convert_images(&mut self, file: &mut ArrayFile, n: usize) -> Result<()> {
+        let (p, frames) = (self.pixel_len, &mut self.frames);
+        let rows = if p > 0 { n } else { 0 };
+        file.read_rows("rows.pixels", rows, p, |slot, row| {
+            // A fresh pool hands out frames 0, 1, ...: frame i is slot i's.
+            let f = frames.add(row);
+            debug_assert_eq!(f as usize, slot);
+            Ok(())
+        })?;
+        if p == 0 {
+            return file.read_rows("rows.next_pixels", 0, 0, |_, _| Ok(()));
+        }
+        self.frame = (0..n as u32).collect();
+        // The same actor's next stored transition, by slot.
+        let mut next_of = vec![None; n];
+        let mut latest: Vec<Option<usize>> = vec![None; self.episodes.len()];
+        let first = self.next_id.checked_sub(n as u64);
+        for id in first.into_iter().flat_map(|f| f..self.next_id) {
+            let slot = (id % self.capacity as u64) as usize;
+            if self.rows.indices[slot] != id {
+                return Err(file.corrupt("the buffer's ids are not the latest ones"));
+            }
+            let latest = &mut latest[self.actors[slot] as usize];
+            if let Some(q) = latest.replace(slot) {
+                next_of[q] = Some(slot as u32);
+            }
+        }
+        let (frames, next_frame) = (&mut self.frames, &mut self.next_frame);
+        next_frame.clear();
+        file.read_rows("rows.next_pixels", n, p, |slot, row| {
+            let f = match next_of[slot] {
+                Some(j) if frames.get(j) == row => {
+                    frames.share(j);
+                    j
+                }
+                _ => frames.add(row),
+            };
+            next_frame.push(f);
+            Ok(())
+        })
     }
 
     /// Ends every actor's running episode where it stands, as truncated.
@@ -348,6 +499,26 @@ impl Storage {
     /// Appends the transition in `slot` to `out`, with IS weight `weight`.
     pub fn gather(&self, slot: usize, weight: f32, out: &mut Batch) {
         out.push_row(&self.rows, slot, weight);
+        if self.pixel_len > 0 {
+            out.pixels
+                .extend_from_slice(self.frames.get(self.frame[slot]));
+            out.next_pixels
+                .extend_from_slice(self.frames.get(self.next_frame[slot]));
+        }
+    }
+
+    /// Checks the frames against the slots' pointers: counts, free list,
+    /// the reserve untouched.
+    #[cfg(test)]
+    pub fn check_frames(&self) {
+        let pointers: Vec<u32> = self.frame.iter().chain(&self.next_frame).copied().collect();
+        self.frames.check(&pointers);
+        assert!(self.frames.count() <= 2 * self.capacity);
+        assert_eq!(
+            self.frames.max(),
+            2 * self.capacity * (self.pixel_len > 0) as usize
+        );
+        assert_eq!(self.frames.reserved(), self.frames.max() * self.pixel_len);
     }
 
     /// Resets `out` for a batch of this buffer's shape and returns how many
@@ -369,8 +540,228 @@ impl Storage {
 
 #[cfg(test)]
 pub(crate) mod tests {
+    use std::collections::HashMap;
+
+    use rand::{RngExt, SeedableRng};
+    use rand_pcg::Pcg64;
+
     use super::*;
     use crate::replay::Action;
+
+    /// Transitions of several actors as vector envs give them: within an
+    /// episode an actor's `pixels` are its previous `next_pixels`; after an
+    /// episode ends (autoreset), after [`Envs::restart`] (a lost server, a
+    /// resumed run) and now and then mid-episode (a caller breaking the
+    /// rule: sharing goes by the bytes) they are a fresh image. Bytes are
+    /// drawn from two values, so unrelated equal images occur too. The
+    /// vector holds a serial number.
+    pub struct Envs {
+        layout: ObsLayout,
+        spec: ActionSpec,
+        current: Vec<Vec<u8>>,
+        serial: u64,
+        /// Per step, the chance of a termination and of a truncation.
+        pub ends: (f64, f64),
+    }
+
+    impl Envs {
+        pub fn new(layout: ObsLayout, spec: ActionSpec, actors: usize, rng: &mut Pcg64) -> Self {
+            let current = (0..actors).map(|_| image(layout, rng)).collect();
+            Envs {
+                layout,
+                spec,
+                current,
+                serial: 0,
+                ends: (0.06, 0.04),
+            }
+        }
+
+        pub fn actors(&self) -> usize {
+            self.current.len()
+        }
+
+        /// Actor `a`'s next transition.
+        pub fn step(&mut self, a: usize, rng: &mut Pcg64) -> Transition {
+            self.serial += 1;
+            let d = self.layout.vector;
+            let vector = |rng: &mut Pcg64, serial: u64| -> Vec<f32> {
+                let mut v: Vec<f32> = (0..d).map(|_| rng.random()).collect();
+                if let Some(x) = v.first_mut() {
+                    *x = serial as f32;
+                }
+                v
+            };
+            if rng.random_bool(0.02) {
+                self.current[a] = image(self.layout, rng);
+            }
+            let next_pixels = image(self.layout, rng);
+            let u: f64 = rng.random();
+            let t = Transition {
+                obs: vector(rng, self.serial),
+                action: match self.spec {
+                    ActionSpec::Discrete => Action::Discrete(rng.random_range(0..3)),
+                    ActionSpec::Continuous { dim } => {
+                        Action::Continuous((0..dim).map(|_| rng.random()).collect())
+                    }
+                },
+                reward: rng.random(),
+                next_obs: vector(rng, self.serial),
+                pixels: std::mem::replace(&mut self.current[a], next_pixels.clone()),
+                next_pixels,
+                terminated: u < self.ends.0,
+                truncated: (self.ends.0..self.ends.0 + self.ends.1).contains(&u),
+            };
+            if t.ends_episode() {
+                self.restart(a, rng);
+            }
+            t
+        }
+
+        /// Actor `a`'s env starts a new episode.
+        pub fn restart(&mut self, a: usize, rng: &mut Pcg64) {
+            self.current[a] = image(self.layout, rng);
+        }
+    }
+
+    fn image(layout: ObsLayout, rng: &mut Pcg64) -> Vec<u8> {
+        (0..layout.pixels).map(|_| rng.random_range(0..2)).collect()
+    }
+
+    /// The frames hold together, there is one per stored transition plus
+    /// one per stored transition that starts a chain (no stored predecessor
+    /// of its actor ending on its image), and every slot reads back exactly
+    /// what was pushed there, as the rows of images stored whole did.
+    fn check_against(s: &Storage, pushed: &HashMap<u64, Transition>) {
+        s.check_frames();
+        let mut previous: HashMap<u32, u64> = HashMap::new();
+        let mut heads = 0;
+        for id in s.stored_ids() {
+            let slot = s.slot_of(id).unwrap();
+            let t = &pushed[&id];
+            let actor = s.actors[slot];
+            let shared = previous
+                .insert(actor, id)
+                .is_some_and(|p| pushed[&p].next_pixels == t.pixels);
+            heads += !shared as usize;
+            let mut b = Batch::new(
+                ObsLayout {
+                    vector: s.obs_dim(),
+                    pixels: s.pixel_len(),
+                },
+                s.spec(),
+            );
+            s.gather(slot, 1.0, &mut b);
+            assert_eq!(b.indices, [id]);
+            assert_eq!((&b.obs, &b.next_obs), (&t.obs, &t.next_obs));
+            assert_eq!((&b.pixels, &b.next_pixels), (&t.pixels, &t.next_pixels));
+            assert_eq!(b.actions.get(0), t.action);
+            assert_eq!(b.rewards, [t.reward]);
+            assert_eq!(
+                (b.terminated[0], b.truncated[0]),
+                (t.terminated, t.truncated)
+            );
+        }
+        let p = s.pixel_len();
+        if p > 0 {
+            assert_eq!(s.frames.in_use(), s.len() + heads);
+            assert_eq!(s.image_bytes(), s.frames.count() * p);
+        }
+    }
+
+    /// Several actors interleaved, episode ends of both kinds, `truncate`,
+    /// `cut_episodes`, images breaking the chain, and eviction (capacities
+    /// from 1): after every operation each stored transition reads back as
+    /// pushed, and the frames are counted and freed exactly.
+    #[test]
+    fn images_stored_once_read_back_as_pushed() {
+        let layout = ObsLayout {
+            vector: 2,
+            pixels: 5,
+        };
+        let mut rng = Pcg64::seed_from_u64(11);
+        for capacity in [1, 2, 3, 7, 40] {
+            let mut s = Storage::new(capacity, layout, ActionSpec::Discrete).unwrap();
+            let mut envs = Envs::new(layout, ActionSpec::Discrete, 4, &mut rng);
+            let mut pushed = HashMap::new();
+            let mark = |s: &Storage, pushed: &mut HashMap<u64, Transition>, e: &EndedEpisode| {
+                let &last = e.slots.last().unwrap();
+                pushed.get_mut(&s.rows.indices[last]).unwrap().truncated = true;
+            };
+            for _ in 0..2000 {
+                let a = rng.random_range(0..envs.actors());
+                match rng.random_range(0..100) {
+                    0 => {
+                        for e in s.cut_episodes() {
+                            mark(&s, &mut pushed, &e);
+                        }
+                        (0..envs.actors()).for_each(|a| envs.restart(a, &mut rng));
+                    }
+                    1..=2 => {
+                        if let Some(e) = s.truncate(a) {
+                            mark(&s, &mut pushed, &e);
+                        }
+                        envs.restart(a, &mut rng);
+                    }
+                    _ => {
+                        let t = envs.step(a, &mut rng);
+                        let id = s.push(a, &t).unwrap().id;
+                        pushed.insert(id, t);
+                    }
+                }
+                check_against(&s, &pushed);
+            }
+        }
+    }
+
+    /// Long episodes of few actors take about one frame per transition.
+    #[test]
+    fn long_episodes_take_a_frame_per_transition() {
+        let layout = ObsLayout {
+            vector: 1,
+            pixels: 64,
+        };
+        let mut rng = Pcg64::seed_from_u64(2);
+        let mut s = Storage::new(1000, layout, ActionSpec::Discrete).unwrap();
+        let mut envs = Envs::new(layout, ActionSpec::Discrete, 2, &mut rng);
+        envs.ends = (0.0, 0.0);
+        for i in 0..5000 {
+            let a = i % 2;
+            let mut t = envs.step(a, &mut rng);
+            // 50-step episodes, the last truncated.
+            t.truncated = (i / 2) % 50 == 49;
+            if t.truncated {
+                envs.restart(a, &mut rng);
+            }
+            s.push(a, &t).unwrap();
+        }
+        s.check_frames();
+        // 1000 next images, 20 episode starts, the odd broken chain (2%).
+        let frames = s.image_bytes() / 64;
+        assert!((1020..1060).contains(&frames), "{frames} frames");
+        assert!(frames <= layout.frames_at_capacity(1000, 50.0, 2) + 40);
+    }
+
+    /// Episodes of one step: every image is distinct, two frames per slot,
+    /// the most the reserve holds (and today's layout took).
+    #[test]
+    fn one_step_episodes_fill_the_reserve_exactly() {
+        let layout = ObsLayout {
+            vector: 2,
+            pixels: 3,
+        };
+        let mut s = Storage::new(5, layout, ActionSpec::Discrete).unwrap();
+        for i in 0..40u8 {
+            let t = Transition {
+                pixels: vec![i, 0, 0],
+                next_pixels: vec![i, 1, 0],
+                ..step(0, i as usize, true, false)
+            };
+            s.push(0, &t).unwrap();
+            s.check_frames();
+        }
+        assert_eq!(s.image_bytes(), 2 * 5 * 3);
+        assert_eq!(layout.frames_at_capacity(5, 1.0, 1), 10);
+    }
 
     /// A transition whose observation encodes `(actor, step)` for checks.
     pub fn step(actor: usize, t: usize, terminated: bool, truncated: bool) -> Transition {
@@ -406,6 +797,12 @@ pub(crate) mod tests {
         ));
         assert_eq!(s.len(), 0);
         assert!(Storage::new(0, 2.into(), ActionSpec::Discrete).is_err());
+        let images = ObsLayout {
+            vector: 0,
+            pixels: 1,
+        };
+        let most = (u32::MAX / 2) as usize;
+        assert!(Storage::new(most + 1, images, ActionSpec::Discrete).is_err());
     }
 
     #[test]
