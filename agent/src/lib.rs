@@ -31,6 +31,7 @@ pub mod sac;
 pub mod schedule;
 pub mod target_net;
 pub mod td;
+pub mod tensorboard;
 pub mod train;
 
 pub use error::{Error, Result};
