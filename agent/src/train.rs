@@ -127,7 +127,8 @@ impl Trainer {
         };
         run.write_config(&cfg)?;
 
-        let servers = Servers::connect(&args.remote, Some(&run.server_log())).await?;
+        let workers = cfg.actors + cfg.eval_episodes;
+        let servers = Servers::connect(&args.remote, Some(&run.server_log()), workers).await?;
         // Removed on exit; a test or a user can see which server this run owns.
         let pid_file = match (servers.local_pid(), servers.local_url()) {
             (Some(pid), Some(url)) => Some(PidFile::write(run.server_pid(), pid, url)?),

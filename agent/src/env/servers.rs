@@ -32,9 +32,23 @@ impl Servers {
     /// The `remote` servers, or a local server on a free loopback port when
     /// there are none (its stderr appended to `log_file` when given). Every
     /// server must accept the token and speak this agent's protocol version.
-    pub async fn connect(remote: &Remote, log_file: Option<&Path>) -> Result<Servers> {
+    /// `workers`: the most env worker processes the run's instances may ask
+    /// for at once; a local server, the run's own, is started with room for
+    /// them (its default cap, 4 per core, would refuse a 10-copy evaluation
+    /// of a heavy env on 2 cores).
+    pub async fn connect(
+        remote: &Remote,
+        log_file: Option<&Path>,
+        workers: usize,
+    ) -> Result<Servers> {
         let (local, clients) = if remote.urls.is_empty() {
-            let mut builder = LocalServer::builder().arg("--log-level").arg("warning");
+            let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+            let cap = workers.max(4 * cores);
+            let mut builder = LocalServer::builder()
+                .arg("--log-level")
+                .arg("warning")
+                .arg("--max-worker-processes")
+                .arg(cap.to_string());
             if let Some(path) = log_file {
                 builder = builder.log_file(path);
             }

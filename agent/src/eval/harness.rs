@@ -59,7 +59,7 @@ pub async fn run(args: EvalArgs) -> Result<()> {
         );
         std::fs::create_dir_all(dir).with_context(|| format!("create {}", dir.display()))?;
     }
-    let servers = Servers::connect(&args.remote, None).await?;
+    let servers = Servers::connect(&args.remote, None, args.episodes).await?;
     let mut outcomes = Vec::with_capacity(pairs);
     for ckpt in &checkpoints {
         let own = std::slice::from_ref(&ckpt.config.env_id);
