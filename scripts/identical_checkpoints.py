@@ -6,7 +6,7 @@ learner files' tensors compared name by name, byte for byte.
 Usage (from the repository root; OLD and NEW are built `agent` binaries,
 copied aside so that rebuilding does not change them under the runs):
 
-    .venv/bin/python scripts/identical_checkpoints.py OLD NEW [--out DIR]
+    .venv/bin/python scripts/identical_checkpoints.py OLD NEW [--out DIR] [--only PREFIX ...]
 
 Exits non-zero if any tensor differs. Header metadata is not compared (it
 records the binary's own format).
@@ -54,11 +54,18 @@ def learner_file(run: Path) -> Path:
     return next((run / "checkpoints" / latest).glob("*.safetensors"))
 
 
+def synchronous(agent: Path) -> list[str]:
+    """`--overlap off` for a binary that has it: the synchronous loop is the
+    one every binary before it ran, whatever its default."""
+    help_text = subprocess.run([str(agent), "train", "--help"], capture_output=True, text=True).stdout
+    return ["--overlap", "off"] if "--overlap" in help_text else []
+
+
 def train(agent: Path, name: str, out: Path) -> Path:
     run = out / name
     if not (run / "done").exists():
         out.mkdir(parents=True, exist_ok=True)
-        cmd = [str(agent), "train", "--run-dir", str(run), "--seed", "3", *RUNS[name]]
+        cmd = [str(agent), "train", "--run-dir", str(run), "--seed", "3", *RUNS[name], *synchronous(agent)]
         with (out / f"{name}.log").open("w") as log:
             env = {**os.environ, "RAYON_NUM_THREADS": "1"}
             subprocess.run(cmd, check=True, stdout=log, stderr=log, env=env)
@@ -71,9 +78,14 @@ def main() -> int:
     ap.add_argument("old", type=Path)
     ap.add_argument("new", type=Path)
     ap.add_argument("--out", type=Path, default=Path("/tmp/identical-checkpoints"))
+    ap.add_argument("--only", nargs="+", metavar="PREFIX",
+                    help="run only the runs whose name starts with one of these (e.g. px-)")
     args = ap.parse_args()
+    names = [n for n in RUNS if not args.only or n.startswith(tuple(args.only))]
+    if not names:
+        ap.error(f"no run starts with {args.only}; runs: {', '.join(RUNS)}")
     differ = 0
-    for name in RUNS:
+    for name in names:
         a = tensors(learner_file(train(args.old, name, args.out / "old")))
         b = tensors(learner_file(train(args.new, name, args.out / "new")))
         same = a.keys() == b.keys() and all(a[k] == b[k] for k in a)

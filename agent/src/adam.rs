@@ -117,6 +117,7 @@ impl Adam {
 
     /// One step from explicit gradients, `grads[i]` for `params()[i]`.
     pub fn step_with(&mut self, grads: &[Option<Tensor>]) -> Result<Option<f64>> {
+        let _t = crate::timing::span(crate::timing::Part::Optimizer);
         if grads.len() != self.params.len() {
             return Err(Error::Shape(format!(
                 "{} gradients for {} parameters",

@@ -59,6 +59,27 @@ impl Named {
         self.0.push((name, var.clone()));
     }
 
+    /// Sets each of these `Var`s whose name `keep` accepts from `src`'s of
+    /// the same name: `src` is a learner built from the same setup.
+    pub fn copy_from(&self, src: &Named, keep: impl Fn(&str) -> bool) -> Result<()> {
+        if self.0.len() != src.0.len() {
+            return Err(Error::Shape(format!(
+                "{} tensors to copy from {}",
+                self.0.len(),
+                src.0.len()
+            )));
+        }
+        for ((name, dst), (src_name, src)) in self.0.iter().zip(&src.0) {
+            if name != src_name {
+                return Err(Error::Shape(format!("{name} copied from {src_name}")));
+            }
+            if keep(name) {
+                dst.set(src.as_tensor())?;
+            }
+        }
+        Ok(())
+    }
+
     /// Writes the tensors and `meta` to `path` (see [`save`]).
     pub fn save<M: Serialize>(&self, path: &Path, meta: &M) -> Result<()> {
         let tensors: Vec<(String, Tensor)> = self

@@ -479,6 +479,10 @@ impl<N: Net + Send + 'static> Learner for Dqn<N> {
         Dqn::save(self, path)
     }
 
+    fn named(&self) -> Named {
+        Dqn::<N>::named(self)
+    }
+
     fn q_values(&self, obs: &[f32], rows: usize) -> Option<Result<Vec<f32>>> {
         Some(self.q_values_on(obs, &[], rows))
     }

@@ -32,6 +32,7 @@ pub mod schedule;
 pub mod target_net;
 pub mod td;
 pub mod tensorboard;
+pub mod timing;
 pub mod train;
 
 pub use error::{Error, Result};

@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 
-use agent::config::{Algo, TrainConfig};
+use agent::config::{Algo, Overlap, TrainConfig};
 use agent::{env, eval, presets, progress, run_dir::RunDir, train};
 
 #[global_allocator]
@@ -82,6 +82,11 @@ struct TrainCli {
     /// transitions per training round where one adds one. Default: 1.
     #[arg(long)]
     actors: Option<usize>,
+    /// on: each round of updates runs on its own thread while the actors
+    /// step on with the parameters from before it; off: act, step, store,
+    /// update in turn (Algorithm 1 as written). Default: the config's.
+    #[arg(long, value_enum)]
+    overlap: Option<Overlap>,
     /// Start from a preset of the paper (see `agent presets`): grid-world,
     /// classic-control (Table III), robot-2d, dm-control, robotic-grasping
     /// (Table VIII; from pixels).
@@ -302,6 +307,7 @@ async fn train_command(t: TrainCli) -> Result<()> {
         fmt_opt(summary.final_eval),
         fmt_opt(summary.best_eval)
     );
+    print!("{}", summary.time_breakdown);
     Ok(())
 }
 
@@ -379,6 +385,7 @@ fn resolve(t: &TrainCli) -> Result<(TrainConfig, PathBuf, bool)> {
         total_episodes <- t.episodes,
         seed <- t.seed,
         actors <- t.actors,
+        overlap <- t.overlap,
         td.gamma <- t.gamma,
         batch_size <- t.batch_size,
         buffer_size <- t.buffer_size,

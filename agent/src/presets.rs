@@ -178,9 +178,10 @@ gamma = 0.99
 lr = 1e-3  # BT DQN on RobotGraspDiscrete-v0 (Table II net)
 actor_lr = 1e-3
 critic_lr = 1e-3
-# Table VIII says 1e6, but a transition holds two 84x84x3 uint8 frames
-# (obs and next_obs, 42,336 bytes): 1e6 would take 39 GiB, 150,000 take
-# 5.9 GiB, inside 8 GiB. frame_stack = k multiplies the frames by k.
+# Table VIII says 1e6, but an 84x84x3 uint8 frame is 21,168 bytes, kept
+# once per transition (agent/REPLAY.md): 1e6 would take 20 GiB, 150,000
+# take 3.0 GiB (5.9 at most, with one-step episodes), inside 8 GiB.
+# frame_stack = k multiplies the frames by k.
 buffer_size = 150000
 batch_size = 100
 actor_hidden = [256, 256]  # Table VI
@@ -437,7 +438,8 @@ mod tests {
     }
 
     /// Table VIII's grasping column, from pixels, with the buffer capped so
-    /// that its frames (obs and next_obs, uint8) fit in 8 GiB.
+    /// that its frames fit in 8 GiB even at their most (two a transition,
+    /// one-step episodes).
     #[test]
     fn robotic_grasping_preset_is_pixels_within_8_gib() {
         let g = TrainConfig::default()

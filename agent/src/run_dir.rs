@@ -4,6 +4,7 @@
 //! RUN/config.toml              the resolved config
 //! RUN/metrics.jsonl            episode, interval and eval records
 //! RUN/learning_curve.png       redrawn at every evaluation
+//! RUN/tb/events.out.tfevents.* TensorBoard scalars of those records (metrics.rs)
 //! RUN/env-server.log           the local env-server's stderr
 //! RUN/env-server.pid           pid and URL of the local env-server while it runs
 //! RUN/checkpoints/step-N/      the learner (<learner>.safetensors), state.json, config.toml,
@@ -45,6 +46,9 @@ pub struct TrainState {
     pub next_log_at: u64,
     pub next_eval_at: u64,
     pub next_checkpoint_at: u64,
+    /// With overlap: the learner thread's RNG (states saved before it existed load without).
+    #[serde(default)]
+    pub learner_rng: Option<Pcg64>,
     pub best_eval: Option<f64>,
     pub last_eval: Option<f64>,
     /// Training wall time before this process (resumed runs add theirs).
@@ -241,6 +245,7 @@ mod tests {
             next_log_at: 2,
             next_eval_at: 3,
             next_checkpoint_at: 4,
+            learner_rng: Some(Pcg64::seed_from_u64(8)),
             best_eval: Some(1.5),
             last_eval: None,
             elapsed_s: 0.5,

@@ -462,6 +462,10 @@ impl Learner for Sac {
     fn save(&self, path: &Path) -> Result<()> {
         Sac::save(self, path)
     }
+
+    fn named(&self) -> Named {
+        Sac::named(self)
+    }
 }
 
 #[cfg(test)]

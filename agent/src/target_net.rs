@@ -197,7 +197,10 @@ impl<N: Net> TargetNet<N> {
     /// Blends or copies the target if the schedule says so after update `count`.
     pub fn follow(&self, schedule: &TargetUpdate, count: u64) -> Result<()> {
         match schedule.due(count) {
-            Some(eta) => self.target.blend_from(&self.online, eta),
+            Some(eta) => {
+                let _t = crate::timing::span(crate::timing::Part::Target);
+                self.target.blend_from(&self.online, eta)
+            }
             None => Ok(()),
         }
     }

@@ -3,25 +3,34 @@
 //! goes into the replay buffer (which evicts the oldest beyond N_m), and one
 //! learner samples batches, updates its networks and their targets, and
 //! feeds TD errors back to the prioritised samplers. Around it: metrics,
-//! evaluation, checkpoints, plot.
+//! evaluation, checkpoints, plot, and the time each part took (`timing.rs`).
+//!
+//! Acting overlapped with learning (`overlap = "on"`): a due round of
+//! updates goes to the learner's thread with the buffer as it stands, and
+//! the actors step the next `train_freq` vector steps beside it with an
+//! acting copy of the learner's nets from before the round (one round
+//! old). Their transitions wait in `pending` and enter the buffer when the
+//! round is back, before the next one starts; evaluations, checkpoints and
+//! the grid world's Q error wait for the round in flight. With `off` the
+//! loop is the synchronous one, bit for bit.
 
 use std::collections::VecDeque;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result};
+use anyhow::{anyhow, Context, Result};
 use indicatif::ProgressBar;
 use rand::SeedableRng;
 use rand_pcg::Pcg64;
 use serde_json::json;
 
 use crate::augment::RandomShift;
-use crate::config::TrainConfig;
+use crate::config::{Overlap, TrainConfig};
 use crate::env::{
     EnvShape, Failover, GaveUp, Observations, Remote, Role, Servers, VecEnv, VecStep,
 };
 use crate::eval::{self, greedy_episodes};
-use crate::learner::{Exploration, Learner, Rows, RunPoint};
+use crate::learner::{follow_for_acting, Exploration, Learner, Rows, RunPoint};
 use crate::metrics::{summary, Metrics};
 use crate::obs_norm::ObsNorm;
 use crate::plot::{self, Curves};
@@ -29,6 +38,7 @@ use crate::progress;
 use crate::q_error::QTable;
 use crate::replay::{self, Actions, Batch, Progress, Replay, Transition};
 use crate::run_dir::{Checkpoint, RunDir, TrainState};
+use crate::timing::{self, Part, Tally, Timings};
 
 pub struct TrainArgs {
     pub config: TrainConfig,
@@ -51,6 +61,8 @@ pub struct Summary {
     pub final_eval: Option<f64>,
     pub best_eval: Option<f64>,
     pub steps_per_s: f64,
+    /// Where the wall time went (`Timings::table`), for stdout.
+    pub time_breakdown: String,
 }
 
 /// Seed offsets, so that the actors, the evaluation env, a resumed run's
@@ -58,9 +70,14 @@ pub struct Summary {
 const EVAL_SEED_OFFSET: u64 = 1_000_000_000;
 const RESUME_SEED_STRIDE: u64 = 7_919;
 const RECREATE_SEED_OFFSET: u64 = 2_000_000_000;
+/// The learner thread's RNG (sampling, TD3's smoothing) with overlap.
+const LEARNER_SEED_OFFSET: u64 = 3_000_000_000;
 
 pub async fn run(args: TrainArgs) -> Result<Summary> {
+    let begun = Instant::now();
     let mut t = Trainer::start(args).await?;
+    t.begun = begun;
+    t.timings.main.add(Part::Setup, begun.elapsed());
     if let Err(e) = t.train().await {
         return Err(t.abandon(e));
     }
@@ -79,23 +96,30 @@ struct Trainer {
     /// The actors' current observations, raw, `[K * obs_dim]` (and their
     /// images, uint8).
     obs: Observations,
-    learner: Box<dyn Learner>,
+    /// The learner and its buffer; `None` while a round is away.
+    learning: Option<Learning>,
+    /// With overlap: the round on the learner's thread.
+    away: Option<std::thread::JoinHandle<RoundDone>>,
+    /// With overlap: what the actors act with, the learner's nets as they
+    /// were before the round away.
+    actor: Option<Box<dyn Learner>>,
+    /// Transitions and cuts stored while a round is away, in their order.
+    pending: Vec<Pending>,
     state: TrainState,
-    buffer: Box<dyn Replay + Send>,
     /// Learning waits until the buffer holds this many transitions.
     warmup: usize,
     q_table: Option<QTable>,
     metrics: Metrics,
     bar: ProgressBar,
+    /// When `run` was called (the breakdown's wall starts there).
+    begun: Instant,
     started: Instant,
+    timings: Timings,
     start_step: u64,
     window: Window,
     recent: VecDeque<f64>,
     ep_return: Vec<f64>,
     ep_len: Vec<u64>,
-    batch: Batch,
-    /// `random_shift`'s augmentation of the batch's images.
-    augment: Option<RandomShift>,
     scratch: Vec<f32>,
     /// Refilled for every stored copy, so a step allocates nothing (a pixel
     /// transition is ~42 KB).
@@ -103,7 +127,7 @@ struct Trainer {
     last_eval_step: Option<u64>,
     // Dropped last: the local env-server stops with them.
     _pid_file: Option<PidFile>,
-    _servers: Servers,
+    servers: Servers,
 }
 
 impl Trainer {
@@ -206,11 +230,15 @@ impl Trainer {
         // The envs start new episodes, so those running at the checkpoint end there.
         buffer.cut_episodes();
         if layout.pixels > 0 {
-            // obs and next_obs both stored (agent/REPLAY.md).
-            let bytes = cfg.buffer_size as f64 * 2.0 * (layout.pixels + 4 * layout.vector) as f64;
+            // Each frame once: the total depends on how long episodes are (agent/REPLAY.md).
+            let gib = |len: f64| {
+                layout.bytes_at_capacity(cfg.buffer_size, len, cfg.actors) as f64
+                    / (1u64 << 30) as f64
+            };
             tracing::info!(
-                "a full replay buffer holds {:.2} GiB of observations",
-                bytes / (1u64 << 30) as f64
+                "a full replay buffer holds {:.2} GiB of observations ({:.2} GiB if every episode were one step)",
+                gib(f64::INFINITY),
+                gib(1.0)
             );
         }
         let warmup = (cfg.learning_starts as usize)
@@ -233,17 +261,37 @@ impl Trainer {
                 "random_shift needs image observations (observation = pixels or both)"
             ),
         };
+        let actor = match cfg.overlap {
+            Overlap::Off => None,
+            Overlap::On => {
+                let actor = build_learner(&cfg, &shape)?;
+                follow_for_acting(actor.as_ref(), learner.as_ref())?;
+                if state.learner_rng.is_none() {
+                    state.learner_rng = Some(Pcg64::seed_from_u64(cfg.seed + LEARNER_SEED_OFFSET));
+                }
+                Some(actor)
+            }
+        };
         let k = cfg.actors;
         Ok(Trainer {
             bar: progress::start(cfg.total_steps, state.step),
+            begun: Instant::now(),
             started: Instant::now(),
+            timings: Timings::new(cfg.overlap == Overlap::On),
             start_step: state.step,
             window: Window::new(state.step, state.updates),
             recent,
             ep_return: vec![0.0; k],
             ep_len: vec![0; k],
-            batch: Batch::new(layout, learner.action_spec()),
-            augment,
+            learning: Some(Learning {
+                batch: Batch::new(layout, learner.action_spec()),
+                augment,
+                learner,
+                buffer,
+            }),
+            away: None,
+            actor,
+            pending: Vec::new(),
             scratch: Vec::with_capacity(k * shape.obs_dim),
             transition: Transition {
                 obs: Vec::new(),
@@ -262,14 +310,12 @@ impl Trainer {
             eval_env,
             eval_failover: failover,
             obs,
-            learner,
             state,
-            buffer,
             warmup,
             q_table,
             metrics,
             _pid_file: pid_file,
-            _servers: servers,
+            servers,
         })
     }
 
@@ -288,26 +334,36 @@ impl Trainer {
     /// rounds, the interval log, an evaluation, a checkpoint.
     async fn iteration(&mut self) -> Result<()> {
         // Algorithm 1, line 3.
-        let how = self.learner.exploration(RunPoint {
+        let at = RunPoint {
             progress: fraction(&self.cfg, &self.state),
             learning: self.state.step >= self.cfg.learning_starts,
-        });
+        };
+        let t = Instant::now();
+        let how = self.acting().exploration(at);
         let actions = self.act(how)?;
+        self.timings.main.add(Part::Act, t.elapsed());
         // Lines 4-8.
         // Actors recreated after a lost server start from seeds no other
         // reset has used: actor i's at step t is offset + K t + i.
         let fresh_seed =
             self.cfg.seed + RECREATE_SEED_OFFSET + self.cfg.actors as u64 * self.state.step;
+        let t = Instant::now();
         let out = self.envs.step_replacing_lost(&actions, fresh_seed).await?;
+        self.timings.main.add(Part::Env, t.elapsed());
         self.record_server_events()?;
+        let t = Instant::now();
         self.store(&actions, &out)?;
         self.obs.vector.copy_from_slice(&out.obs.vector);
         self.obs.pixels.copy_from_slice(&out.obs.pixels);
         if let Some(n) = &mut self.state.obs_norm {
             n.update(&out.obs.vector);
         }
+        self.timings.main.add(Part::Store, t.elapsed());
         // Lines 9-15.
-        self.train_rounds()?;
+        match self.cfg.overlap {
+            Overlap::Off => self.train_rounds()?,
+            Overlap::On => self.send_round()?,
+        }
         let cfg = &self.cfg;
         self.eval_failover
             .rerun(
@@ -320,6 +376,7 @@ impl Trainer {
             .await?;
         self.record_server_events()?;
 
+        let t = Instant::now();
         self.bar
             .set_position(self.state.step.min(self.cfg.total_steps));
         if self.state.step >= self.state.next_log_at {
@@ -328,6 +385,7 @@ impl Trainer {
             }
             self.log(how)?;
         }
+        self.timings.main.add(Part::Log, t.elapsed());
         if self.state.step >= self.state.next_eval_at {
             while self.state.next_eval_at <= self.state.step {
                 self.state.next_eval_at += self.cfg.eval_interval;
@@ -344,14 +402,25 @@ impl Trainer {
     }
 
     /// The latest checkpoint, with the time run so far (and the buffer,
-    /// when `checkpoint_buffer` keeps it).
-    fn save_latest(&self) -> Result<()> {
+    /// when `checkpoint_buffer` keeps it), once the round away is back.
+    fn save_latest(&mut self) -> Result<()> {
+        self.settle()?;
+        let t = Instant::now();
         let mut snapshot = self.state.clone();
         snapshot.elapsed_s += self.started.elapsed().as_secs_f64();
-        let buffer: &dyn replay::Replay = self.buffer.as_ref();
+        let l = self.learning.as_ref().expect("settled");
+        let buffer: &dyn replay::Replay = l.buffer.as_ref();
         let kept = self.cfg.checkpoint_buffer.then_some(buffer);
         self.run
-            .save_latest(self.learner.as_ref(), kept, &snapshot, &self.cfg)
+            .save_latest(l.learner.as_ref(), kept, &snapshot, &self.cfg)?;
+        self.timings.main.add(Part::Checkpoint, t.elapsed());
+        Ok(())
+    }
+
+    /// The learner the actors act with: the acting copy with overlap, else
+    /// the learner itself.
+    fn acting(&mut self) -> &mut dyn Learner {
+        acting(&mut self.actor, &mut self.learning)
     }
 
     /// One action per actor, from the normalised observations.
@@ -366,7 +435,28 @@ impl Trainer {
             pixels: &self.obs.pixels,
             rows: self.cfg.actors,
         };
-        Ok(self.learner.explore(obs, how, &mut self.state.rng)?)
+        let learner = acting(&mut self.actor, &mut self.learning);
+        Ok(learner.explore(obs, how, &mut self.state.rng)?)
+    }
+
+    /// Actor `i`'s transition (`self.transition`) into the buffer, or into
+    /// `pending` while the round is away.
+    fn push(&mut self, i: usize) -> Result<()> {
+        match &mut self.learning {
+            Some(l) => {
+                l.buffer.push(i, &self.transition)?;
+            }
+            None => self.pending.push(Pending::Push(i, self.transition.clone())),
+        }
+        Ok(())
+    }
+
+    /// Actor `i`'s episode ends at its last stored step, as truncated.
+    fn truncate(&mut self, i: usize) {
+        match &mut self.learning {
+            Some(l) => l.buffer.truncate(i),
+            None => self.pending.push(Pending::Truncate(i)),
+        }
     }
 
     /// Pushes each copy's real transition (never an autoreset step, nor
@@ -377,8 +467,7 @@ impl Trainer {
         let p = self.envs.shape.layout().pixels;
         for i in 0..self.cfg.actors {
             if let Some(server) = &out.lost[i] {
-                // Its episode ends at its last stored step, as truncated.
-                self.buffer.truncate(i);
+                self.truncate(i);
                 if self.ep_len[i] > 0 {
                     self.end_episode(i, false, true, Some(server))?;
                 }
@@ -396,12 +485,13 @@ impl Trainer {
             t.reward = out.reward[i] as f32;
             t.terminated = out.terminated[i];
             t.truncated = out.truncated[i];
-            self.buffer.push(i, t)?;
+            let reward = t.reward as f64;
+            let (terminated, truncated) = (t.terminated, t.truncated);
+            self.push(i)?;
             self.state.step += 1;
-            self.ep_return[i] += t.reward as f64;
+            self.ep_return[i] += reward;
             self.ep_len[i] += 1;
-            if t.ends_episode() {
-                let (terminated, truncated) = (t.terminated, t.truncated);
+            if terminated || truncated {
                 self.end_episode(i, terminated, truncated, None)?;
             }
         }
@@ -434,7 +524,7 @@ impl Trainer {
         self.recent.push_back(self.ep_return[i]);
         self.ep_return[i] = 0.0;
         self.ep_len[i] = 0;
-        self.learner.end_episode(i);
+        self.acting().end_episode(i);
         Ok(())
     }
 
@@ -472,37 +562,115 @@ impl Trainer {
     }
 
     /// `gradient_steps` updates every `train_freq` vector steps once
-    /// learning starts: sample -> update (targets by their schedule) ->
-    /// priorities.
+    /// learning starts, here and now (`Learning::round`).
     fn train_rounds(&mut self) -> Result<()> {
         let cfg = &self.cfg;
+        let l = self
+            .learning
+            .as_mut()
+            .expect("without overlap it stays here");
         while self.state.step >= self.state.next_train_at {
             self.state.next_train_at += cfg.train_every();
-            if self.state.step < cfg.learning_starts || self.buffer.len() < self.warmup {
+            if self.state.step < cfg.learning_starts || l.buffer.len() < self.warmup {
                 continue;
             }
             let progress = replay_progress(cfg, &self.state);
-            for _ in 0..cfg.gradient_steps {
-                self.buffer.sample_into(
-                    cfg.batch_size,
-                    &mut self.state.rng,
-                    progress,
-                    &mut self.batch,
-                )?;
-                if let Some(n) = &self.state.obs_norm {
-                    n.apply(&mut self.batch.obs);
-                    n.apply(&mut self.batch.next_obs);
-                }
-                if let Some(a) = &mut self.augment {
-                    a.apply(&mut self.batch.pixels, &mut self.state.rng);
-                    a.apply(&mut self.batch.next_pixels, &mut self.state.rng);
-                }
-                let stats = self.learner.update(&self.batch, &mut self.state.rng)?;
-                self.buffer
-                    .update_priorities(&self.batch.indices, &stats.td_errors)?;
-                self.window.add(&stats);
+            l.round(
+                cfg.gradient_steps,
+                cfg.batch_size,
+                progress,
+                self.state.obs_norm.as_ref(),
+                &mut self.state.rng,
+                &mut self.window.sums,
+                &mut self.timings.learner,
+            )?;
+            self.state.updates = l.learner.updates();
+        }
+        Ok(())
+    }
+
+    /// With overlap: once a round is due, the last one is taken back
+    /// (`settle`), and the updates now due go to the learner's thread.
+    fn send_round(&mut self) -> Result<()> {
+        if self.state.step < self.state.next_train_at {
+            return Ok(());
+        }
+        self.settle()?;
+        let cfg = &self.cfg;
+        let mut l = self.learning.take().expect("settled");
+        let mut updates = 0;
+        while self.state.step >= self.state.next_train_at {
+            self.state.next_train_at += cfg.train_every();
+            if self.state.step >= cfg.learning_starts && l.buffer.len() >= self.warmup {
+                updates += cfg.gradient_steps;
             }
-            self.state.updates = self.learner.updates();
+        }
+        if updates == 0 {
+            self.learning = Some(l);
+            return Ok(());
+        }
+        let progress = replay_progress(cfg, &self.state);
+        let norm = self.state.obs_norm.clone();
+        let mut rng = self.state.learner_rng.take().expect("seeded with overlap");
+        let batch_size = cfg.batch_size;
+        let away = std::thread::Builder::new()
+            .name("learner".into())
+            .spawn(move || {
+                let (mut sums, mut tally) = (Sums::default(), Tally::default());
+                let result = l.round(
+                    updates,
+                    batch_size,
+                    progress,
+                    norm.as_ref(),
+                    &mut rng,
+                    &mut sums,
+                    &mut tally,
+                );
+                tally.merge(&timing::take_spans());
+                RoundDone {
+                    learning: l,
+                    rng,
+                    sums,
+                    tally,
+                    result,
+                }
+            })
+            .context("start the learner's thread")?;
+        self.away = Some(away);
+        Ok(())
+    }
+
+    /// Waits for the round away, then stores what the actors did meanwhile
+    /// and gives the acting copy the new parameters.
+    fn settle(&mut self) -> Result<()> {
+        let Some(away) = self.away.take() else {
+            return Ok(());
+        };
+        let t = Instant::now();
+        let done = away
+            .join()
+            .map_err(|_| anyhow!("the learner's thread panicked"))?;
+        self.timings.main.add(Part::LearnerWait, t.elapsed());
+        self.state.learner_rng = Some(done.rng);
+        self.timings.learner.merge(&done.tally);
+        self.window.sums.merge(&done.sums);
+        let l = self.learning.insert(done.learning);
+        done.result?;
+        self.state.updates = l.learner.updates();
+        let t = Instant::now();
+        for p in self.pending.drain(..) {
+            match p {
+                Pending::Push(i, transition) => {
+                    l.buffer.push(i, &transition)?;
+                }
+                Pending::Truncate(i) => l.buffer.truncate(i),
+            }
+        }
+        self.timings.main.add(Part::Store, t.elapsed());
+        if let Some(actor) = &self.actor {
+            let t = Instant::now();
+            follow_for_acting(actor.as_ref(), l.learner.as_ref())?;
+            self.timings.main.add(Part::Act, t.elapsed());
         }
         Ok(())
     }
@@ -510,12 +678,17 @@ impl Trainer {
     /// The interval record: losses, Q, exploration, throughput (and the grid
     /// world's Q error).
     fn log(&mut self, how: Exploration) -> Result<()> {
+        if self.q_table.is_some() {
+            self.settle()?;
+        }
         let state = &self.state;
         let mut record = self.window.record(state, how);
+        let learner = self.learning.as_ref().map(|l| l.learner.as_ref());
         let errors = self
             .q_table
             .as_ref()
-            .and_then(|t| t.errors(self.learner.as_ref(), state.obs_norm.as_ref()));
+            .zip(learner)
+            .and_then(|(t, l)| t.errors(l, state.obs_norm.as_ref()));
         if let (Some(table), Some(errors)) = (&self.q_table, errors) {
             let errors = errors?;
             let by_action: serde_json::Map<_, _> = table
@@ -555,7 +728,9 @@ impl Trainer {
     /// Greedy episodes on the evaluation env, in lockstep; a new best is checkpointed and
     /// the learning curve redrawn.
     async fn evaluate(&mut self) -> Result<()> {
-        let (cfg, learner) = (&self.cfg, self.learner.as_ref());
+        self.settle()?;
+        let (cfg, learner) = (&self.cfg, self.learning.as_ref().expect("settled"));
+        let learner = learner.learner.as_ref();
         let norm = self.state.obs_norm.as_ref();
         let t = Instant::now();
         // A lost server's evaluation is played again from its first episode.
@@ -573,6 +748,8 @@ impl Trainer {
             )
             .await?;
         self.record_server_events()?;
+        self.timings.main.add(Part::Eval, t.elapsed());
+        let logged = Instant::now();
         let (cfg, state) = (&self.cfg, &mut self.state);
         let returns = played.returns();
         let (mean, std, min, max) = summary(&returns);
@@ -580,6 +757,7 @@ impl Trainer {
             "kind": "eval", "step": state.step, "episodes_done": state.episodes,
             "mean_return": mean, "std_return": std, "min_return": min, "max_return": max,
             "eval_episodes": returns.len(), "seconds": t.elapsed().as_secs_f64(),
+            "returns": &returns,
         });
         let success_rate = played.success_rate();
         if let Some(rate) = success_rate {
@@ -594,10 +772,15 @@ impl Trainer {
             "evaluation"
         );
         state.last_eval = Some(mean);
+        self.timings.main.add(Part::Log, logged.elapsed());
         if state.best_eval.is_none_or(|b| mean > b) {
             state.best_eval = Some(mean);
-            self.run.save_best(self.learner.as_ref(), state, cfg)?;
+            let t = Instant::now();
+            let learner = self.learning.as_ref().expect("settled").learner.as_ref();
+            self.run.save_best(learner, state, cfg)?;
+            self.timings.main.add(Part::Checkpoint, t.elapsed());
         }
+        let drawn = Instant::now();
         let title = format!("{} on {}", cfg.algo(), cfg.env_id);
         let curves = Curves {
             title: &title,
@@ -608,6 +791,7 @@ impl Trainer {
         if let Err(e) = plot::draw(&self.run.curve(), &curves) {
             tracing::warn!("learning curve not drawn: {e:#}");
         }
+        self.timings.main.add(Part::Plot, drawn.elapsed());
         self.last_eval_step = Some(state.step);
         Ok(())
     }
@@ -620,6 +804,13 @@ impl Trainer {
         progress::finish();
         self.envs.close().await;
         self.eval_env.close().await;
+        self.timings.main.merge(&timing::take_spans());
+        let wall = self.begun.elapsed().as_secs_f64();
+        self.timings.server_cpu_s = self.servers.local_pid().and_then(timing::process_cpu_s);
+        let mut record = self.timings.record(wall);
+        record["kind"] = json!("timing");
+        record["step"] = json!(self.state.step);
+        self.metrics.write(record)?;
         let s = &self.state;
         let summary = Summary {
             steps: s.step,
@@ -629,8 +820,18 @@ impl Trainer {
             final_eval: s.last_eval,
             best_eval: s.best_eval,
             steps_per_s: (s.step - self.start_step) as f64 / seconds.max(1e-9),
+            time_breakdown: self.timings.table(wall),
         };
-        tracing::info!(?summary, "done");
+        tracing::info!(
+            steps = summary.steps,
+            episodes = summary.episodes,
+            updates = summary.updates,
+            final_eval = summary.final_eval,
+            best_eval = summary.best_eval,
+            steps_per_s = summary.steps_per_s,
+            wall_s = wall,
+            "done"
+        );
         Ok(summary)
     }
 }
@@ -651,6 +852,7 @@ impl TrainState {
             next_log_at: cfg.log_interval,
             next_eval_at: first(cfg.eval_interval),
             next_checkpoint_at: first(cfg.checkpoint_interval),
+            learner_rng: None,
             best_eval: None,
             last_eval: None,
             elapsed_s: 0.0,
@@ -744,11 +946,87 @@ async fn q_table_for(env: &VecEnv, cfg: &TrainConfig) -> Result<Option<QTable>> 
     Ok(q_star.map(|q| QTable::new(&q)).transpose()?)
 }
 
-/// Losses, Q and throughput since the last interval record.
-struct Window {
-    started: Instant,
-    step: u64,
-    updates: u64,
+/// The learner's half of a run, which a round with overlap takes to the
+/// learner's thread and back.
+struct Learning {
+    learner: Box<dyn Learner>,
+    buffer: Box<dyn Replay + Send>,
+    batch: Batch,
+    /// `random_shift`'s augmentation of the batch's images.
+    augment: Option<RandomShift>,
+}
+
+impl Learning {
+    /// `updates` times: sample -> update (targets by their schedule) ->
+    /// priorities.
+    #[allow(clippy::too_many_arguments)]
+    fn round(
+        &mut self,
+        updates: u64,
+        batch_size: usize,
+        progress: Progress,
+        norm: Option<&ObsNorm>,
+        rng: &mut Pcg64,
+        sums: &mut Sums,
+        tally: &mut Tally,
+    ) -> Result<()> {
+        for _ in 0..updates {
+            let t = Instant::now();
+            self.buffer
+                .sample_into(batch_size, rng, progress, &mut self.batch)?;
+            if let Some(n) = norm {
+                n.apply(&mut self.batch.obs);
+                n.apply(&mut self.batch.next_obs);
+            }
+            if let Some(a) = &mut self.augment {
+                a.apply(&mut self.batch.pixels, rng);
+                a.apply(&mut self.batch.next_pixels, rng);
+            }
+            tally.add(Part::Sample, t.elapsed());
+            let stats = tally.time(Part::Update, || self.learner.update(&self.batch, rng))?;
+            let t = Instant::now();
+            self.buffer
+                .update_priorities(&self.batch.indices, &stats.td_errors)?;
+            tally.add(Part::Priorities, t.elapsed());
+            sums.add(&stats);
+        }
+        Ok(())
+    }
+}
+
+/// What the learner's thread gives back.
+struct RoundDone {
+    learning: Learning,
+    rng: Pcg64,
+    sums: Sums,
+    tally: Tally,
+    result: Result<()>,
+}
+
+/// What the actors stored while a round was away.
+enum Pending {
+    Push(usize, Transition),
+    Truncate(usize),
+}
+
+/// The learner to act with: the acting copy when there is one.
+fn acting<'a>(
+    actor: &'a mut Option<Box<dyn Learner>>,
+    learning: &'a mut Option<Learning>,
+) -> &'a mut dyn Learner {
+    match actor {
+        Some(a) => a.as_mut(),
+        None => learning
+            .as_mut()
+            .expect("without overlap the learner stays here")
+            .learner
+            .as_mut(),
+    }
+}
+
+/// Sums of the updates' losses and Q values.
+#[derive(Default)]
+struct Sums {
     loss: f64,
     q: f64,
     n: u64,
@@ -756,20 +1034,7 @@ struct Window {
     actor_n: u64,
 }
 
-impl Window {
-    fn new(step: u64, updates: u64) -> Window {
-        Window {
-            started: Instant::now(),
-            step,
-            updates,
-            loss: 0.0,
-            q: 0.0,
-            n: 0,
-            actor_loss: 0.0,
-            actor_n: 0,
-        }
-    }
-
+impl Sums {
     fn add(&mut self, stats: &crate::td::UpdateStats) {
         self.loss += stats.loss as f64;
         self.q += stats.mean_q as f64;
@@ -780,14 +1045,42 @@ impl Window {
         }
     }
 
+    fn merge(&mut self, other: &Sums) {
+        self.loss += other.loss;
+        self.q += other.q;
+        self.n += other.n;
+        self.actor_loss += other.actor_loss;
+        self.actor_n += other.actor_n;
+    }
+}
+
+/// Losses, Q and throughput since the last interval record.
+struct Window {
+    started: Instant,
+    step: u64,
+    updates: u64,
+    sums: Sums,
+}
+
+impl Window {
+    fn new(step: u64, updates: u64) -> Window {
+        Window {
+            started: Instant::now(),
+            step,
+            updates,
+            sums: Sums::default(),
+        }
+    }
+
     /// DQN lines carry `epsilon`; DDPG / TD3 lines `critic_loss` (= `loss`),
     /// `actor_loss` and `noise_scale` (null while actions are uniform).
     fn record(&self, s: &TrainState, how: Exploration) -> serde_json::Value {
         let secs = self.started.elapsed().as_secs_f64().max(1e-9);
         let avg = |x: f64, n: u64| (n > 0).then(|| x / n as f64);
+        let w = &self.sums;
         let mut r = json!({
             "kind": "interval", "step": s.step, "episodes": s.episodes, "updates": s.updates,
-            "loss": avg(self.loss, self.n), "mean_q": avg(self.q, self.n),
+            "loss": avg(w.loss, w.n), "mean_q": avg(w.q, w.n),
             "updates_per_s": (s.updates - self.updates) as f64 / secs,
             "env_steps_per_s": (s.step - self.step) as f64 / secs,
         });
@@ -795,7 +1088,7 @@ impl Window {
             Exploration::Epsilon(eps) => r["epsilon"] = json!(eps),
             Exploration::Uniform | Exploration::Noise(_) | Exploration::Policy => {
                 r["critic_loss"] = r["loss"].clone();
-                r["actor_loss"] = json!(avg(self.actor_loss, self.actor_n));
+                r["actor_loss"] = json!(avg(w.actor_loss, w.actor_n));
                 r["noise_scale"] = match how {
                     Exploration::Noise(sigma) => json!(sigma),
                     _ => serde_json::Value::Null,

@@ -656,6 +656,10 @@ impl<N: Critic + Send + 'static> Learner for ActorCritic<N> {
     fn save(&self, path: &Path) -> Result<()> {
         ActorCritic::save(self, path)
     }
+
+    fn named(&self) -> Named {
+        ActorCritic::<N>::named(self)
+    }
 }
 
 /// `y_i = r_i + gamma * (1 - terminated_i) * q_next_i`: truncation

@@ -34,6 +34,20 @@ pub enum ObservationKind {
     Both,
 }
 
+/// Whether the actors step their envs while the learner updates
+/// (`train.rs`, "Acting overlapped with learning").
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Overlap {
+    /// Act, step, store, then the round of updates: Algorithm 1 as written.
+    /// Run configs written before overlap existed load with this.
+    #[default]
+    Off,
+    /// A round of updates runs on its own thread while the actors step on
+    /// with the parameters from before it (one round old).
+    On,
+}
+
 /// Every hyperparameter of a training run. Steps are environment steps
 /// (transitions, summed over actors) unless a field says otherwise.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -79,6 +93,10 @@ pub struct TrainConfig {
     pub train_freq: u64,
     /// Learner updates per training round.
     pub gradient_steps: u64,
+    /// `on`: each round of updates runs beside the next `train_freq` vector
+    /// steps, whose actions come from the parameters before that round.
+    #[serde(default)]
+    pub overlap: Overlap,
     /// Pixels: the learner's images are shifted by up to this many pixels
     /// each way, each image by its own draw (DrQ's random shift; 0: none, as
     /// the paper).
@@ -150,6 +168,7 @@ impl Default for TrainConfig {
             learning_starts: 1_000,
             train_freq: 1,
             gradient_steps: 1,
+            overlap: Overlap::Off,
             random_shift: 0,
             obs_norm: false,
             obs_norm_clip: 10.0,

@@ -176,7 +176,10 @@ impl VecEnv {
         fresh_seed: u64,
     ) -> Result<VecStep> {
         let mut out = VecStep::default();
-        for (s, result) in self.send(actions).await?.into_iter().enumerate() {
+        let http = crate::timing::span(crate::timing::Part::EnvHttp);
+        let results = self.send(actions).await?;
+        drop(http);
+        for (s, result) in results.into_iter().enumerate() {
             let e = match result {
                 Ok(r) => {
                     self.push(&mut out, s, r)?;

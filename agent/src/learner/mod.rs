@@ -19,6 +19,7 @@ use std::path::Path;
 use rand::Rng;
 
 use crate::actor_critic::{ActionBounds, ActorCriticConfig};
+use crate::checkpoint::Named;
 use crate::dqn::DqnConfig;
 use crate::env::{ActionSpace, EnvShape};
 use crate::replay::{ActionSpec, Actions, Batch};
@@ -54,11 +55,23 @@ pub trait Learner: Send {
     /// Writes nets, optimizer state and counters to one file, atomically.
     fn save(&self, path: &Path) -> Result<()>;
 
+    /// Every tensor [`Learner::save`] writes, by checkpoint name.
+    fn named(&self) -> Named;
+
     /// Online `Q(s, .)` of `rows` vector observations, row-major, for a
     /// learner that has one (the grid world's Q-error metric).
     fn q_values(&self, _obs: &[f32], _rows: usize) -> Option<Result<Vec<f32>>> {
         None
     }
+}
+
+/// Makes `actor`'s acting nets `learner`'s: every online net with its
+/// BatchNorm statistics, not the targets nor Adam's moments, which acting
+/// never reads. Both learners come from the same setup.
+pub fn follow_for_acting(actor: &dyn Learner, learner: &dyn Learner) -> Result<()> {
+    actor.named().copy_from(&learner.named(), |name| {
+        !name.contains("target.") && !name.contains("adam.")
+    })
 }
 
 /// Observations as a learner takes them: `rows` row-major f32 vectors
