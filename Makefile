@@ -87,7 +87,24 @@ bench-fleet: setup
 
 # The Rust server vs the Python server vs a TCP floor vs in-process gymnasium.
 bench-servers: setup
+	$(BUILD_RUST_SERVER)
 	$(PY) scripts/bench_servers.py
+
+# Whole runs: the time breakdown of CartPole-v1, Pendulum-v1 and the pixel
+# grasp with and without overlap (scripts/bench_run.py; about an hour here).
+bench-run: setup
+	$(PY) scripts/bench_run.py --agent $(AGENT)
+
+# Stable-Baselines3's DQN against ours on CartPole-v1, wall clock, in an
+# optional environment of its own (torch; never part of run or test).
+SB3_VENV ?= .venv-sb3
+$(SB3_VENV)/.installed: scripts/sb3/requirements.txt
+	$(PYTHON) -m venv $(SB3_VENV)
+	$(SB3_VENV)/bin/python -m pip install -q -r scripts/sb3/requirements.txt
+	touch $@
+
+bench-sb3: setup $(SB3_VENV)/.installed
+	$(PY) scripts/bench_sb3.py --agent $(AGENT) --sb3-python $(SB3_VENV)/bin/python
 
 # The learning experiments of docs/RESULTS.md (hours on 2 cores; complete runs are skipped).
 experiments: setup
