@@ -158,7 +158,9 @@ def test_an_endless_request_head_is_refused(start_server):
 
 
 def test_a_hung_worker_times_out_and_its_instance_can_be_deleted(start_server):
-    server = start_server("--call-timeout", "1")
+    # The deadline also covers the create, whose first async build starts the forkserver and
+    # imports gymnasium in it: 1 s was missed at a load average of 7.
+    server = start_server("--call-timeout", "5")
     c = server.client()
     iid = c.create("CartPole-v1", num_envs=1, vectorization="async", seed=0)
     c.reset(iid)
@@ -167,7 +169,7 @@ def test_a_hung_worker_times_out_and_its_instance_can_be_deleted(start_server):
     for pid in workers:
         os.kill(pid, signal.SIGSTOP)
     problem = _problem(c.post(f"/v1/instances/{iid}/step", {"action": [0]}), "env_timeout", 504)
-    assert problem["instance_id"] == iid and problem["timeout_s"] == 1.0
+    assert problem["instance_id"] == iid and problem["timeout_s"] == 5.0
     _gone(workers)  # killed: the thread waiting on its pipe is free
     assert c.ok("GET", f"/v1/instances/{iid}")["status"] == "broken"
     _problem(c.post(f"/v1/instances/{iid}/step", {"action": [0]}), "instance_broken", 409)
