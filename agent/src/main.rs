@@ -451,11 +451,11 @@ fn print_presets() {
     println!("# episode, so total_episodes ends the run and total_steps is only a cap.");
     println!("# Precedence: tuned env defaults < --preset < --config FILE < flags and --set.\n");
     for p in presets::PRESETS {
-        println!("[preset.{}]  # {}", p.name, p.about);
-        println!("{}", p.values);
+        println!("[preset.{}]  # {}", p.name, p.about());
+        println!("{}", p.text());
     }
     println!("# Tuned defaults, used when no preset is named (over the generic defaults below).\n");
-    for env in presets::TUNED_ENVS {
+    for (env, _) in presets::TUNED_ENVS {
         println!("[defaults.\"{env}\"]");
         println!("{}", presets::env_defaults(env));
     }

@@ -1,322 +1,140 @@
-//! The paper's presets (Tables III and VIII) and the tuned per-env defaults,
-//! each a partial TOML table laid over `TrainConfig::default()`.
+//! The paper's presets (Tables III and VIII) and the tuned per-env defaults:
+//! TOML files under `agent/presets/`, each a partial table laid over
+//! `TrainConfig::default()`. A file may name shared files in `extends`,
+//! merged before its own values (which never repeat theirs, so the printed
+//! chain is itself one table); a preset says what it is in `about`.
 //!
 //! A "training epoch" of Tables III and VIII is read as one episode: a preset sets
 //! `total_episodes` to the epoch count and `total_steps` to a cap of epochs x
 //! the env's longest episode, so the episode count ends the run and epsilon
 //! (`1 - progress`) reaches 0 with it.
 
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 
-use crate::config::TrainConfig;
+use crate::config::{merge, TrainConfig};
 
+/// Every file under `agent/presets/`, by its path there, compiled in.
+macro_rules! files {
+    ($($path:literal),* $(,)?) => {
+        &[$(($path, include_str!(concat!("../presets/", $path)))),*]
+    };
+}
+
+const FILES: &[(&str, &str)] = files![
+    "shared/actor-critic.toml",
+    "shared/epoch-schedule.toml",
+    "shared/table-iii.toml",
+    "shared/table-viii-dm-control.toml",
+    "shared/tuned-actor-critic.toml",
+    "grid-world.toml",
+    "classic-control.toml",
+    "robot-2d.toml",
+    "dm-control.toml",
+    "robotic-grasping.toml",
+    "sac.toml",
+    "env/CartPole-v1.toml",
+    "env/LunarLander-v3.toml",
+    "env/RobotGridWorld-v0.toml",
+    "env/Pendulum-v1.toml",
+    "env/Robot2DReach-v0.toml",
+    "env/dm_control-reacher-easy.toml",
+    "env/BipedalWalker-v3.toml",
+];
+
+/// A preset of the paper's tables (or ours), `--preset NAME`: `NAME.toml`.
 pub struct Preset {
     pub name: &'static str,
-    pub about: &'static str,
-    /// The values it sets, as TOML.
-    pub values: &'static str,
-}
-
-/// A preset's own head lines, then the Table III values all presets share.
-macro_rules! table_iii {
-    ($head:literal) => {
-        concat!(
-            $head,
-            r#"lr = 1e-4
-buffer_size = 10000
-batch_size = 64
-eps_start = 1.0  # epsilon = 1 - current_step / total_step
-eps_end = 0.0
-eps_fraction = 1.0
-hidden = [256, 256]  # Table I
-# ours (not in the paper):
-learning_starts = 1000
-train_freq = 1
-gradient_steps = 1
-target_update = "soft"
-target_eta = 0.005
-target_every = 1
-eval_interval = 20000
-checkpoint_interval = 20000
-log_interval = 5000
-"#
-        )
-    };
-}
-
-/// What Table VIII leaves open for DDPG / TD3, filled in the same way for
-/// its presets and the continuous envs' defaults (ours).
-macro_rules! actor_critic_common {
-    () => {
-        r#"algo = "bt-ddpg"
-train_freq = 1
-gradient_steps = 1
-loss = "mse"
-target_update = "soft"
-target_eta = 0.005
-target_every = 1  # value_update_interval
-noise = "gaussian"
-noise_sigma = 0.1
-noise_sigma_final = 0.1
-"#
-    };
-}
-
-/// The tuned Pendulum-v1 and Robot2DReach-v0 defaults (ours): their
-/// budget, gamma, widths and evaluation interval, the rest shared.
-macro_rules! tuned_actor_critic {
-    ($steps:literal, $gamma:literal, $hidden:literal, $eval_interval:literal) => {
-        concat!(
-            actor_critic_common!(),
-            concat!("total_steps = ", $steps, "\n"),
-            concat!("gamma = ", $gamma, "\n"),
-            concat!("actor_hidden = ", $hidden, "\n"),
-            concat!("critic_hidden = ", $hidden, "\n"),
-            concat!("eval_interval = ", $eval_interval, "\n"),
-            r#"actor_lr = 1e-3
-critic_lr = 1e-3
-buffer_size = 100000
-batch_size = 64
-learning_starts = 1000
-eval_episodes = 10
-checkpoint_interval = 5000
-log_interval = 1000
-"#
-        )
-    };
-}
-
-/// One column of Table VIII (gamma, learning rate, buffer, batch) with its
-/// nets (Table IV or V), for actor and critic alike.
-macro_rules! table_viii_column {
-    ($gamma:literal, $lr:literal, $buffer:literal, $batch:literal, $hidden:literal, $table:literal) => {
-        concat!(
-            concat!("gamma = ", $gamma, "\n"),
-            concat!("actor_lr = ", $lr, "\n"),
-            concat!("critic_lr = ", $lr, "\n"),
-            concat!("buffer_size = ", $buffer, "\n"),
-            concat!("batch_size = ", $batch, "\n"),
-            concat!("actor_hidden = ", $hidden, "  # ", $table, "\n"),
-            concat!("critic_hidden = ", $hidden, "\n"),
-        )
-    };
-}
-
-/// Table VIII's DM-Control column and Table V's nets.
-macro_rules! dm_control_values {
-    () => {
-        table_viii_column!("0.99", "1e-3", "1000000", "100", "[256, 256]", "Table V")
-    };
 }
 
 /// Tables III and VIII, with the values they leave open filled in (marked "ours").
 pub const PRESETS: &[Preset] = &[
-    Preset {
-        name: "grid-world",
-        about: "Table III, Robot Grid World: 7000 epochs (episodes of at most 100 steps)",
-        values: table_iii!(
-            r#"env_id = "RobotGridWorld-v0"
-env_kwargs = { start = [] }  # ours: a random start cell, so every cell is visited
-gamma = 0.9
-total_episodes = 7000
-total_steps = 700000  # cap: 7000 episodes x 100 steps
-"#
-        ),
-    },
-    Preset {
-        name: "classic-control",
-        about: "Table III, classic robot control (CartPole, LunarLander): 3000 epochs",
-        values: table_iii!(
-            r#"gamma = 0.99
-total_episodes = 3000
-total_steps = 1500000  # cap: 3000 episodes x 500 steps (CartPole-v1's limit)
-"#
-        ),
-    },
-    Preset {
-        name: "robot-2d",
-        about: "Table VIII, Robot 2D arm (Robot2DReach-v0, BT DDPG): 3000 epochs of 100 steps",
-        values: concat!(
-            r#"env_id = "Robot2DReach-v0"
-total_episodes = 3000
-total_steps = 300000  # cap: 3000 episodes x 100 steps
-"#,
-            // Table VIII's Robot 2D column and Table IV's nets.
-            table_viii_column!("0.9", "1e-4", "5000", "64", "[40, 30]", "Table IV"),
-            "# ours (not in the paper):\n",
-            actor_critic_common!(),
-            "learning_starts = 1000\neval_interval = 20000\ncheckpoint_interval = 20000\nlog_interval = 5000\n",
-        ),
-    },
-    Preset {
-        name: "dm-control",
-        about: "Table VIII, DM-Control (dm_control/reacher/easy; also --env BipedalWalker-v3): 3000 epochs",
-        values: concat!(
-            r#"env_id = "dm_control/reacher/easy"
-total_episodes = 3000
-total_steps = 4800000  # cap: 3000 episodes x 1600 steps (BipedalWalker's limit; reacher's is 1000)
-"#,
-            dm_control_values!(),
-            "# ours (not in the paper):\n",
-            actor_critic_common!(),
-            "learning_starts = 1000\neval_interval = 20000\ncheckpoint_interval = 20000\nlog_interval = 5000\n",
-        ),
-    },
-    Preset {
-        name: "robotic-grasping",
-        about: "Table VIII, robotic grasping from pixels (RobotGrasp-v0 with BT DDPG; --env RobotGraspDiscrete-v0 --algo bt-dqn; --env dm_control/manipulation/lift_brick_vision --set observation=state --set env_kwargs={}): 5000 epochs",
-        values: concat!(
-            r#"env_id = "RobotGrasp-v0"
-env_kwargs = { observe_block = false }  # the block is seen only in the image
-observation = "both"  # the 84x84 RGB frame beside the gripper's 4-vector
-pixel_size = 84
-grayscale = false
-frame_stack = 1
-total_episodes = 5000
-total_steps = 250000  # cap: 5000 episodes x 50 steps (the grasp tasks' time limit)
-gamma = 0.99
-lr = 1e-3  # BT DQN on RobotGraspDiscrete-v0 (Table II net)
-actor_lr = 1e-3
-critic_lr = 1e-3
-# Table VIII says 1e6, but an 84x84x3 uint8 frame is 21,168 bytes, kept
-# once per transition (agent/REPLAY.md): 1e6 would take 20 GiB, 150,000
-# take 3.0 GiB (5.9 at most, with one-step episodes), inside 8 GiB.
-# frame_stack = k multiplies the frames by k.
-buffer_size = 150000
-batch_size = 100
-actor_hidden = [256, 256]  # Table VI
-critic_hidden = [256, 256]
-"#,
-            "# ours (not in the paper):\n",
-            actor_critic_common!(),
-            "learning_starts = 1000\neval_interval = 10000\neval_episodes = 10\ncheckpoint_interval = 10000\nlog_interval = 2000\n",
-        ),
-    },
-    Preset {
-        name: "sac",
-        about: "SAC with Stable-Baselines3's defaults, on any Box env (not from the paper)",
-        values: r#"algo = "sac"
-actor_lr = 3e-4
-critic_lr = 3e-4
-actor_hidden = [256, 256]
-critic_hidden = [256, 256]
-buffer_size = 1000000
-batch_size = 256
-learning_starts = 100
-gamma = 0.99
-loss = "mse"
-target_update = "soft"
-target_eta = 0.005
-target_every = 1
-train_freq = 1
-gradient_steps = 1
-[sac]
-ent_coef_init = 1.0
-learn_ent_coef = true  # target entropy -dim(A)
-"#,
-    },
+    Preset { name: "grid-world" },
+    Preset { name: "classic-control" },
+    Preset { name: "robot-2d" },
+    Preset { name: "dm-control" },
+    Preset { name: "robotic-grasping" },
+    Preset { name: "sac" },
 ];
 
-/// Env ids with tuned defaults of their own.
-pub const TUNED_ENVS: &[&str] = &[
-    "CartPole-v1",
-    "LunarLander-v3",
-    "RobotGridWorld-v0",
-    "Pendulum-v1",
-    "Robot2DReach-v0",
-    "dm_control/reacher/easy",
-    "BipedalWalker-v3",
+/// Env ids with tuned defaults of their own, and their files (`/` is not a
+/// file name's).
+pub const TUNED_ENVS: &[(&str, &str)] = &[
+    ("CartPole-v1", "env/CartPole-v1.toml"),
+    ("LunarLander-v3", "env/LunarLander-v3.toml"),
+    ("RobotGridWorld-v0", "env/RobotGridWorld-v0.toml"),
+    ("Pendulum-v1", "env/Pendulum-v1.toml"),
+    ("Robot2DReach-v0", "env/Robot2DReach-v0.toml"),
+    ("dm_control/reacher/easy", "env/dm_control-reacher-easy.toml"),
+    ("BipedalWalker-v3", "env/BipedalWalker-v3.toml"),
 ];
 
-/// Tuned defaults per env id (what `train` uses when no preset is named), as TOML.
-pub fn env_defaults(env_id: &str) -> &'static str {
-    match env_id {
-        // SB3 rl-zoo's tuned DQN for CartPole-v1; its target sync every 10 env
-        // steps falls between training rounds, i.e. once per round of 128 updates.
-        "CartPole-v1" => {
-            r#"total_steps = 50000
-lr = 2.3e-3
-batch_size = 64
-buffer_size = 100000
-learning_starts = 1000
-gamma = 0.99
-train_freq = 256
-gradient_steps = 128
-target_update = "hard"
-target_every = 128
-eps_start = 1.0
-eps_end = 0.04
-eps_fraction = 0.16
-hidden = [256, 256]
-max_grad_norm = 10.0
-eval_interval = 2500
-eval_episodes = 20  # the target's measure: greedy, 20 episodes
-checkpoint_interval = 5000
-log_interval = 1000
-"#
+/// Keys of a file that describe it rather than set config values.
+const ABOUT: &str = "about";
+const EXTENDS: &str = "extends";
+
+fn source(path: &str) -> Result<&'static str> {
+    FILES
+        .iter()
+        .find(|(p, _)| *p == path)
+        .map(|(_, text)| *text)
+        .with_context(|| format!("no preset file {path:?}"))
+}
+
+/// A file's own table (its `about` and `extends` taken out) and its bases.
+fn parse(path: &str) -> Result<(toml::Table, Vec<String>)> {
+    let mut own: toml::Table = source(path)?
+        .parse()
+        .with_context(|| format!("agent/presets/{path} is not TOML"))?;
+    own.remove(ABOUT);
+    let bases = match own.remove(EXTENDS) {
+        None => Vec::new(),
+        Some(toml::Value::Array(names)) => names
+            .into_iter()
+            .map(|n| match n {
+                toml::Value::String(s) => Ok(s),
+                other => bail!("agent/presets/{path}: extends holds {other}, not a file name"),
+            })
+            .collect::<Result<_>>()?,
+        Some(other) => bail!("agent/presets/{path}: extends is {other}, not a list of files"),
+    };
+    Ok((own, bases))
+}
+
+/// A file's values with its bases' merged in; `Err` if it repeats a key of
+/// theirs (the printed chain would then not be one table).
+fn resolve(path: &str) -> Result<toml::Table> {
+    let (own, bases) = parse(path)?;
+    let mut table = toml::Table::new();
+    for base in &bases {
+        let values = resolve(base)?;
+        if let Some(key) = values.keys().find(|k| table.contains_key(*k)) {
+            bail!("agent/presets/{path}: {key} is set by two of its bases");
         }
-        // rl-zoo's tuned DQN for LunarLander; measured in docs/RESULTS.md (DQN 221 at 100k).
-        "LunarLander-v3" => {
-            r#"total_steps = 100000
-lr = 6.3e-4
-batch_size = 128
-buffer_size = 50000
-learning_starts = 0
-gamma = 0.99
-train_freq = 4
-gradient_steps = 4
-target_update = "hard"
-target_every = 250
-eps_start = 1.0
-eps_end = 0.1
-eps_fraction = 0.12
-hidden = [256, 256]
-eval_interval = 10000
-checkpoint_interval = 10000
-log_interval = 2000
-"#
-        }
-        // Table III's values but lr 1e-3 and a 20k-step budget: BT DQN's
-        // mean |Q - Q*| falls faster with it (docs/RESULTS.md, grid world).
-        "RobotGridWorld-v0" => {
-            r#"env_kwargs = { start = [] }
-gamma = 0.9
-total_steps = 20000
-lr = 1e-3
-buffer_size = 10000
-batch_size = 64
-learning_starts = 1000
-eps_start = 1.0
-eps_end = 0.0
-eps_fraction = 1.0
-eval_interval = 10000
-checkpoint_interval = 10000
-log_interval = 2000
-"#
-        }
-        // Measured here (docs/RESULTS.md, Pendulum-v1): DDPG, BT DDPG, TD3
-        // and BT TD3 all pass -200 mean greedy return by 20k steps with these.
-        "Pendulum-v1" => tuned_actor_critic!("20000", "0.98", "[128, 128]", "5000"),
-        // Table VIII's gamma and batch; lr, buffer, width and observation
-        // normalisation tuned on DDPG seed 0 (docs/notes/robot2d-tuning.md):
-        // with Table VIII's lr 1e-4, 5,000-transition buffer and 40-30 nets,
-        // no greedy episode ended within the 1 cm success radius by 50k steps.
-        "Robot2DReach-v0" => concat!(
-            tuned_actor_critic!("50000", "0.9", "[256, 256]", "2500"),
-            "obs_norm = true\n"
-        ),
-        "dm_control/reacher/easy" => concat!(
-            actor_critic_common!(),
-            dm_control_values!(),
-            "total_steps = 100000\nlearning_starts = 1000\neval_interval = 10000\ncheckpoint_interval = 10000\nlog_interval = 2000\n",
-        ),
-        "BipedalWalker-v3" => concat!(
-            actor_critic_common!(),
-            dm_control_values!(),
-            "total_steps = 300000\nlearning_starts = 10000\neval_interval = 20000\neval_episodes = 5\ncheckpoint_interval = 20000\nlog_interval = 5000\n",
-        ),
-        _ => "",
+        merge(&mut table, &values);
     }
+    if let Some(key) = own.keys().find(|k| table.contains_key(*k)) {
+        bail!("agent/presets/{path}: {key} repeats a value of its bases");
+    }
+    merge(&mut table, &own);
+    Ok(table)
+}
+
+/// A file's text as `agent presets` shows it: its bases' first, then its
+/// own lines, without `about` and `extends`.
+fn text(path: &str) -> Result<String> {
+    let (_, bases) = parse(path)?;
+    let mut out = String::new();
+    for base in &bases {
+        out += &text(base)?;
+    }
+    for line in source(path)?.lines() {
+        let key = line.split('=').next().map(str::trim);
+        if !(key == Some(ABOUT) || key == Some(EXTENDS)) {
+            out += line;
+            out.push('\n');
+        }
+    }
+    Ok(out)
 }
 
 pub fn find(name: &str) -> Result<&'static Preset> {
@@ -327,16 +145,55 @@ pub fn find(name: &str) -> Result<&'static Preset> {
 }
 
 impl Preset {
-    pub fn table(&self) -> toml::Table {
-        self.values
-            .parse()
-            .unwrap_or_else(|e| panic!("preset {} is not TOML: {e}", self.name))
+    fn file(&self) -> String {
+        format!("{}.toml", self.name)
     }
+
+    /// Its values, bases merged in.
+    pub fn table(&self) -> toml::Table {
+        resolve(&self.file()).unwrap_or_else(|e| panic!("preset {}: {e:#}", self.name))
+    }
+
+    /// Its `about` line.
+    pub fn about(&self) -> String {
+        let file = self.file();
+        let table: toml::Table = source(&file)
+            .and_then(|s| Ok(s.parse()?))
+            .unwrap_or_else(|e| panic!("preset {}: {e:#}", self.name));
+        table
+            .get(ABOUT)
+            .and_then(|v| v.as_str())
+            .unwrap_or_else(|| panic!("agent/presets/{file} has no about"))
+            .to_string()
+    }
+
+    /// Its values as the file and its bases write them, comments included.
+    pub fn text(&self) -> String {
+        text(&self.file()).unwrap_or_else(|e| panic!("preset {}: {e:#}", self.name))
+    }
+}
+
+fn env_file(env_id: &str) -> Option<&'static str> {
+    TUNED_ENVS
+        .iter()
+        .find(|(env, _)| *env == env_id)
+        .map(|(_, file)| *file)
+}
+
+/// Tuned defaults for `env_id` (what `train` uses when no preset is named)
+/// as their files write them; empty for an env without its own.
+pub fn env_defaults(env_id: &str) -> String {
+    env_file(env_id)
+        .map(|f| text(f).unwrap_or_else(|e| panic!("{env_id}: {e:#}")))
+        .unwrap_or_default()
 }
 
 /// `TrainConfig::default()` with the tuned values for `env_id`.
 pub fn defaults_for(env_id: &str) -> Result<TrainConfig> {
-    let mut layer: toml::Table = env_defaults(env_id).parse().expect("env defaults are TOML");
+    let mut layer = match env_file(env_id) {
+        Some(file) => resolve(file)?,
+        None => toml::Table::new(),
+    };
     layer.insert("env_id".into(), toml::Value::String(env_id.into()));
     TrainConfig::default().merged(&layer)
 }
@@ -344,6 +201,35 @@ pub fn defaults_for(env_id: &str) -> Result<TrainConfig> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every file parses, resolves with its bases and is used: by a preset,
+    /// an env's defaults or another file's `extends`.
+    #[test]
+    fn every_preset_file_parses_resolves_and_is_used() {
+        let mut used: Vec<String> = PRESETS.iter().map(|p| p.file()).collect();
+        used.extend(TUNED_ENVS.iter().map(|(_, f)| f.to_string()));
+        for (path, _) in FILES {
+            let (_, bases) = parse(path).unwrap();
+            resolve(path).unwrap_or_else(|e| panic!("{e:#}"));
+            used.extend(bases);
+        }
+        for (path, _) in FILES {
+            assert!(used.iter().any(|u| u == path), "{path} is used by nothing");
+        }
+        for p in PRESETS {
+            TrainConfig::default().merged(&p.table()).unwrap();
+            assert!(!p.about().is_empty());
+            let shown: toml::Table = p.text().parse().unwrap();
+            assert_eq!(shown, p.table(), "{}: the printed chain is its table", p.name);
+        }
+        for (env, file) in TUNED_ENVS {
+            defaults_for(env).unwrap();
+            let shown: toml::Table = env_defaults(env).parse().unwrap();
+            assert_eq!(shown, resolve(file).unwrap(), "{env}");
+        }
+        assert_eq!(env_defaults("Acrobot-v1"), "");
+        assert!(resolve("shared/missing.toml").is_err());
+    }
 
     #[test]
     fn presets_and_defaults_resolve() {
@@ -432,7 +318,7 @@ mod tests {
         for c in [&r2, &dm, &base] {
             assert!(c.learner.family().continuous, "{}", c.env_id);
         }
-        for env in TUNED_ENVS {
+        for (env, _) in TUNED_ENVS {
             assert_eq!(defaults_for(env).unwrap().env_id, *env);
         }
     }
