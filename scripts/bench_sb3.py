@@ -5,7 +5,7 @@ CartPole-v1 defaults, `agent presets`) and the same evaluation protocol (every
 2500 env steps and at the end, 20 greedy episodes on an env of its own).
 
 For each seed, in turn (the order alternating from seed to seed, so drift in the
-machine's load falls on both sides): SB3's DQN (`scripts/sb3/run_dqn.py`, in the
+machine's load falls on both sides): SB3's DQN (`scripts/sb3/run.py --algo dqn`, in the
 optional environment of scripts/sb3/requirements.txt) and `agent train --algo
 dqn` (and any further --algos), each in a subprocess of its own. Per run: the
 wall time around the subprocess, the run's own time (the agent's `timing`
@@ -26,10 +26,9 @@ The SB3 environment (not part of `make run` or `make test`):
     python3 -m venv .venv-sb3
     .venv-sb3/bin/python -m pip install -r scripts/sb3/requirements.txt
 
-Pass --agent-args with `=` (its value starts with a dash). Rounding: SB3 collects
-in whole rollouts of train_freq = 256 steps, so it runs up to 255 steps past
---steps (50176 for 50000) and one round of updates more; each record has the
-steps and updates it ran, and steps_per_s counts its own steps.
+Pass --agent-args with `=` (its value starts with a dash). SB3 stops at exactly
+--steps (scripts/sb3/run.py), as the agent does; each record has the steps and
+updates it ran, and steps_per_s counts its own steps.
 """
 
 from __future__ import annotations
@@ -57,7 +56,7 @@ ROOT = Path(__file__).resolve().parent.parent
 #: $AGENT_BIN picks another agent binary.
 AGENT = Path(os.environ.get("AGENT_BIN", ROOT / "target" / "release" / "agent"))
 SB3_PYTHON = Path(os.environ.get("SB3_PYTHON", ROOT / ".venv-sb3" / "bin" / "python"))
-SB3_RUNNER = ROOT / "scripts" / "sb3" / "run_dqn.py"
+SB3_RUNNER = ROOT / "scripts" / "sb3" / "run.py"
 OUT_JSON = ROOT / "docs" / "results" / "sb3-vs-agent-cartpole.json"
 ENV = "CartPole-v1"
 SB3 = "sb3-dqn"
@@ -114,7 +113,8 @@ def measure(cmd: list[str], stdout: Path, stderr: Path) -> dict:
 
 
 def run_sb3(args, seed: int, tmp: Path) -> dict:
-    cmd = [str(args.sb3_python), str(SB3_RUNNER), "--seed", str(seed), "--steps", str(args.steps),
+    cmd = [str(args.sb3_python), str(SB3_RUNNER), "--algo", "dqn", "--env", ENV, "--seed", str(seed),
+           "--steps", str(args.steps),
            "--eval-interval", str(args.eval_interval), "--eval-episodes", str(args.eval_episodes),
            "--threads", str(args.sb3_threads)]
     out, err = tmp / f"sb3-seed{seed}.out", tmp / f"sb3-seed{seed}.err"
@@ -124,7 +124,7 @@ def run_sb3(args, seed: int, tmp: Path) -> dict:
             "inner_wall_s": res["inner_wall_s"], "eval_s": res["eval_s"],
             "steps": res["steps"], "updates": res["updates"], "episodes": res["episodes"],
             "final_return": res["final_return"],
-            "eval_curve": [[e["step"], e["mean_return"]] for e in res["eval_curve"]],
+            "eval_curve": [[e["step"], e["mean"]] for e in res["evals"]],
             "steps_per_s": res["steps"] / m["wall_s"],
             "torch_num_threads": res["torch_num_threads"], "device": res["device"],
             "import_s": res["import_s"], "setup_s": res["setup_s"], "learn_s": res["learn_s"],
