@@ -3,25 +3,37 @@
 
 An experiment is a TOML file in scripts/experiments/defs/ (its name is the
 file's stem): tasks (env, budget, evaluation schedule, the normalising
-`random` and `reference` scores), each with arms (the `agent train` flags
-that make the arm), the evaluation seeds and any tuning seeds (never the
-same), and `[compare]`: which arm is a candidate against which base.
+`random` and `reference` scores), each with arms, the evaluation seeds and
+any tuning seeds (never the same), and `[compare]`: which arm is a
+candidate against which base. An arm is a list of `agent train` flags, or
+a table `{ sb3 = "dqn" }` (optionally `threads = N`): Stable-Baselines3's
+algorithm with rl-baselines3-zoo's hyperparameters for the env
+(scripts/sb3/run.py, run with $SB3_PYTHON or --sb3-python, default
+.venv-sb3/bin/python; without it SB3 arms are skipped, saying so).
 
-    .venv/bin/python scripts/experiments/harness.py run NAME [--jobs 2] [--agent PATH]
+    .venv/bin/python scripts/experiments/harness.py run NAME [--jobs 2] [--agent PATH] [--sb3-python PATH]
     .venv/bin/python scripts/experiments/harness.py report NAME
     .venv/bin/python scripts/experiments/harness.py random ENV_ID [--episodes 200]
 
-`run` trains every (task, arm, seed) whose record is missing (so it
-resumes a cut-short experiment) and writes each finished run's record at
-once: docs/results/runs/NAME/TASK-ARM-seedS.json, a few kilobytes (the
-evaluation points with every episode's return, the wall time and its
-breakdown, the agent's `--version` (its commit), the SHA-256 of the
-resolved config and the config itself). `report` reads only those records:
-per task and arm the final greedy return and the area under the evaluation
-curve (the mean of the evaluation means over the run: sample efficiency),
-both normalised as (x - random) / (reference - random); the interquartile
-mean over seeds with a stratified bootstrap 95% interval, and the
-probability that the candidate beats its base with its interval
+(`--defs DIR` and `--records DIR` before the command read the experiment
+files and the records elsewhere.) `run` trains every (task, arm, seed)
+whose record is missing (so it resumes a cut-short experiment) and writes
+each finished run's record at once: docs/results/runs/NAME/TASK-ARM-seedS.json,
+a few kilobytes. Every record has the evaluation points with every
+episode's return, the run's wall time on its own clock (`wall_s`) and
+around its process (`outer_wall_s`), `env_steps_per_s` (its env steps over
+`wall_s`), `peak_rss_mib` (the peak of its process tree's summed RSS,
+sampled every 0.5 s: the agent with its env-server, or SB3's one process;
+never below the top process's own peak from wait4) and
+`config_sha256`. An agent run's record adds the agent's `--version` (its
+commit), its resolved config and the timing breakdown; an SB3 run's, the
+versions (`sb3`, `versions`) and the hyperparameters it ran with in place
+of the config (config_sha256 is of their sorted JSON). `report` reads only
+those records: per task and arm the final greedy return and the area under
+the evaluation curve (the mean of the evaluation means over the run: sample
+efficiency), both normalised as (x - random) / (reference - random); the
+interquartile mean over seeds with a stratified bootstrap 95% interval, and
+the probability that the candidate beats its base with its interval
 (rliable). It prints Markdown and writes it to docs/results/NAME.md.
 `random` measures a uniform-action policy's mean return on a gymnasium env.
 """
@@ -35,6 +47,8 @@ import os
 import subprocess
 import sys
 import tempfile
+import threading
+import time
 import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -42,9 +56,15 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "scripts"))
+import procs  # noqa: E402  (scripts/procs.py)
+
 DEFS = Path(__file__).resolve().parent / "defs"
 RECORDS = ROOT / "docs" / "results" / "runs"
+SB3_RUNNER = ROOT / "scripts" / "sb3" / "run.py"
 BOOTSTRAP_REPS = 2_000
+#: Seconds between samples of a run's process-tree RSS.
+RSS_EVERY = 0.5
 
 
 def load(name: str) -> dict:
@@ -53,6 +73,11 @@ def load(name: str) -> dict:
     if overlap:
         raise SystemExit(f"{name}: seeds {sorted(overlap)} are both tuning and evaluation seeds")
     return exp
+
+
+def rel(path: Path) -> str:
+    """path from the repository root where it is inside it."""
+    return str(path.relative_to(ROOT)) if path.is_relative_to(ROOT) else str(path)
 
 
 def record_path(name: str, task: str, arm: str, seed: int) -> Path:
@@ -69,28 +94,89 @@ def runs(exp: dict) -> list[tuple[str, str, int]]:
     return out
 
 
-def train(agent: Path, name: str, exp: dict, task: str, arm: str, seed: int) -> Path:
+def measure(cmd: list[str], env: dict | None = None) -> tuple[str, float, float]:
+    """Run cmd to its end: its stdout, the wall time around it, and the peak RSS
+    of its process tree in MiB: the sum over the tree, sampled every RSS_EVERY s,
+    and never less than wait4's peak of the process itself (exact, teardown
+    included, but never below this process's own RSS when it forked: ~35 MiB)."""
+    peak, done = [0], threading.Event()
+    with tempfile.TemporaryFile("w+") as out, tempfile.TemporaryFile("w+") as err:
+        t0 = time.perf_counter()
+        p = subprocess.Popen(cmd, stdout=out, stderr=err, text=True, env=env)
+
+        def sample() -> None:  # never waits on p: wait4 below reaps it
+            while not done.wait(RSS_EVERY):
+                peak[0] = max(peak[0], procs.rss_kib(p.pid))
+
+        sampler = threading.Thread(target=sample, daemon=True)
+        sampler.start()
+        try:
+            _, status, usage = os.wait4(p.pid, 0)
+        finally:
+            done.set()
+        wall = time.perf_counter() - t0
+        p.returncode = os.waitstatus_to_exitcode(status)
+        sampler.join()
+        out.seek(0)
+        err.seek(0)
+        if p.returncode != 0:
+            raise RuntimeError(f"{' '.join(cmd)} exited {p.returncode}:\n{err.read()[-2000:]}")
+        return out.read(), wall, round(max(peak[0], usage.ru_maxrss) / 1024, 1)
+
+
+def is_sb3(spec) -> bool:
+    """An arm is a list of `agent train` flags or a table { sb3 = "dqn" } (scripts/sb3/run.py)."""
+    return isinstance(spec, dict)
+
+
+def train_agent(agent: Path, exp: dict, task: str, arm: str, seed: int) -> dict:
     t = exp["tasks"][task]
-    with tempfile.TemporaryDirectory(prefix=f"exp-{name}-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="exp-") as tmp:
         run = Path(tmp) / "run"
         cmd = [str(agent), "train", "--env", t["env"], "--steps", str(t["steps"]), "--seed", str(seed),
                "--run-dir", str(run), "--set", f"eval_interval={t['eval_interval']}",
                "--set", f"eval_episodes={t['eval_episodes']}", *t["arms"][arm]]
-        log = subprocess.run(cmd, capture_output=True, text=True, env={**os.environ, "RUST_LOG": "warn"})
-        if log.returncode != 0:
-            raise RuntimeError(f"{' '.join(cmd)} failed:\n{log.stderr[-2000:]}")
-        lines = [json.loads(l) for l in (run / "metrics.jsonl").read_text().splitlines()]
+        _, outer, rss = measure(cmd, env={**os.environ, "RUST_LOG": "warn"})
+        lines = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
         config = (run / "config.toml").read_text()
-    version = subprocess.run([str(agent), "--version"], capture_output=True, text=True).stdout.strip()
-    timing = next(l for l in lines if l["kind"] == "timing")
-    record = {
-        "experiment": name, "task": task, "arm": arm, "seed": seed, "env": t["env"], "steps": t["steps"],
+    version = subprocess.run([str(agent), "--version"], capture_output=True, text=True, check=True).stdout.strip()
+    timing = next(line for line in lines if line["kind"] == "timing")
+    return {
         "agent": version, "command": cmd[1:3] + [c for c in cmd[3:] if not c.startswith(tmp)],
         "config_sha256": hashlib.sha256(config.encode()).hexdigest(), "config": config,
-        "evals": [{"step": l["step"], "mean": l["mean_return"], "returns": l.get("returns"),
-                   "success_rate": l.get("success_rate")} for l in lines if l["kind"] == "eval"],
-        "wall_s": timing["wall_s"], "timing": timing,
+        "evals": [{"step": line["step"], "mean": line["mean_return"], "returns": line.get("returns"),
+                   "success_rate": line.get("success_rate")} for line in lines if line["kind"] == "eval"],
+        "wall_s": timing["wall_s"], "outer_wall_s": outer, "peak_rss_mib": rss,
+        "env_steps_per_s": timing["step"] / timing["wall_s"], "timing": timing,
     }
+
+
+def train_sb3(python: Path, exp: dict, task: str, arm: str, seed: int) -> dict:
+    t, spec = exp["tasks"][task], exp["tasks"][task]["arms"][arm]
+    cmd = [str(SB3_RUNNER.relative_to(ROOT)), "--algo", spec["sb3"], "--env", t["env"], "--seed", str(seed),
+           "--steps", str(t["steps"]), "--eval-interval", str(t["eval_interval"]),
+           "--eval-episodes", str(t["eval_episodes"]), *(["--threads", str(spec["threads"])] if "threads" in spec else [])]
+    out, outer, rss = measure([str(python), str(ROOT / cmd[0]), *cmd[1:]])
+    res = json.loads(out.strip().splitlines()[-1])
+    hyper = json.dumps(res["hyperparameters"], sort_keys=True)
+    return {
+        "sb3": res["system"], "versions": res["versions"], "command": cmd,
+        "config_sha256": hashlib.sha256(hyper.encode()).hexdigest(), "hyperparameters": res["hyperparameters"],
+        "evals": [{"step": e["step"], "mean": e["mean"], "returns": e["returns"], "success_rate": None}
+                  for e in res["evals"]],
+        # The run's own clock (from its first import), as the agent's timing record.
+        "wall_s": res["inner_wall_s"], "outer_wall_s": outer, "peak_rss_mib": rss,
+        "env_steps_per_s": res["steps"] / res["inner_wall_s"],
+        "timing": {k: res[k] for k in ("import_s", "setup_s", "learn_s", "eval_s", "torch_num_threads", "device")},
+    }
+
+
+def train(args: argparse.Namespace, name: str, exp: dict, task: str, arm: str, seed: int) -> Path:
+    t = exp["tasks"][task]
+    run = (train_sb3(args.sb3_python, exp, task, arm, seed) if is_sb3(t["arms"][arm])
+           else train_agent(args.agent, exp, task, arm, seed))
+    record = {"experiment": name, "task": task, "arm": arm, "seed": seed, "env": t["env"], "steps": t["steps"],
+              **run}
     path = record_path(name, task, arm, seed)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record, indent=1) + "\n")
@@ -101,10 +187,16 @@ def run_cmd(args: argparse.Namespace) -> int:
     exp = load(args.name)
     todo = [r for r in runs(exp) if not record_path(args.name, *r).exists()]
     print(f"{args.name}: {len(todo)} of {len(runs(exp))} runs to do", flush=True)
+    sb3 = [r for r in todo if is_sb3(exp["tasks"][r[0]]["arms"][r[1]])]
+    if sb3 and not args.sb3_python.exists():
+        print(f"skipping {len(sb3)} SB3 runs: {args.sb3_python} not found (create it with `python3 -m venv "
+              ".venv-sb3 && .venv-sb3/bin/python -m pip install -r scripts/sb3/requirements.txt`, or point "
+              "SB3_PYTHON or --sb3-python at one)", flush=True)
+        todo = [r for r in todo if r not in sb3]
 
     def one(r: tuple[str, str, int]) -> None:
-        path = train(args.agent, args.name, exp, *r)
-        print(f"done {path.relative_to(ROOT)}", flush=True)
+        path = train(args, args.name, exp, *r)
+        print(f"done {rel(path)}", flush=True)
 
     with ThreadPoolExecutor(args.jobs) as pool:
         list(pool.map(one, todo))
@@ -126,6 +218,13 @@ def scores(exp: dict, name: str, task: str, arm: str) -> tuple[np.ndarray, np.nd
         auc.append((float(np.mean(means)) - lo) / (hi - lo))
         seeds.append(s)
     return np.array(final), np.array(auc), seeds
+
+
+def provenance(rec: dict) -> str:
+    """The agent's commit, or the SB3 version, that made a record."""
+    if "sb3" in rec:
+        return f"SB3 {rec['versions']['stable_baselines3']}"
+    return rec["agent"].split("commit ")[-1].rstrip(")")
 
 
 def report_lines(name: str) -> list[str]:
@@ -156,7 +255,7 @@ def report_lines(name: str) -> list[str]:
                                                  random_state=np.random.RandomState(0))
             raw = ", ".join(f"{r['evals'][-1]['mean']:.0f}" for r in recs)
             wall = np.median([r["wall_s"] for r in recs])
-            commits = ", ".join(sorted({r["agent"].split("commit ")[-1].rstrip(")") for r in recs}))
+            commits = ", ".join(sorted({provenance(r) for r in recs}))
             lines.append(f"| {arm} | {len(seeds)} | {est['f'][0]:.3f} [{ci['f'][0][0]:.3f}, {ci['f'][1][0]:.3f}] | "
                          f"{est['a'][0]:.3f} [{ci['a'][0][0]:.3f}, {ci['a'][1][0]:.3f}] | {raw} | {wall:.0f} | {commits} |")
         lines.append("")
@@ -200,12 +299,18 @@ def random_cmd(args: argparse.Namespace) -> int:
 
 
 def main() -> int:
+    global DEFS, RECORDS
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--defs", type=Path, default=DEFS, help="the experiment files' folder (default: %(default)s)")
+    ap.add_argument("--records", type=Path, default=RECORDS, help="the records' folder (default: %(default)s)")
     sub = ap.add_subparsers(dest="command", required=True)
     r = sub.add_parser("run", help="train the runs whose records are missing")
     r.add_argument("name")
     r.add_argument("--jobs", type=int, default=1)
     r.add_argument("--agent", type=Path, default=Path(os.environ.get("AGENT_BIN", ROOT / "target/release/agent")))
+    r.add_argument("--sb3-python", type=Path, default=Path(os.environ.get("SB3_PYTHON", ROOT / ".venv-sb3/bin/python")),
+                   help="interpreter of scripts/sb3/requirements.txt's environment (default: $SB3_PYTHON or "
+                        ".venv-sb3/bin/python); SB3 arms are skipped without it")
     r.set_defaults(fn=run_cmd)
     p = sub.add_parser("report", help="the tables and intervals from the committed records alone")
     p.add_argument("name")
@@ -216,6 +321,7 @@ def main() -> int:
     q.add_argument("--episodes", type=int, default=200)
     q.set_defaults(fn=random_cmd)
     args = ap.parse_args()
+    DEFS, RECORDS = args.defs, args.records
     os.environ.setdefault("ENV_SERVER_PYTHON", str(ROOT / ".venv" / "bin" / "python"))
     return args.fn(args)
 
