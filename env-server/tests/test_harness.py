@@ -90,3 +90,112 @@ def test_sb3_arms_are_skipped_without_their_interpreter(tmp_exp: Path, tmp_path:
     assert harness.run_cmd(run_args("x", tmp_path / "missing" / "python")) == 0
     assert "skipping 1 SB3 runs" in capsys.readouterr().out
     assert not (tmp_path / "runs" / "x").exists()
+
+
+TUNED = """about = "x"
+eval_seeds = [0, 1]
+tuning_seeds = [100, 101, 102, 103]
+[tuning]
+key = "lr"
+values = [1e-4, 3e-4, 1e-3]
+arms = ["a", "b"]
+""" + TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0") + """\
+arms = { a = ["--algo", "dqn"], b = ["--algo", "bt-dqn"], c = ["--algo", "per-dqn"] }
+"""
+#: Per arm and value, each tuning seed's evaluation means (random 0, reference 100: AUC = mean / 100).
+#: a: 1e-4 has the best final return, 1e-3 the best mean AUC (one outlier seed), 3e-4 the best IQM
+#: of AUC; b: 1e-4 and 1e-3 tie.
+CURVES = {
+    ("a", 1e-4): [[0, 0, 60]] * 4,
+    ("a", 3e-4): [[30, 30, 30]] * 4,
+    ("a", 1e-3): [[0, 0, 0], [0, 0, 0], [10, 10, 10], [200, 200, 200]],
+    ("b", 1e-4): [[40, 40, 40]] * 4,
+    ("b", 3e-4): [[20, 20, 20]] * 4,
+    ("b", 1e-3): [[40, 40, 40]] * 4,
+}
+
+
+def write_tuning_records(exp: dict) -> None:
+    for (arm, v), curves in CURVES.items():
+        for seed, means in zip(exp["tuning_seeds"], curves, strict=True):
+            path = harness.tuning_path("x", exp, "cartpole", arm, v, seed)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps({"evals": [{"step": 1000 * (i + 1), "mean": m} for i, m in enumerate(means)],
+                                        "wall_s": 1.0}))
+
+
+def test_the_tuning_rule_takes_the_best_iqm_of_auc_and_the_earlier_value_of_a_tie(tmp_exp: Path) -> None:
+    (tmp_exp / "x.toml").write_text(TUNED)
+    exp = harness.load("x")
+    write_tuning_records(exp)
+    assert harness.tuning_path("x", exp, "cartpole", "a", 3e-4, 100).name == "cartpole-a-lr=0.0003-seed100.json"
+
+    best, table = harness.choose(exp, "x", "cartpole", "a")
+    assert best == 3e-4
+    assert table == {1e-4: (pytest.approx(0.2), 4), 3e-4: (pytest.approx(0.3), 4), 1e-3: (pytest.approx(0.05), 4)}
+    assert harness.choose(exp, "x", "cartpole", "b")[0] == 1e-4
+    # No choice until every value has every tuning seed.
+    harness.tuning_path("x", exp, "cartpole", "b", 3e-4, 103).unlink()
+    best, table = harness.choose(exp, "x", "cartpole", "b")
+    assert best is None and [n for _, n in table.values()] == [4, 3, 4]
+
+
+STAND_IN_AGENT = f"""#!{sys.executable}
+import json, sys
+from pathlib import Path
+if sys.argv[1] == "--version":
+    print("agent 0.0.0 (commit test123)")
+    sys.exit()
+args = sys.argv[2:]
+run = Path(args[args.index("--run-dir") + 1])
+run.mkdir(parents=True)
+(run / "config.toml").write_text(repr(args))
+lines = [{{"kind": "eval", "step": s, "mean_return": 50.0, "returns": [50.0]}} for s in (1000, 2000, 3000)]
+lines.append({{"kind": "timing", "step": 3000, "wall_s": 1.5}})
+(run / "metrics.jsonl").write_text("".join(json.dumps(line) + "\\n" for line in lines))
+"""
+
+
+def test_run_evaluates_each_tuned_arm_with_its_chosen_value(tmp_exp: Path, tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture) -> None:
+    (tmp_exp / "x.toml").write_text(TUNED)
+    exp = harness.load("x")
+    write_tuning_records(exp)
+    agent = tmp_path / "agent"
+    agent.write_text(STAND_IN_AGENT)
+    agent.chmod(0o755)
+
+    args = run_args("x", tmp_path / "no-sb3")
+    args.agent = agent
+    assert harness.run_cmd(args) == 0
+    out = capsys.readouterr().out
+    assert "tuning lr: 0 of 24 runs to do" in out and "x: 6 of 6 runs to do" in out
+    for arm, value in (("a", 3e-4), ("b", 1e-4), ("c", None)):
+        rec = json.loads(harness.record_path("x", "cartpole", arm, 1).read_text())
+        assert rec.get("tuning") == (None if value is None else {"key": "lr", "value": value})
+        tail = rec["command"][-2:]
+        assert tail == (["--algo", rec["command"][-1]] if value is None else ["--set", f"lr={value}"])
+
+    page = "\n".join(harness.report_lines("x"))
+    assert "| cartpole | a | 0.200 | **0.300** | 0.050 |" in page
+    assert "| cartpole | b | **0.400** | 0.200 | 0.400 |" in page
+    # An evaluation record that ran another value than the rule's is refused.
+    path = harness.record_path("x", "cartpole", "a", 0)
+    path.write_text(json.dumps({**json.loads(path.read_text()), "tuning": {"key": "lr", "value": 1e-3}}))
+    with pytest.raises(SystemExit, match="ran with lr=0.001, but the tuning records choose 0.0003"):
+        harness.report_lines("x")
+
+
+@pytest.mark.parametrize(("arm", "key", "message"), [
+    ('["--algo", "dqn", "--set", "lr=0.1"]', "lr", "already sets lr, the tuning key"),
+    ('["--lr", "0.1"]', "lr", "already sets lr, the tuning key"),
+    ('["--batch-size=32"]', "batch_size", "already sets batch_size, the tuning key"),
+    ('{ sb3 = "dqn" }', "lr", "is an SB3 arm"),
+    ('["--algo", "dqn"]', "eval_interval", "the harness sets eval_interval itself"),
+])
+def test_a_tuning_key_an_arm_sets_is_refused(tmp_exp: Path, arm: str, key: str, message: str) -> None:
+    (tmp_exp / "x.toml").write_text(f'about = "x"\neval_seeds = [0]\ntuning_seeds = [100]\n'
+                                    f'[tuning]\nkey = "{key}"\nvalues = [1, 2]\narms = ["a"]\n'
+                                    + TASK + f"arms = {{ a = {arm}, b = [\"--set\", \"{key}=1\"] }}\n")
+    with pytest.raises(SystemExit, match=message):
+        harness.load("x")

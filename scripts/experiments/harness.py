@@ -36,6 +36,16 @@ interquartile mean over seeds with a stratified bootstrap 95% interval, and
 the probability that the candidate beats its base with its interval
 (rliable). It prints Markdown and writes it to docs/results/NAME.md.
 `random` measures a uniform-action policy's mean return on a gymnasium env.
+
+Tuning apart from evaluation: an optional `[tuning]` table names a config
+`key` (passed as `--set key=value`), its `values` and the `arms` it tunes
+(agent arms that do not set the key themselves; each gets the same grid
+and rule). `run` first runs the grid on the tuning seeds (records under
+docs/results/runs/NAME/tuning/TASK-ARM-KEY=VALUE-seedS.json), then the
+evaluation seeds, each tuned arm with the value of the rule fixed here
+(TUNING_RULE: the highest IQM of the normalised AUC over the tuning seeds,
+ties to the earlier value). `report` shows the grid's table and refuses an
+evaluation record that ran another value than the rule chooses.
 """
 
 from __future__ import annotations
@@ -72,7 +82,42 @@ def load(name: str) -> dict:
     overlap = set(exp.get("tuning_seeds", [])) & set(exp["eval_seeds"])
     if overlap:
         raise SystemExit(f"{name}: seeds {sorted(overlap)} are both tuning and evaluation seeds")
+    if "tuning" in exp:
+        key = exp["tuning"]["key"]
+        if not exp.get("tuning_seeds"):
+            raise SystemExit(f"{name}: [tuning] without tuning_seeds")
+        if key in HARNESS_KEYS:
+            raise SystemExit(f"{name}: the harness sets {key} itself; it cannot be tuned")
+        for arm in exp["tuning"]["arms"]:
+            specs = {task: t["arms"][arm] for task, t in exp["tasks"].items() if arm in t["arms"]}
+            if not specs:
+                raise SystemExit(f"{name}: tuned arm {arm} is in no task")
+            for task, spec in specs.items():
+                if is_sb3(spec):
+                    raise SystemExit(f"{name}: {task} arm {arm} is an SB3 arm: it runs the zoo's hyperparameters")
+                if sets(spec, key):
+                    raise SystemExit(f"{name}: {task} arm {arm} already sets {key}, the tuning key")
     return exp
+
+
+#: Config keys the harness sets on every run (from the task and the seed).
+HARNESS_KEYS = ("total_steps", "seed", "eval_interval", "eval_episodes")
+
+
+def sets(flags: list[str], key: str) -> bool:
+    """Whether `agent train` flags set a config key (`--set key=...`, or its flag `--key-name`)."""
+    flag = "--" + key.replace("_", "-")
+    return any(f == flag or f.startswith(flag + "=") or (before == "--set" and f.split("=")[0].strip() == key)
+               for before, f in zip(["", *flags[:-1]], flags, strict=True))
+
+
+def fmt(value) -> str:
+    """A tuning value as `--set` and the record's file name spell it."""
+    return value if isinstance(value, str) else json.dumps(value, separators=(",", ":"))
+
+
+def tuned(exp: dict, task: str, arm: str) -> bool:
+    return "tuning" in exp and arm in exp["tuning"]["arms"] and arm in exp["tasks"][task]["arms"]
 
 
 def rel(path: Path) -> str:
@@ -82,6 +127,16 @@ def rel(path: Path) -> str:
 
 def record_path(name: str, task: str, arm: str, seed: int) -> Path:
     return RECORDS / name / f"{task}-{arm}-seed{seed}.json"
+
+
+def tuning_path(name: str, exp: dict, task: str, arm: str, value, seed: int) -> Path:
+    return RECORDS / name / "tuning" / f"{task}-{arm}-{exp['tuning']['key']}={fmt(value)}-seed{seed}.json"
+
+
+def tuning_runs(exp: dict) -> list[tuple[str, str, object, int]]:
+    """The grid on the tuning seeds, seed by seed, for every tuned arm of every task."""
+    return [(task, arm, v, s) for task in exp["tasks"] for s in exp.get("tuning_seeds", [])
+            for v in exp["tuning"]["values"] for arm in exp["tasks"][task]["arms"] if tuned(exp, task, arm)]
 
 
 def runs(exp: dict) -> list[tuple[str, str, int]]:
@@ -129,13 +184,13 @@ def is_sb3(spec) -> bool:
     return isinstance(spec, dict)
 
 
-def train_agent(agent: Path, exp: dict, task: str, arm: str, seed: int) -> dict:
+def train_agent(agent: Path, exp: dict, task: str, arm: str, seed: int, extra: list[str]) -> dict:
     t = exp["tasks"][task]
     with tempfile.TemporaryDirectory(prefix="exp-") as tmp:
         run = Path(tmp) / "run"
         cmd = [str(agent), "train", "--env", t["env"], "--steps", str(t["steps"]), "--seed", str(seed),
                "--run-dir", str(run), "--set", f"eval_interval={t['eval_interval']}",
-               "--set", f"eval_episodes={t['eval_episodes']}", *t["arms"][arm]]
+               "--set", f"eval_episodes={t['eval_episodes']}", *t["arms"][arm], *extra]
         _, outer, rss = measure(cmd, env={**os.environ, "RUST_LOG": "warn"})
         lines = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
         config = (run / "config.toml").read_text()
@@ -155,7 +210,8 @@ def train_sb3(python: Path, exp: dict, task: str, arm: str, seed: int) -> dict:
     t, spec = exp["tasks"][task], exp["tasks"][task]["arms"][arm]
     cmd = [str(SB3_RUNNER.relative_to(ROOT)), "--algo", spec["sb3"], "--env", t["env"], "--seed", str(seed),
            "--steps", str(t["steps"]), "--eval-interval", str(t["eval_interval"]),
-           "--eval-episodes", str(t["eval_episodes"]), *(["--threads", str(spec["threads"])] if "threads" in spec else [])]
+           "--eval-episodes", str(t["eval_episodes"])]
+    cmd += ["--threads", str(spec["threads"])] if "threads" in spec else []
     out, outer, rss = measure([str(python), str(ROOT / cmd[0]), *cmd[1:]])
     res = json.loads(out.strip().splitlines()[-1])
     hyper = json.dumps(res["hyperparameters"], sort_keys=True)
@@ -171,45 +227,68 @@ def train_sb3(python: Path, exp: dict, task: str, arm: str, seed: int) -> dict:
     }
 
 
-def train(args: argparse.Namespace, name: str, exp: dict, task: str, arm: str, seed: int) -> Path:
+def train(args: argparse.Namespace, name: str, exp: dict, task: str, arm: str, seed: int, path: Path,
+          value=None) -> Path:
+    """One run written to path; value: the tuning key's value for a tuned arm."""
     t = exp["tasks"][task]
+    tuning = {} if value is None else {"tuning": {"key": exp["tuning"]["key"], "value": value}}
+    extra = [] if value is None else ["--set", f"{exp['tuning']['key']}={fmt(value)}"]
     run = (train_sb3(args.sb3_python, exp, task, arm, seed) if is_sb3(t["arms"][arm])
-           else train_agent(args.agent, exp, task, arm, seed))
+           else train_agent(args.agent, exp, task, arm, seed, extra))
     record = {"experiment": name, "task": task, "arm": arm, "seed": seed, "env": t["env"], "steps": t["steps"],
-              **run}
-    path = record_path(name, task, arm, seed)
+              **tuning, **run}
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record, indent=1) + "\n")
     return path
 
 
 def run_cmd(args: argparse.Namespace) -> int:
-    exp = load(args.name)
-    todo = [r for r in runs(exp) if not record_path(args.name, *r).exists()]
-    print(f"{args.name}: {len(todo)} of {len(runs(exp))} runs to do", flush=True)
+    """The tuning grid first, then the evaluation seeds with each tuned arm's chosen value."""
+    name, exp = args.name, load(args.name)
+
+    def pool(jobs: list, fn) -> None:
+        def one(job) -> None:
+            print(f"done {rel(fn(*job))}", flush=True)
+
+        with ThreadPoolExecutor(args.jobs) as p:
+            list(p.map(one, jobs))
+
+    chosen = {}
+    if "tuning" in exp:
+        key, grid = exp["tuning"]["key"], tuning_runs(exp)
+        todo = [r for r in grid if not tuning_path(name, exp, *r).exists()]
+        print(f"{name}: tuning {key}: {len(todo)} of {len(grid)} runs to do", flush=True)
+        pool(todo, lambda task, arm, v, s: train(args, name, exp, task, arm, s,
+                                                 tuning_path(name, exp, task, arm, v, s), v))
+        for task, t in exp["tasks"].items():
+            for arm in t["arms"]:
+                if tuned(exp, task, arm):
+                    chosen[task, arm] = choose(exp, name, task, arm)[0]
+                    if chosen[task, arm] is None:
+                        raise SystemExit(f"{name}: {task} {arm}: the tuning grid is incomplete")
+                    print(f"{task} {arm}: {key} = {fmt(chosen[task, arm])} (the tuning rule)", flush=True)
+
+    todo = [r for r in runs(exp) if not record_path(name, *r).exists()]
+    print(f"{name}: {len(todo)} of {len(runs(exp))} runs to do", flush=True)
     sb3 = [r for r in todo if is_sb3(exp["tasks"][r[0]]["arms"][r[1]])]
     if sb3 and not args.sb3_python.exists():
         print(f"skipping {len(sb3)} SB3 runs: {args.sb3_python} not found (create it with `python3 -m venv "
               ".venv-sb3 && .venv-sb3/bin/python -m pip install -r scripts/sb3/requirements.txt`, or point "
               "SB3_PYTHON or --sb3-python at one)", flush=True)
         todo = [r for r in todo if r not in sb3]
-
-    def one(r: tuple[str, str, int]) -> None:
-        path = train(args, args.name, exp, *r)
-        print(f"done {rel(path)}", flush=True)
-
-    with ThreadPoolExecutor(args.jobs) as pool:
-        list(pool.map(one, todo))
+    pool(todo, lambda task, arm, s: train(args, name, exp, task, arm, s, record_path(name, task, arm, s),
+                                          chosen.get((task, arm))))
     return 0
 
 
-def scores(exp: dict, name: str, task: str, arm: str) -> tuple[np.ndarray, np.ndarray, list[int]]:
-    """Per seed: the normalised final return and area under the curve."""
+def scores(exp: dict, name: str, task: str, arm: str, value=None) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Per seed: the normalised final return and area under the curve (of the
+    evaluation seeds, or with a tuning value of the tuning seeds)."""
     t = exp["tasks"][task]
     lo, hi = t["random"], t["reference"]
     final, auc, seeds = [], [], []
-    for s in t.get("seeds", exp["eval_seeds"]):
-        path = record_path(name, task, arm, s)
+    for s in t.get("seeds", exp["eval_seeds"]) if value is None else exp["tuning_seeds"]:
+        path = record_path(name, task, arm, s) if value is None else tuning_path(name, exp, task, arm, value, s)
         if not path.exists():
             continue
         rec = json.loads(path.read_text())
@@ -218,6 +297,59 @@ def scores(exp: dict, name: str, task: str, arm: str) -> tuple[np.ndarray, np.nd
         auc.append((float(np.mean(means)) - lo) / (hi - lo))
         seeds.append(s)
     return np.array(final), np.array(auc), seeds
+
+
+TUNING_RULE = ("the value with the highest IQM of the normalised AUC over the tuning seeds "
+               "(ties: the earlier value in the grid)")
+
+
+def choose(exp: dict, name: str, task: str, arm: str) -> tuple[object, dict]:
+    """TUNING_RULE's value for a tuned arm (None until every value has every
+    tuning seed), and per value the IQM of the AUC and its number of seeds."""
+    from rliable import metrics
+
+    table, best = {}, None
+    for v in exp["tuning"]["values"]:
+        auc = scores(exp, name, task, arm, v)[1]
+        table[v] = (float(metrics.aggregate_iqm(auc)) if len(auc) else None, len(auc))
+    if all(n == len(exp["tuning_seeds"]) for _, n in table.values()):
+        for v, (iqm, _) in table.items():
+            if best is None or iqm > table[best][0]:  # strictly: a tie keeps the earlier value
+                best = v
+    return best, table
+
+
+def tuning_lines(exp: dict, name: str) -> list[str]:
+    """Per tuned arm and value the IQM of the AUC on the tuning seeds, the chosen value in bold."""
+    key, values, seeds = exp["tuning"]["key"], exp["tuning"]["values"], exp["tuning_seeds"]
+    lines = [f"## Tuning `{key}` over {', '.join(fmt(v) for v in values)}, on tuning seeds "
+             f"{', '.join(map(str, seeds))}", "",
+             f"The rule, fixed in the harness: per task and tuned arm, {TUNING_RULE}; the evaluation runs below "
+             f"use it. A cell is the IQM of the normalised AUC over the tuning seeds; the chosen value in bold. "
+             f"Records: `{rel(RECORDS / name / 'tuning')}/`.", "",
+             "| task | arm | " + " | ".join(f"{key}={fmt(v)}" for v in values) + " |",
+             "|---|---|" + "---:|" * len(values)]
+    for task, t in exp["tasks"].items():
+        for arm in (a for a in t["arms"] if tuned(exp, task, a)):
+            best, table = choose(exp, name, task, arm)
+            cells = []
+            for v in values:
+                iqm, n = table[v]
+                cell = "not run" if iqm is None else f"{iqm:.3f}"
+                cell += "" if iqm is None or n == len(seeds) else f" ({n} of {len(seeds)} seeds)"
+                cells.append(f"**{cell}**" if v == best else cell)
+            lines.append(f"| {task} | {arm} | " + " | ".join(cells) + " |")
+    return [*lines, ""]
+
+
+def check_tuned(exp: dict, name: str, task: str, arm: str, recs: dict) -> None:
+    """A tuned arm's evaluation records must have run the value its tuning records choose."""
+    best = choose(exp, name, task, arm)[0]
+    for s, rec in recs.items():
+        ran = rec.get("tuning", {}).get("value")
+        if ran != best or best is None:
+            raise SystemExit(f"{rel(record_path(name, task, arm, s))} ran with {exp['tuning']['key']}={ran}, "
+                             f"but the tuning records choose {best}")
 
 
 def provenance(rec: dict) -> str:
@@ -239,6 +371,8 @@ def report_lines(name: str) -> list[str]:
              f"`scripts/experiments/harness.py report {name}`. Scores are normalised per task, "
              "(x - random) / (reference - random); IQM over seeds with a stratified bootstrap 95% interval "
              f"({BOOTSTRAP_REPS} resamples from a fixed seed, rliable).", ""]
+    if "tuning" in exp:
+        lines += tuning_lines(exp, name)
     for task, t in exp["tasks"].items():
         lines += [f"## {task}: {t['env']}, {t['steps']:,} steps, greedy evaluation of {t['eval_episodes']} "
                   f"episodes every {t['eval_interval']:,} steps (random {t['random']}, reference {t['reference']})", "",
@@ -251,6 +385,8 @@ def report_lines(name: str) -> list[str]:
                 continue
             per_arm[arm] = (final, auc)
             recs = [json.loads(record_path(name, task, arm, s).read_text()) for s in seeds]
+            if tuned(exp, task, arm):
+                check_tuned(exp, name, task, arm, dict(zip(seeds, recs, strict=True)))
             est, ci = rly.get_interval_estimates({"f": final[:, None], "a": auc[:, None]}, iqm, reps=BOOTSTRAP_REPS,
                                                  random_state=np.random.RandomState(0))
             raw = ", ".join(f"{r['evals'][-1]['mean']:.0f}" for r in recs)
