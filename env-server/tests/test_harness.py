@@ -45,6 +45,7 @@ def tmp_exp(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
     (tmp_path / "defs").mkdir()
     monkeypatch.setattr(harness, "DEFS", tmp_path / "defs")
     monkeypatch.setattr(harness, "RECORDS", tmp_path / "runs")
+    monkeypatch.setattr(harness, "BOOTSTRAP_REPS", 100)  # seconds, not a minute, on 2 busy cores
     return tmp_path / "defs"
 
 
@@ -199,3 +200,27 @@ def test_a_tuning_key_an_arm_sets_is_refused(tmp_exp: Path, arm: str, key: str, 
                                     + TASK + f"arms = {{ a = {arm}, b = [\"--set\", \"{key}=1\"] }}\n")
     with pytest.raises(SystemExit, match=message):
         harness.load("x")
+
+
+def test_the_aggregate_across_tasks_needs_the_same_seeds_everywhere(tmp_exp: Path) -> None:
+    task = TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
+    (tmp_exp / "x.toml").write_text('about = "x"\neval_seeds = [0, 1]\n[compare]\nb = "a"\n'
+                                    + task + 'arms = { a = [], b = [] }\n'
+                                    + task.replace("cartpole", "other") + 'arms = { a = [], b = [] }\n')
+    for task, arm, seed in harness.runs(harness.load("x")):
+        path = harness.record_path("x", task, arm, seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        mean = {"a": 20.0, "b": 60.0}[arm] + seed
+        path.write_text(json.dumps({"evals": [{"step": 1000, "mean": mean}], "wall_s": 2.0,
+                                    "agent": "agent 0.0.0 (commit test123)"}))
+
+    page = harness.report_lines("x")
+    assert "| b | 0.605 [0.600, 0.610] | 0.605 [0.600, 0.610] | 0.605 [0.600, 0.610] | 0.605 [0.600, 0.610] |" in page
+    assert "- P(b > a) across tasks, AUC: 1.00 [1.00, 1.00]" in page
+    assert "![Performance profiles of the normalised final return](x/profile.png)" in page
+    assert any(line.startswith("**Cost**: 8 runs (0 of them tuning), 16 s of wall time in all") for line in page)
+
+    harness.record_path("x", "other", "a", 1).unlink()
+    page = harness.report_lines("x")
+    assert "## Aggregate across tasks" not in page
+    assert any("over tasks cartpole, other, seeds 0 (what every arm has)" in line for line in page)

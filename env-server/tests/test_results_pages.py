@@ -1,9 +1,12 @@
 """Every experiment page under docs/results/ regenerates, number for number,
-from the committed raw records alone (scripts/experiments/harness.py report):
-nothing on it comes from a run that is not in the repository."""
+from the committed raw records alone (scripts/experiments/harness.py report),
+with every figure it links: nothing on it comes from a run that is not in
+the repository. (The figures are rendered but not compared: PNG bytes
+depend on the matplotlib build.)"""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -23,6 +26,10 @@ def test_the_page_regenerates_from_its_records(name: str, tmp_path: Path) -> Non
                    check=True, capture_output=True, text=True)
     committed = (ROOT / "docs" / "results" / f"{name}.md").read_text()
     assert out.read_text() == committed, f"docs/results/{name}.md does not match its records"
+    figures = re.findall(r"!\[[^]]*\]\(([^)]+)\)", committed)
+    for figure in figures:  # rendered beside the page, and committed
+        assert (tmp_path / figure).is_file(), f"{figure} was not rendered"
+        assert (ROOT / "docs" / "results" / figure).is_file(), f"docs/results/{figure} is not committed"
 
 
 def test_an_experiment_that_tunes_on_its_evaluation_seeds_is_refused(tmp_path: Path) -> None:

@@ -3,7 +3,9 @@
 
 An experiment is a TOML file in scripts/experiments/defs/ (its name is the
 file's stem): tasks (env, budget, evaluation schedule, the normalising
-`random` and `reference` scores), each with arms, the evaluation seeds and
+`random` and `reference` scores, `reference_from` saying where the reference
+comes from, `random_from` where random is not harness.py random's), each
+with arms, the evaluation seeds and
 any tuning seeds (never the same), and `[compare]`: which arm is a
 candidate against which base. An arm is a list of `agent train` flags, or
 a table `{ sb3 = "dqn" }` (optionally `threads = N`): Stable-Baselines3's
@@ -29,12 +31,18 @@ never below the top process's own peak from wait4) and
 commit), its resolved config and the timing breakdown; an SB3 run's, the
 versions (`sb3`, `versions`) and the hyperparameters it ran with in place
 of the config (config_sha256 is of their sorted JSON). `report` reads only
-those records: per task and arm the final greedy return and the area under
-the evaluation curve (the mean of the evaluation means over the run: sample
-efficiency), both normalised as (x - random) / (reference - random); the
-interquartile mean over seeds with a stratified bootstrap 95% interval, and
-the probability that the candidate beats its base with its interval
-(rliable). It prints Markdown and writes it to docs/results/NAME.md.
+those records. The page opens with what it measures (METRIC) and what the
+runs cost (total and median wall time); then per task and arm the final
+greedy return and the area under the evaluation curve (the mean of the
+evaluation means over the run: sample efficiency), both normalised as
+(x - random) / (reference - random); the interquartile mean over seeds with
+a stratified bootstrap 95% interval, and the probability that the
+candidate beats its base with its interval (rliable). Figures (rliable's,
+PNGs under docs/results/NAME/, rendered the same every time): per task the
+IQM sample-efficiency curve with its band, and performance profiles of
+the final score; where every task has the same seeds for all arms, an
+aggregate table across tasks. It prints the Markdown and writes it to
+docs/results/NAME.md (or --out, the figures beside it).
 `random` measures a uniform-action policy's mean return on a gymnasium env.
 
 Tuning apart from evaluation: an optional `[tuning]` table names a config
@@ -51,6 +59,7 @@ evaluation record that ran another value than the rule chooses.
 from __future__ import annotations
 
 import argparse
+import functools
 import hashlib
 import json
 import os
@@ -359,25 +368,201 @@ def provenance(rec: dict) -> str:
     return rec["agent"].split("commit ")[-1].rstrip(")")
 
 
-def report_lines(name: str) -> list[str]:
+METRIC = ("**Final return**: the mean return of a run's last greedy evaluation (its episodes on an env of their "
+          "own). **AUC** (area under the curve: sample efficiency): the mean of all the run's evaluation means, each "
+          "evaluation weighted alike. Both are **normalised** per task as (x - random) / (reference - random), so 0 "
+          "is a uniform random policy and 1 the reference: *random* is the mean return of uniform random actions "
+          "(`harness.py random ENV`, 200 episodes) and *reference* a score of the task named with its source, both "
+          "in each task's heading. **IQM**: the interquartile mean over seeds, the mean of the middle 50% of runs. "
+          "**Intervals**: 95% stratified bootstrap confidence intervals, {reps} resamples from a fixed seed. "
+          "**P(X > Y)**: the probability of improvement, the chance that a run of X scores above a run of Y (ties "
+          "count half), with its interval. The statistics and figures are rliable's.")
+
+
+def fmt_ci(est, ci, digits: int = 3) -> str:
+    """A point estimate and its interval, as rliable returns them."""
+    x, lo, hi = (float(np.ravel(v)[0]) for v in (est, ci[0], ci[1]))
+    return f"{x:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+
+
+def median_of(recs: list[dict], key: str, digits: int = 0) -> str:
+    xs = [r[key] for r in recs if r.get(key) is not None]
+    return f"{np.median(xs):,.{digits}f}" if xs else "-"
+
+
+def cost_line(exp: dict, name: str) -> str:
+    """What the experiment's runs took, evaluation and tuning together, from their records."""
+    tuning = [tuning_path(name, exp, *r) for r in tuning_runs(exp)] if "tuning" in exp else []
+    paths = [p for p in [record_path(name, *r) for r in runs(exp)] + tuning if p.exists()]
+    if not paths:
+        return "**Cost**: no runs yet."
+    recs = [json.loads(p.read_text()) for p in paths]
+    walls = [r["wall_s"] for r in recs]
+    measured = [r for r in recs if "peak_rss_mib" in r]
+    line = (f"**Cost**: {len(recs)} runs ({len(set(paths) & set(tuning))} of them tuning), "
+            f"{sum(walls):,.0f} s of wall time in all ({sum(walls) / 3600:.1f} h), median "
+            f"{np.median(walls):,.0f} s per run, on each run's own clock.")
+    if not measured:
+        return line + " (These records predate the harness's env steps per second and peak RSS.)"
+    return (f"{line} Over the {len(measured)} records that measure them, medians: "
+            f"{median_of(measured, 'env_steps_per_s')} env steps per second, "
+            f"{median_of(measured, 'peak_rss_mib')} MiB peak RSS of the run's process tree.")
+
+
+def save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=100, bbox_inches="tight", metadata={"Software": None})  # no version stamp
+    plt.close(fig)
+
+
+def curve_figure(exp: dict, name: str, task: str, arms: list[str], path: Path) -> None:
+    """IQM over seeds of the normalised evaluation mean at each evaluation step, one line per arm, with its
+    95% stratified bootstrap band."""
+    import matplotlib.pyplot as plt
+    import scipy.stats
+    import seaborn as sns
+    from rliable import library as rly
+    from rliable import plot_utils
+
+    t = exp["tasks"][task]
+    # rliable's aggregate_iqm (scipy's trim_mean over all runs and tasks), at every step at once.
+    iqm_per_step = lambda x: scipy.stats.trim_mean(x.reshape(-1, x.shape[-1]), 0.25, axis=0)  # noqa: E731
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    colors = dict(zip(arms, sns.color_palette("colorblind", n_colors=len(arms)), strict=True))
+    for arm in arms:
+        recs = [json.loads(record_path(name, task, arm, s).read_text()) for s in scores(exp, name, task, arm)[2]]
+        n = min(len(r["evals"]) for r in recs)  # the evaluation steps every seed has
+        means = np.array([[(e["mean"] - t["random"]) / (t["reference"] - t["random"]) for e in r["evals"][:n]]
+                          for r in recs])
+        est, ci = rly.get_interval_estimates({arm: means[:, None, :]}, iqm_per_step, reps=BOOTSTRAP_REPS,
+                                             random_state=np.random.RandomState(0))
+        plot_utils.plot_sample_efficiency_curve([e["step"] for e in recs[0]["evals"][:n]], est, ci, [arm],
+                                                colors=colors, ax=ax, xlabel="env steps",
+                                                ylabel="normalised return, IQM", labelsize="large",
+                                                ticklabelsize="medium")
+    ax.set_title(f"{task}: {t['env']}")
+    ax.legend()
+    save(fig, path)
+
+
+def profile_figure(scores_by_arm: dict[str, np.ndarray], path: Path) -> None:
+    """rliable's performance profiles: the fraction of runs whose score exceeds each threshold tau."""
+    from unittest import mock
+
+    import matplotlib.pyplot as plt
+    from rliable import library as rly
+    from rliable import plot_utils
+
+    allx = np.concatenate([x.ravel() for x in scores_by_arm.values()])
+    taus = np.linspace(min(0.0, allx.min()), max(1.0, allx.max()), 51)
+    # create_performance_profile takes no random_state: give its bootstrap one, for the same figure every time.
+    seeded = functools.partial(rly.get_interval_estimates, random_state=np.random.RandomState(0))
+    with mock.patch.object(rly, "get_interval_estimates", seeded):
+        profiles, cis = rly.create_performance_profile(scores_by_arm, taus, reps=BOOTSTRAP_REPS)
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=cis, ax=ax,
+                                         xlabel=r"normalised final return ($\tau$)",
+                                         ylabel=r"fraction of runs with score $> \tau$", labelsize="large",
+                                         ticklabelsize="medium")
+    ax.legend()
+    save(fig, path)
+
+
+def shared(exp: dict, name: str) -> tuple[list[str], list[str], list[int], bool]:
+    """The arms every task has, the tasks where each of them has records, the seeds they all have there, and
+    whether that is everything: every task, every arm with the same seeds."""
+    tasks = list(exp["tasks"])
+    arms = [a for a in exp["tasks"][tasks[0]]["arms"] if all(a in exp["tasks"][t]["arms"] for t in tasks)]
+    have = {(t, a): set(scores(exp, name, t, a)[2]) for t in tasks for a in arms}
+    with_records = [t for t in tasks if arms and all(have[t, a] for a in arms)]
+    common = set.intersection(*(have[t, a] for t in with_records for a in arms)) if with_records else set()
+    everything = with_records == tasks and all(have[t, a] == common for t in tasks for a in arms)
+    return arms, with_records, sorted(common), everything
+
+
+def across_tasks_lines(exp: dict, name: str, figures: Path | None) -> list[str]:
+    """Performance profiles of the final score over the tasks and seeds every arm has, and where every task
+    has the same seeds for all arms, the aggregate table across tasks."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    arms, tasks, seeds, everything = shared(exp, name)
+    if not seeds:
+        return []
+
+    def matrix(arm: str, i: int) -> np.ndarray:  # (seeds x tasks); i: 0 final, 1 AUC
+        cols = []
+        for task in tasks:
+            *final_auc, have = scores(exp, name, task, arm)
+            cols.append([final_auc[i][have.index(s)] for s in seeds])
+        return np.array(cols).T
+
+    lines = ["## Performance profiles", "",
+             f"![Performance profiles of the normalised final return]({name}/profile.png)", "",
+             f"Performance profiles of the normalised final return over tasks {', '.join(tasks)}, seeds "
+             f"{', '.join(map(str, seeds))} (what every arm has): at each threshold tau, the "
+             "fraction of runs scoring above it, with 95% stratified bootstrap bands (rliable).", ""]
+    if figures is not None:
+        profile_figure({a: matrix(a, 0) for a in arms}, figures / "profile.png")
+    if not everything or len(tasks) < 2:
+        return lines
+    iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
+    mean = lambda x: np.array([metrics.aggregate_mean(x)])  # noqa: E731
+    lines += ["## Aggregate across tasks", "",
+              f"Over the {len(tasks)} tasks, seeds {', '.join(map(str, seeds))} on each, the "
+              "bootstrap stratified by task:", "",
+              "| arm | final: IQM [95% CI] | final: mean [95% CI] | AUC: IQM [95% CI] | AUC: mean [95% CI] |",
+              "|---|---|---|---|---|"]
+    for arm in arms:
+        cells = []
+        for i in (0, 1):
+            for fn in (iqm, mean):
+                est, ci = rly.get_interval_estimates({"x": matrix(arm, i)}, fn, reps=BOOTSTRAP_REPS,
+                                                     random_state=np.random.RandomState(0))
+                cells.append(fmt_ci(est["x"], ci["x"]))
+        lines.append(f"| {arm} | " + " | ".join(cells) + " |")
+    lines.append("")
+    for cand, base in exp.get("compare", {}).items():
+        if cand in arms and base in arms:
+            for i, what in enumerate(("final", "AUC")):
+                est, ci = rly.get_interval_estimates({"p": (matrix(cand, i), matrix(base, i))},
+                                                     metrics.probability_of_improvement, reps=BOOTSTRAP_REPS,
+                                                     random_state=np.random.RandomState(0))
+                lines.append(f"- P({cand} > {base}) across tasks, {what}: {fmt_ci(est['p'], ci['p'], 2)}")
+    return [*lines, ""]
+
+
+def report_lines(name: str, figures: Path | None = None) -> list[str]:
+    """The page; with `figures`, its PNGs rendered there too (linked as NAME/...)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
     from rliable import library as rly
     from rliable import metrics
 
     exp = load(name)
     np.random.seed(0)  # arch's bootstrap also draws from numpy's global state
     iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
-    lines = [f"# Experiment `{name}`", "", exp["about"], "",
-             f"Records: `docs/results/runs/{name}/`; regenerate with "
-             f"`scripts/experiments/harness.py report {name}`. Scores are normalised per task, "
-             "(x - random) / (reference - random); IQM over seeds with a stratified bootstrap 95% interval "
-             f"({BOOTSTRAP_REPS} resamples from a fixed seed, rliable).", ""]
+    lines = [f"# Experiment `{name}`", "", exp["about"], "", METRIC.format(reps=BOOTSTRAP_REPS), "",
+             f"Records: `{rel(RECORDS / name)}/`, one JSON file per run (every evaluation's returns, the config or "
+             f"hyperparameters, the cost); regenerate this page and its figures with "
+             f"`scripts/experiments/harness.py report {name}`.", "", cost_line(exp, name), ""]
     if "tuning" in exp:
         lines += tuning_lines(exp, name)
+    curves = []
     for task, t in exp["tasks"].items():
         lines += [f"## {task}: {t['env']}, {t['steps']:,} steps, greedy evaluation of {t['eval_episodes']} "
-                  f"episodes every {t['eval_interval']:,} steps (random {t['random']}, reference {t['reference']})", "",
-                  "| arm | seeds | final: IQM [95% CI] | AUC: IQM [95% CI] | final return per seed | wall s (median) | commits |",
-                  "|---|---:|---|---|---|---:|---|"]
+                  f"episodes every {t['eval_interval']:,} steps", "",
+                  f"Random {t['random']} ({t.get('random_from', 'uniform random actions, 200 episodes')}); "
+                  f"reference {t['reference']} ({t.get('reference_from', 'the experiment file')}).", "",
+                  "| arm | seeds | final: IQM [95% CI] | AUC: IQM [95% CI] | final return per seed | wall s (median) "
+                  "| env steps/s (median) | peak RSS MiB (median) | commits |",
+                  "|---|---:|---|---|---|---:|---:|---:|---|"]
+        if not any(scores(exp, name, task, arm)[2] for arm in t["arms"]):
+            lines[-2:] = ["No records yet.", ""]
+            continue
         per_arm = {}
         for arm in t["arms"]:
             final, auc, seeds = scores(exp, name, task, arm)
@@ -390,10 +575,10 @@ def report_lines(name: str) -> list[str]:
             est, ci = rly.get_interval_estimates({"f": final[:, None], "a": auc[:, None]}, iqm, reps=BOOTSTRAP_REPS,
                                                  random_state=np.random.RandomState(0))
             raw = ", ".join(f"{r['evals'][-1]['mean']:.0f}" for r in recs)
-            wall = np.median([r["wall_s"] for r in recs])
             commits = ", ".join(sorted({provenance(r) for r in recs}))
-            lines.append(f"| {arm} | {len(seeds)} | {est['f'][0]:.3f} [{ci['f'][0][0]:.3f}, {ci['f'][1][0]:.3f}] | "
-                         f"{est['a'][0]:.3f} [{ci['a'][0][0]:.3f}, {ci['a'][1][0]:.3f}] | {raw} | {wall:.0f} | {commits} |")
+            lines.append(f"| {arm} | {len(seeds)} | {fmt_ci(est['f'], ci['f'])} | {fmt_ci(est['a'], ci['a'])} | "
+                         f"{raw} | {median_of(recs, 'wall_s')} | {median_of(recs, 'env_steps_per_s')} | "
+                         f"{median_of(recs, 'peak_rss_mib')} | {commits} |")
         lines.append("")
         for cand, base in exp.get("compare", {}).items():
             if cand in per_arm and base in per_arm:
@@ -402,15 +587,24 @@ def report_lines(name: str) -> list[str]:
                     est, ci = rly.get_interval_estimates({"p": (x[:, None], y[:, None])},
                                                          metrics.probability_of_improvement, reps=BOOTSTRAP_REPS,
                                                          random_state=np.random.RandomState(0))
-                    p, (lo, hi) = float(np.ravel(est["p"])[0]), np.ravel(ci["p"])[:2]
-                    lines.append(f"- P({cand} > {base}), {what}: {p:.2f} [{lo:.2f}, {hi:.2f}]")
-        lines.append("")
+                    lines.append(f"- P({cand} > {base}), {what}: {fmt_ci(est['p'], ci['p'], 2)}")
+        if lines[-1]:
+            lines.append("")
+        if per_arm:
+            lines += [f"![{task}: IQM of the normalised evaluation return]({name}/{task}-curve.png)", "",
+                      "The IQM over seeds of the normalised evaluation return at each evaluation step, with its "
+                      "95% stratified bootstrap band.", ""]
+            curves.append((task, list(per_arm)))
+    lines += across_tasks_lines(exp, name, figures)
+    if figures is not None:  # after the tables: their bootstrap draws stay those of earlier pages
+        for task, arms in curves:
+            curve_figure(exp, name, task, arms, figures / f"{task}-curve.png")
     return lines
 
 
 def report_cmd(args: argparse.Namespace) -> int:
-    lines = report_lines(args.name)
     out = args.out or ROOT / "docs" / "results" / f"{args.name}.md"
+    lines = report_lines(args.name, out.parent / args.name)
     out.write_text("\n".join(lines).rstrip() + "\n")
     print("\n".join(lines))
     return 0
