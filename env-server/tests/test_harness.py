@@ -224,3 +224,38 @@ def test_the_aggregate_across_tasks_needs_the_same_seeds_everywhere(tmp_exp: Pat
     page = harness.report_lines("x")
     assert "## Aggregate across tasks" not in page
     assert any("over tasks cartpole, other, seeds 0 (what every arm has)" in line for line in page)
+
+
+def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(tmp_exp: Path, tmp_path: Path,
+                                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    task = TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
+    (tmp_exp / "e.toml").write_text('about = "e"\neval_seeds = [0, 1]\n' + task + 'arms = { dqn = [], bt = [] }\n')
+    for arm, level in (("dqn", 20.0), ("bt", 40.0)):
+        for seed in (0, 1):
+            path = harness.record_path("e", "cartpole", arm, seed)
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(json.dumps({"evals": [{"step": 1000, "mean": level + seed}], "wall_s": 1.0,
+                                        "agent": "agent 0.0.0 (commit abc1234)"}))
+    spec = tmp_path / "headline.toml"
+    spec.write_text('[paper]\ndiscrete = 0.28\ncontinuous = 0.78\n'
+                    '[[tasks]]\nlabel = "CartPole-v1"\nfamily = "discrete"\nexperiment = "e"\ntask = "cartpole"\n'
+                    'base = "dqn"\nbt = "bt"\n'
+                    '[[tasks]]\nlabel = "LunarLander-v3"\nfamily = "discrete"\nexperiment = "nothing-yet"\n'
+                    'task = "lunarlander"\nbase = "dqn"\nbt = "bt"\n')
+    monkeypatch.setattr(harness, "HEADLINE", spec)
+    results = tmp_path / "RESULTS.md"
+    results.write_text("# Results\n\n<!-- headline:begin -->\nstale\n<!-- headline:end -->\n\nThe rest.\n")
+
+    assert harness.headline_cmd(argparse.Namespace(file=results)) == 0
+    text = results.read_text()
+    assert text.startswith("# Results\n\n<!-- headline:begin -->\n## Headline") and "stale" not in text
+    assert text.endswith("<!-- headline:end -->\n\nThe rest.\n")
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
+    # IQM of AUC: dqn 0.205, bt 0.405 (two seeds: the plain mean); (0.405 - 0.205) / 0.205 = +98%.
+    assert rows["CartPole-v1"].startswith("| CartPole-v1 | dqn | bt | 0.205 [0.200, 0.210] | 0.405 [0.400, 0.410] "
+                                          "| +98% [")
+    assert rows["CartPole-v1"].endswith("| 1.00 [1.00, 1.00] | 0, 1 | abc1234 | |")
+    assert rows["LunarLander-v3"] == "| LunarLander-v3 | dqn | bt | not run yet | | | | | | |"
+    assert rows["**discrete: 1 of 2 tasks**"].endswith("| 0, 1 | abc1234 | +28% |")
+    assert rows["**continuous: 0 of 0 tasks**"].endswith("| not run yet | | | | | | +78% |")
+    assert "Our BT formula is a reconstruction ([BACKTRACK.md](BACKTRACK.md))" in text

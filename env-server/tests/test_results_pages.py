@@ -57,3 +57,13 @@ def test_every_experiment_file_parses_and_keeps_its_seeds_apart() -> None:
         for task in exp["tasks"].values():
             assert task["arms"], d
             assert task["reference"] != task["random"], d
+
+
+def test_the_headline_of_results_md_regenerates(tmp_path: Path) -> None:
+    results = tmp_path / "RESULTS.md"
+    committed = (ROOT / "docs" / "RESULTS.md").read_text()
+    results.write_text(committed)
+    subprocess.run([sys.executable, str(HARNESS), "headline", "--file", str(results)],
+                   check=True, capture_output=True, text=True)
+    assert "<!-- headline:begin -->" in committed
+    assert results.read_text() == committed, "docs/RESULTS.md's headline does not match the records"

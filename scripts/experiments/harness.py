@@ -14,7 +14,8 @@ algorithm with rl-baselines3-zoo's hyperparameters for the env
 .venv-sb3/bin/python; without it SB3 arms are skipped, saying so).
 
     .venv/bin/python scripts/experiments/harness.py run NAME [--jobs 2] [--agent PATH] [--sb3-python PATH]
-    .venv/bin/python scripts/experiments/harness.py report NAME
+    .venv/bin/python scripts/experiments/harness.py report NAME [--out PATH]
+    .venv/bin/python scripts/experiments/harness.py headline [--file PATH]
     .venv/bin/python scripts/experiments/harness.py random ENV_ID [--episodes 200]
 
 (`--defs DIR` and `--records DIR` before the command read the experiment
@@ -43,7 +44,13 @@ IQM sample-efficiency curve with its band, and performance profiles of
 the final score; where every task has the same seeds for all arms, an
 aggregate table across tasks. It prints the Markdown and writes it to
 docs/results/NAME.md (or --out, the figures beside it).
-`random` measures a uniform-action policy's mean return on a gymnasium env.
+`headline` rewrites the block between the headline markers at the top of
+docs/RESULTS.md: BT against its base on the paper's eight tasks listed in
+scripts/experiments/headline.toml (the normalised AUC's IQM of each, the
+relative improvement and the probability of improvement with their
+intervals, and per family the aggregate beside the paper's figure), from
+the records alone. `random` measures a uniform-action policy's mean return
+on a gymnasium env.
 
 Tuning apart from evaluation: an optional `[tuning]` table names a config
 `key` (passed as `--set key=value`), its `values` and the `arms` it tunes
@@ -81,6 +88,9 @@ import procs  # noqa: E402  (scripts/procs.py)
 DEFS = Path(__file__).resolve().parent / "defs"
 RECORDS = ROOT / "docs" / "results" / "runs"
 SB3_RUNNER = ROOT / "scripts" / "sb3" / "run.py"
+HEADLINE = Path(__file__).resolve().parent / "headline.toml"
+RESULTS_MD = ROOT / "docs" / "RESULTS.md"
+MARKERS = ("<!-- headline:begin -->", "<!-- headline:end -->")
 BOOTSTRAP_REPS = 2_000
 #: Seconds between samples of a run's process-tree RSS.
 RSS_EVERY = 0.5
@@ -379,10 +389,10 @@ METRIC = ("**Final return**: the mean return of a run's last greedy evaluation (
           "count half), with its interval. The statistics and figures are rliable's.")
 
 
-def fmt_ci(est, ci, digits: int = 3) -> str:
+def fmt_ci(est, ci, form: str = "{:.3f}") -> str:
     """A point estimate and its interval, as rliable returns them."""
-    x, lo, hi = (float(np.ravel(v)[0]) for v in (est, ci[0], ci[1]))
-    return f"{x:.{digits}f} [{lo:.{digits}f}, {hi:.{digits}f}]"
+    x, lo, hi = (form.format(float(np.ravel(v)[0])) for v in (est, ci[0], ci[1]))
+    return f"{x} [{lo}, {hi}]"
 
 
 def median_of(recs: list[dict], key: str, digits: int = 0) -> str:
@@ -530,7 +540,7 @@ def across_tasks_lines(exp: dict, name: str, figures: Path | None) -> list[str]:
                 est, ci = rly.get_interval_estimates({"p": (matrix(cand, i), matrix(base, i))},
                                                      metrics.probability_of_improvement, reps=BOOTSTRAP_REPS,
                                                      random_state=np.random.RandomState(0))
-                lines.append(f"- P({cand} > {base}) across tasks, {what}: {fmt_ci(est['p'], ci['p'], 2)}")
+                lines.append(f"- P({cand} > {base}) across tasks, {what}: {fmt_ci(est['p'], ci['p'], '{:.2f}')}")
     return [*lines, ""]
 
 
@@ -587,7 +597,7 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
                     est, ci = rly.get_interval_estimates({"p": (x[:, None], y[:, None])},
                                                          metrics.probability_of_improvement, reps=BOOTSTRAP_REPS,
                                                          random_state=np.random.RandomState(0))
-                    lines.append(f"- P({cand} > {base}), {what}: {fmt_ci(est['p'], ci['p'], 2)}")
+                    lines.append(f"- P({cand} > {base}), {what}: {fmt_ci(est['p'], ci['p'], '{:.2f}')}")
         if lines[-1]:
             lines.append("")
         if per_arm:
@@ -607,6 +617,102 @@ def report_cmd(args: argparse.Namespace) -> int:
     lines = report_lines(args.name, out.parent / args.name)
     out.write_text("\n".join(lines).rstrip() + "\n")
     print("\n".join(lines))
+    return 0
+
+
+def seed_list(seeds: list[int]) -> str:
+    contiguous = seeds == list(range(seeds[0], seeds[-1] + 1))
+    return f"{seeds[0]}-{seeds[-1]}" if contiguous and len(seeds) > 2 else ", ".join(map(str, seeds))
+
+
+def headline_pair(entry: dict) -> tuple[np.ndarray, np.ndarray, list[int], list[str]] | None:
+    """BT's and its base's normalised AUC (seeds x 1) on the seeds both have, those seeds and the commits;
+    None where the experiment, its task or the records are not there yet."""
+    if not (DEFS / f"{entry['experiment']}.toml").exists():
+        return None
+    exp = load(entry["experiment"])
+    if entry["task"] not in exp["tasks"]:
+        return None
+    have = {arm: scores(exp, entry["experiment"], entry["task"], arm) for arm in (entry["bt"], entry["base"])}
+    seeds = sorted(set(have[entry["bt"]][2]) & set(have[entry["base"]][2]))
+    if not seeds:
+        return None
+    bt, base = (np.array([[have[a][1][have[a][2].index(s)]] for s in seeds]) for a in (entry["bt"], entry["base"]))
+    commits = sorted({provenance(json.loads(record_path(entry["experiment"], entry["task"], a, s).read_text()))
+                      for a in have for s in seeds})
+    return bt, base, seeds, commits
+
+
+def headline_cells(bt: np.ndarray, base: np.ndarray) -> list[str]:
+    """base IQM, BT IQM, (IQM_bt - IQM_base) / |IQM_base| and P(BT > base), each with its 95% interval."""
+    from rliable import library as rly
+    from rliable import metrics
+
+    iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
+    relative = lambda x, y: (iqm(x) - iqm(y)) / np.abs(iqm(y))  # noqa: E731
+    cells = []
+    for what, fn, form in ((base, iqm, "{:.3f}"), (bt, iqm, "{:.3f}"), ((bt, base), relative, "{:+.0%}"),
+                           ((bt, base), metrics.probability_of_improvement, "{:.2f}")):
+        est, ci = rly.get_interval_estimates({"x": what}, fn, reps=BOOTSTRAP_REPS,
+                                             random_state=np.random.RandomState(0))
+        cells.append(fmt_ci(est["x"], ci["x"], form))
+    return cells
+
+
+def headline_lines() -> list[str]:
+    spec = tomllib.loads(HEADLINE.read_text())
+    lines = ["## Headline: backtrack sampling against its base, the paper's eight tasks", "",
+             "Each task is scored by its runs' normalised AUC: the mean of a run's evaluation means, as "
+             "(x - random) / (reference - random) per task (each experiment's page defines them). Per task, on "
+             "the seeds both arms have: the IQM over seeds of the base and of BT with 95% stratified bootstrap "
+             "intervals; *BT vs base*, (IQM_BT - IQM_base) / |IQM_base|, with its bootstrap interval; "
+             "P(BT > base), the probability of improvement. A family's row aggregates its tasks that have "
+             "records, on the seeds they all share, beside the improvement the paper reports for the family. "
+             f"Written by `scripts/experiments/harness.py headline` from the committed records and "
+             f"scripts/experiments/headline.toml (rliable, {BOOTSTRAP_REPS} resamples from a fixed seed).", "",
+             "Our BT formula is a reconstruction ([BACKTRACK.md](BACKTRACK.md)): the paper's main text, with its "
+             "equations, is unavailable to us, so a gap to the paper's numbers may be ours.", "",
+             "| task | base | BT | base: IQM [95% CI] | BT: IQM [95% CI] | BT vs base [95% CI] "
+             "| P(BT > base) [95% CI] | seeds | commits | the paper |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for family in ("discrete", "continuous"):
+        done = []
+        for entry in (e for e in spec["tasks"] if e["family"] == family):
+            pair = headline_pair(entry)
+            page = ROOT / "docs" / "results" / f"{entry['experiment']}.md"
+            label = f"[{entry['label']}](results/{page.name})" if pair and page.exists() else entry["label"]
+            head = f"| {label} | {entry['base']} | {entry['bt']} |"
+            if pair is None:
+                lines.append(f"{head} not run yet | | | | | | |")
+                continue
+            done.append(pair)
+            bt, base, seeds, commits = pair
+            lines.append(f"{head} {' | '.join(headline_cells(bt, base))} | {seed_list(seeds)} "
+                         f"| {', '.join(commits)} | |")
+        n = sum(e["family"] == family for e in spec["tasks"])
+        head = f"| **{family}: {len(done)} of {n} tasks** | | |"
+        paper = f"{spec['paper'][family]:+.0%}"
+        seeds = sorted(set.intersection(*(set(p[2]) for p in done))) if done else []
+        if not seeds:
+            lines.append(f"{head} {'not run yet' if not done else 'no seeds in common'} | | | | | | {paper} |")
+            continue
+        bt, base = (np.hstack([p[i][[p[2].index(s) for s in seeds]] for p in done]) for i in (0, 1))
+        commits = sorted({c for p in done for c in p[3]})
+        lines.append(f"{head} {' | '.join(headline_cells(bt, base))} | {seed_list(seeds)} | {', '.join(commits)} "
+                     f"| {paper} |")
+    return lines
+
+
+def headline_cmd(args: argparse.Namespace) -> int:
+    """Rewrite the block between MARKERS in docs/RESULTS.md (or --file)."""
+    path = args.file or RESULTS_MD
+    text = path.read_text()
+    begin, end = (text.find(m) for m in MARKERS)
+    if begin < 0 or end < begin:
+        raise SystemExit(f"{path}: no {MARKERS[0]} ... {MARKERS[1]} block")
+    block = "\n".join([MARKERS[0], *headline_lines(), MARKERS[1]])
+    path.write_text(text[:begin] + block + text[end + len(MARKERS[1]):])
+    print(block)
     return 0
 
 
@@ -646,6 +752,9 @@ def main() -> int:
     p.add_argument("name")
     p.add_argument("--out", type=Path, help="default docs/results/NAME.md")
     p.set_defaults(fn=report_cmd)
+    h = sub.add_parser("headline", help="the headline block of docs/RESULTS.md, from the records")
+    h.add_argument("--file", type=Path, help="default docs/RESULTS.md")
+    h.set_defaults(fn=headline_cmd)
     q = sub.add_parser("random", help="a uniform-action policy's mean return")
     q.add_argument("env_id")
     q.add_argument("--episodes", type=int, default=200)
