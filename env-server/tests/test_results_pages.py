@@ -57,6 +57,8 @@ def test_every_experiment_file_parses_and_keeps_its_seeds_apart() -> None:
         for task in exp["tasks"].values():
             assert task["arms"], d
             assert task["reference"] != task["random"], d
+        for cand, base in harness.comparisons(exp):
+            assert any(cand in t["arms"] and base in t["arms"] for t in exp["tasks"].values()), (d, cand, base)
 
 
 def test_the_headline_of_results_md_regenerates(tmp_path: Path) -> None:

@@ -3,12 +3,12 @@
 
 An experiment is a TOML file in scripts/experiments/defs/ (its name is the
 file's stem): tasks (env, budget, evaluation schedule, the normalising
-`random` and `reference` scores, `reference_from` saying where the reference
-comes from, `random_from` where random is not harness.py random's), each
-with arms, the evaluation seeds and
-any tuning seeds (never the same), and `[compare]`: which arm is a
-candidate against which base. An arm is a list of `agent train` flags, or
-a table `{ sb3 = "dqn" }` (optionally `threads = N`): Stable-Baselines3's
+`random` and `reference` scores, `reference_from` saying where the
+reference comes from, `random_from` where random is not harness.py
+random's), each with arms, the evaluation seeds and any tuning seeds
+(never the same), and `[compare]`: which arm is a candidate against which
+base (or bases, a list). An arm is a list of `agent train` flags, or a
+table `{ sb3 = "dqn" }` (optionally `threads = N`): Stable-Baselines3's
 algorithm with rl-baselines3-zoo's hyperparameters for the env
 (scripts/sb3/run.py, run with $SB3_PYTHON or --sb3-python, default
 .venv-sb3/bin/python; without it SB3 arms are skipped, saying so).
@@ -146,6 +146,12 @@ def rel(path: Path) -> str:
 
 def record_path(name: str, task: str, arm: str, seed: int) -> Path:
     return RECORDS / name / f"{task}-{arm}-seed{seed}.json"
+
+
+def comparisons(exp: dict) -> list[tuple[str, str]]:
+    """[compare]'s (candidate, base) pairs: `cand = "base"` or `cand = ["base", "other base"]`."""
+    return [(cand, base) for cand, bases in exp.get("compare", {}).items()
+            for base in ([bases] if isinstance(bases, str) else bases)]
 
 
 def tuning_path(name: str, exp: dict, task: str, arm: str, value, seed: int) -> Path:
@@ -534,7 +540,7 @@ def across_tasks_lines(exp: dict, name: str, figures: Path | None) -> list[str]:
                 cells.append(fmt_ci(est["x"], ci["x"]))
         lines.append(f"| {arm} | " + " | ".join(cells) + " |")
     lines.append("")
-    for cand, base in exp.get("compare", {}).items():
+    for cand, base in comparisons(exp):
         if cand in arms and base in arms:
             for i, what in enumerate(("final", "AUC")):
                 est, ci = rly.get_interval_estimates({"p": (matrix(cand, i), matrix(base, i))},
@@ -590,7 +596,7 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
                          f"{raw} | {median_of(recs, 'wall_s')} | {median_of(recs, 'env_steps_per_s')} | "
                          f"{median_of(recs, 'peak_rss_mib')} | {commits} |")
         lines.append("")
-        for cand, base in exp.get("compare", {}).items():
+        for cand, base in comparisons(exp):
             if cand in per_arm and base in per_arm:
                 for i, what in enumerate(("final", "AUC")):
                     x, y = per_arm[cand][i], per_arm[base][i]
