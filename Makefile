@@ -19,7 +19,7 @@ AGENT  := $(abspath $(or $(CARGO_TARGET_DIR),target)/release/agent)
 export AGENT_BIN ?= $(AGENT)
 BUILD_AGENT = $(CARGO) build --release -p agent --bin agent
 
-.PHONY: setup build-agent run demo test test-fast test-learning test-docker bench bench-agent bench-fleet bench-servers bench-run bench-sb3 experiments lock clean
+.PHONY: setup build-agent run demo test test-fast test-learning test-docker bench bench-agent bench-fleet bench-servers bench-run bench-sb3 experiment experiments lock clean
 
 # The venv (mostly downloads) and the agent's build (compiling) side by
 # side: on a fresh clone the one hides most of the other.
@@ -105,6 +105,16 @@ $(SB3_VENV)/.installed: scripts/sb3/requirements.txt
 
 bench-sb3: setup $(SB3_VENV)/.installed
 	$(PY) scripts/bench_sb3.py --agent $(AGENT) --sb3-python $(SB3_VENV)/bin/python
+
+# One experiment of scripts/experiments/defs/, e.g. `make experiment NAME=cartpole`:
+# its missing runs (complete ones are skipped), its page docs/results/NAME.md
+# and the headline of docs/RESULTS.md. SB3 arms run in $(SB3_VENV) where it
+# exists (`make $(SB3_VENV)/.installed`) and are skipped where it does not.
+experiment: setup
+	@test -n "$(NAME)" || { echo "usage: make experiment NAME=<a file stem of scripts/experiments/defs/>"; exit 2; }
+	$(PY) scripts/experiments/harness.py run $(NAME) --jobs 2 --agent $(AGENT) --sb3-python $(SB3_VENV)/bin/python
+	$(PY) scripts/experiments/harness.py report $(NAME)
+	$(PY) scripts/experiments/harness.py headline
 
 # The learning experiments of docs/RESULTS.md (hours on 2 cores; complete runs are skipped).
 experiments: setup
