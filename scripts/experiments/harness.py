@@ -621,6 +621,7 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
 def report_cmd(args: argparse.Namespace) -> int:
     out = args.out or ROOT / "docs" / "results" / f"{args.name}.md"
     lines = report_lines(args.name, out.parent / args.name)
+    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text("\n".join(lines).rstrip() + "\n")
     print("\n".join(lines))
     return 0
