@@ -259,3 +259,10 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(tmp_
     assert rows["**discrete: 1 of 2 tasks**"].endswith("| 0, 1 | abc1234 | +28% |")
     assert rows["**continuous: 0 of 0 tasks**"].endswith("| not run yet | | | | | | +78% |")
     assert "Our BT formula is a reconstruction ([BACKTRACK.md](BACKTRACK.md))" in text
+
+
+def test_what_an_arm_sets() -> None:
+    assert harness.sets(["--algo", "dqn", "--set", "lr=0.1"], "lr")
+    assert harness.sets(["--batch-size", "32"], "batch_size") and harness.sets(["--batch-size=32"], "batch_size")
+    assert not harness.sets([], "lr")
+    assert not harness.sets(["--set", "lr_decay=1", "--lrx", "1"], "lr")

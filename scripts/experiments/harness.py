@@ -127,7 +127,7 @@ def sets(flags: list[str], key: str) -> bool:
     """Whether `agent train` flags set a config key (`--set key=...`, or its flag `--key-name`)."""
     flag = "--" + key.replace("_", "-")
     return any(f == flag or f.startswith(flag + "=") or (before == "--set" and f.split("=")[0].strip() == key)
-               for before, f in zip(["", *flags[:-1]], flags, strict=True))
+               for before, f in zip(["", *flags], [*flags, ""], strict=True))
 
 
 def fmt(value) -> str:
