@@ -224,6 +224,10 @@ def test_the_aggregate_across_tasks_needs_the_same_seeds_everywhere(tmp_exp: Pat
     page = harness.report_lines("x")
     assert "## Aggregate across tasks" not in page
     assert any("over tasks cartpole, other, seeds 0 (what every arm has)" in line for line in page)
+    # An arm with no records on a task (an SB3 arm skipped) leaves the profile to the others.
+    for seed in (0, 1):
+        harness.record_path("x", "other", "b", seed).unlink()
+    assert harness.shared(harness.load("x"), "x") == (["a"], ["cartpole", "other"], [0], False)
 
 
 def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(tmp_exp: Path, tmp_path: Path,

@@ -487,15 +487,16 @@ def profile_figure(scores_by_arm: dict[str, np.ndarray], path: Path) -> None:
 
 
 def shared(exp: dict, name: str) -> tuple[list[str], list[str], list[int], bool]:
-    """The arms every task has, the tasks where each of them has records, the seeds they all have there, and
-    whether that is everything: every task, every arm with the same seeds."""
-    tasks = list(exp["tasks"])
-    arms = [a for a in exp["tasks"][tasks[0]]["arms"] if all(a in exp["tasks"][t]["arms"] for t in tasks)]
-    have = {(t, a): set(scores(exp, name, t, a)[2]) for t in tasks for a in arms}
-    with_records = [t for t in tasks if arms and all(have[t, a] for a in arms)]
-    common = set.intersection(*(have[t, a] for t in with_records for a in arms)) if with_records else set()
-    everything = with_records == tasks and all(have[t, a] == common for t in tasks for a in arms)
-    return arms, with_records, sorted(common), everything
+    """The arms with records on every task that has records, those tasks, the seeds all of them have there,
+    and whether that is everything: every task and arm, with the same seeds for all."""
+    have = {(task, arm): set(scores(exp, name, task, arm)[2]) for task, t in exp["tasks"].items() for arm in t["arms"]}
+    tasks = [task for task, t in exp["tasks"].items() if any(have[task, arm] for arm in t["arms"])]
+    if not tasks:
+        return [], [], [], False
+    arms = [a for a in exp["tasks"][tasks[0]]["arms"] if all(have.get((t, a)) for t in tasks)]
+    common = set.intersection(*(have[t, a] for t in tasks for a in arms)) if arms else set()
+    everything = tasks == list(exp["tasks"]) and all(have[k] == common for k in have)
+    return arms, tasks, sorted(common), everything
 
 
 def across_tasks_lines(exp: dict, name: str, figures: Path | None) -> list[str]:
