@@ -1,9 +1,12 @@
 """Every experiment page under docs/results/ regenerates, number for number,
-from the committed raw records alone (scripts/experiments/harness.py report):
-nothing on it comes from a run that is not in the repository."""
+from the committed raw records alone (scripts/experiments/harness.py report),
+with every figure it links: nothing on it comes from a run that is not in
+the repository. (The figures are rendered but not compared: PNG bytes
+depend on the matplotlib build.)"""
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -23,6 +26,10 @@ def test_the_page_regenerates_from_its_records(name: str, tmp_path: Path) -> Non
                    check=True, capture_output=True, text=True)
     committed = (ROOT / "docs" / "results" / f"{name}.md").read_text()
     assert out.read_text() == committed, f"docs/results/{name}.md does not match its records"
+    figures = re.findall(r"!\[[^]]*\]\(([^)]+)\)", committed)
+    for figure in figures:  # rendered beside the page, and committed
+        assert (tmp_path / figure).is_file(), f"{figure} was not rendered"
+        assert (ROOT / "docs" / "results" / figure).is_file(), f"docs/results/{figure} is not committed"
 
 
 def test_an_experiment_that_tunes_on_its_evaluation_seeds_is_refused(tmp_path: Path) -> None:
@@ -50,3 +57,15 @@ def test_every_experiment_file_parses_and_keeps_its_seeds_apart() -> None:
         for task in exp["tasks"].values():
             assert task["arms"], d
             assert task["reference"] != task["random"], d
+        for cand, base in harness.comparisons(exp):
+            assert any(cand in t["arms"] and base in t["arms"] for t in exp["tasks"].values()), (d, cand, base)
+
+
+def test_the_headline_of_results_md_regenerates(tmp_path: Path) -> None:
+    results = tmp_path / "RESULTS.md"
+    committed = (ROOT / "docs" / "RESULTS.md").read_text()
+    results.write_text(committed)
+    subprocess.run([sys.executable, str(HARNESS), "headline", "--file", str(results)],
+                   check=True, capture_output=True, text=True)
+    assert "<!-- headline:begin -->" in committed
+    assert results.read_text() == committed, "docs/RESULTS.md's headline does not match the records"
