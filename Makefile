@@ -11,7 +11,7 @@ export MUJOCO_GL ?= egl
 export ENV_SERVER_PYTHON ?= $(abspath $(PY))
 # The Rust server (env-server-rs), which the tests start as a real process.
 export ENV_SERVER_RS ?= $(abspath $(or $(CARGO_TARGET_DIR),target)/release/env-server-rs)
-BUILD_RUST_SERVER = $(CARGO) build --release -p protocol --features server --bin env-server-rs
+BUILD_RUST_SERVER = $(CARGO) build --release -p env-server-rs
 # The main job's binary, built by one cargo invocation with one feature set
 # (a build of the workspace would add the server feature and build twice);
 # pytest runs it too (env-server/tests/test_tensorboard.py).

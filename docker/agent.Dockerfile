@@ -16,6 +16,7 @@ ENV CARGO_HTTP_CAINFO=/etc/ssl/certs/ca-certificates.crt \
 WORKDIR /src
 COPY Cargo.toml Cargo.lock ./
 COPY protocol protocol
+COPY env-server-rs env-server-rs
 COPY agent agent
 COPY tests tests
 # No .git in the context: the commit comes in as a build argument.

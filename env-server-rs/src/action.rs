@@ -5,10 +5,10 @@ use serde::Deserialize as _;
 use serde_json::Value as Json;
 
 use super::problem::ApiProblem;
-use crate::error::ProblemCode;
-use crate::space::Space;
-use crate::tensor::{numel, DType, Tensor};
-use crate::value::Value;
+use protocol::ProblemCode;
+use protocol::Space;
+use protocol::Value;
+use protocol::{numel, DType, Tensor};
 
 const TENSOR_MEMBERS: [&str; 4] = ["dtype", "shape", "data", "b64"];
 
@@ -158,7 +158,7 @@ fn decode_array(json: &Json, space: &Space, field: &str) -> Result<Value, ApiPro
     };
     if want == Kind::Float {
         if let Some(i) = elements.iter().position(|x| !x.is_finite()) {
-            let value = crate::float::Lenient(elements[i]);
+            let value = protocol::Lenient(elements[i]);
             let value = serde_json::to_value(value).unwrap_or(Json::Null);
             return Err(invalid(
                 space,
@@ -307,7 +307,7 @@ fn scalar(x: &Json, want: Kind) -> Option<f64> {
         (Kind::Bool, Json::Bool(b)) => Some(*b as u8 as f64),
         (Kind::Int, Json::Number(n)) if n.is_i64() || n.is_u64() => n.as_f64(),
         (Kind::Float, Json::Number(n)) => n.as_f64(),
-        (Kind::Float, Json::String(s)) => crate::float::parse_non_finite(s),
+        (Kind::Float, Json::String(s)) => protocol::parse_non_finite(s),
         _ => None,
     }
 }

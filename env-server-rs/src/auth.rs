@@ -10,7 +10,7 @@ use axum::response::{IntoResponse, Response};
 use subtle::ConstantTimeEq as _;
 
 use super::problem::ApiProblem;
-use crate::error::ProblemCode;
+use protocol::ProblemCode;
 
 /// The names loopback clients use, with any port.
 const LOOPBACK_HOSTS: [&str; 3] = ["localhost", "127.0.0.1", "[::1]"];

@@ -4,10 +4,10 @@
 use indexmap::IndexMap;
 use serde_json::Value as Json;
 
-use crate::space::Space;
-use crate::tensor::Tensor;
-use crate::types::Info;
-use crate::value::Value;
+use protocol::types::Info;
+use protocol::Space;
+use protocol::Tensor;
+use protocol::Value;
 
 /// One value per copy stacked into a value of `space.batch(n)`.
 pub(crate) fn batch(values: Vec<Value>, space: &Space) -> Result<Value, String> {
@@ -61,7 +61,7 @@ pub(crate) fn batch(values: Vec<Value>, space: &Space) -> Result<Value, String> 
     }
 }
 
-fn tensor(t: crate::Result<Tensor>) -> Result<Tensor, String> {
+fn tensor(t: protocol::Result<Tensor>) -> Result<Tensor, String> {
     t.map_err(|e| e.to_string())
 }
 
@@ -171,6 +171,6 @@ fn numbers(column: &[Option<&Json>], n: usize) -> Option<Json> {
     None
 }
 
-fn tensor_json(t: crate::Result<Tensor>) -> Json {
+fn tensor_json(t: protocol::Result<Tensor>) -> Json {
     serde_json::to_value(t.expect("a tensor of n elements")).expect("a tensor as JSON")
 }

@@ -8,7 +8,7 @@ use axum::http::{header, HeaderMap};
 use serde_json::{Map, Value as Json};
 
 use super::problem::ApiProblem;
-use crate::error::ProblemCode;
+use protocol::ProblemCode;
 
 /// `application/json`, with at most `charset=utf-8` (JSON is UTF-8: RFC 8259).
 fn is_json_type(value: &[u8]) -> bool {

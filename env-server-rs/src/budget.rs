@@ -8,8 +8,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use serde_json::{json, Value as Json};
 
 use super::problem::ApiProblem;
-use crate::error::ProblemCode;
-use crate::space::Space;
+use protocol::ProblemCode;
+use protocol::Space;
 
 /// The Python server's defaults: 256 MiB of observations, 64 MiB answers.
 pub(crate) const DEFAULT_MAX_OBSERVATION_BYTES: u64 = 256 << 20;

@@ -3,9 +3,9 @@
 use serde::ser::{SerializeMap, SerializeSeq};
 use serde::{Serialize, Serializer};
 
-use crate::tensor::Encoded;
-use crate::types::TensorEncoding;
-use crate::value::Value;
+use protocol::types::TensorEncoding;
+use protocol::Encoded;
+use protocol::Value;
 
 pub(crate) struct EncodedValue<'a>(pub &'a Value, pub TensorEncoding);
 

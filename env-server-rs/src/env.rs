@@ -1,10 +1,10 @@
 //! What a Rust environment implements to be served: gymnasium's `Env` in
 //! small, with values in the protocol's own [`Value`] form.
 
-use crate::space::Space;
-use crate::tensor::Tensor;
-use crate::types::{Info, QStar};
-use crate::value::Value;
+use protocol::types::{Info, QStar};
+use protocol::Space;
+use protocol::Tensor;
+use protocol::Value;
 
 /// What `step` returns: exactly gymnasium's five results.
 #[derive(Debug, Clone, PartialEq)]

@@ -16,11 +16,13 @@ use super::env::EnvError;
 use super::kwargs::Kwargs;
 use super::problem::ApiProblem;
 use super::vector::Envs;
-use crate::error::ProblemCode;
-use crate::float::Lenient;
-use crate::space::Space;
-use crate::tensor::{Encoded, Tensor};
-use crate::types::{Info, Instance as InstanceBody, InstanceStatus, TensorEncoding, Vectorization};
+use protocol::types::{
+    Info, Instance as InstanceBody, InstanceStatus, TensorEncoding, Vectorization,
+};
+use protocol::Lenient;
+use protocol::ProblemCode;
+use protocol::Space;
+use protocol::{Encoded, Tensor};
 
 pub(crate) fn now() -> f64 {
     SystemTime::now()

@@ -13,8 +13,8 @@ use super::registry::EnvEntry;
 use super::rng::entropy;
 use super::time_limit::TimeLimit;
 use super::vector::{Envs, VectorEnv};
-use crate::error::ProblemCode;
-use crate::types::{Limits, TensorEncoding, Vectorization};
+use protocol::types::{Limits, TensorEncoding, Vectorization};
+use protocol::ProblemCode;
 
 /// A validated `CreateInstance`.
 pub(crate) struct Create {
@@ -166,12 +166,7 @@ impl Instances {
     }
 }
 
-type Built = (
-    Envs,
-    Vectorization,
-    crate::space::Space,
-    crate::space::Space,
-);
+type Built = (Envs, Vectorization, protocol::Space, protocol::Space);
 
 /// The env or its copies, each under its time limit and then the observation
 /// wrappers; built on the blocking pool when heavy. A constructor's `Err` is

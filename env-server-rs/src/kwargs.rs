@@ -5,8 +5,8 @@ use indexmap::IndexMap;
 use serde_json::{Map, Value as Json};
 
 use super::problem::ApiProblem;
-use crate::error::ProblemCode;
-use crate::types::{KwargSpec, KwargType};
+use protocol::types::{KwargSpec, KwargType};
+use protocol::ProblemCode;
 
 pub type Kwargs = Map<String, Json>;
 

@@ -1,10 +1,10 @@
-//! The server side of the protocol on axum (feature `server`): implement
+//! The server side of the protocol on axum: implement
 //! [`Env`] for an environment, list it in a [`Registry`], and
 //! [`serve`] it, or set limits and a token with [`Server`] first.
 //!
 //! ```no_run
 //! # async fn run() -> std::io::Result<()> {
-//! use protocol::server::{envs, serve};
+//! use env_server_rs::{envs, serve};
 //! serve(envs::registry(), "127.0.0.1:8000".parse().unwrap()).await
 //! # }
 //! ```
@@ -44,7 +44,7 @@ pub use problem::ApiProblem;
 pub use registry::{EnvEntry, Registry};
 pub use rng::EnvRng;
 
-use crate::types::{Limits, PROTOCOL_VERSION};
+use protocol::types::{Limits, PROTOCOL_VERSION};
 
 pub(crate) const AUTORESET_MODE: &str = "next_step";
 

@@ -1,11 +1,11 @@
-//! `env-server-rs serve`: the native environments of `protocol::server::envs`
+//! `env-server-rs serve`: the native environments of `env_server_rs::envs`
 //! over the protocol, with the Python server's flags and readiness line.
 
 use std::net::{IpAddr, SocketAddr};
 
 use anyhow::{bail, Context as _};
 use clap::{Parser, Subcommand};
-use protocol::server::{envs, shutdown_signal, Server};
+use env_server_rs::{envs, shutdown_signal, Server};
 use tracing_subscriber::EnvFilter;
 
 #[derive(Parser)]

@@ -9,10 +9,10 @@ use indexmap::IndexMap;
 use super::batch::batch;
 use super::env::{Env, EnvError, Transition};
 use super::pixels::{resize_area, rgb_to_gray, Image};
-use crate::space::Space;
-use crate::tensor::{DType, Tensor};
-use crate::types::{Info, QStar};
-use crate::value::Value;
+use protocol::types::{Info, QStar};
+use protocol::Space;
+use protocol::Value;
+use protocol::{DType, Tensor};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Mode {
@@ -56,7 +56,7 @@ impl Rendered {
         } else {
             vec![config.height, config.width, 3]
         };
-        let n = crate::tensor::numel(&shape);
+        let n = protocol::numel(&shape);
         let bound = |v: u8| Tensor::from_slice(&shape, &vec![v; n]).map_err(|e| e.to_string());
         let image = Space::Box {
             low: bound(0)?,

@@ -1,6 +1,6 @@
 //! `GET /v1/openapi.json`: protocol/openapi.yaml itself, as JSON.
 
-const OPENAPI_YAML: &str = include_str!("../../openapi.yaml");
+const OPENAPI_YAML: &str = include_str!("../../protocol/openapi.yaml");
 
 pub(crate) fn document() -> Result<Vec<u8>, String> {
     let document: serde_json::Value = serde_norway::from_str(OPENAPI_YAML)

@@ -5,7 +5,7 @@ use axum::http::{header, HeaderValue, StatusCode};
 use axum::response::{IntoResponse, Response};
 use serde_json::{json, Map, Value as Json};
 
-use crate::error::{Problem, ProblemCode};
+use protocol::{Problem, ProblemCode};
 
 /// The status and title of each code (PROTOCOL.md's error table).
 fn status_and_title(code: &ProblemCode) -> (u16, &'static str) {

@@ -6,7 +6,7 @@ use indexmap::IndexMap;
 
 use super::env::Env;
 use super::kwargs::Kwargs;
-use crate::types::{EnvSummary, KwargSpec, Source};
+use protocol::types::{EnvSummary, KwargSpec, Source};
 
 type Make = dyn Fn(&Kwargs) -> Result<Box<dyn Env>, String> + Send + Sync;
 

@@ -21,8 +21,8 @@ use super::instances::{Create, Instances};
 use super::observation::{Config, Mode};
 use super::problem::ApiProblem;
 use super::registry::Registry;
-use crate::error::ProblemCode;
-use crate::types::{EnvSpec, Limits, TensorEncoding, Vectorization};
+use protocol::types::{EnvSpec, Limits, TensorEncoding, Vectorization};
+use protocol::ProblemCode;
 
 const CREATE_FIELDS: [&str; 7] = [
     "env_id",

@@ -1,10 +1,10 @@
 //! gymnasium's `TimeLimit`: the step that reaches the limit is `truncated`.
 
 use super::env::{Env, EnvError, Transition};
-use crate::space::Space;
-use crate::tensor::Tensor;
-use crate::types::{Info, QStar};
-use crate::value::Value;
+use protocol::types::{Info, QStar};
+use protocol::Space;
+use protocol::Tensor;
+use protocol::Value;
 
 pub(crate) struct TimeLimit {
     env: Box<dyn Env>,

@@ -5,10 +5,10 @@ use rayon::prelude::*;
 
 use super::batch::{batch, batch_infos, unbatch};
 use super::env::{Env, EnvError, Transition};
-use crate::space::Space;
-use crate::tensor::Tensor;
-use crate::types::{Info, QStar};
-use crate::value::Value;
+use protocol::types::{Info, QStar};
+use protocol::Space;
+use protocol::Tensor;
+use protocol::Value;
 
 pub(crate) enum Envs {
     Single(Box<dyn Env>),

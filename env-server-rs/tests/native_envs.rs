@@ -7,8 +7,8 @@ use std::io::Write as _;
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
-use protocol::server::envs::{CartPole, GridWorld, MountainCar, Pendulum};
-use protocol::server::{Env as _, EnvRng};
+use env_server_rs::envs::{CartPole, GridWorld, MountainCar, Pendulum};
+use env_server_rs::{Env as _, EnvRng};
 use serde_json::{json, Value as Json};
 
 const CASES: usize = 2000;

@@ -650,7 +650,7 @@ async fn the_spec_is_served_from_openapi_yaml() {
     let (server, _client) = start(builder());
     let (status, document) = send(&server, "GET", "/v1/openapi.json", None, b"").await;
     assert_eq!(status, 200);
-    let yaml: Json = serde_norway::from_str(include_str!("../openapi.yaml")).unwrap();
+    let yaml: Json = serde_norway::from_str(include_str!("../../protocol/openapi.yaml")).unwrap();
     assert_eq!(document, yaml);
     assert!(document["components"]["schemas"]["StepResult"].is_object());
 }

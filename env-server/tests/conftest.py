@@ -94,7 +94,7 @@ def alive(pid: int) -> bool:
 
 PYTHON_SERVER = [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
                  "--log-level", "warning"]
-# The Rust server (protocol/src/bin/env-server-rs.rs), which the Makefile builds before pytest.
+# The Rust server (env-server-rs/src/main.rs), which the Makefile builds before pytest.
 RUST_SERVER_BIN = Path(os.environ.get("ENV_SERVER_RS")
                        or Path(__file__).resolve().parents[2] / "target" / "release" / "env-server-rs")
 RUST_SERVER = [str(RUST_SERVER_BIN), "serve", "--port", "0", "--exit-with-parent",

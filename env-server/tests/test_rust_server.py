@@ -1,4 +1,4 @@
-"""The Rust server (protocol/src/bin/env-server-rs.rs) through the Python client: RemoteEnv passes
+"""The Rust server (env-server-rs/src/main.rs) through the Python client: RemoteEnv passes
 gymnasium's checker against it, and its envs declare and play what the Python server's do."""
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ ENV_IDS = ["CartPole-v1", "MountainCar-v0", "Pendulum-v1", "RobotGridWorld-v0"]
 @pytest.fixture(scope="module")
 def rust_url():
     if not RUST_SERVER_BIN.exists():
-        pytest.fail(f"no {RUST_SERVER_BIN}: cargo build --release -p protocol --features server "
-                    "--bin env-server-rs (make test does), or set ENV_SERVER_RS")
+        pytest.fail(f"no {RUST_SERVER_BIN}: cargo build --release -p env-server-rs "
+                    "(make test does), or set ENV_SERVER_RS")
     server = Server(command=RUST_SERVER)
     yield server.url
     server.stop()
@@ -62,7 +62,7 @@ def test_spaces_limits_and_kwargs_are_the_python_servers(rust_url, python_url, e
 
 
 # Same seed, same episode: both servers' envs draw from numpy's generator (the Rust one's
-# protocol/src/server/rng.rs), so only speed tells them apart.
+# env-server-rs/src/rng.rs), so only speed tells them apart.
 EPISODES = [
     ("CartPole-v1", None, [0, 1, 1, 0, 1, 0, 0, 1] * 25),
     ("MountainCar-v0", None, [2, 0, 1, 2] * 30),

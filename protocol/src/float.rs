@@ -6,7 +6,7 @@ use std::fmt;
 use serde::de::{self, Visitor};
 use serde::{Deserialize, Deserializer, Serialize, Serializer};
 
-pub(crate) fn parse_non_finite(s: &str) -> Option<f64> {
+pub fn parse_non_finite(s: &str) -> Option<f64> {
     match s {
         "inf" => Some(f64::INFINITY),
         "-inf" => Some(f64::NEG_INFINITY),
@@ -17,7 +17,7 @@ pub(crate) fn parse_non_finite(s: &str) -> Option<f64> {
 
 /// An `f64` that may be written as `"inf"`, `"-inf"` or `"nan"`.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Lenient(pub f64);
+pub struct Lenient(pub f64);
 
 impl Serialize for Lenient {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {

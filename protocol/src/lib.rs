@@ -8,8 +8,6 @@ mod float;
 #[cfg(unix)]
 pub mod local;
 mod proxy;
-#[cfg(feature = "server")]
-pub mod server;
 mod space;
 mod tensor;
 pub mod types;
@@ -17,6 +15,7 @@ mod value;
 
 pub use client::{Client, ClientBuilder, Retry};
 pub use error::{Error, Problem, ProblemCode, Result};
+pub use float::{parse_non_finite, Lenient};
 pub use half::f16;
 pub use proxy::{is_loopback, proxy_for};
 pub use reqwest::Url;

@@ -271,14 +271,13 @@ impl Tensor {
     }
 
     /// A tensor of a float dtype from `f64`s (cast as numpy's `astype`).
-    #[cfg(feature = "server")]
-    pub(crate) fn from_f64_as(dtype: DType, shape: &[usize], data: &[f64]) -> Result<Self> {
+    pub fn from_f64_as(dtype: DType, shape: &[usize], data: &[f64]) -> Result<Self> {
         let nums: Vec<Num> = data.iter().map(|&x| Num::Float(x)).collect();
         Self::from_nums(dtype, shape.to_vec(), &nums)
     }
 
     /// A tensor of any dtype from integers, range-checked.
-    pub(crate) fn from_i64_as(dtype: DType, shape: &[usize], data: &[i64]) -> Result<Self> {
+    pub fn from_i64_as(dtype: DType, shape: &[usize], data: &[i64]) -> Result<Self> {
         let nums: Vec<Num> = data.iter().map(|&x| Num::Int(x)).collect();
         Self::from_nums(dtype, shape.to_vec(), &nums)
     }

@@ -22,7 +22,7 @@ pub fn start() -> Server {
 
 /// The Rust server binary: `$ENV_SERVER_RS`, else the workspace's release
 /// build (the Makefile builds it before the tests:
-/// `cargo build --release -p protocol --features server --bin env-server-rs`).
+/// `cargo build --release -p env-server-rs`).
 pub fn rust_server_program() -> std::path::PathBuf {
     let path = std::env::var_os("ENV_SERVER_RS")
         .map(std::path::PathBuf::from)
@@ -31,8 +31,7 @@ pub fn rust_server_program() -> std::path::PathBuf {
         });
     assert!(
         path.exists(),
-        "no env-server-rs at {}: build it with `cargo build --release -p protocol --features server \
-         --bin env-server-rs` (make test does), or set ENV_SERVER_RS",
+        "no env-server-rs at {}: build it with `cargo build --release -p env-server-rs` (make test does), or set ENV_SERVER_RS",
         path.display()
     );
     path

@@ -1,12 +1,12 @@
 //! CartPole-v1 as gymnasium's `CartPoleEnv` (euler integrator, float64 state).
 
 use super::{discrete_action, f32_box, f32_value, kwarg, native, reset_bounds};
-use crate::server::env::{Env, EnvError, Transition};
-use crate::server::registry::EnvEntry;
-use crate::server::EnvRng;
-use crate::space::Space;
-use crate::types::{Info, KwargType};
-use crate::value::Value;
+use crate::env::{Env, EnvError, Transition};
+use crate::registry::EnvEntry;
+use crate::EnvRng;
+use protocol::types::{Info, KwargType};
+use protocol::Space;
+use protocol::Value;
 
 const GRAVITY: f64 = 9.8;
 const MASS_CART: f64 = 1.0;

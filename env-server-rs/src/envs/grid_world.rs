@@ -6,14 +6,14 @@ use std::collections::{HashMap, HashSet};
 use serde_json::{json, Value as Json};
 
 use super::{discrete_action, f32_box, f32_value, kwarg, native};
-use crate::server::env::{Env, EnvError, Transition};
-use crate::server::kwargs::Kwargs;
-use crate::server::registry::EnvEntry;
-use crate::server::EnvRng;
-use crate::space::Space;
-use crate::tensor::Tensor;
-use crate::types::{Info, KwargType, QStar, Source};
-use crate::value::Value;
+use crate::env::{Env, EnvError, Transition};
+use crate::kwargs::Kwargs;
+use crate::registry::EnvEntry;
+use crate::EnvRng;
+use protocol::types::{Info, KwargType, QStar, Source};
+use protocol::Space;
+use protocol::Tensor;
+use protocol::Value;
 
 const ACTIONS: [&str; 4] = ["up", "down", "left", "right"];
 const MOVES: [(i64, i64); 4] = [(-1, 0), (1, 0), (0, -1), (0, 1)];
@@ -375,7 +375,7 @@ impl Env for GridWorld {
                 pixels.extend_from_slice(&PALETTE[kinds[(y / CELL_PX) * cols + x / CELL_PX]]);
             }
         }
-        Tensor::new(crate::tensor::DType::Uint8, vec![height, width, 3], pixels)
+        Tensor::new(protocol::DType::Uint8, vec![height, width, 3], pixels)
             .map_err(|e| EnvError::Failed(e.to_string()))
     }
 
@@ -386,7 +386,7 @@ impl Env for GridWorld {
             )));
         }
         let s = self.cells.len();
-        let tensor = |t: crate::Result<Tensor>| t.map_err(|e| EnvError::Failed(e.to_string()));
+        let tensor = |t: protocol::Result<Tensor>| t.map_err(|e| EnvError::Failed(e.to_string()));
         let q: Vec<f64> = self.q_values(gamma).concat();
         let observations: Vec<f32> = self.observations.concat();
         let cells: Vec<i64> = self.cells.concat();

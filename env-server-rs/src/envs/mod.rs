@@ -16,10 +16,10 @@ use serde_json::Value as Json;
 
 use super::env::EnvError;
 use super::registry::{EnvEntry, Registry};
-use crate::space::Space;
-use crate::tensor::{DType, Tensor};
-use crate::types::{KwargSpec, KwargType};
-use crate::value::Value;
+use protocol::types::{KwargSpec, KwargType};
+use protocol::Space;
+use protocol::Value;
+use protocol::{DType, Tensor};
 
 /// CartPole-v1, MountainCar-v0, Pendulum-v1 and RobotGridWorld-v0.
 pub fn registry() -> Registry {

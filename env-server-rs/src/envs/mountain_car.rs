@@ -1,12 +1,12 @@
 //! MountainCar-v0 as gymnasium's `MountainCarEnv` (float64 state).
 
 use super::{discrete_action, f32_box, f32_value, native, reset_bounds};
-use crate::server::env::{Env, EnvError, Transition};
-use crate::server::registry::EnvEntry;
-use crate::server::EnvRng;
-use crate::space::Space;
-use crate::types::Info;
-use crate::value::Value;
+use crate::env::{Env, EnvError, Transition};
+use crate::registry::EnvEntry;
+use crate::EnvRng;
+use protocol::types::Info;
+use protocol::Space;
+use protocol::Value;
 
 const MIN_POSITION: f64 = -1.2;
 const MAX_POSITION: f64 = 0.6;

@@ -4,12 +4,12 @@
 use std::f64::consts::PI;
 
 use super::{f32_box, f32_value, kwarg, native, option_float};
-use crate::server::env::{Env, EnvError, Transition};
-use crate::server::registry::EnvEntry;
-use crate::server::EnvRng;
-use crate::space::Space;
-use crate::types::{Info, KwargType};
-use crate::value::Value;
+use crate::env::{Env, EnvError, Transition};
+use crate::registry::EnvEntry;
+use crate::EnvRng;
+use protocol::types::{Info, KwargType};
+use protocol::Space;
+use protocol::Value;
 
 const MAX_SPEED: f64 = 8.0;
 const MAX_TORQUE: f32 = 2.0;
