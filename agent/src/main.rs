@@ -451,7 +451,7 @@ fn print_presets() {
     println!("# episode, so total_episodes ends the run and total_steps is only a cap.");
     println!("# Precedence: tuned env defaults < --preset < --config FILE < flags and --set.\n");
     for p in presets::PRESETS {
-        println!("[preset.{}]  # {}", p.name, p.about());
+        println!("[preset.{}]  # {}", p.name(), p.about());
         println!("{}", p.text());
     }
     println!("# Tuned defaults, used when no preset is named (over the generic defaults below).\n");

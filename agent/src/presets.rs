@@ -42,18 +42,16 @@ const FILES: &[(&str, &str)] = files![
 ];
 
 /// A preset of the paper's tables (or ours), `--preset NAME`: `NAME.toml`.
-pub struct Preset {
-    pub name: &'static str,
-}
+pub struct Preset(&'static str);
 
 /// Tables III and VIII, with the values they leave open filled in (marked "ours").
 pub const PRESETS: &[Preset] = &[
-    Preset { name: "grid-world" },
-    Preset { name: "classic-control" },
-    Preset { name: "robot-2d" },
-    Preset { name: "dm-control" },
-    Preset { name: "robotic-grasping" },
-    Preset { name: "sac" },
+    Preset("grid-world"),
+    Preset("classic-control"),
+    Preset("robot-2d"),
+    Preset("dm-control"),
+    Preset("robotic-grasping"),
+    Preset("sac"),
 ];
 
 /// Env ids with tuned defaults of their own, and their files (`/` is not a
@@ -64,7 +62,10 @@ pub const TUNED_ENVS: &[(&str, &str)] = &[
     ("RobotGridWorld-v0", "env/RobotGridWorld-v0.toml"),
     ("Pendulum-v1", "env/Pendulum-v1.toml"),
     ("Robot2DReach-v0", "env/Robot2DReach-v0.toml"),
-    ("dm_control/reacher/easy", "env/dm_control-reacher-easy.toml"),
+    (
+        "dm_control/reacher/easy",
+        "env/dm_control-reacher-easy.toml",
+    ),
     ("BipedalWalker-v3", "env/BipedalWalker-v3.toml"),
 ];
 
@@ -138,20 +139,24 @@ fn text(path: &str) -> Result<String> {
 }
 
 pub fn find(name: &str) -> Result<&'static Preset> {
-    PRESETS.iter().find(|p| p.name == name).with_context(|| {
-        let names: Vec<_> = PRESETS.iter().map(|p| p.name).collect();
+    PRESETS.iter().find(|p| p.name() == name).with_context(|| {
+        let names: Vec<_> = PRESETS.iter().map(|p| p.name()).collect();
         format!("no preset {name:?}; there are {}", names.join(", "))
     })
 }
 
 impl Preset {
+    pub fn name(&self) -> &'static str {
+        self.0
+    }
+
     fn file(&self) -> String {
-        format!("{}.toml", self.name)
+        format!("{}.toml", self.0)
     }
 
     /// Its values, bases merged in.
     pub fn table(&self) -> toml::Table {
-        resolve(&self.file()).unwrap_or_else(|e| panic!("preset {}: {e:#}", self.name))
+        resolve(&self.file()).unwrap_or_else(|e| panic!("preset {}: {e:#}", self.0))
     }
 
     /// Its `about` line.
@@ -159,7 +164,7 @@ impl Preset {
         let file = self.file();
         let table: toml::Table = source(&file)
             .and_then(|s| Ok(s.parse()?))
-            .unwrap_or_else(|e| panic!("preset {}: {e:#}", self.name));
+            .unwrap_or_else(|e| panic!("preset {}: {e:#}", self.0));
         table
             .get(ABOUT)
             .and_then(|v| v.as_str())
@@ -169,7 +174,7 @@ impl Preset {
 
     /// Its values as the file and its bases write them, comments included.
     pub fn text(&self) -> String {
-        text(&self.file()).unwrap_or_else(|e| panic!("preset {}: {e:#}", self.name))
+        text(&self.file()).unwrap_or_else(|e| panic!("preset {}: {e:#}", self.0))
     }
 }
 
@@ -220,7 +225,12 @@ mod tests {
             TrainConfig::default().merged(&p.table()).unwrap();
             assert!(!p.about().is_empty());
             let shown: toml::Table = p.text().parse().unwrap();
-            assert_eq!(shown, p.table(), "{}: the printed chain is its table", p.name);
+            assert_eq!(
+                shown,
+                p.table(),
+                "{}: the printed chain is its table",
+                p.name()
+            );
         }
         for (env, file) in TUNED_ENVS {
             defaults_for(env).unwrap();
@@ -238,7 +248,7 @@ mod tests {
                 .unwrap()
                 .merged(&p.table())
                 .unwrap();
-            assert_eq!(c.batch_size, 64, "{}", p.name);
+            assert_eq!(c.batch_size, 64, "{}", p.name());
             assert_eq!(c.dqn.lr, 1e-4);
             assert_eq!(c.buffer_size, 10_000);
             assert_eq!(

@@ -943,7 +943,7 @@ async fn q_table_for(env: &VecEnv, cfg: &TrainConfig) -> Result<Option<QTable>> 
         .q_star(&cfg.env_id, cfg.td.gamma)
         .await
         .context("for the Q-error metric")?;
-    Ok(q_star.map(|q| QTable::new(&q)).transpose()?)
+    q_star.map(|q| QTable::new(&q)).transpose()
 }
 
 /// The learner's half of a run, which a round with overlap takes to the

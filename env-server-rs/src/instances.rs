@@ -217,7 +217,7 @@ async fn build(
                     Vectorization::Sync
                 };
                 Ok((
-                    Envs::Vector(VectorEnv::new(copies, parallel)),
+                    Envs::Vector(Box::new(VectorEnv::new(copies, parallel))),
                     reported,
                     spaces.0,
                     spaces.1,

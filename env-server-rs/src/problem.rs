@@ -43,21 +43,22 @@ fn status_and_title(code: &ProblemCode) -> (u16, &'static str) {
 }
 
 /// A problem the server answers with; build one with [`ApiProblem::new`] and
-/// add the code's extra members with [`ApiProblem::with`].
+/// add the code's extra members with [`ApiProblem::with`]. Boxed: handlers
+/// return it as their error, and a `Result` is as large as its error.
 #[derive(Debug, Clone)]
-pub struct ApiProblem(pub Problem);
+pub struct ApiProblem(pub Box<Problem>);
 
 impl ApiProblem {
     pub fn new(code: ProblemCode, detail: impl Into<String>) -> Self {
         let (status, title) = status_and_title(&code);
-        ApiProblem(Problem {
+        ApiProblem(Box::new(Problem {
             type_uri: format!("urn:env-server:problem:{code}"),
             title: title.to_owned(),
             status,
             code,
             detail: detail.into(),
             extra: Map::new(),
-        })
+        }))
     }
 
     pub fn with(mut self, member: &str, value: impl Into<Json>) -> Self {
@@ -93,7 +94,7 @@ impl ApiProblem {
 
 impl IntoResponse for ApiProblem {
     fn into_response(self) -> Response {
-        let problem = self.0;
+        let problem = *self.0;
         let status =
             StatusCode::from_u16(problem.status).unwrap_or(StatusCode::INTERNAL_SERVER_ERROR);
         let mut headers = Vec::new();

@@ -12,7 +12,7 @@ use protocol::Value;
 
 pub(crate) enum Envs {
     Single(Box<dyn Env>),
-    Vector(VectorEnv),
+    Vector(Box<VectorEnv>),
 }
 
 /// What a vector step returns, batched.

@@ -82,6 +82,9 @@ impl CartPole {
             theta_dot + TAU * theta_acc,
         ];
         let [x, _, theta, _] = next;
+        // gymnasium's comparisons, which leave a NaN state unterminated
+        // (a range's `contains` would end it).
+        #[allow(clippy::manual_range_contains)]
         let terminated = x < -X_THRESHOLD
             || x > X_THRESHOLD
             || theta < -THETA_THRESHOLD
