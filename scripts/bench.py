@@ -36,10 +36,9 @@ import time
 from importlib import metadata
 from pathlib import Path
 
-import numpy as np
-
 import doc_sections  # scripts/doc_sections.py
 import machine  # scripts/machine.py
+import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 CLIENT = ROOT / "target" / "release" / "examples" / "bench_client"
@@ -47,18 +46,21 @@ OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
 #: The raw results; the page links them instead of holding them.
 OUT_JSON = ROOT / "docs" / "results" / "bench-env-server.json"
 #: The top of docs/BENCHMARKS.md; each section below it is written by its own script.
-PAGE_INTRO = ("# Benchmarks\n\nEach section is written by the script it names; rerun that script to "
-              "refresh it. The machine is shared and noisy: compare ratios taken in one run.")
+PAGE_INTRO = (
+    "# Benchmarks\n\nEach section is written by the script it names; rerun that script to "
+    "refresh it. The machine is shared and noisy: compare ratios taken in one run."
+)
 READY = re.compile(r"listening on (http://\S+)")
 
 # Targets (see the table in BENCHMARKS.md).
-TARGET_VECTOR_FRACTION = 0.50   # remote 64-copy env-steps/s >= 50% of in-process SyncVectorEnv
-TARGET_SINGLE_P50_X = 25.0      # remote single-step p50 <= 25x in-process step p50
-TARGET_VS_FLASK_X = 5.0         # our single-step steps/s >= 5x Flask's
-TARGET_B64_MS = 0.3             # base64 encoding of one 84x84x3 uint8 frame < 0.3 ms
+TARGET_VECTOR_FRACTION = 0.50  # remote 64-copy env-steps/s >= 50% of in-process SyncVectorEnv
+TARGET_SINGLE_P50_X = 25.0  # remote single-step p50 <= 25x in-process step p50
+TARGET_VS_FLASK_X = 5.0  # our single-step steps/s >= 5x Flask's
+TARGET_B64_MS = 0.3  # base64 encoding of one 84x84x3 uint8 frame < 0.3 ms
 
 
 # --------------------------------------------------------------------------- helpers
+
 
 def pct(samples_ns, q: float) -> float:
     """The q-th percentile of nanosecond samples, in microseconds (nearest rank)."""
@@ -96,8 +98,13 @@ def start_server(argv: list[str], name: str, log_dir: Path, env=None, timeout: f
     log_dir.mkdir(parents=True, exist_ok=True)
     err = open(log_dir / f"{name}.stderr.log", "wb")
     proc = subprocess.Popen(
-        argv, cwd=ROOT, stdout=subprocess.PIPE, stderr=err, stdin=subprocess.DEVNULL,
-        env=env, start_new_session=True,
+        argv,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=err,
+        stdin=subprocess.DEVNULL,
+        env=env,
+        start_new_session=True,
     )
     _children.append(proc)
     found: dict[str, str] = {}
@@ -161,6 +168,7 @@ def run_client(args: list[str], timeout: float = 300.0) -> dict:
 
 # --------------------------------------------------------------------------- in-process
 
+
 def bench_inprocess_single(steps: int, warmup: int, seed: int = 0) -> dict:
     import gymnasium
 
@@ -185,16 +193,13 @@ def bench_inprocess_single(steps: int, warmup: int, seed: int = 0) -> dict:
             env.reset()
     wall = (clock() - t0) / 1e9
     env.close()
-    return {"steps": steps, "steps_per_s": steps / wall,
-            "p50_us": pct(lat, 50), "p99_us": pct(lat, 99)}
+    return {"steps": steps, "steps_per_s": steps / wall, "p50_us": pct(lat, 50), "p99_us": pct(lat, 99)}
 
 
 def bench_inprocess_vector(num_envs: int, steps: int, warmup: int, seed: int = 0) -> dict:
     import gymnasium
 
-    envs = gymnasium.vector.SyncVectorEnv(
-        [lambda: gymnasium.make("CartPole-v1") for _ in range(num_envs)]
-    )
+    envs = gymnasium.vector.SyncVectorEnv([lambda: gymnasium.make("CartPole-v1") for _ in range(num_envs)])
     envs.action_space.seed(seed)
     envs.reset(seed=seed)
     lat = np.empty(steps, dtype=np.int64)
@@ -209,9 +214,14 @@ def bench_inprocess_vector(num_envs: int, steps: int, warmup: int, seed: int = 0
         lat[i] = clock() - s
     wall = (clock() - t0) / 1e9
     envs.close()
-    return {"num_envs": num_envs, "requests": steps,
-            "env_steps_per_s": num_envs * steps / wall, "requests_per_s": steps / wall,
-            "p50_us": pct(lat, 50), "p99_us": pct(lat, 99)}
+    return {
+        "num_envs": num_envs,
+        "requests": steps,
+        "env_steps_per_s": num_envs * steps / wall,
+        "requests_per_s": steps / wall,
+        "p50_us": pct(lat, 50),
+        "p99_us": pct(lat, 99),
+    }
 
 
 def bench_inprocess_pixels(steps: int, warmup: int, size: int = 84, seed: int = 0) -> dict:
@@ -247,16 +257,14 @@ def bench_inprocess_pixels(steps: int, warmup: int, size: int = 84, seed: int = 
         lat[i] = clock() - s
     wall = (clock() - t0) / 1e9
     env.close()
-    return {"steps": steps, "steps_per_s": steps / wall,
-            "p50_us": pct(lat, 50), "p99_us": pct(lat, 99)}
+    return {"steps": steps, "steps_per_s": steps / wall, "p50_us": pct(lat, 50), "p99_us": pct(lat, 99)}
 
 
 def _server_encoder():
     """The server's own tensor encoder from env_server.tensors, whatever it is called."""
     from env_server import tensors
 
-    names = ["encode_tensor", "encode", "to_wire", "tensor_to_json", "encode_array",
-             "array_to_tensor", "to_json"]
+    names = ["encode_tensor", "encode", "to_wire", "tensor_to_json", "encode_array", "array_to_tensor", "to_json"]
     for name in names:
         fn = getattr(tensors, name, None)
         if callable(fn):
@@ -276,7 +284,7 @@ def _server_encoder():
             try:
                 out = fn(frame, **{kw: "base64"})
                 if isinstance(out, dict) and "b64" in out:
-                    return f"env_server.tensors.{name}(frame, {kw}='base64')", lambda a: fn(a, **{kw: "base64"})
+                    return f"env_server.tensors.{name}(frame, {kw}='base64')", lambda a, kw=kw: fn(a, **{kw: "base64"})
             except Exception:
                 pass
     out = fn(frame)
@@ -328,6 +336,7 @@ def bench_encoding(reps: int) -> dict:
 
 
 # --------------------------------------------------------------------------- report
+
 
 def machine_info() -> dict:
     def ver(pkg):
@@ -393,40 +402,51 @@ def write_markdown(r: dict, path: Path, argv: list[str], json_path: Path = OUT_J
     L = []
     L.append("## Env-server: remote stepping against in-process gymnasium")
     L.append("")
-    L.append("Written by `scripts/bench.py` (`make bench`); do not edit by hand. "
-             "The machine is shared and noisy: compare the **ratios** (all taken in this one "
-             "run, client and server on the same machine, unpinned), not the absolute numbers.")
+    L.append(
+        "Written by `scripts/bench.py` (`make bench`); do not edit by hand. "
+        "The machine is shared and noisy: compare the **ratios** (all taken in this one "
+        "run, client and server on the same machine, unpinned), not the absolute numbers."
+    )
     L.append("")
     L.append("### Machine")
     L.append("")
     L.append(f"- date: {m['date']}, commit `{m['git']}`")
     L.append(f"- CPU: {m['cpu']}, nproc = {m['nproc']}, memory {m['memory']}, Linux {m['kernel']}")
-    L.append(f"- Python {m['python']}, numpy {m['numpy']}, gymnasium {m['gymnasium']}, orjson {m['orjson']}, "
-             f"uvicorn {m['uvicorn']}, flask {m['flask']} / werkzeug {m['werkzeug']}, env-server {m['env-server']}")
-    L.append(f"- load average (1, 5, 15 min) at the start: {m.get('loadavg_start')}, at the end: "
-             f"{m.get('loadavg_end')} (other work on the machine changes the remote numbers a lot: see *floor*)")
+    L.append(
+        f"- Python {m['python']}, numpy {m['numpy']}, gymnasium {m['gymnasium']}, orjson {m['orjson']}, "
+        f"uvicorn {m['uvicorn']}, flask {m['flask']} / werkzeug {m['werkzeug']}, env-server {m['env-server']}"
+    )
+    L.append(
+        f"- load average (1, 5, 15 min) at the start: {m.get('loadavg_start')}, at the end: "
+        f"{m.get('loadavg_end')} (other work on the machine changes the remote numbers a lot: see *floor*)"
+    )
     L.append(f"- {m['rustc']}; client: `target/release/examples/bench_client` (reqwest, tokio current-thread runtime)")
     L.append("")
     L.append("Reproduce:")
     L.append("")
     L.append("```sh")
-    L.append("make bench    # = .venv/bin/python scripts/bench.py  (builds the client: cargo build --release -p protocol --example bench_client)")
+    L.append(
+        "make bench    # = .venv/bin/python scripts/bench.py  "
+        "(builds the client: cargo build --release -p protocol --example bench_client)"
+    )
     if argv:
         L.append(".venv/bin/python scripts/bench.py " + " ".join(shlex.quote(a) for a in argv) + "   # this run")
     L.append("```")
     L.append("")
     L.append("### Results")
     L.append("")
-    L.append(f"Rows 1-5 ran in {r['inproc_single'].get('rounds', 1)} interleaved rounds (in-process, env-server, "
-             "Flask, in-process vector, env-server vector, back to back in each round); each number is the "
-             "median over the rounds of that round's own rate or percentile, and the targets use ratios "
-             "taken within each round. "
-             "Latencies are per step call: `env.step` in-process, a step request's round trip "
-             "(client send to observation decoded) remotely. Rates are step calls over the whole "
-             "timed loop's wall time, so the resets of ended episodes (one per ~22 random CartPole "
-             "steps; not counted as calls) cost time but add no steps. Random valid actions; "
-             "a warm-up precedes every timed loop; in-process runs use the same `gymnasium.make` "
-             "wrappers as the server's envs.")
+    L.append(
+        f"Rows 1-5 ran in {r['inproc_single'].get('rounds', 1)} interleaved rounds (in-process, env-server, "
+        "Flask, in-process vector, env-server vector, back to back in each round); each number is the "
+        "median over the rounds of that round's own rate or percentile, and the targets use ratios "
+        "taken within each round. "
+        "Latencies are per step call: `env.step` in-process, a step request's round trip "
+        "(client send to observation decoded) remotely. Rates are step calls over the whole "
+        "timed loop's wall time, so the resets of ended episodes (one per ~22 random CartPole "
+        "steps; not counted as calls) cost time but add no steps. Random valid actions; "
+        "a warm-up precedes every timed loop; in-process runs use the same `gymnasium.make` "
+        "wrappers as the server's envs."
+    )
     L.append("")
     L.append("| # | workload | how | env-steps/s | step calls/s | p50 µs | p99 µs |")
     L.append("|---|---|---|---:|---:|---:|---:|")
@@ -440,55 +460,92 @@ def write_markdown(r: dict, path: Path, argv: list[str], json_path: Path = OUT_J
             return
         calls = d["requests_per_s"] if steps_key is None else d[steps_key]
         esps = d.get("env_steps_per_s", calls)
-        L.append(f"| {i} | {name} | {how} | {fmt(esps)} | {fmt(calls)} | "
-                 f"{fmt(d['p50_us'], 1)} | {fmt(d['p99_us'], 1)} |")
+        L.append(
+            f"| {i} | {name} | {how} | {fmt(esps)} | {fmt(calls)} | {fmt(d['p50_us'], 1)} | {fmt(d['p99_us'], 1)} |"
+        )
 
     row(1, "CartPole-v1, 1 env", f"in-process `gymnasium.make` ({ip1['steps']:,} steps)", ip1)
     row(2, f"CartPole-v1, {n} copies", f"in-process `SyncVectorEnv` ({ipv['requests']:,} steps)", ipv, None)
     row(3, "CartPole-v1, 1 env", f"env-server + Rust client ({(s1 or {}).get('steps', 0):,} steps)", s1)
     if s0:
-        row("3'", "CartPole-v1, 1 env", f"same, server run with `--busy-poll 0` (diagnostic, no target; "
-            f"{s0.get('steps', 0):,} steps)", s0)
-    row(4, f"CartPole-v1, {n} copies", f"env-server vector instance + Rust client ({(sv or {}).get('requests', 0):,} requests)", sv, None)
-    row(5, "CartPole-v1, 1 env", f"Flask baseline (gym-http-api style) + Rust client ({(fl or {}).get('steps', 0):,} steps)", fl)
+        row(
+            "3'",
+            "CartPole-v1, 1 env",
+            f"same, server run with `--busy-poll 0` (diagnostic, no target; {s0.get('steps', 0):,} steps)",
+            s0,
+        )
+    row(
+        4,
+        f"CartPole-v1, {n} copies",
+        f"env-server vector instance + Rust client ({(sv or {}).get('requests', 0):,} requests)",
+        sv,
+        None,
+    )
+    row(
+        5,
+        "CartPole-v1, 1 env",
+        f"Flask baseline (gym-http-api style) + Rust client ({(fl or {}).get('steps', 0):,} steps)",
+        fl,
+    )
     env_px = (sp or {}).get("env_id", "CartPole-v1")
-    row(6, f"{env_px} pixels 84x84x3", f"env-server + Rust client, uint8 b64 decoded ({(sp or {}).get('steps', 0):,} steps)", sp)
+    row(
+        6,
+        f"{env_px} pixels 84x84x3",
+        f"env-server + Rust client, uint8 b64 decoded ({(sp or {}).get('steps', 0):,} steps)",
+        sp,
+    )
     if ipp:
         row("6'", "CartPole-v1 pixels 84x84x3", "in-process step + render + resize (reference)", ipp)
     lf = r.get("loopback_floor")
     if lf:
-        L.append(f"| floor | 1-byte TCP loopback ping-pong, 2 processes | no HTTP, no env ({lf['requests']:,} round trips) "
-                 f"| | | {fmt(lf['p50_us'], 1)} | {fmt(lf['p99_us'], 1)} |")
+        L.append(
+            f"| floor | 1-byte TCP loopback ping-pong, 2 processes | no HTTP, no env ({lf['requests']:,} round trips) "
+            f"| | | {fmt(lf['p50_us'], 1)} | {fmt(lf['p99_us'], 1)} |"
+        )
     L.append("")
     L.append("Encoding one 84x84x3 uint8 frame (µs per frame):")
     L.append("")
     L.append("| # | encoding | p50 µs | p99 µs | bytes |")
     L.append("|---|---|---:|---:|---:|")
     if "server_b64" in enc:
-        L.append(f"| 7 | server's encoder `{enc['server_encoder']}` (to the tensor object) | "
-                 f"{fmt(enc['server_b64']['p50_us'], 1)} | {fmt(enc['server_b64']['p99_us'], 1)} | |")
-        L.append(f"| 7 | same + `orjson.dumps` (bytes on the wire) | {fmt(enc['server_b64_dumps']['p50_us'], 1)} | "
-                 f"{fmt(enc['server_b64_dumps']['p99_us'], 1)} | {enc['server_b64_bytes']:,} |")
+        L.append(
+            f"| 7 | server's encoder `{enc['server_encoder']}` (to the tensor object) | "
+            f"{fmt(enc['server_b64']['p50_us'], 1)} | {fmt(enc['server_b64']['p99_us'], 1)} | |"
+        )
+        L.append(
+            f"| 7 | same + `orjson.dumps` (bytes on the wire) | {fmt(enc['server_b64_dumps']['p50_us'], 1)} | "
+            f"{fmt(enc['server_b64_dumps']['p99_us'], 1)} | {enc['server_b64_bytes']:,} |"
+        )
     else:
         L.append(f"| 7 | server's encoder | failed: {enc.get('server_encoder_error', '?')[:100]} | | |")
-    L.append(f"| 7 | plain `base64.b64encode(frame.tobytes())` (floor) | {fmt(enc['plain_b64']['p50_us'], 1)} | "
-             f"{fmt(enc['plain_b64']['p99_us'], 1)} | |")
-    L.append(f"| 7 | nested JSON list: `json.dumps(frame.tolist())` (Flask baseline's way) | "
-             f"{fmt(enc['nested_list_json']['p50_us'], 1)} | {fmt(enc['nested_list_json']['p99_us'], 1)} | "
-             f"{enc['nested_list_bytes']:,} |")
-    L.append(f"| 7 | nested JSON list: `orjson.dumps(frame.tolist())` | "
-             f"{fmt(enc['nested_list_orjson']['p50_us'], 1)} | {fmt(enc['nested_list_orjson']['p99_us'], 1)} | |")
+    L.append(
+        f"| 7 | plain `base64.b64encode(frame.tobytes())` (floor) | {fmt(enc['plain_b64']['p50_us'], 1)} | "
+        f"{fmt(enc['plain_b64']['p99_us'], 1)} | |"
+    )
+    L.append(
+        f"| 7 | nested JSON list: `json.dumps(frame.tolist())` (Flask baseline's way) | "
+        f"{fmt(enc['nested_list_json']['p50_us'], 1)} | {fmt(enc['nested_list_json']['p99_us'], 1)} | "
+        f"{enc['nested_list_bytes']:,} |"
+    )
+    L.append(
+        f"| 7 | nested JSON list: `orjson.dumps(frame.tolist())` | "
+        f"{fmt(enc['nested_list_orjson']['p50_us'], 1)} | {fmt(enc['nested_list_orjson']['p99_us'], 1)} | |"
+    )
     L.append("")
     L.append("### Targets")
     L.append("")
     L.append("| target | measured | met? |")
     L.append("|---|---|---|")
     for t in r["targets"]:
-        L.append(f"| {t['target']} | {t['measured']} | {'met' if t['met'] else ('not met' if t['met'] is False else 'n/a')} |")
+        L.append(
+            f"| {t['target']} | {t['measured']} | "
+            f"{'met' if t['met'] else ('not met' if t['met'] is False else 'n/a')} |"
+        )
     L.append("")
     notes = [
         "Servers: env-server is `python -m env_server serve` with its default flags (uvicorn + "
-        "httptools + uvloop, one process, busy-poll 250 µs); the baseline is `scripts/bench_flask_server.py`, gym-http-api style routes on "
+        "httptools + uvloop, one process, busy-poll 250 µs); the baseline is `scripts/bench_flask_server.py`, "
+        "gym-http-api style routes on "
         "Flask's own threaded Werkzeug server (HTTP/1.1 keep-alive, a thread per connection), "
         "observations as nested JSON lists, `done` merged. Both clients are the same binary, same "
         "tokio current-thread runtime and reqwest settings (keep-alive, TCP_NODELAY).",
@@ -557,35 +614,63 @@ def evaluate(r: dict) -> list[dict]:
             return
         med = float(np.median(ratios))
         rounds = ", ".join(fmt_ratio(x) for x in ratios)
-        t.append({"target": target, "ratio": med, "per_round": ratios, "met": ok(med),
-                  "measured": f"**{fmt_ratio(med)}** (median of rounds: {rounds}); {detail}"})
+        t.append(
+            {
+                "target": target,
+                "ratio": med,
+                "per_round": ratios,
+                "met": ok(med),
+                "measured": f"**{fmt_ratio(med)}** (median of rounds: {rounds}); {detail}",
+            }
+        )
 
-    add(f"batched remote env-steps/s ≥ {TARGET_VECTOR_FRACTION:.0%} of in-process SyncVectorEnv ({ipv['num_envs']} copies)",
-        _per_round(r, "server_vector", "inproc_vector", "env_steps_per_s"), lambda x: f"{x:.0%}",
+    add(
+        f"batched remote env-steps/s ≥ {TARGET_VECTOR_FRACTION:.0%} of in-process SyncVectorEnv "
+        f"({ipv['num_envs']} copies)",
+        _per_round(r, "server_vector", "inproc_vector", "env_steps_per_s"),
+        lambda x: f"{x:.0%}",
         f"{fmt(sv.get('env_steps_per_s'))} vs {fmt(ipv.get('env_steps_per_s'))} env-steps/s",
-        lambda m: m >= TARGET_VECTOR_FRACTION)
-    add(f"single-step round trip p50 ≤ {TARGET_SINGLE_P50_X:.0f}x in-process step p50",
-        _per_round(r, "server_single", "inproc_single", "p50_us"), lambda x: f"{x:.1f}x",
+        lambda m: m >= TARGET_VECTOR_FRACTION,
+    )
+    add(
+        f"single-step round trip p50 ≤ {TARGET_SINGLE_P50_X:.0f}x in-process step p50",
+        _per_round(r, "server_single", "inproc_single", "p50_us"),
+        lambda x: f"{x:.1f}x",
         f"{fmt(s1.get('p50_us'), 1)} µs vs {fmt(ip1.get('p50_us'), 1)} µs",
-        lambda m: m <= TARGET_SINGLE_P50_X)
-    add(f"our single-step steps/s ≥ {TARGET_VS_FLASK_X:.0f}x the Flask baseline's",
-        _per_round(r, "server_single", "flask_single", "steps_per_s"), lambda x: f"{x:.1f}x",
+        lambda m: m <= TARGET_SINGLE_P50_X,
+    )
+    add(
+        f"our single-step steps/s ≥ {TARGET_VS_FLASK_X:.0f}x the Flask baseline's",
+        _per_round(r, "server_single", "flask_single", "steps_per_s"),
+        lambda x: f"{x:.1f}x",
         f"{fmt(s1.get('steps_per_s'))} vs {fmt(fl.get('steps_per_s'))} steps/s",
-        lambda m: m >= TARGET_VS_FLASK_X)
+        lambda m: m >= TARGET_VS_FLASK_X,
+    )
     if "server_b64_dumps" in enc:
         ms = enc["server_b64_dumps"]["p50_us"] / 1000.0
         ms0 = enc["server_b64"]["p50_us"] / 1000.0
-        t.append({"target": f"base64 encoding of one 84x84x3 uint8 frame < {TARGET_B64_MS} ms (p50)",
-                  "measured": f"**{ms:.3f} ms** with `orjson.dumps` ({ms0:.3f} ms the encoder alone; "
-                              f"nested JSON list: {enc['nested_list_json']['p50_us'] / 1000:.3f} ms)",
-                  "ratio": ms, "met": ms < TARGET_B64_MS})
+        t.append(
+            {
+                "target": f"base64 encoding of one 84x84x3 uint8 frame < {TARGET_B64_MS} ms (p50)",
+                "measured": f"**{ms:.3f} ms** with `orjson.dumps` ({ms0:.3f} ms the encoder alone; "
+                f"nested JSON list: {enc['nested_list_json']['p50_us'] / 1000:.3f} ms)",
+                "ratio": ms,
+                "met": ms < TARGET_B64_MS,
+            }
+        )
     else:
-        t.append({"target": f"base64 encoding of one 84x84x3 uint8 frame < {TARGET_B64_MS} ms (p50)",
-                  "measured": "failed", "met": None})
+        t.append(
+            {
+                "target": f"base64 encoding of one 84x84x3 uint8 frame < {TARGET_B64_MS} ms (p50)",
+                "measured": "failed",
+                "met": None,
+            }
+        )
     return t
 
 
 # --------------------------------------------------------------------------- main
+
 
 def bench_loopback_floor(n: int) -> dict:
     """Round trip of 1 byte between two processes over TCP loopback (TCP_NODELAY), unpinned:
@@ -628,8 +713,7 @@ def bench_loopback_floor(n: int) -> dict:
     return {"requests": n, "p50_us": pct(lat, 50), "p99_us": pct(lat, 99)}
 
 
-RATE_KEYS = ("steps_per_s", "env_steps_per_s", "requests_per_s", "p50_us", "p90_us", "p99_us", "mean_us",
-             "server_cpu")
+RATE_KEYS = ("steps_per_s", "env_steps_per_s", "requests_per_s", "p50_us", "p90_us", "p99_us", "mean_us", "server_cpu")
 
 
 def combine(rounds: list[dict]) -> dict:
@@ -647,8 +731,9 @@ def combine(rounds: list[dict]) -> dict:
         if all(k in d for d in rounds):
             out[k] = int(sum(d[k] for d in rounds))
     out["rounds"] = len(rounds)
-    out["per_round"] = [{k: round(d[k], 1) for k in ("p50_us", "p99_us", "steps_per_s", "env_steps_per_s") if k in d}
-                        for d in rounds]
+    out["per_round"] = [
+        {k: round(d[k], 1) for k in ("p50_us", "p99_us", "steps_per_s", "env_steps_per_s") if k in d} for d in rounds
+    ]
     return out
 
 
@@ -662,19 +747,30 @@ def main(argv=None) -> int:
     ap.add_argument("--num-envs", type=int, default=64)
     ap.add_argument("--pixel-env", default="CartPole-v1", choices=["CartPole-v1", "Pendulum-v1"])
     ap.add_argument("--encode-reps", type=int, default=2_000)
-    ap.add_argument("--rounds", type=int, default=4,
-                    help="interleave in-process and remote runs in this many rounds; ratios are "
-                         "taken per round and their median reported (default: %(default)s)")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=4,
+        help="interleave in-process and remote runs in this many rounds; ratios are "
+        "taken per round and their median reported (default: %(default)s)",
+    )
     ap.add_argument("--quick", action="store_true", help="a smoke run with few steps (numbers not meaningful)")
     ap.add_argument("--no-build", action="store_true", help="do not run cargo build (expect the example built)")
     ap.add_argument("--out", type=Path, default=OUT_MD, help="the page to write (default: %(default)s)")
-    ap.add_argument("--json", type=Path, default=OUT_JSON,
-                    help="the raw results, linked from the page (default: %(default)s)")
-    ap.add_argument("--from-json", type=Path, default=None, metavar="RESULTS",
-                    help="measure nothing: rewrite the page's section from these saved results")
+    ap.add_argument(
+        "--json", type=Path, default=OUT_JSON, help="the raw results, linked from the page (default: %(default)s)"
+    )
+    ap.add_argument(
+        "--from-json",
+        type=Path,
+        default=None,
+        metavar="RESULTS",
+        help="measure nothing: rewrite the page's section from these saved results",
+    )
     ap.add_argument("--log-dir", type=Path, default=ROOT / "target" / "bench-logs")
-    ap.add_argument("--server-cmd", default=None,
-                    help="command to start env-server (default: this python -m env_server serve)")
+    ap.add_argument(
+        "--server-cmd", default=None, help="command to start env-server (default: this python -m env_server serve)"
+    )
     a = ap.parse_args(argv)
     if a.quick:
         a.single_steps = a.flask_steps = 1_000
@@ -691,8 +787,9 @@ def main(argv=None) -> int:
     t_start = time.monotonic()
     if not a.no_build:
         log("building the Rust client: cargo build --release -p protocol --example bench_client")
-        subprocess.run(["cargo", "build", "--release", "-q", "-p", "protocol", "--example", "bench_client"],
-                       cwd=ROOT, check=True)
+        subprocess.run(
+            ["cargo", "build", "--release", "-q", "-p", "protocol", "--example", "bench_client"], cwd=ROOT, check=True
+        )
     if not CLIENT.exists():
         raise SystemExit(f"{CLIENT} not found: build it with cargo build --release -p protocol --example bench_client")
 
@@ -711,9 +808,23 @@ def main(argv=None) -> int:
     # Both servers stay up for the whole run (an idle one costs nothing), so that each
     # round measures in-process, env-server and Flask back to back.
     url = furl = None
-    server_argv = (shlex.split(a.server_cmd) if a.server_cmd else
-                   [py, "-m", "env_server", "serve", "--host", "127.0.0.1", "--port", "0",
-                    "--log-level", "warning", "--exit-with-parent"])
+    server_argv = (
+        shlex.split(a.server_cmd)
+        if a.server_cmd
+        else [
+            py,
+            "-m",
+            "env_server",
+            "serve",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            "0",
+            "--log-level",
+            "warning",
+            "--exit-with-parent",
+        ]
+    )
     try:
         srv, url = start_server(server_argv, "env-server", a.log_dir, env=env)
         log(f"env-server at {url}")
@@ -725,13 +836,24 @@ def main(argv=None) -> int:
     nsrv = nopoll_url = None
     if not a.server_cmd:
         try:
-            nsrv, nopoll_url = start_server(server_argv + ["--busy-poll", "0"], "env-server-nopoll",
-                                            a.log_dir, env=env)
+            nsrv, nopoll_url = start_server(server_argv + ["--busy-poll", "0"], "env-server-nopoll", a.log_dir, env=env)
         except Exception as e:
             r["notes"].append(f"env-server --busy-poll 0 run failed: {type(e).__name__}: {err(e)['error']}")
     try:
-        fsrv, furl = start_server([py, str(ROOT / "scripts" / "bench_flask_server.py"), "--host", "127.0.0.1",
-                                   "--port", "0", "--exit-with-parent"], "flask-baseline", a.log_dir, env=env)
+        fsrv, furl = start_server(
+            [
+                py,
+                str(ROOT / "scripts" / "bench_flask_server.py"),
+                "--host",
+                "127.0.0.1",
+                "--port",
+                "0",
+                "--exit-with-parent",
+            ],
+            "flask-baseline",
+            a.log_dir,
+            env=env,
+        )
         log(f"flask baseline at {furl}")
     except Exception as e:
         fsrv = None

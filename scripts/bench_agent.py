@@ -50,8 +50,10 @@ PYTHON = ROOT / ".venv" / "bin" / "python"
 OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
 #: The raw results; the page links them instead of holding them.
 OUT_JSON = ROOT / "docs" / "results" / "bench-agent.json"
-PAGE_INTRO = ("# Benchmarks\n\nEach section is written by the script it names; rerun that script to "
-              "refresh it. The machine is shared and noisy: compare ratios taken in one run.")
+PAGE_INTRO = (
+    "# Benchmarks\n\nEach section is written by the script it names; rerun that script to "
+    "refresh it. The machine is shared and noisy: compare ratios taken in one run."
+)
 LINE = re.compile(r"^(update \(batch 64\)|greedy \(batch 1\))\s+p50\s+([\d.]+) us\s+mean\s+([\d.]+) us")
 ACTORS = (1, 4, 16)
 #: Env steps per train run, per K (more copies step faster).
@@ -75,6 +77,7 @@ def log(msg: str) -> None:
 
 # --------------------------------------------------------------------------- learner
 
+
 def parse(out: str) -> dict:
     rows = {}
     for line in out.splitlines():
@@ -87,12 +90,19 @@ def parse(out: str) -> dict:
 def learner(rounds: int, torch_python: str | None) -> dict:
     env = {**os.environ, "RAYON_NUM_THREADS": "1"}
     # Built once; the rounds run the executable itself.
-    built = subprocess.run(["cargo", "bench", "-p", "agent", "--bench", "learner", "--no-run",
-                            "--message-format=json"], cwd=ROOT, check=True, env=env,
-                           capture_output=True, text=True).stdout
-    exe = next(m["executable"] for m in map(json.loads, built.splitlines())
-               if m.get("reason") == "compiler-artifact" and m.get("executable")
-               and m["target"]["name"] == "learner")
+    built = subprocess.run(
+        ["cargo", "bench", "-p", "agent", "--bench", "learner", "--no-run", "--message-format=json"],
+        cwd=ROOT,
+        check=True,
+        env=env,
+        capture_output=True,
+        text=True,
+    ).stdout
+    exe = next(
+        m["executable"]
+        for m in map(json.loads, built.splitlines())
+        if m.get("reason") == "compiler-artifact" and m.get("executable") and m["target"]["name"] == "learner"
+    )
     kinds = {"candle": [exe, "--bench"]}
     if torch_python:
         torch = [torch_python, str(ROOT / "scripts" / "bench_learner_torch.py"), "--threads", "1"]
@@ -108,17 +118,23 @@ def learner(rounds: int, torch_python: str | None) -> dict:
 
 
 def torch_version(torch_python: str) -> str:
-    return subprocess.run([torch_python, "-c", "import torch; print(torch.__version__)"],
-                          capture_output=True, text=True).stdout.strip()
+    return subprocess.run(
+        [torch_python, "-c", "import torch; print(torch.__version__)"], capture_output=True, text=True
+    ).stdout.strip()
 
 
 # --------------------------------------------------------------------------- actors
 
+
 def start_servers(n: int) -> tuple[list[subprocess.Popen], list[str]]:
     procs, urls = [], []
     for _ in range(n):
-        p = subprocess.Popen([str(PYTHON), "-m", "env_server", "serve", "--port", "0", "--log-level", "warning"],
-                             cwd=ROOT, stdout=subprocess.PIPE, text=True)
+        p = subprocess.Popen(
+            [str(PYTHON), "-m", "env_server", "serve", "--port", "0", "--log-level", "warning"],
+            cwd=ROOT,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
         line = p.stdout.readline()
         m = re.search(r"listening on (http://\S+)", line)
         if not m:
@@ -133,10 +149,30 @@ def train_rate(k: int, learner: str, urls: list[str], tmp: Path) -> float:
     """Env steps/s over the run's logging intervals but the first (warm-up)."""
     steps = run_steps(k, learner)
     run_dir = tmp / f"k{k}-{learner.replace(' ', '-')}-{len(urls)}"
-    cmd = [str(AGENT), "train", "--algo", "dqn", "--env", "CartPole-v1", "--actors", str(k),
-           "--steps", str(steps), "--seed", "0", "--run-dir", str(run_dir),
-           "--set", "eval_interval=0", "--set", "eval_episodes=1", "--set", "checkpoint_interval=0",
-           "--set", f"log_interval={steps // 10}"]
+    cmd = [
+        str(AGENT),
+        "train",
+        "--algo",
+        "dqn",
+        "--env",
+        "CartPole-v1",
+        "--actors",
+        str(k),
+        "--steps",
+        str(steps),
+        "--seed",
+        "0",
+        "--run-dir",
+        str(run_dir),
+        "--set",
+        "eval_interval=0",
+        "--set",
+        "eval_episodes=1",
+        "--set",
+        "checkpoint_interval=0",
+        "--set",
+        f"log_interval={steps // 10}",
+    ]
     if learner == "collect":
         cmd += ["--set", f"learning_starts={steps + 1}"]
     elif learner == "learn per step":
@@ -144,8 +180,9 @@ def train_rate(k: int, learner: str, urls: list[str], tmp: Path) -> float:
     for u in urls:
         cmd += ["--env-url", u]
     subprocess.run(cmd, cwd=ROOT, check=True, capture_output=True)
-    records = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines()
-               if '"kind":"interval"' in line]
+    records = [
+        json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if '"kind":"interval"' in line
+    ]
     steps = [b["step"] - a["step"] for a, b in zip(records, records[1:])]
     seconds = [n / r["env_steps_per_s"] for n, r in zip(steps, records[1:])]
     return sum(steps) / sum(seconds)
@@ -174,15 +211,22 @@ def actors(rounds: int) -> dict:
 
 # --------------------------------------------------------------------------- report
 
+
 def med(xs) -> float:
     return statistics.median(xs)
 
 
 def machine_info(rounds: int, torch_ver: str | None, load: tuple) -> dict:
     """What the section says about the run, kept with the raw results."""
-    return {"date": f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC", "cpu": machine.cpu_model(),
-            "nproc": os.cpu_count(), "loadavg_start": load[0], "loadavg_end": load[1],
-            "torch": torch_ver, "rounds": rounds}
+    return {
+        "date": f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC",
+        "cpu": machine.cpu_model(),
+        "nproc": os.cpu_count(),
+        "loadavg_start": load[0],
+        "loadavg_end": load[1],
+        "torch": torch_ver,
+        "rounds": rounds,
+    }
 
 
 def write_results(results: dict, path: Path) -> None:
@@ -195,69 +239,100 @@ def write(results: dict, out: Path = OUT_MD, json_path: Path = OUT_JSON) -> None
     """Rewrite the section in `out` from `results`, linking the raw results at `json_path`."""
     m, lr, ac = results["machine"], results["learner"], results["actors"]
     rounds, torch_ver = m["rounds"], m["torch"]
-    L = ["## Agent: learner step against PyTorch, and actor scaling", "",
-         "Written by `scripts/bench_agent.py`; do not edit by hand.", "",
-         f"- date: {m['date']}; {m['cpu']}, "
-         f"nproc = {m['nproc']}; load average at the start {m['loadavg_start']}, at the end {m['loadavg_end']}",
-         "- reproduce: `.venv/bin/python scripts/bench_agent.py"
-         + (f" --rounds {rounds}" if rounds != 3 else "")
-         + " --torch-python /path/to/python-with-torch` (builds `cargo bench -p agent --bench learner`; "
-         "`make` targets build `target/release/agent`)"]
+    L = [
+        "## Agent: learner step against PyTorch, and actor scaling",
+        "",
+        "Written by `scripts/bench_agent.py`; do not edit by hand.",
+        "",
+        f"- date: {m['date']}; {m['cpu']}, "
+        f"nproc = {m['nproc']}; load average at the start {m['loadavg_start']}, at the end {m['loadavg_end']}",
+        "- reproduce: `.venv/bin/python scripts/bench_agent.py"
+        + (f" --rounds {rounds}" if rounds != 3 else "")
+        + " --torch-python /path/to/python-with-torch` (builds `cargo bench -p agent --bench learner`; "
+        "`make` targets build `target/release/agent`)",
+    ]
     if float(m["loadavg_start"].split()[0]) > (m["nproc"] or 1):
-        L.append("- **The machine was loaded (load average above the core count): these figures are "
-                 "noisy, PyTorch's more than ours; rerun on a quiet machine before trusting a ratio.**")
+        L.append(
+            "- **The machine was loaded (load average above the core count): these figures are "
+            "noisy, PyTorch's more than ours; rerun on a quiet machine before trusting a ratio.**"
+        )
     L.append("")
-    L += ["### Learner (one thread each, `RAYON_NUM_THREADS=1` and `torch.set_num_threads(1)`)", "",
-          f"Medians over {rounds} interleaved rounds of each round's p50; torch {torch_ver or 'not run'}.", "",
-          "| | candle (ours) | PyTorch Adam | PyTorch fused Adam | ours / PyTorch (best of the two) |",
-          "|---|---:|---:|---:|---:|"]
+    L += [
+        "### Learner (one thread each, `RAYON_NUM_THREADS=1` and `torch.set_num_threads(1)`)",
+        "",
+        f"Medians over {rounds} interleaved rounds of each round's p50; torch {torch_ver or 'not run'}.",
+        "",
+        "| | candle (ours) | PyTorch Adam | PyTorch fused Adam | ours / PyTorch (best of the two) |",
+        "|---|---:|---:|---:|---:|",
+    ]
     for row, label in (("update", "update step, batch 64 (µs)"), ("greedy", "greedy action, batch 1 (µs)")):
         c = med([r[row]["p50_us"] for r in lr["candle"]])
         torches = [k for k in ("torch", "torch fused") if k in lr]
         t = [med([r[row]["p50_us"] for r in lr[k]]) for k in torches]
         # Within each round: ours over the faster PyTorch variant.
-        ratios = [rc[row]["p50_us"] / min(lr[k][i][row]["p50_us"] for k in torches)
-                  for i, rc in enumerate(lr["candle"])] if torches else []
+        ratios = (
+            [rc[row]["p50_us"] / min(lr[k][i][row]["p50_us"] for k in torches) for i, rc in enumerate(lr["candle"])]
+            if torches
+            else []
+        )
         cells = [f"{c:.1f}"] + [f"{x:.1f}" for x in t] + ["—"] * (2 - len(t))
-        ratio = (f"{med(ratios):.2f}x (rounds {min(ratios):.2f}-{max(ratios):.2f})" if ratios else "—")
+        ratio = f"{med(ratios):.2f}x (rounds {min(ratios):.2f}-{max(ratios):.2f})" if ratios else "—"
         L.append(f"| {label} | " + " | ".join(cells) + f" | {ratio} |")
         if row == "update":
             update_ratio = med(ratios) if ratios else None
-    L += ["", "Target: the learner step at most 0.8x PyTorch's time"
-          + (f": **{'met' if update_ratio <= 0.8 else 'not met'}**." if update_ratio else "."), ""]
+    L += [
+        "",
+        "Target: the learner step at most 0.8x PyTorch's time"
+        + (f": **{'met' if update_ratio <= 0.8 else 'not met'}**." if update_ratio else "."),
+        "",
+    ]
 
-    L += ["### `agent train` env steps per second, CartPole-v1, K actors", "",
-          f"Median over {rounds} rounds of each run's rate (env steps over seconds of its "
-          "`metrics.jsonl` intervals, the first one, warm-up, dropped). *embedded*: the one server "
-          "`train` starts, one vector instance of K copies (sync). *two servers*: two `env_server serve` "
-          "processes given as `--env-url` twice, K/2 copies on each, stepped concurrently. *collect*: no "
-          "learner (`learning_starts` past the run). *learn per round*: the tuned CartPole learner as "
-          f"`train` runs it, {GRADIENT_STEPS} updates every {TRAIN_FREQ} vector steps (`train_freq` counts "
-          "steps of all K actors, as Stable-Baselines3 counts it with vector envs and as Algorithm 1's "
-          "loop adds one transition per actor between updates): with K actors the learner does 1/K of "
-          f"the updates per transition. *learn per step*: `train_freq` = {TRAIN_FREQ} / K, so "
-          f"{GRADIENT_STEPS} updates every {TRAIN_FREQ} transitions whatever K. Steps per run: "
-          + "; ".join(f"{learner}: " + ", ".join(f"K={k} {run_steps(k, learner):,}" for k in ACTORS)
-                      for learner in LEARNERS) + ".", "",
-          "| learner | servers | " + " | ".join(f"K={k}" for k in ACTORS) + " | K=16 / K=1 |",
-          "|---|---|" + "---:|" * (len(ACTORS) + 1)]
+    L += [
+        "### `agent train` env steps per second, CartPole-v1, K actors",
+        "",
+        f"Median over {rounds} rounds of each run's rate (env steps over seconds of its "
+        "`metrics.jsonl` intervals, the first one, warm-up, dropped). *embedded*: the one server "
+        "`train` starts, one vector instance of K copies (sync). *two servers*: two `env_server serve` "
+        "processes given as `--env-url` twice, K/2 copies on each, stepped concurrently. *collect*: no "
+        "learner (`learning_starts` past the run). *learn per round*: the tuned CartPole learner as "
+        f"`train` runs it, {GRADIENT_STEPS} updates every {TRAIN_FREQ} vector steps (`train_freq` counts "
+        "steps of all K actors, as Stable-Baselines3 counts it with vector envs and as Algorithm 1's "
+        "loop adds one transition per actor between updates): with K actors the learner does 1/K of "
+        f"the updates per transition. *learn per step*: `train_freq` = {TRAIN_FREQ} / K, so "
+        f"{GRADIENT_STEPS} updates every {TRAIN_FREQ} transitions whatever K. Steps per run: "
+        + "; ".join(
+            f"{learner}: " + ", ".join(f"K={k} {run_steps(k, learner):,}" for k in ACTORS) for learner in LEARNERS
+        )
+        + ".",
+        "",
+        "| learner | servers | " + " | ".join(f"K={k}" for k in ACTORS) + " | K=16 / K=1 |",
+        "|---|---|" + "---:|" * (len(ACTORS) + 1),
+    ]
     for learner in LEARNERS:
         for servers in ("embedded", "two servers"):
             rates = [med(ac[f"{k}|{learner}|{servers}"]) for k in ACTORS]
-            L.append(f"| {learner} | {servers} | " + " | ".join(f"{r:,.0f}" for r in rates)
-                     + f" | {rates[-1] / rates[0]:.1f}x |")
+            L.append(
+                f"| {learner} | {servers} | "
+                + " | ".join(f"{r:,.0f}" for r in rates)
+                + f" | {rates[-1] / rates[0]:.1f}x |"
+            )
 
     def best(learner: str) -> float:
         return max(med(ac[f"16|{learner}|{s}"]) / med(ac[f"1|{learner}|{s}"]) for s in ("embedded", "two servers"))
 
-    verdict = ", ".join(f"{learner} {best(learner):.1f}x (**{'met' if best(learner) >= 4 else 'not met'}**)"
-                        for learner in LEARNERS)
-    L += ["", f"Target: 16 actors at least 4x the steps per second of 1 actor: {verdict}. As `train` "
-          "runs (per round) the learner's cost per transition falls with K, so the actors' extra "
-          "throughput reaches the run; with the updates per transition held fixed (per step) the "
-          "update time per env step is fixed too and more actors only shrink the env's share of the "
-          "time (Amdahl: the learner and the actors take turns on one thread). What per round costs in "
-          "learning is in docs/AGENT.md (\"K actors\").", ""]
+    verdict = ", ".join(
+        f"{learner} {best(learner):.1f}x (**{'met' if best(learner) >= 4 else 'not met'}**)" for learner in LEARNERS
+    )
+    L += [
+        "",
+        f"Target: 16 actors at least 4x the steps per second of 1 actor: {verdict}. As `train` "
+        "runs (per round) the learner's cost per transition falls with K, so the actors' extra "
+        "throughput reaches the run; with the updates per transition held fixed (per step) the "
+        "update time per env step is fixed too and more actors only shrink the env's share of the "
+        "time (Amdahl: the learner and the actors take turns on one thread). What per round costs in "
+        'learning is in docs/AGENT.md ("K actors").',
+        "",
+    ]
     link = Path(os.path.relpath(json_path, out.parent)).as_posix()
     L += [f"Raw results (every round of every run): [{link}]({link}).", ""]
     doc_sections.write_section(out, "agent-bench", "scripts/bench_agent.py", L, PAGE_INTRO)
@@ -267,13 +342,22 @@ def write(results: dict, out: Path = OUT_MD, json_path: Path = OUT_JSON) -> None
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rounds", type=int, default=3)
-    ap.add_argument("--torch-python", default=os.environ.get("TORCH_PYTHON"),
-                    help="a Python with torch installed (default $TORCH_PYTHON)")
+    ap.add_argument(
+        "--torch-python",
+        default=os.environ.get("TORCH_PYTHON"),
+        help="a Python with torch installed (default $TORCH_PYTHON)",
+    )
     ap.add_argument("--out", type=Path, default=OUT_MD, help="the page to write (default: %(default)s)")
-    ap.add_argument("--json", type=Path, default=OUT_JSON,
-                    help="the raw results, linked from the page (default: %(default)s)")
-    ap.add_argument("--from-json", type=Path, default=None, metavar="RESULTS",
-                    help="measure nothing: rewrite the page's section from these saved results")
+    ap.add_argument(
+        "--json", type=Path, default=OUT_JSON, help="the raw results, linked from the page (default: %(default)s)"
+    )
+    ap.add_argument(
+        "--from-json",
+        type=Path,
+        default=None,
+        metavar="RESULTS",
+        help="measure nothing: rewrite the page's section from these saved results",
+    )
     args = ap.parse_args()
     if args.from_json:
         results = json.loads(args.from_json.read_text())

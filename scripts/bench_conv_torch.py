@@ -16,10 +16,10 @@ threads, as the Rust bench counts): on a shared machine the CPU time is the
 steadier figure.
 The convolutions have no bias, as in the Rust net: BatchNorm's beta absorbs it.
 """
+
 import numpy as np
 import torch
 import torch.nn.functional as F
-
 import torch_bench  # scripts/torch_bench.py
 
 BATCH, SIZE, CHANNELS, ACTIONS = 32, 84, 3, 4
@@ -27,19 +27,25 @@ BATCH, SIZE, CHANNELS, ACTIONS = 32, 84, 3, 4
 
 def q_net():
     def block(c_in, c_out, k, s):
-        return [torch.nn.Conv2d(c_in, c_out, k, s, bias=False),
-                torch.nn.BatchNorm2d(c_out), torch.nn.ReLU()]
+        return [torch.nn.Conv2d(c_in, c_out, k, s, bias=False), torch.nn.BatchNorm2d(c_out), torch.nn.ReLU()]
+
     return torch.nn.Sequential(
-        *block(CHANNELS, 32, 8, 4), *block(32, 64, 4, 2), *block(64, 64, 3, 1),
-        torch.nn.Flatten(), torch.nn.Linear(64 * 7 * 7, 512), torch.nn.ReLU(),
+        *block(CHANNELS, 32, 8, 4),
+        *block(32, 64, 4, 2),
+        *block(64, 64, 3, 1),
+        torch.nn.Flatten(),
+        torch.nn.Linear(64 * 7 * 7, 512),
+        torch.nn.ReLU(),
         torch.nn.Linear(512, ACTIONS),
     )
 
 
 def report(name, wall, cpu):
     (p50, mean, p90), (c50, cmean, _) = torch_bench.summary(wall), torch_bench.summary(cpu)
-    print(f"{name:<36} p50 {p50:>8.2f} ms  mean {mean:>8.2f} ms  p90 {p90:>8.2f} ms  "
-          f"cpu p50 {c50:>8.2f} ms  cpu mean {cmean:>8.2f} ms  (n = {len(wall)})")
+    print(
+        f"{name:<36} p50 {p50:>8.2f} ms  mean {mean:>8.2f} ms  p90 {p90:>8.2f} ms  "
+        f"cpu p50 {c50:>8.2f} ms  cpu mean {cmean:>8.2f} ms  (n = {len(wall)})"
+    )
 
 
 def main():
@@ -50,11 +56,14 @@ def main():
     opt = torch.optim.Adam(net.parameters(), lr=1e-4)
     rng = np.random.default_rng(1)
     # The server's layout: HWC uint8 frames.
-    batches = [dict(
-        obs=rng.integers(0, 256, (BATCH, SIZE, SIZE, CHANNELS), dtype=np.uint8),
-        actions=rng.integers(0, ACTIONS, BATCH).astype(np.int64),
-        y=rng.uniform(-1, 1, BATCH).astype(np.float32),
-    ) for _ in range(4)]
+    batches = [
+        dict(
+            obs=rng.integers(0, 256, (BATCH, SIZE, SIZE, CHANNELS), dtype=np.uint8),
+            actions=rng.integers(0, ACTIONS, BATCH).astype(np.int64),
+            y=rng.uniform(-1, 1, BATCH).astype(np.float32),
+        )
+        for _ in range(4)
+    ]
 
     def images(b):
         return torch.from_numpy(b["obs"]).permute(0, 3, 1, 2).float().div_(255.0)

@@ -36,8 +36,19 @@ def free_port() -> int:
 
 
 def evaluate(binary: str, checkpoint: str, url: str) -> tuple[float, list[float]]:
-    cmd = [binary, "eval", "--checkpoint", checkpoint, "--episodes", str(EPISODES),
-           "--seed", str(SEED), "--json", "--env-url", url]
+    cmd = [
+        binary,
+        "eval",
+        "--checkpoint",
+        checkpoint,
+        "--episodes",
+        str(EPISODES),
+        "--seed",
+        str(SEED),
+        "--json",
+        "--env-url",
+        url,
+    ]
     start = time.perf_counter()
     out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
     seconds = time.perf_counter() - start
@@ -53,8 +64,9 @@ def main() -> int:
     args = p.parse_args()
     port = free_port()
     url = f"http://127.0.0.1:{port}"
-    server = subprocess.Popen([sys.executable, "-m", "env_server", "serve", "--port", str(port),
-                               "--log-level", "warning"])
+    server = subprocess.Popen(
+        [sys.executable, "-m", "env_server", "serve", "--port", str(port), "--log-level", "warning"]
+    )
     try:
         for _ in range(100):
             try:
@@ -74,11 +86,15 @@ def main() -> int:
             return 1
         lengths = returns["new"]  # CartPole pays 1 a step: a return is a length
         requests = {"old": EPISODES + round(sum(lengths)), "new": 1 + round(max(lengths))}
-        print(f"{EPISODES} episodes, mean return {statistics.mean(lengths):.1f}, "
-              f"longest {max(lengths):.0f} steps, {args.rounds} rounds")
+        print(
+            f"{EPISODES} episodes, mean return {statistics.mean(lengths):.1f}, "
+            f"longest {max(lengths):.0f} steps, {args.rounds} rounds"
+        )
         for name in ("old", "new"):
-            print(f"{name}: {requests[name]} env requests, median {statistics.median(times[name]):.2f} s "
-                  f"(all: {', '.join(f'{t:.2f}' for t in times[name])})")
+            print(
+                f"{name}: {requests[name]} env requests, median {statistics.median(times[name]):.2f} s "
+                f"(all: {', '.join(f'{t:.2f}' for t in times[name])})"
+            )
         return 0
     finally:
         server.terminate()

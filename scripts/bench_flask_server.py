@@ -26,8 +26,8 @@ import argparse
 import logging
 import os
 import sys
-import time
 import threading
+import time
 import uuid
 
 import gymnasium
@@ -160,8 +160,9 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--host", default="127.0.0.1")
     parser.add_argument("--port", type=int, default=0)
-    parser.add_argument("--exit-with-parent", action="store_true",
-                        help="exit when the process that started this one dies")
+    parser.add_argument(
+        "--exit-with-parent", action="store_true", help="exit when the process that started this one dies"
+    )
     args = parser.parse_args(argv)
     # The request log of the dev server would cost a line of stderr per step.
     logging.getLogger("werkzeug").setLevel(logging.ERROR)

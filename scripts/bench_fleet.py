@@ -80,7 +80,7 @@ class Fleet:
         self.servers = [f"{self.name}-srv{i + 1}" for i in range(replicas)]
         self.client = f"{self.name}-client"
 
-    def __enter__(self) -> "Fleet":
+    def __enter__(self) -> Fleet:
         try:
             self._start()
         except BaseException:
@@ -96,14 +96,35 @@ class Fleet:
             if docker("image", "inspect", img, check=False).returncode != 0:
                 raise SystemExit(f"image {img} is not on this machine (this script never pulls)")
         docker("network", "create", "--label", f"{LABEL}={self.name}", self.name)
-        common = ["run", "-d", "--rm", "--pull", "never", "--network", self.name,
-                  "--label", f"{LABEL}={self.name}"]
+        common = ["run", "-d", "--rm", "--pull", "never", "--network", self.name, "--label", f"{LABEL}={self.name}"]
         for s in self.servers:
-            docker(*common, "--name", s, "-e", "ENV_SERVER_TOKEN", "-e", f"ENV_SERVER_ALLOW_HOSTS={s}",
-                   self.image, "--log-level", "warning")
-        docker(*common, "--name", self.client, "--user", "10001", "-e", "ENV_SERVER_TOKEN",
-               "-v", f"{bench.CLIENT}:{CLIENT_IN_CONTAINER}:ro", "--entrypoint", "sleep",
-               self.client_image, "infinity")
+            docker(
+                *common,
+                "--name",
+                s,
+                "-e",
+                "ENV_SERVER_TOKEN",
+                "-e",
+                f"ENV_SERVER_ALLOW_HOSTS={s}",
+                self.image,
+                "--log-level",
+                "warning",
+            )
+        docker(
+            *common,
+            "--name",
+            self.client,
+            "--user",
+            "10001",
+            "-e",
+            "ENV_SERVER_TOKEN",
+            "-v",
+            f"{bench.CLIENT}:{CLIENT_IN_CONTAINER}:ro",
+            "--entrypoint",
+            "sleep",
+            self.client_image,
+            "infinity",
+        )
         deadline = time.monotonic() + 180
         waiting = list(self.servers)
         while waiting:
@@ -126,9 +147,11 @@ class Fleet:
 
     def versions(self) -> dict:
         """Python and the packages the image's server runs on."""
-        code = ("import json, platform; from importlib import metadata as m; "
-                "print(json.dumps({'python': platform.python_version(), "
-                "**{p: m.version(p) for p in ('env-server', 'gymnasium', 'numpy', 'mujoco', 'uvicorn')}}))")
+        code = (
+            "import json, platform; from importlib import metadata as m; "
+            "print(json.dumps({'python': platform.python_version(), "
+            "**{p: m.version(p) for p in ('env-server', 'gymnasium', 'numpy', 'mujoco', 'uvicorn')}}))"
+        )
         out = docker("exec", self.servers[0], "python3", "-c", code, check=False).stdout.strip()
         return json.loads(out) if out.startswith("{") else {}
 
@@ -164,9 +187,12 @@ def replica_cpu(fleet: Fleet, servers: list[str], run) -> dict:
 def measure(fleet: Fleet, a: argparse.Namespace, r: dict) -> None:
     """Fill `r["rounds"]`: each round (a) then (b), then the fleet, every env and replica count."""
     host_env = {**os.environ, "PYTHONPATH": str(ROOT / "env-server"), "PYTHONUNBUFFERED": "1"}
-    srv, url = bench.start_server([sys.executable, "-m", "env_server", "serve", "--port", "0",
-                                   "--log-level", "warning", "--exit-with-parent"],
-                                  "host-env-server", a.log_dir, env=host_env)
+    srv, url = bench.start_server(
+        [sys.executable, "-m", "env_server", "serve", "--port", "0", "--log-level", "warning", "--exit-with-parent"],
+        "host-env-server",
+        a.log_dir,
+        env=host_env,
+    )
     rounds = r["rounds"]
     single = ["single", "--env", "CartPole-v1", "--steps", str(a.single_steps // a.rounds)]
     try:
@@ -186,7 +212,7 @@ def measure(fleet: Fleet, a: argparse.Namespace, r: dict) -> None:
                     args = ["fleet", "--num-envs", str(a.num_envs), "--env", env, "--steps", str(steps)]
                     for s in servers:
                         args += ["--url", fleet.url(s)]
-                    d = replica_cpu(fleet, servers, lambda: fleet.run_client(args))
+                    d = replica_cpu(fleet, servers, lambda args=args: fleet.run_client(args))
                     rounds.setdefault("fleet", {}).setdefault(env, {}).setdefault(str(n), []).append(d)
                     log(f"   {env} x{a.num_envs} on {n}: {d['env_steps_per_s']:,.0f} env-steps/s")
     finally:
@@ -199,13 +225,15 @@ def summarize(r: dict) -> None:
     r["single"] = {k: bench.combine(rounds[k]) for k in ("host", "container")}
     r["single"]["ratio"] = {
         k: [c[k] / h[k] for h, c in zip(rounds["host"], rounds["container"])]
-        for k in ("p50_us", "p99_us", "steps_per_s")}
+        for k in ("p50_us", "p99_us", "steps_per_s")
+    }
     r["fleet"] = {}
     for env, by_n in rounds["fleet"].items():
         one = by_n["1"]
-        r["fleet"][env] = {n: {**bench.combine(ds),
-                               "scaling": [d["env_steps_per_s"] / o["env_steps_per_s"] for d, o in zip(ds, one)]}
-                           for n, ds in by_n.items()}
+        r["fleet"][env] = {
+            n: {**bench.combine(ds), "scaling": [d["env_steps_per_s"] / o["env_steps_per_s"] for d, o in zip(ds, one)]}
+            for n, ds in by_n.items()
+        }
 
 
 def loaded(m: dict) -> bool:
@@ -221,41 +249,63 @@ def write_markdown(r: dict, path: Path, json_path: Path) -> None:
     m, cfg, s = r["machine"], r["config"], r["single"]
     fmt = bench.fmt
     nproc = m["nproc"]
-    L = ["## Env-server fleet: containers and replicas", "",
-         "Written by `scripts/bench_fleet.py`; do not edit by hand. Client, replicas and the host "
-         "server all run on this one machine, unpinned; the ratios are taken within each round.", "",
-         "### Machine", "",
-         f"- date: {m['date']}, commit `{m['git']}`",
-         f"- CPU: {m['cpu']}, **nproc = {nproc}**, memory {m['memory']}, Linux {m['kernel']}; "
-         f"docker {m.get('docker')}",
-         f"- images: server `{cfg['image']}` ({m.get('image_id')}), client `{cfg['client_image']}` "
-         f"({m.get('client_image_id')})",
-         f"- servers: in the image {_versions(m.get('image_versions') or {})}; on the host (the venv) Python "
-         f"{m['python']}, env-server {m['env-server']}, gymnasium {m['gymnasium']}, numpy {m['numpy']}; "
-         "both `python -m env_server serve --log-level warning`, its defaults otherwise (busy-poll 250 µs)",
-         f"- load average (1, 5, 15 min) at the start: {m.get('loadavg_start')}, at the end: "
-         f"{m.get('loadavg_end')}; before each round: {', '.join(map(str, r['rounds'].get('loadavg', [])))}",
-         f"- {m['rustc']}; client: `target/release/examples/bench_client` (tokio current-thread runtime)"]
+    L = [
+        "## Env-server fleet: containers and replicas",
+        "",
+        "Written by `scripts/bench_fleet.py`; do not edit by hand. Client, replicas and the host "
+        "server all run on this one machine, unpinned; the ratios are taken within each round.",
+        "",
+        "### Machine",
+        "",
+        f"- date: {m['date']}, commit `{m['git']}`",
+        f"- CPU: {m['cpu']}, **nproc = {nproc}**, memory {m['memory']}, Linux {m['kernel']}; docker {m.get('docker')}",
+        f"- images: server `{cfg['image']}` ({m.get('image_id')}), client `{cfg['client_image']}` "
+        f"({m.get('client_image_id')})",
+        f"- servers: in the image {_versions(m.get('image_versions') or {})}; on the host (the venv) Python "
+        f"{m['python']}, env-server {m['env-server']}, gymnasium {m['gymnasium']}, numpy {m['numpy']}; "
+        "both `python -m env_server serve --log-level warning`, its defaults otherwise (busy-poll 250 µs)",
+        f"- load average (1, 5, 15 min) at the start: {m.get('loadavg_start')}, at the end: "
+        f"{m.get('loadavg_end')}; before each round: {', '.join(map(str, r['rounds'].get('loadavg', [])))}",
+        f"- {m['rustc']}; client: `target/release/examples/bench_client` (tokio current-thread runtime)",
+    ]
     if loaded(m):
-        L.append("- **The machine was loaded (1-minute load average 3 or more at the start: other work "
-                 "shared its cores): every figure here is lower and noisier than on a quiet machine, "
-                 "and the replica scaling most of all.**")
-    L += ["", "Reproduce:", "", "```sh",
-          ".venv/bin/python scripts/bench_fleet.py   # builds the client: cargo build --release -p protocol "
-          "--example bench_client"]
+        L.append(
+            "- **The machine was loaded (1-minute load average 3 or more at the start: other work "
+            "shared its cores): every figure here is lower and noisier than on a quiet machine, "
+            "and the replica scaling most of all.**"
+        )
+    L += [
+        "",
+        "Reproduce:",
+        "",
+        "```sh",
+        ".venv/bin/python scripts/bench_fleet.py   # builds the client: cargo build --release -p protocol "
+        "--example bench_client",
+    ]
     if r.get("argv"):
-        L.append(".venv/bin/python scripts/bench_fleet.py " + " ".join(shlex.quote(x) for x in r["argv"])
-                 + "   # this run")
-    L += ["```", "", "### Step round trip: container to container against host to host", "",
-          f"CartPole-v1, one env, `bench_client single` ({s['host']['steps']:,} timed steps each, over "
-          f"{cfg['rounds']} rounds, (a) then (b) in each). (a): client and `python -m env_server serve` "
-          "on the host, over loopback. (b): the client binary bind-mounted into a "
-          f"`{cfg['client_image']}` container (`--user 10001`), stepping an env-server container by "
-          "name over a user-defined docker network (a bridge: each side's veth, no published port, "
-          "no NAT). Medians over the rounds of each round's own percentile or rate; the ratio is (b) / (a) "
-          "within each round.", "",
-          "| path | p50 µs | p99 µs | steps/s |", "|---|---:|---:|---:|"]
-    for key, label in (("host", "(a) host to host, loopback"), ("container", "(b) container to container, docker network")):
+        L.append(
+            ".venv/bin/python scripts/bench_fleet.py " + " ".join(shlex.quote(x) for x in r["argv"]) + "   # this run"
+        )
+    L += [
+        "```",
+        "",
+        "### Step round trip: container to container against host to host",
+        "",
+        f"CartPole-v1, one env, `bench_client single` ({s['host']['steps']:,} timed steps each, over "
+        f"{cfg['rounds']} rounds, (a) then (b) in each). (a): client and `python -m env_server serve` "
+        "on the host, over loopback. (b): the client binary bind-mounted into a "
+        f"`{cfg['client_image']}` container (`--user 10001`), stepping an env-server container by "
+        "name over a user-defined docker network (a bridge: each side's veth, no published port, "
+        "no NAT). Medians over the rounds of each round's own percentile or rate; the ratio is (b) / (a) "
+        "within each round.",
+        "",
+        "| path | p50 µs | p99 µs | steps/s |",
+        "|---|---:|---:|---:|",
+    ]
+    for key, label in (
+        ("host", "(a) host to host, loopback"),
+        ("container", "(b) container to container, docker network"),
+    ):
         d = s[key]
         L.append(f"| {label} | {fmt(d['p50_us'], 1)} | {fmt(d['p99_us'], 1)} | {fmt(d['steps_per_s'])} |")
     ratio = s["ratio"]
@@ -264,44 +314,60 @@ def write_markdown(r: dict, path: Path, json_path: Path) -> None:
         xs = ratio[k]
         cells.append(f"**{statistics.median(xs):.2f}x** ({', '.join(f'{x:.2f}' for x in xs)})")
     L.append("| (b) / (a), median (rounds) | " + " | ".join(cells) + " |")
-    L += ["", f"### {cfg['num_envs']} actors over 1, 2 and 4 replicas", "",
-          f"`bench_client fleet`: {cfg['num_envs']} copies spread over the replicas as the agent's `VecEnv` "
-          "spreads them (one sync vector instance per replica, equal shares), every copy stepped once per "
-          "lockstep step with random valid actions, the replicas' requests concurrent, the client in a "
-          "container on the same network. env-steps/s is copies x lockstep steps over the timed loop's "
-          "wall time; the latency is a whole lockstep step's (the slowest replica's). *replica CPUs*: "
-          "CPU seconds the replicas' server processes used together per second of the client's whole "
-          "run (its start, instance creation and warm-up included, so a little low). Medians over "
-          f"{cfg['rounds']} rounds; the scaling is against 1 replica within each round. Timed lockstep "
-          "steps per run: " + ", ".join(f"{e} {cfg['fleet_steps'][e] // cfg['rounds']:,}" for e in cfg["envs"])
-          + ".", "",
-          "| env | replicas | copies each | env-steps/s | vs 1 replica (rounds) | lockstep p50 ms | p99 ms | replica CPUs |",
-          "|---|---:|---|---:|---:|---:|---:|---:|"]
+    L += [
+        "",
+        f"### {cfg['num_envs']} actors over 1, 2 and 4 replicas",
+        "",
+        f"`bench_client fleet`: {cfg['num_envs']} copies spread over the replicas as the agent's `VecEnv` "
+        "spreads them (one sync vector instance per replica, equal shares), every copy stepped once per "
+        "lockstep step with random valid actions, the replicas' requests concurrent, the client in a "
+        "container on the same network. env-steps/s is copies x lockstep steps over the timed loop's "
+        "wall time; the latency is a whole lockstep step's (the slowest replica's). *replica CPUs*: "
+        "CPU seconds the replicas' server processes used together per second of the client's whole "
+        "run (its start, instance creation and warm-up included, so a little low). Medians over "
+        f"{cfg['rounds']} rounds; the scaling is against 1 replica within each round. Timed lockstep "
+        "steps per run: " + ", ".join(f"{e} {cfg['fleet_steps'][e] // cfg['rounds']:,}" for e in cfg["envs"]) + ".",
+        "",
+        "| env | replicas | copies each | env-steps/s | vs 1 replica (rounds) | lockstep p50 ms | p99 ms "
+        "| replica CPUs |",
+        "|---|---:|---|---:|---:|---:|---:|---:|",
+    ]
     for env, by_n in r["fleet"].items():
         for n, d in by_n.items():
             sc = d["scaling"]
-            L.append(f"| {env} | {n} | {'+'.join(map(str, d['copies']))} | {fmt(d['env_steps_per_s'])} | "
-                     f"{statistics.median(sc):.2f}x ({', '.join(f'{x:.2f}' for x in sc)}) | {d['p50_us'] / 1000:.2f} | "
-                     f"{d['p99_us'] / 1000:.2f} | {fmt(d.get('replica_cpu'), 2)} |")
+            L.append(
+                f"| {env} | {n} | {'+'.join(map(str, d['copies']))} | {fmt(d['env_steps_per_s'])} | "
+                f"{statistics.median(sc):.2f}x ({', '.join(f'{x:.2f}' for x in sc)}) | {d['p50_us'] / 1000:.2f} | "
+                f"{d['p99_us'] / 1000:.2f} | {fmt(d.get('replica_cpu'), 2)} |"
+            )
     per = "; ".join(f"{env}: **{fmt(by_n['1']['env_steps_per_s'])} env-steps/s**" for env, by_n in r["fleet"].items())
-    L += ["", "### Sizing a fleet", "",
-          f"- env-steps/s per replica (one replica, {cfg['num_envs']} copies, this machine): {per}. A fleet "
-          "that has to deliver R env-steps/s needs about R / that many replicas, **each with a core of its "
-          "own**: a replica is one Python process, and it steps its envs on one core.",
-          f"- This machine has **{nproc} cores**, shared by the client, the replicas and any other work. "
-          f"Replicas beyond {nproc} cannot scale here: they only take turns on the same cores, so the 4-replica "
-          "rows measure contention, not what 4 replicas on 4 cores would give. Scaling beyond the core "
-          "count needs more cores or more machines.",
-          "- The lockstep step waits for its slowest replica, so one slow or shared replica holds back "
-          "all the actors."]
-    worse = [f"{env} {n} replicas {statistics.median(d['scaling']):.2f}x" for env, by_n in r["fleet"].items()
-             for n, d in by_n.items() if 1 < int(n) <= nproc and statistics.median(d["scaling"]) < 1]
+    L += [
+        "",
+        "### Sizing a fleet",
+        "",
+        f"- env-steps/s per replica (one replica, {cfg['num_envs']} copies, this machine): {per}. A fleet "
+        "that has to deliver R env-steps/s needs about R / that many replicas, **each with a core of its "
+        "own**: a replica is one Python process, and it steps its envs on one core.",
+        f"- This machine has **{nproc} cores**, shared by the client, the replicas and any other work. "
+        f"Replicas beyond {nproc} cannot scale here: they only take turns on the same cores, so the 4-replica "
+        "rows measure contention, not what 4 replicas on 4 cores would give. Scaling beyond the core "
+        "count needs more cores or more machines.",
+        "- The lockstep step waits for its slowest replica, so one slow or shared replica holds back all the actors.",
+    ]
+    worse = [
+        f"{env} {n} replicas {statistics.median(d['scaling']):.2f}x"
+        for env, by_n in r["fleet"].items()
+        for n, d in by_n.items()
+        if 1 < int(n) <= nproc and statistics.median(d["scaling"]) < 1
+    ]
     if worse:
-        L.append(f"- In this run even replicas within the core count gave fewer env-steps/s than one ({', '.join(worse)}): "
-                 "with the cores already busy (see the load average) a second replica got no core of its own, "
-                 "while every replica adds its own per-request work (HTTP, JSON, a wake-up) to each lockstep "
-                 "step, which waits for the slowest. So the per-replica figure above is what a replica gives "
-                 "sharing a loaded machine, less than one on a core of its own.")
+        L.append(
+            f"- In this run even replicas within the core count gave fewer env-steps/s than one ({', '.join(worse)}): "
+            "with the cores already busy (see the load average) a second replica got no core of its own, "
+            "while every replica adds its own per-request work (HTTP, JSON, a wake-up) to each lockstep "
+            "step, which waits for the slowest. So the per-replica figure above is what a replica gives "
+            "sharing a loaded machine, less than one on a core of its own."
+        )
     L.append("")
     notes = list(r.get("notes", []))
     if notes:
@@ -329,8 +395,11 @@ def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     ap = argparse.ArgumentParser(description="env-server fleet benchmark; writes docs/BENCHMARKS.md")
     ap.add_argument("--image", default="env-server:dev", help="the env-server image (default: %(default)s)")
-    ap.add_argument("--client-image", default="local/debian:bookworm-slim",
-                    help="the image the client binary runs in (default: %(default)s)")
+    ap.add_argument(
+        "--client-image",
+        default="local/debian:bookworm-slim",
+        help="the image the client binary runs in (default: %(default)s)",
+    )
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds (default: %(default)s)")
     ap.add_argument("--single-steps", type=int, default=15_000, help="timed steps of (a) and of (b), over the rounds")
     ap.add_argument("--num-envs", type=int, default=16, help="actors of the fleet runs (default: %(default)s)")
@@ -342,8 +411,13 @@ def main(argv=None) -> int:
     ap.add_argument("--no-build", action="store_true", help="do not run cargo build (expect the example built)")
     ap.add_argument("--out", type=Path, default=OUT_MD)
     ap.add_argument("--json", type=Path, default=OUT_JSON)
-    ap.add_argument("--from-json", type=Path, default=None, metavar="RESULTS",
-                    help="measure nothing: rewrite the section from these saved results")
+    ap.add_argument(
+        "--from-json",
+        type=Path,
+        default=None,
+        metavar="RESULTS",
+        help="measure nothing: rewrite the section from these saved results",
+    )
     ap.add_argument("--log-dir", type=Path, default=ROOT / "target" / "bench-logs" / "fleet")
     a = ap.parse_args(argv)
     if a.from_json:
@@ -364,13 +438,26 @@ def main(argv=None) -> int:
     t_start = time.monotonic()
     if not a.no_build:
         log("building the client: cargo build --release -p protocol --example bench_client")
-        subprocess.run(["cargo", "build", "--release", "-q", "-p", "protocol", "--example", "bench_client"],
-                       cwd=ROOT, check=True)
+        subprocess.run(
+            ["cargo", "build", "--release", "-q", "-p", "protocol", "--example", "bench_client"], cwd=ROOT, check=True
+        )
     os.environ["ENV_SERVER_TOKEN"] = secrets.token_urlsafe(24)  # this run's; see Fleet
-    r: dict = {"machine": machine_info(a), "argv": argv, "notes": [], "rounds": {},
-               "config": {"image": a.image, "client_image": a.client_image, "rounds": a.rounds,
-                          "single_steps": a.single_steps, "num_envs": a.num_envs, "replicas": a.replicas,
-                          "envs": a.envs, "fleet_steps": a.fleet_steps}}
+    r: dict = {
+        "machine": machine_info(a),
+        "argv": argv,
+        "notes": [],
+        "rounds": {},
+        "config": {
+            "image": a.image,
+            "client_image": a.client_image,
+            "rounds": a.rounds,
+            "single_steps": a.single_steps,
+            "num_envs": a.num_envs,
+            "replicas": a.replicas,
+            "envs": a.envs,
+            "fleet_steps": a.fleet_steps,
+        },
+    }
     with Fleet(a.image, a.client_image, max(a.replicas), a.log_dir) as fleet:
         r["machine"]["image_versions"] = fleet.versions()
         measure(fleet, a, r)

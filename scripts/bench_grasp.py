@@ -49,19 +49,34 @@ def main(argv=None) -> int:
 
     entry = Catalog().get(args.env)
     runs = {"state": ObservationConfig(), "pixels 84x84x3": ObservationConfig(mode="pixels")}
-    results = {name: steps_per_second(entry.make(entry.validate_kwargs({}), config), args.steps)
-               for name, config in runs.items()}
+    results = {
+        name: steps_per_second(entry.make(entry.validate_kwargs({}), config), args.steps)
+        for name, config in runs.items()
+    }
     if not args.no_server:
-        proc, url = bench.start_server([sys.executable, "-m", "env_server", "serve", "--port", "0"],
-                                       "grasp", Path(tempfile.mkdtemp(prefix="bench_grasp-")))
+        proc, url = bench.start_server(
+            [sys.executable, "-m", "env_server", "serve", "--port", "0"],
+            "grasp",
+            Path(tempfile.mkdtemp(prefix="bench_grasp-")),
+        )
         try:
             remote = RemoteEnv(args.env, url=url, observation={"mode": "pixels"})
             results["server pixels 84x84x3"] = steps_per_second(remote, args.steps)
         finally:
             bench.stop(proc)
     for name, rate in results.items():
-        print(json.dumps({"env": args.env, "run": name, "steps": args.steps, "steps_per_s": round(rate, 1),
-                          "cpu": machine.cpu_model(), "cpus": os.cpu_count()}))
+        print(
+            json.dumps(
+                {
+                    "env": args.env,
+                    "run": name,
+                    "steps": args.steps,
+                    "steps_per_s": round(rate, 1),
+                    "cpu": machine.cpu_model(),
+                    "cpus": os.cpu_count(),
+                }
+            )
+        )
     return 0
 
 

@@ -9,10 +9,10 @@ action latency on the CPU, printing p50 / mean microseconds in the same format.
 
 Use the same thread count as the Rust bench (RAYON_NUM_THREADS there).
 """
+
 import numpy as np
 import torch
 import torch.nn.functional as F
-
 import torch_bench  # scripts/torch_bench.py
 
 OBS, ACTIONS, BATCH = 4, 2, 64
@@ -20,8 +20,10 @@ OBS, ACTIONS, BATCH = 4, 2, 64
 
 def mlp():
     return torch.nn.Sequential(
-        torch.nn.Linear(OBS, 256), torch.nn.ReLU(),
-        torch.nn.Linear(256, 256), torch.nn.ReLU(),
+        torch.nn.Linear(OBS, 256),
+        torch.nn.ReLU(),
+        torch.nn.Linear(256, 256),
+        torch.nn.ReLU(),
         torch.nn.Linear(256, ACTIONS),
     )
 
@@ -39,8 +41,7 @@ def make_batch(rng):
 
 def report(name, wall):
     p50, mean, p90 = torch_bench.summary([s * 1e6 for s in wall])
-    print(f"{name:<24} p50 {p50:>8.1f} us  mean {mean:>8.1f} us"
-          f"  p90 {p90:>8.1f} us  (n = {len(wall)})")
+    print(f"{name:<24} p50 {p50:>8.1f} us  mean {mean:>8.1f} us  p90 {p90:>8.1f} us  (n = {len(wall)})")
 
 
 def main():

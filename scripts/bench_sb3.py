@@ -46,11 +46,11 @@ import sys
 import tempfile
 import threading
 import time
-import tomllib
 from pathlib import Path
 
 import machine  # scripts/machine.py
 import procs  # scripts/procs.py
+import tomllib
 
 ROOT = Path(__file__).resolve().parent.parent
 #: $AGENT_BIN picks another agent binary.
@@ -63,10 +63,32 @@ SB3 = "sb3-dqn"
 #: Seconds between samples of a run's process-tree RSS.
 RSS_EVERY = 0.5
 #: The agent's config fields that the comparison fixes (recorded per algorithm).
-AGENT_KEYS = ("learner", "sampler", "total_steps", "actors", "overlap", "buffer_size", "batch_size",
-              "learning_starts", "train_freq", "gradient_steps", "gamma", "loss", "target_update",
-              "target_every", "max_grad_norm", "lr", "hidden", "double_dqn", "eps_start", "eps_end",
-              "eps_fraction", "eval_interval", "eval_episodes", "checkpoint_interval")
+AGENT_KEYS = (
+    "learner",
+    "sampler",
+    "total_steps",
+    "actors",
+    "overlap",
+    "buffer_size",
+    "batch_size",
+    "learning_starts",
+    "train_freq",
+    "gradient_steps",
+    "gamma",
+    "loss",
+    "target_update",
+    "target_every",
+    "max_grad_norm",
+    "lr",
+    "hidden",
+    "double_dqn",
+    "eps_start",
+    "eps_end",
+    "eps_fraction",
+    "eval_interval",
+    "eval_episodes",
+    "checkpoint_interval",
+)
 
 
 def log(msg: str) -> None:
@@ -78,6 +100,7 @@ def mib(kib: float) -> float:
 
 
 # --------------------------------------------------------------------------- one run
+
 
 def measure(cmd: list[str], stdout: Path, stderr: Path) -> dict:
     """Run cmd to its end: wall time around it, its rusage (wait4) and its tree's peak RSS."""
@@ -107,36 +130,82 @@ def measure(cmd: list[str], stdout: Path, stderr: Path) -> dict:
     if p.returncode != 0:
         tail = "\n".join(stderr.read_text(errors="replace").splitlines()[-20:])
         raise SystemExit(f"{shlex.join(cmd)} exited {p.returncode}:\n{tail}")
-    return {"wall_s": wall, "peak_rss_mib": mib(usage.ru_maxrss), "peak_tree_rss_mib": mib(peak_tree[0]),
-            "user_s": usage.ru_utime, "sys_s": usage.ru_stime,
-            "loadavg_before": load_before, "loadavg_after": machine.loadavg()}
+    return {
+        "wall_s": wall,
+        "peak_rss_mib": mib(usage.ru_maxrss),
+        "peak_tree_rss_mib": mib(peak_tree[0]),
+        "user_s": usage.ru_utime,
+        "sys_s": usage.ru_stime,
+        "loadavg_before": load_before,
+        "loadavg_after": machine.loadavg(),
+    }
 
 
 def run_sb3(args, seed: int, tmp: Path) -> dict:
-    cmd = [str(args.sb3_python), str(SB3_RUNNER), "--algo", "dqn", "--env", ENV, "--seed", str(seed),
-           "--steps", str(args.steps),
-           "--eval-interval", str(args.eval_interval), "--eval-episodes", str(args.eval_episodes),
-           "--threads", str(args.sb3_threads)]
+    cmd = [
+        str(args.sb3_python),
+        str(SB3_RUNNER),
+        "--algo",
+        "dqn",
+        "--env",
+        ENV,
+        "--seed",
+        str(seed),
+        "--steps",
+        str(args.steps),
+        "--eval-interval",
+        str(args.eval_interval),
+        "--eval-episodes",
+        str(args.eval_episodes),
+        "--threads",
+        str(args.sb3_threads),
+    ]
     out, err = tmp / f"sb3-seed{seed}.out", tmp / f"sb3-seed{seed}.err"
     m = measure(cmd, out, err)
     res = json.loads(out.read_text().strip().splitlines()[-1])
-    return {"system": SB3, "seed": seed, **m,
-            "inner_wall_s": res["inner_wall_s"], "eval_s": res["eval_s"],
-            "steps": res["steps"], "updates": res["updates"], "episodes": res["episodes"],
-            "final_return": res["final_return"],
-            "eval_curve": [[e["step"], e["mean"]] for e in res["evals"]],
-            "steps_per_s": res["steps"] / m["wall_s"],
-            "torch_num_threads": res["torch_num_threads"], "device": res["device"],
-            "import_s": res["import_s"], "setup_s": res["setup_s"], "learn_s": res["learn_s"],
-            "_versions": res["versions"], "_hyperparameters": res["hyperparameters"]}
+    return {
+        "system": SB3,
+        "seed": seed,
+        **m,
+        "inner_wall_s": res["inner_wall_s"],
+        "eval_s": res["eval_s"],
+        "steps": res["steps"],
+        "updates": res["updates"],
+        "episodes": res["episodes"],
+        "final_return": res["final_return"],
+        "eval_curve": [[e["step"], e["mean"]] for e in res["evals"]],
+        "steps_per_s": res["steps"] / m["wall_s"],
+        "torch_num_threads": res["torch_num_threads"],
+        "device": res["device"],
+        "import_s": res["import_s"],
+        "setup_s": res["setup_s"],
+        "learn_s": res["learn_s"],
+        "_versions": res["versions"],
+        "_hyperparameters": res["hyperparameters"],
+    }
 
 
 def run_agent(args, algo: str, seed: int, runs: Path) -> dict:
     run_dir = runs / f"{ENV}-{algo}-seed{seed}"
-    cmd = [str(args.agent), "train", "--algo", algo, "--env", ENV, "--seed", str(seed),
-           "--steps", str(args.steps), "--run-dir", str(run_dir),
-           "--set", f"eval_interval={args.eval_interval}", "--set", f"eval_episodes={args.eval_episodes}",
-           *shlex.split(args.agent_args)]
+    cmd = [
+        str(args.agent),
+        "train",
+        "--algo",
+        algo,
+        "--env",
+        ENV,
+        "--seed",
+        str(seed),
+        "--steps",
+        str(args.steps),
+        "--run-dir",
+        str(run_dir),
+        "--set",
+        f"eval_interval={args.eval_interval}",
+        "--set",
+        f"eval_episodes={args.eval_episodes}",
+        *shlex.split(args.agent_args),
+    ]
     out = runs / f"{algo}-seed{seed}.out"
     m = measure(cmd, out, runs / f"{algo}-seed{seed}.err")
     # "done: 3000 steps, 179 episodes, 1024 updates, ...": the interval records lag the end.
@@ -148,21 +217,26 @@ def run_agent(args, algo: str, seed: int, runs: Path) -> dict:
     # time from the eval records.
     timing = next((r for r in records if r.get("kind") == "timing"), None)
     config = tomllib.loads((run_dir / "config.toml").read_text())
-    steps = (timing["step"] if timing else int(done.group(1)) if done
-             else max(r["step"] for r in intervals + evals))
-    return {"system": f"agent-{algo}", "seed": seed, **m,
-            "inner_wall_s": timing["wall_s"] if timing else None,
-            "eval_s": timing["parts"].get("eval") if timing else sum(e.get("seconds", 0.0) for e in evals),
-            "steps": steps, "updates": int(done.group(3)) if done else None,
-            "episodes": sum(r.get("kind") == "episode" for r in records),
-            "final_return": evals[-1]["mean_return"],
-            "eval_curve": [[e["step"], e["mean_return"]] for e in evals],
-            "steps_per_s": steps / m["wall_s"],
-            "timing": timing,
-            "_config": {k: config.get(k) for k in AGENT_KEYS}}
+    steps = timing["step"] if timing else int(done.group(1)) if done else max(r["step"] for r in intervals + evals)
+    return {
+        "system": f"agent-{algo}",
+        "seed": seed,
+        **m,
+        "inner_wall_s": timing["wall_s"] if timing else None,
+        "eval_s": timing["parts"].get("eval") if timing else sum(e.get("seconds", 0.0) for e in evals),
+        "steps": steps,
+        "updates": int(done.group(3)) if done else None,
+        "episodes": sum(r.get("kind") == "episode" for r in records),
+        "final_return": evals[-1]["mean_return"],
+        "eval_curve": [[e["step"], e["mean_return"]] for e in evals],
+        "steps_per_s": steps / m["wall_s"],
+        "timing": timing,
+        "_config": {k: config.get(k) for k in AGENT_KEYS},
+    }
 
 
 # --------------------------------------------------------------------------- report
+
 
 def med(xs) -> float:
     return statistics.median(xs)
@@ -183,10 +257,16 @@ def summarize(results: dict) -> dict:
     by: dict[str, list[dict]] = {}
     for r in results["runs"]:
         by.setdefault(r["system"], []).append(r)
-    systems = {s: {"runs": len(rs), **{f"median_{k}": med0([r[k] for r in rs]) for k in
-                                       ("wall_s", "inner_wall_s", "final_return", "steps_per_s",
-                                        "peak_rss_mib", "peak_tree_rss_mib")}}
-               for s, rs in by.items()}
+    systems = {
+        s: {
+            "runs": len(rs),
+            **{
+                f"median_{k}": med0([r[k] for r in rs])
+                for k in ("wall_s", "inner_wall_s", "final_return", "steps_per_s", "peak_rss_mib", "peak_tree_rss_mib")
+            },
+        }
+        for s, rs in by.items()
+    }
     ratios = {}
     sb3 = {r["seed"]: r for r in by.get(SB3, [])}
     for s, rs in by.items():
@@ -194,23 +274,30 @@ def summarize(results: dict) -> dict:
             continue
         per_seed = {str(r["seed"]): sb3[r["seed"]]["wall_s"] / r["wall_s"] for r in rs if r["seed"] in sb3}
         if per_seed:
-            ratios[f"{SB3}/{s}"] = {"of_medians": systems[SB3]["median_wall_s"] / systems[s]["median_wall_s"],
-                                    "median_per_seed": med(per_seed.values()), "per_seed": per_seed}
+            ratios[f"{SB3}/{s}"] = {
+                "of_medians": systems[SB3]["median_wall_s"] / systems[s]["median_wall_s"],
+                "median_per_seed": med(per_seed.values()),
+                "per_seed": per_seed,
+            }
     return {"systems": systems, "wall_ratios": ratios}
 
 
 def table(summary: dict) -> str:
-    head = (f"{'system':<16}{'runs':>5}{'wall s':>9}{'inner s':>9}{'return':>8}{'steps/s':>9}"
-            f"{'RSS MiB':>9}{'tree MiB':>9}")
+    head = (
+        f"{'system':<16}{'runs':>5}{'wall s':>9}{'inner s':>9}{'return':>8}{'steps/s':>9}{'RSS MiB':>9}{'tree MiB':>9}"
+    )
     lines = ["medians over seeds (wall: around the subprocess; inner: the run's own clock)", head]
     for s, m in summary["systems"].items():
-        lines.append(f"{s:<16}{m['runs']:>5}{num(m['median_wall_s'], 9, 1)}{num(m['median_inner_wall_s'], 9, 1)}"
-                     f"{num(m['median_final_return'], 8, 1)}{num(m['median_steps_per_s'], 9, 0)}"
-                     f"{num(m['median_peak_rss_mib'], 9, 0)}{num(m['median_peak_tree_rss_mib'], 9, 0)}")
+        lines.append(
+            f"{s:<16}{m['runs']:>5}{num(m['median_wall_s'], 9, 1)}{num(m['median_inner_wall_s'], 9, 1)}"
+            f"{num(m['median_final_return'], 8, 1)}{num(m['median_steps_per_s'], 9, 0)}"
+            f"{num(m['median_peak_rss_mib'], 9, 0)}{num(m['median_peak_tree_rss_mib'], 9, 0)}"
+        )
     for name, r in summary["wall_ratios"].items():
         seeds = ", ".join(f"seed {k}: {v:.2f}" for k, v in r["per_seed"].items())
-        lines.append(f"wall {name}: {r['of_medians']:.2f} (of medians), {r['median_per_seed']:.2f} "
-                     f"(median per seed; {seeds})")
+        lines.append(
+            f"wall {name}: {r['of_medians']:.2f} (of medians), {r['median_per_seed']:.2f} (median per seed; {seeds})"
+        )
     return "\n".join(lines)
 
 
@@ -227,8 +314,9 @@ def agent_version(agent: Path) -> tuple[str, str | None]:
 
 def repo_commit() -> str | None:
     try:
-        return subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                              text=True, check=True).stdout.strip()
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return None
 
@@ -242,16 +330,24 @@ def write_results(results: dict, path: Path) -> None:
 
 # --------------------------------------------------------------------------- main
 
+
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     ap.add_argument("--steps", type=int, default=50_000, help="env steps per run (default: the zoo's 50000)")
     ap.add_argument("--algos", nargs="+", default=["dqn"], help="the agent's algorithms (default: dqn)")
     ap.add_argument("--agent", type=Path, default=AGENT, help=f"agent binary (default: $AGENT_BIN or {AGENT})")
-    ap.add_argument("--agent-args", default="", help="more `agent train` flags, one string (--agent-args='--overlap on')")
-    ap.add_argument("--sb3-python", type=Path, default=SB3_PYTHON,
-                    help=f"interpreter of the SB3 environment (default: $SB3_PYTHON or {SB3_PYTHON})")
+    ap.add_argument(
+        "--agent-args", default="", help="more `agent train` flags, one string (--agent-args='--overlap on')"
+    )
+    ap.add_argument(
+        "--sb3-python",
+        type=Path,
+        default=SB3_PYTHON,
+        help=f"interpreter of the SB3 environment (default: $SB3_PYTHON or {SB3_PYTHON})",
+    )
     ap.add_argument("--sb3-threads", type=int, default=0, help="torch threads of SB3; 0 (default): torch's default")
     ap.add_argument("--eval-interval", type=int, default=2500)
     ap.add_argument("--eval-episodes", type=int, default=20)
@@ -264,9 +360,11 @@ def main() -> None:
         print(table(summarize(json.loads(args.summary.read_text()))))
         return
     if not args.sb3_python.exists():
-        raise SystemExit(f"{args.sb3_python} not found; create the SB3 environment:\n"
-                         "  python3 -m venv .venv-sb3\n"
-                         "  .venv-sb3/bin/python -m pip install -r scripts/sb3/requirements.txt")
+        raise SystemExit(
+            f"{args.sb3_python} not found; create the SB3 environment:\n"
+            "  python3 -m venv .venv-sb3\n"
+            "  .venv-sb3/bin/python -m pip install -r scripts/sb3/requirements.txt"
+        )
     if not args.agent.exists():
         raise SystemExit(f"{args.agent} not found (cargo build --release -p agent --bin agent, or --agent PATH)")
     os.environ.setdefault("ENV_SERVER_PYTHON", str(ROOT / ".venv" / "bin" / "python"))
@@ -278,14 +376,31 @@ def main() -> None:
         "command": shlex.join([Path(sys.executable).name, *sys.argv]),
         "script_commit": repo_commit(),
         "date": f"{_dt.datetime.now(_dt.timezone.utc):%Y-%m-%d %H:%M} UTC",
-        "machine": {"cpu": machine.cpu_model(), "nproc": os.cpu_count(), "memory_gib": machine.memory_gib(),
-                    "loadavg_start": machine.loadavg(), "loadavg_end": None},
-        "protocol": {"env": ENV, "steps": args.steps, "seeds": args.seeds, "eval_interval": args.eval_interval,
-                     "eval_episodes": args.eval_episodes, "systems": systems,
-                     "order": "interleaved per seed; even seeds in the systems' order, odd seeds reversed"},
-        "agent": {"path": str(args.agent), "version": version, "commit": commit, "sha256": sha256(args.agent),
-                  "args": args.agent_args,
-                  "env_server_python": os.environ["ENV_SERVER_PYTHON"], "config": {}},
+        "machine": {
+            "cpu": machine.cpu_model(),
+            "nproc": os.cpu_count(),
+            "memory_gib": machine.memory_gib(),
+            "loadavg_start": machine.loadavg(),
+            "loadavg_end": None,
+        },
+        "protocol": {
+            "env": ENV,
+            "steps": args.steps,
+            "seeds": args.seeds,
+            "eval_interval": args.eval_interval,
+            "eval_episodes": args.eval_episodes,
+            "systems": systems,
+            "order": "interleaved per seed; even seeds in the systems' order, odd seeds reversed",
+        },
+        "agent": {
+            "path": str(args.agent),
+            "version": version,
+            "commit": commit,
+            "sha256": sha256(args.agent),
+            "args": args.agent_args,
+            "env_server_python": os.environ["ENV_SERVER_PYTHON"],
+            "config": {},
+        },
         "sb3": {"python": str(args.sb3_python), "threads_flag": args.sb3_threads},
         "runs": [],
     }
@@ -299,8 +414,11 @@ def main() -> None:
                 log(f"seed {seed} {system} ... (load {machine.loadavg()})")
                 if system == SB3:
                     r = run_sb3(args, seed, runs)
-                    results["sb3"].update(versions=r.pop("_versions"), hyperparameters=r.pop("_hyperparameters"),
-                                          torch_num_threads=r["torch_num_threads"])
+                    results["sb3"].update(
+                        versions=r.pop("_versions"),
+                        hyperparameters=r.pop("_hyperparameters"),
+                        torch_num_threads=r["torch_num_threads"],
+                    )
                 else:
                     r = run_agent(args, system.removeprefix("agent-"), seed, runs)
                     results["agent"]["config"][system] = r.pop("_config")
@@ -309,9 +427,11 @@ def main() -> None:
                 results["summary"] = summarize(results)
                 write_results(results, args.out)
                 inner = "-" if r["inner_wall_s"] is None else f"{r['inner_wall_s']:.1f}"
-                log(f"seed {seed} {system}: wall {r['wall_s']:.1f} s (inner {inner} s), "
+                log(
+                    f"seed {seed} {system}: wall {r['wall_s']:.1f} s (inner {inner} s), "
                     f"final return {r['final_return']:.1f}, {r['steps_per_s']:.0f} steps/s, "
-                    f"RSS {r['peak_rss_mib']:.0f} MiB (tree {r['peak_tree_rss_mib']:.0f} MiB)")
+                    f"RSS {r['peak_rss_mib']:.0f} MiB (tree {r['peak_tree_rss_mib']:.0f} MiB)"
+                )
     print(table(results["summary"]))
     log(f"wrote {args.out}")
 

@@ -21,11 +21,10 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
-
 import bench  # scripts/bench.py: servers, client runs, in-process loops, the floor
 import doc_sections
 import machine
+import numpy as np
 
 ROOT = bench.ROOT
 RUST_SERVER = Path(os.environ.get("ENV_SERVER_RS") or ROOT / "target" / "release" / "env-server-rs")
@@ -51,16 +50,26 @@ def evaluate(series: dict) -> list[dict]:
     out = []
     for name, values, target, better in [
         (f"Rust single-step p50 <= {TARGET_SINGLE_FLOOR_X}x the TCP floor", single, TARGET_SINGLE_FLOOR_X, "low"),
-        (f"Rust 64-copy env-steps/s >= {TARGET_VECTOR_VS_PYTHON_X}x the Python server's", vector,
-         TARGET_VECTOR_VS_PYTHON_X, "high"),
+        (
+            f"Rust 64-copy env-steps/s >= {TARGET_VECTOR_VS_PYTHON_X}x the Python server's",
+            vector,
+            TARGET_VECTOR_VS_PYTHON_X,
+            "high",
+        ),
     ]:
         if values is None:
             out.append({"target": name, "measured": "not measured", "met": None})
             continue
         m = float(np.median(values))
         met = m <= target if better == "low" else m >= target
-        out.append({"target": name, "measured": f"{m:.2f}x (median of {len(values)} rounds: "
-                    + ", ".join(f"{v:.2f}" for v in values) + ")", "met": met, "median": m})
+        out.append(
+            {
+                "target": name,
+                "measured": f"{m:.2f}x (median of {len(values)} rounds: " + ", ".join(f"{v:.2f}" for v in values) + ")",
+                "met": met,
+                "median": m,
+            }
+        )
     return out
 
 
@@ -70,9 +79,11 @@ def write_markdown(r: dict, path: Path, json_path: Path) -> None:
     L = ["## Rust server against the Python server", ""]
     m = r["machine"]
     link = os.path.relpath(json_path, path.parent)
-    L.append(f"`{r['command']}`, {m['date']}, on {m['cpu']} ({m['nproc']} CPUs, git {m['git']}); "
-             f"{r['rounds']} rounds interleaved, each row the median over the rounds; raw results in "
-             f"[{link}]({link}).")
+    L.append(
+        f"`{r['command']}`, {m['date']}, on {m['cpu']} ({m['nproc']} CPUs, git {m['git']}); "
+        f"{r['rounds']} rounds interleaved, each row the median over the rounds; raw results in "
+        f"[{link}]({link})."
+    )
     L.append("")
     L.append("| row | what | single step p50 (us) | p99 (us) | x floor | 64-copy env-steps/s | x Python server |")
     L.append("|---|---|---:|---:|---:|---:|---:|")
@@ -95,16 +106,22 @@ def write_markdown(r: dict, path: Path, json_path: Path) -> None:
     L.append("| target | measured | met |")
     L.append("|---|---|---|")
     for t in r["targets"]:
-        L.append(f"| {t['target']} | {t['measured']} | {dict([(True, 'yes'), (False, 'no'), (None, 'failed')])[t['met']]} |")
+        L.append(
+            f"| {t['target']} | {t['measured']} | {dict([(True, 'yes'), (False, 'no'), (None, 'failed')])[t['met']]} |"
+        )
     L.append("")
-    L.append("Both servers serve CartPole-v1 on one instance (single) and one 64-copy vector instance "
-             "(`sync`, next-step autoreset) to the same client; the Rust one steps its native port of "
-             "gymnasium's CartPole. The ratios are per round, then the median.")
+    L.append(
+        "Both servers serve CartPole-v1 on one instance (single) and one 64-copy vector instance "
+        "(`sync`, next-step autoreset) to the same client; the Rust one steps its native port of "
+        "gymnasium's CartPole. The ratios are per round, then the median."
+    )
     single_met = next((t["met"] for t in r["targets"] if "single-step" in t["target"]), None)
     if single_met is False:
         L.append("")
-        L.append("Where the single step's time goes, and what was tried against it: "
-                 "[notes/rust-server-latency.md](notes/rust-server-latency.md).")
+        L.append(
+            "Where the single step's time goes, and what was tried against it: "
+            "[notes/rust-server-latency.md](notes/rust-server-latency.md)."
+        )
     doc_sections.write_section(path, SECTION, "scripts/bench_servers.py", L, bench.PAGE_INTRO)
 
 
@@ -119,8 +136,13 @@ def main(argv=None) -> int:
     ap.add_argument("--no-build", action="store_true", help="expect the client and the server built")
     ap.add_argument("--out", type=Path, default=OUT_MD)
     ap.add_argument("--json", type=Path, default=OUT_JSON)
-    ap.add_argument("--from-json", type=Path, default=None, metavar="RESULTS",
-                    help="measure nothing: rewrite the page's section from these saved results")
+    ap.add_argument(
+        "--from-json",
+        type=Path,
+        default=None,
+        metavar="RESULTS",
+        help="measure nothing: rewrite the page's section from these saved results",
+    )
     ap.add_argument("--log-dir", type=Path, default=ROOT / "target" / "bench-logs")
     a = ap.parse_args(argv)
     if a.from_json:
@@ -135,14 +157,44 @@ def main(argv=None) -> int:
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     py = sys.executable
     servers = {
-        "python": [py, "-m", "env_server", "serve", "--host", "127.0.0.1", "--port", "0",
-                   "--log-level", "warning", "--exit-with-parent"],
-        "rust": [str(RUST_SERVER), "serve", "--host", "127.0.0.1", "--port", "0",
-                 "--log-level", "warn", "--exit-with-parent"],
+        "python": [
+            py,
+            "-m",
+            "env_server",
+            "serve",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            "0",
+            "--log-level",
+            "warning",
+            "--exit-with-parent",
+        ],
+        "rust": [
+            str(RUST_SERVER),
+            "serve",
+            "--host",
+            "127.0.0.1",
+            "--port",
+            "0",
+            "--log-level",
+            "warn",
+            "--exit-with-parent",
+        ],
     }
     procs, urls = {}, {}
-    series: dict[str, list] = {k: [] for k in ("floor", "inproc_single", "python_single", "rust_single",
-                                               "inproc_vector", "python_vector", "rust_vector")}
+    series: dict[str, list] = {
+        k: []
+        for k in (
+            "floor",
+            "inproc_single",
+            "python_single",
+            "rust_single",
+            "inproc_vector",
+            "python_vector",
+            "rust_vector",
+        )
+    }
     t_start = time.monotonic()
     try:
         for name, cmd in servers.items():
@@ -155,11 +207,17 @@ def main(argv=None) -> int:
             series["floor"].append(bench.bench_loopback_floor(steps))
             series["inproc_single"].append(bench.bench_inprocess_single(steps, warmup=max(200, steps // 20)))
             series["inproc_vector"].append(
-                bench.bench_inprocess_vector(a.num_envs, vsteps, warmup=max(20, vsteps // 20)))
+                bench.bench_inprocess_vector(a.num_envs, vsteps, warmup=max(20, vsteps // 20))
+            )
             for name in servers:
-                series[f"{name}_single"].append(bench.run_client(["single", "--url", urls[name], "--steps", str(steps)]))
-                series[f"{name}_vector"].append(bench.run_client(
-                    ["vector", "--url", urls[name], "--num-envs", str(a.num_envs), "--steps", str(vsteps)]))
+                series[f"{name}_single"].append(
+                    bench.run_client(["single", "--url", urls[name], "--steps", str(steps)])
+                )
+                series[f"{name}_vector"].append(
+                    bench.run_client(
+                        ["vector", "--url", urls[name], "--num-envs", str(a.num_envs), "--steps", str(vsteps)]
+                    )
+                )
             for key, rounds in series.items():
                 bench.log(f"   {key}: {rounds[-1]}")
     finally:
@@ -178,7 +236,7 @@ def main(argv=None) -> int:
     a.json.write_text(json.dumps(r, indent=1) + "\n")
     write_markdown(r, a.out, a.json)
     for t in r["targets"]:
-        bench.log(f"{ {True: 'MET    ', False: 'NOT MET', None: 'FAILED '}[t['met']]} {t['target']}: {t['measured']}")
+        bench.log(f"{ {True: 'MET    ', False: 'NOT MET', None: 'FAILED '}[t['met']] } {t['target']}: {t['measured']}")
     return 1 if any(t["met"] is None for t in r["targets"]) else 0
 
 

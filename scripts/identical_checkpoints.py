@@ -23,18 +23,49 @@ import sys
 from pathlib import Path
 
 QUIET = ["--set", "eval_interval=0", "--set", "checkpoint_interval=0"]
-PIXELS = ["--preset", "robotic-grasping", "--steps", "700", "--episodes", "0", "--set", "pixel_size=42",
-          "--set", "learning_starts=300", "--set", "buffer_size=2000", "--set", "batch_size=32",
-          "--set", "eval_episodes=2", *QUIET]
+PIXELS = [
+    "--preset",
+    "robotic-grasping",
+    "--steps",
+    "700",
+    "--episodes",
+    "0",
+    "--set",
+    "pixel_size=42",
+    "--set",
+    "learning_starts=300",
+    "--set",
+    "buffer_size=2000",
+    "--set",
+    "batch_size=32",
+    "--set",
+    "eval_episodes=2",
+    *QUIET,
+]
 #: name -> the run's arguments (after `train --seed 3`).
 RUNS = {
-    **{f"cp-{a}": ["--algo", a, "--env", "CartPole-v1", "--steps", "3000", *QUIET]
-       for a in ("dqn", "per-dqn", "bt-dqn", "bt-per-dqn")},
-    **{f"pend-{a}": ["--algo", a, "--env", "Pendulum-v1", "--steps", "2100", *QUIET]
-       for a in ("ddpg", "per-ddpg", "bt-ddpg", "td3", "bt-td3")},
+    **{
+        f"cp-{a}": ["--algo", a, "--env", "CartPole-v1", "--steps", "3000", *QUIET]
+        for a in ("dqn", "per-dqn", "bt-dqn", "bt-per-dqn")
+    },
+    **{
+        f"pend-{a}": ["--algo", a, "--env", "Pendulum-v1", "--steps", "2100", *QUIET]
+        for a in ("ddpg", "per-ddpg", "bt-ddpg", "td3", "bt-td3")
+    },
     "px-bt-dqn": [*PIXELS, "--env", "RobotGraspDiscrete-v0", "--algo", "bt-dqn"],
-    "px-bt-ddpg": [*PIXELS, "--algo", "bt-ddpg", "--set", "shared_encoder=true", "--set", "head_norm=true",
-                   "--set", "random_shift=2", "--set", "action_l2=0.01"],
+    "px-bt-ddpg": [
+        *PIXELS,
+        "--algo",
+        "bt-ddpg",
+        "--set",
+        "shared_encoder=true",
+        "--set",
+        "head_norm=true",
+        "--set",
+        "random_shift=2",
+        "--set",
+        "action_l2=0.01",
+    ],
     "px-bt-td3": [*PIXELS, "--algo", "bt-td3"],
     "px-td3-shared": [*PIXELS, "--algo", "td3", "--set", "shared_encoder=true"],
 }
@@ -44,9 +75,9 @@ def tensors(path: Path) -> dict[str, bytes]:
     """A safetensors file's tensors as raw bytes, by name."""
     data = path.read_bytes()
     n = struct.unpack("<Q", data[:8])[0]
-    header = json.loads(data[8:8 + n])
+    header = json.loads(data[8 : 8 + n])
     header.pop("__metadata__", None)
-    return {k: data[8 + n + v["data_offsets"][0]:8 + n + v["data_offsets"][1]] for k, v in header.items()}
+    return {k: data[8 + n + v["data_offsets"][0] : 8 + n + v["data_offsets"][1]] for k, v in header.items()}
 
 
 def learner_file(run: Path) -> Path:
@@ -78,8 +109,9 @@ def main() -> int:
     ap.add_argument("old", type=Path)
     ap.add_argument("new", type=Path)
     ap.add_argument("--out", type=Path, default=Path("/tmp/identical-checkpoints"))
-    ap.add_argument("--only", nargs="+", metavar="PREFIX",
-                    help="run only the runs whose name starts with one of these (e.g. px-)")
+    ap.add_argument(
+        "--only", nargs="+", metavar="PREFIX", help="run only the runs whose name starts with one of these (e.g. px-)"
+    )
     args = ap.parse_args()
     names = [n for n in RUNS if not args.only or n.startswith(tuple(args.only))]
     if not names:

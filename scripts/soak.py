@@ -57,8 +57,7 @@ def _code(body: bytes) -> str:
         return body[:40].decode("latin-1")
 
 
-def good_client(port: int, index: int, stop: threading.Event, warm: threading.Barrier,
-                tally: Tally) -> None:
+def good_client(port: int, index: int, stop: threading.Event, warm: threading.Barrier, tally: Tally) -> None:
     conn = http.client.HTTPConnection("127.0.0.1", port, timeout=120)
     latencies: list[float] = []
     with tally.lock:
@@ -131,16 +130,18 @@ def bad_requests(port: int, stop: threading.Event, tally: Tally) -> None:
         ids.append(json.loads(data)["instance_id"])
         send("POST", f"/v1/instances/{ids[-1]}/reset", b"{}")
     grid, cartpole = ids
-    huge = {"env_id": "CartPole-v1", "num_envs": 16, "vectorization": "sync",
-            "observation": {"mode": "pixels", "width": 1024, "height": 1024, "frame_stack": 16}}
+    huge = {
+        "env_id": "CartPole-v1",
+        "num_envs": 16,
+        "vectorization": "sync",
+        "observation": {"mode": "pixels", "width": 1024, "height": 1024, "frame_stack": 16},
+    }
     cases = [
         lambda: send("POST", "/v1/instances", b'{"env_id": '),
-        lambda: send("POST", "/v1/instances", b'{"env_id": "CartPole-v1"}',
-                     {"Content-Type": "text/plain"}),
+        lambda: send("POST", "/v1/instances", b'{"env_id": "CartPole-v1"}', {"Content-Type": "text/plain"}),
         lambda: send("GET", "/v1/info", None, {"Host": "evil.example"}),
         lambda: send("POST", "/v1/instances", json.dumps(huge).encode()),
-        lambda: send("POST", "/v1/instances",
-                     b'{"env_id": "CartPole-v1", "num_envs": 256, "vectorization": "async"}'),
+        lambda: send("POST", "/v1/instances", b'{"env_id": "CartPole-v1", "num_envs": 256, "vectorization": "async"}'),
         lambda: send("POST", "/v1/instances", b'{"env_id": "os.system"}'),
         lambda: send("POST", "/v1/instances/nope/step", b'{"action": 0}'),
         lambda: send("POST", f"/v1/instances/{grid}/step", b'{"action": 7}'),
@@ -150,9 +151,14 @@ def bad_requests(port: int, stop: threading.Event, tally: Tally) -> None:
         lambda: send("DELETE", "/v1/instances", None),
         lambda: send("POST", "/v1/instances", b'{"env_id": "CartPole-v1", "kwargs": {"x": 1}}'),
         lambda: tally.answer(*_raw(port, b"GET /v1/health HTTP/1.1\r\nHost: \x00\r\n\r\n"), bad=True),
-        lambda: tally.answer(*_raw(port, b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n"
-                                         b"Content-Length: 5\r\nTransfer-Encoding: chunked\r\n\r\n"),
-                             bad=True),
+        lambda: tally.answer(
+            *_raw(
+                port,
+                b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+                b"Content-Length: 5\r\nTransfer-Encoding: chunked\r\n\r\n",
+            ),
+            bad=True,
+        ),
     ]
     rng = random.Random(0)
     while not stop.is_set():
@@ -188,26 +194,37 @@ def main() -> None:
     ap.add_argument("--clients", type=int, default=200, help="good clients, one instance each")
     ap.add_argument("--seconds", type=float, default=600.0, help="how long the good clients step")
     ap.add_argument("--json", type=Path, help="write the results here")
-    ap.add_argument("--server-arg", action="append", default=[],
-                    help="another flag for the server (repeatable)")
+    ap.add_argument("--server-arg", action="append", default=[], help="another flag for the server (repeatable)")
     a = ap.parse_args()
 
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        str(ROOT / d) for d in ("env-server", "env-server/client")))
-    cmd = [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
-           "--log-level", "error", "--max-instances", str(a.clients + 16), *a.server_arg]
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(ROOT / d) for d in ("env-server", "env-server/client")))
+    cmd = [
+        sys.executable,
+        "-m",
+        "env_server",
+        "serve",
+        "--port",
+        "0",
+        "--exit-with-parent",
+        "--log-level",
+        "error",
+        "--max-instances",
+        str(a.clients + 16),
+        *a.server_arg,
+    ]
     server = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
     line = server.stdout.readline().strip()
     port = int(line.rsplit(":", 1)[1])
     tally, stop = Tally(), threading.Event()
     warm = threading.Barrier(a.clients + 1)
-    threads = [threading.Thread(target=good_client, args=(port, i, stop, warm, tally))
-               for i in range(a.clients)]
+    threads = [threading.Thread(target=good_client, args=(port, i, stop, warm, tally)) for i in range(a.clients)]
     for t in threads:
         t.start()
     warm.wait()  # every good client has its instance
-    others = [threading.Thread(target=bad_requests, args=(port, stop, tally)),
-              threading.Thread(target=stalled_connections, args=(port, stop))]
+    others = [
+        threading.Thread(target=bad_requests, args=(port, stop, tally)),
+        threading.Thread(target=stalled_connections, args=(port, stop)),
+    ]
     for t in others:
         t.start()
     time.sleep(min(30.0, a.seconds / 10))  # warm-up: caches, allocator arenas
@@ -229,24 +246,31 @@ def main() -> None:
     latencies = [x for per in tally.latencies for x in per]
     result = {
         "command": " ".join(["scripts/soak.py", *sys.argv[1:]]),
-        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(),
-                    "kernel": platform.release()},
-        "clients": a.clients, "seconds": round(elapsed, 1),
-        "steps": steps, "steps_per_s": round(steps / elapsed, 1),
+        "machine": {"cpus": os.cpu_count(), "python": platform.python_version(), "kernel": platform.release()},
+        "clients": a.clients,
+        "seconds": round(elapsed, 1),
+        "steps": steps,
+        "steps_per_s": round(steps / elapsed, 1),
         "server_errors_5xx": tally.server_errors,
-        "good_client_errors": tally.good_errors[:20], "good_client_error_count": len(tally.good_errors),
+        "good_client_errors": tally.good_errors[:20],
+        "good_client_error_count": len(tally.good_errors),
         "bad_request_answers": dict(sorted(tally.bad_answers.items())),
-        "rss_kib": {"start": rss_start, "end": rss_end, "max": max(rss_samples),
-                    "change": round(rss_end / rss_start - 1, 4)},
-        "step_latency_ms": {"p50": round(percentile(latencies, 0.5) * 1e3, 2),
-                            "p99": round(percentile(latencies, 0.99) * 1e3, 2),
-                            "max": round(max(latencies) * 1e3, 2)},
+        "rss_kib": {
+            "start": rss_start,
+            "end": rss_end,
+            "max": max(rss_samples),
+            "change": round(rss_end / rss_start - 1, 4),
+        },
+        "step_latency_ms": {
+            "p50": round(percentile(latencies, 0.5) * 1e3, 2),
+            "p99": round(percentile(latencies, 0.99) * 1e3, 2),
+            "max": round(max(latencies) * 1e3, 2),
+        },
     }
     print(json.dumps(result, indent=2))
     if a.json:
         a.json.write_text(json.dumps(result, indent=2) + "\n")
-    ok = (not tally.server_errors and not tally.good_errors
-          and abs(result["rss_kib"]["change"]) <= 0.05)
+    ok = not tally.server_errors and not tally.good_errors and abs(result["rss_kib"]["change"]) <= 0.05
     sys.exit(0 if ok else 1)
 
 

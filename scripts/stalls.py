@@ -23,25 +23,43 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 # The serpentine 9 x 20 grid: walls every other column, a gap at alternate ends.
-SERPENTINE = {"rows": 9, "cols": 20, "start": [0, 0], "goal": [8, 19], "slip": 0.75,
-              "walls": [[r, c] for c in range(1, 20, 2) for r in range(9)
-                        if r != (8 if c % 4 == 1 else 0)][:49]}
+SERPENTINE = {
+    "rows": 9,
+    "cols": 20,
+    "start": [0, 0],
+    "goal": [8, 19],
+    "slip": 0.75,
+    "walls": [[r, c] for c in range(1, 20, 2) for r in range(9) if r != (8 if c % 4 == 1 else 0)][:49],
+}
 
 
 def start(tree: Path, *args: str, prefix: tuple[str, ...] = ()) -> tuple[subprocess.Popen, int]:
     # The tree's server and its client distribution (the codecs and problem codes).
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
-        str(tree / d) for d in ("env-server", "env-server/client")))
-    proc = subprocess.Popen([*prefix, sys.executable, "-m", "env_server", "serve", "--port", "0",
-                             "--exit-with-parent", "--log-level", "error", *args],
-                            stdout=subprocess.PIPE, text=True, env=env)
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(tree / d) for d in ("env-server", "env-server/client")))
+    proc = subprocess.Popen(
+        [
+            *prefix,
+            sys.executable,
+            "-m",
+            "env_server",
+            "serve",
+            "--port",
+            "0",
+            "--exit-with-parent",
+            "--log-level",
+            "error",
+            *args,
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     return proc, int(proc.stdout.readline().strip().rsplit(":", 1)[1])
 
 
 def call(port: int, method: str, path: str, body=None, timeout: float = 300):
     conn = http.client.HTTPConnection("127.0.0.1", port, timeout=timeout)
-    conn.request(method, path, None if body is None else json.dumps(body),
-                 {"Content-Type": "application/json"})
+    conn.request(method, path, None if body is None else json.dumps(body), {"Content-Type": "application/json"})
     r = conn.getresponse()
     data = r.read()
     conn.close()
@@ -67,15 +85,27 @@ def health_while(port: int, heavy) -> dict:
         conn.getresponse().read()
         worst, probes = max(worst, time.perf_counter() - t), probes + 1
     conn.close()
-    return {"status": out["status"], "heavy_s": round(out["heavy_s"], 3),
-            "health_max_ms": round(worst * 1e3, 1), "probes": probes}
+    return {
+        "status": out["status"],
+        "heavy_s": round(out["heavy_s"], 3),
+        "health_max_ms": round(worst * 1e3, 1),
+        "probes": probes,
+    }
 
 
 def pixel_steps(port: int) -> dict:
     # 12 copies of 1024 x 1024 RGB: 36 MiB of observation a step, inside the default budget.
-    status, data = call(port, "POST", "/v1/instances", {
-        "env_id": "CartPole-v1", "num_envs": 12, "vectorization": "sync",
-        "observation": {"mode": "pixels", "width": 1024, "height": 1024}})
+    status, data = call(
+        port,
+        "POST",
+        "/v1/instances",
+        {
+            "env_id": "CartPole-v1",
+            "num_envs": 12,
+            "vectorization": "sync",
+            "observation": {"mode": "pixels", "width": 1024, "height": 1024},
+        },
+    )
     iid = json.loads(data)["instance_id"]
     call(port, "POST", f"/v1/instances/{iid}/reset", {})
 
@@ -90,22 +120,31 @@ def pixel_steps(port: int) -> dict:
 
 
 def q_star(port: int, gamma: float) -> dict:
-    _, data = call(port, "POST", "/v1/instances", {"env_id": "RobotGridWorld-v0",
-                                                    "kwargs": SERPENTINE})
+    _, data = call(port, "POST", "/v1/instances", {"env_id": "RobotGridWorld-v0", "kwargs": SERPENTINE})
     iid = json.loads(data)["instance_id"]
-    result = health_while(port, lambda: call(port, "GET",
-                                             f"/v1/instances/{iid}/q_star?gamma={gamma}")[0])
+    result = health_while(port, lambda: call(port, "GET", f"/v1/instances/{iid}/q_star?gamma={gamma}")[0])
     call(port, "DELETE", f"/v1/instances/{iid}")
     return result
 
 
 def huge_create(port: int) -> dict:
     t = time.perf_counter()
-    status, data = call(port, "POST", "/v1/instances", {
-        "env_id": "CartPole-v1", "num_envs": 16, "vectorization": "sync",
-        "observation": {"mode": "pixels", "width": 1024, "height": 1024, "frame_stack": 16}})
-    return {"status": status, "answer_s": round(time.perf_counter() - t, 3),
-            "code": json.loads(data).get("code") if status >= 400 else None}
+    status, data = call(
+        port,
+        "POST",
+        "/v1/instances",
+        {
+            "env_id": "CartPole-v1",
+            "num_envs": 16,
+            "vectorization": "sync",
+            "observation": {"mode": "pixels", "width": 1024, "height": 1024, "frame_stack": 16},
+        },
+    )
+    return {
+        "status": status,
+        "answer_s": round(time.perf_counter() - t, 3),
+        "code": json.loads(data).get("code") if status >= 400 else None,
+    }
 
 
 def stalled(port: int, wait_s: float) -> dict:
@@ -120,8 +159,11 @@ def stalled(port: int, wait_s: float) -> dict:
     except TimeoutError:
         answer, closed = b"", False
     sock.close()
-    return {"closed": closed, "after_s": round(time.perf_counter() - t, 2),
-            "answer": answer.split(b"\r\n", 1)[0].decode()}
+    return {
+        "closed": closed,
+        "after_s": round(time.perf_counter() - t, 2),
+        "answer": answer.split(b"\r\n", 1)[0].decode(),
+    }
 
 
 def flood(tree: Path) -> dict:
@@ -154,17 +196,21 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--tree", type=Path, default=ROOT)
     ap.add_argument("--json", type=Path)
-    ap.add_argument("--no-huge", action="store_true",
-                    help="skip the huge create (on a tree without a budget it takes > 5 GiB)")
+    ap.add_argument(
+        "--no-huge", action="store_true", help="skip the huge create (on a tree without a budget it takes > 5 GiB)"
+    )
     a = ap.parse_args()
     proc, port = start(a.tree)
     results = {}
     try:
         cases = [] if a.no_huge else [("huge_create", lambda: huge_create(port))]
-        for name, case in [*cases, ("pixel_steps_12x1024", lambda: pixel_steps(port)),
-                           ("q_star_gamma_0.9999999999", lambda: q_star(port, 0.9999999999)),
-                           ("q_star_gamma_0.999", lambda: q_star(port, 0.999)),
-                           ("stalled_head_15s", lambda: stalled(port, 15.0))]:
+        for name, case in [
+            *cases,
+            ("pixel_steps_12x1024", lambda: pixel_steps(port)),
+            ("q_star_gamma_0.9999999999", lambda: q_star(port, 0.9999999999)),
+            ("q_star_gamma_0.999", lambda: q_star(port, 0.999)),
+            ("stalled_head_15s", lambda: stalled(port, 15.0)),
+        ]:
             results[name] = case()
             print(name, results[name], flush=True)
     finally:

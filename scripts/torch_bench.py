@@ -4,6 +4,7 @@ The flags (--threads, --iters), torch's thread count and seed, the timing loop
 and the p50 / mean / p90 of its samples. Each script keeps its own output
 line: their units and columns differ, and scripts/bench_agent.py parses one.
 """
+
 import argparse
 import statistics
 import time

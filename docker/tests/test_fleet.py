@@ -45,36 +45,58 @@ class Fleet:
     def __init__(self, token_file: Path, token: str):
         self.project = f"btfleet{os.getpid()}"
         self.token = token
-        self.env = {**os.environ, "ENV_TOKEN_FILE": str(token_file), "RUN": RUN,
-                    "STEPS": str(STEPS), "ACTORS": str(ACTORS), "SEED": "0",
-                    # Two actors: a training round every 128 vector steps keeps the
-                    # tuned defaults' updates per transition (256 steps of one actor).
-                    "TRAIN_FLAGS": "--set train_freq=128"}
+        self.env = {
+            **os.environ,
+            "ENV_TOKEN_FILE": str(token_file),
+            "RUN": RUN,
+            "STEPS": str(STEPS),
+            "ACTORS": str(ACTORS),
+            "SEED": "0",
+            # Two actors: a training round every 128 vector steps keeps the
+            # tuned defaults' updates per transition (256 steps of one actor).
+            "TRAIN_FLAGS": "--set train_freq=128",
+        }
 
-    def compose(self, *args: str, env: dict[str, str] | None = None, check: bool = True,
-                timeout: float = 900) -> subprocess.CompletedProcess:
-        done = subprocess.run([*COMPOSE, "-p", self.project, "-f", str(COMPOSE_FILE), *args],
-                              capture_output=True, text=True, timeout=timeout,
-                              env={**self.env, **(env or {})})
+    def compose(
+        self, *args: str, env: dict[str, str] | None = None, check: bool = True, timeout: float = 900
+    ) -> subprocess.CompletedProcess:
+        done = subprocess.run(
+            [*COMPOSE, "-p", self.project, "-f", str(COMPOSE_FILE), *args],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            env={**self.env, **(env or {})},
+        )
         if check and done.returncode != 0:
-            raise AssertionError(f"compose {' '.join(args)}: {done.returncode}\n"
-                                 f"{done.stdout}\n{done.stderr}")
+            raise AssertionError(f"compose {' '.join(args)}: {done.returncode}\n{done.stdout}\n{done.stderr}")
         return done
 
     def containers(self, service: str) -> list[str]:
-        ids = docker("ps", "-a", "-q", "--filter", f"label=com.docker.compose.project={self.project}",
-                     "--filter", f"label=com.docker.compose.service={service}").stdout.split()
+        ids = docker(
+            "ps",
+            "-a",
+            "-q",
+            "--filter",
+            f"label=com.docker.compose.project={self.project}",
+            "--filter",
+            f"label=com.docker.compose.service={service}",
+        ).stdout.split()
+
         # By replica number, so "the second replica" is always the same one.
-        number = lambda c: int(docker("inspect", "-f",
-                                      '{{index .Config.Labels "com.docker.compose.container-number"}}',
-                                      c).stdout)
+        def number(c):
+            return int(
+                docker("inspect", "-f", '{{index .Config.Labels "com.docker.compose.container-number"}}', c).stdout
+            )
+
         return sorted(ids, key=number)
 
     def wait_healthy(self, replicas: int, timeout: float = 180) -> None:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
-            states = [docker("inspect", "-f", "{{.State.Health.Status}}", c).stdout.strip()
-                      for c in self.containers("env-server")]
+            states = [
+                docker("inspect", "-f", "{{.State.Health.Status}}", c).stdout.strip()
+                for c in self.containers("env-server")
+            ]
             if states.count("healthy") == replicas:
                 return
             time.sleep(2)
@@ -86,8 +108,9 @@ class Fleet:
 
     def read_run_file(self, path: str) -> str:
         """A file of the runs volume, read by a throwaway agent container."""
-        return docker("run", "--rm", "-v", f"{self.project}_runs:/runs", "--entrypoint", "cat",
-                      AGENT_IMAGE, f"/runs/{path}").stdout
+        return docker(
+            "run", "--rm", "-v", f"{self.project}_runs:/runs", "--entrypoint", "cat", AGENT_IMAGE, f"/runs/{path}"
+        ).stdout
 
 
 @pytest.fixture(scope="module")
@@ -147,16 +170,14 @@ def test_training_completes_through_a_lost_replica(trained):
 def test_no_episode_of_the_lost_replica_ends_as_terminated_by_the_loss(trained):
     _, _, metrics, _ = trained
     episodes = [r for r in metrics if r["kind"] == "episode"]
-    lost = [r for r in metrics if r["kind"] == "server" and r["event"] == "lost"
-            and r["role"] == "actors"]
+    lost = [r for r in metrics if r["kind"] == "server" and r["event"] == "lost" and r["role"] == "actors"]
     assert lost, [r for r in metrics if r["kind"] == "server"]
     for event in lost:
         for actor in event["actors"]:
             mine = [r for r in episodes if r["actor"] == actor]
             # Steps count every actor's stored transitions: the cut episode's
             # record comes after the other actors' transitions of that step.
-            cut = [r for r in mine if r.get("interrupted")
-                   and event["step"] <= r["step"] <= event["step"] + ACTORS]
+            cut = [r for r in mine if r.get("interrupted") and event["step"] <= r["step"] <= event["step"] + ACTORS]
             # An actor whose episode had just ended (its next-step autoreset was
             # due or done: the last two env steps) had none under way.
             before = [r for r in mine if r["step"] <= event["step"]]
@@ -188,8 +209,7 @@ def test_the_eval_service_leaves_a_report_spread_over_the_replicas(fleet, traine
 
 
 def test_the_eval_service_fails_below_min_return(fleet, trained):
-    done = fleet.compose("run", "--rm", "eval", env={"EPISODES": "4", "EVAL_FLAGS": "--min-return 1e9"},
-                         check=False)
+    done = fleet.compose("run", "--rm", "eval", env={"EPISODES": "4", "EVAL_FLAGS": "--min-return 1e9"}, check=False)
     assert done.returncode == 3, done.stdout + done.stderr
     assert json.loads(fleet.read_run_file(f"{RUN}/eval/summary.json"))["passed"] is False
 
@@ -215,8 +235,18 @@ print(status({}), status({"Authorization": "Bearer " + sys.argv[1]}))
 
 
 def test_a_replica_refuses_an_unauthenticated_request_from_another_container(fleet):
-    out = docker("run", "--rm", "--network", fleet.network, "--entrypoint", "python3",
-                 ENV_SERVER_IMAGE, "-c", CLIENT, fleet.token).stdout.split()
+    out = docker(
+        "run",
+        "--rm",
+        "--network",
+        fleet.network,
+        "--entrypoint",
+        "python3",
+        ENV_SERVER_IMAGE,
+        "-c",
+        CLIENT,
+        fleet.token,
+    ).stdout.split()
     assert out == ["401", "200"]
 
 
@@ -228,21 +258,24 @@ def test_the_image_without_a_token_refuses_to_listen_beyond_loopback():
 
 def test_the_image_serves_mujoco_pixels_on_a_read_only_root():
     """As the Kubernetes manifest runs it: read-only root, a tmpfs /tmp."""
-    c = docker("run", "-d", "--read-only", "--tmpfs", "/tmp", "-e", "ENV_SERVER_TOKEN=t",
-               ENV_SERVER_IMAGE).stdout.strip()
+    c = docker(
+        "run", "-d", "--read-only", "--tmpfs", "/tmp", "-e", "ENV_SERVER_TOKEN=t", ENV_SERVER_IMAGE
+    ).stdout.strip()
     try:
         deadline = time.monotonic() + 120
         while docker("inspect", "-f", "{{.State.Health.Status}}", c).stdout.strip() != "healthy":
             assert time.monotonic() < deadline, docker("logs", c).stderr
             time.sleep(2)
-        probe = ("import json, urllib.request as u\n"
-                 "def call(m, p, b=None):\n"
-                 "    r = u.Request('http://127.0.0.1:8000' + p, method=m, data=b and json.dumps(b).encode(),\n"
-                 "                  headers={'Authorization': 'Bearer t', 'Content-Type': 'application/json'})\n"
-                 "    return json.loads(u.urlopen(r, timeout=120).read())\n"
-                 "i = call('POST', '/v1/instances', {'env_id': 'dm_control/reacher/easy'})['instance_id']\n"
-                 "call('POST', f'/v1/instances/{i}/reset', {'seed': 0})\n"
-                 "print(call('GET', f'/v1/instances/{i}/render')['frame']['shape'])\n")
+        probe = (
+            "import json, urllib.request as u\n"
+            "def call(m, p, b=None):\n"
+            "    r = u.Request('http://127.0.0.1:8000' + p, method=m, data=b and json.dumps(b).encode(),\n"
+            "                  headers={'Authorization': 'Bearer t', 'Content-Type': 'application/json'})\n"
+            "    return json.loads(u.urlopen(r, timeout=120).read())\n"
+            "i = call('POST', '/v1/instances', {'env_id': 'dm_control/reacher/easy'})['instance_id']\n"
+            "call('POST', f'/v1/instances/{i}/reset', {'seed': 0})\n"
+            "print(call('GET', f'/v1/instances/{i}/render')['frame']['shape'])\n"
+        )
         assert docker("exec", c, "python3", "-c", probe).stdout.strip() == "[240, 320, 3]"
     finally:
         docker("rm", "-f", c, check=False)

@@ -21,8 +21,11 @@ def _resources() -> list[dict]:
 
 
 def _pod_specs() -> list[tuple[str, dict]]:
-    return [(r["metadata"]["name"], r["spec"]["template"]["spec"])
-            for r in _resources() if r["kind"] in ("Deployment", "Job")]
+    return [
+        (r["metadata"]["name"], r["spec"]["template"]["spec"])
+        for r in _resources()
+        if r["kind"] in ("Deployment", "Job")
+    ]
 
 
 def test_the_manifests_are_there():

@@ -24,8 +24,7 @@ log = logging.getLogger("env_server")
 
 JSON = b"application/json"
 PROBLEM = b"application/problem+json"
-CREATE_FIELDS = {"env_id", "seed", "kwargs", "num_envs", "vectorization", "observation",
-                 "tensor_encoding"}
+CREATE_FIELDS = {"env_id", "seed", "kwargs", "num_envs", "vectorization", "observation", "tensor_encoding"}
 OBSERVATION_LIMITS = {"width": 1024, "height": 1024, "frame_stack": 16}
 VECTORIZATIONS = ("auto", "sync", "async")
 MODES = ("state", "pixels", "both")
@@ -61,18 +60,14 @@ def _int_field(body: dict, name: str, default: Any, low: int, high: float, prefi
         return None
     if not _is_int(value) or not low <= value <= high:
         rng = f"[{low}, {high}]" if math.isfinite(high) else f">= {low}"
-        raise errors.InvalidRequest(
-            f"{prefix}{name} must be an integer {rng}", field=prefix + name
-        )
+        raise errors.InvalidRequest(f"{prefix}{name} must be an integer {rng}", field=prefix + name)
     return value
 
 
 def _choice_field(body: dict, name: str, choices: tuple, prefix: str = "") -> str:
     value = body.get(name, choices[0])
     if type(value) is not str or value not in choices:
-        raise errors.InvalidRequest(
-            f"{prefix}{name} must be one of {', '.join(choices)}", field=prefix + name
-        )
+        raise errors.InvalidRequest(f"{prefix}{name} must be one of {', '.join(choices)}", field=prefix + name)
     return value
 
 
@@ -99,8 +94,9 @@ def _observation(body: dict) -> catalog.ObservationConfig:
     prefix = "observation."
     _unknown_fields(obs, {"mode", "width", "height", "grayscale", "frame_stack", "flatten"}, prefix)
     defaults = catalog.ObservationConfig()
-    sizes = {name: _int_field(obs, name, getattr(defaults, name), 1, top, prefix)
-             for name, top in OBSERVATION_LIMITS.items()}
+    sizes = {
+        name: _int_field(obs, name, getattr(defaults, name), 1, top, prefix) for name, top in OBSERVATION_LIMITS.items()
+    }
     return catalog.ObservationConfig(
         mode=_choice_field(obs, "mode", MODES, prefix),
         grayscale=_bool_field(obs, "grayscale", prefix),
@@ -115,9 +111,7 @@ def _reset_seed(body: dict) -> Any:
         return seed
     if type(seed) is list and all(s is None or (_is_int(s) and s >= 0) for s in seed):
         return seed
-    raise errors.InvalidRequest(
-        "seed must be a non-negative integer, null, or a list of those", field="seed"
-    )
+    raise errors.InvalidRequest("seed must be a non-negative integer, null, or a list of those", field="seed")
 
 
 def _is_json_type(value: bytes) -> bool:
@@ -171,19 +165,30 @@ class App:
         self._hosts = {parse_host(entry) for entry in config.allowed_hosts}
         self._hosts_seen: set[bytes] = set()  # Host values already found allowed
         self._info = {
-            "protocol_version": PROTOCOL_VERSION, "server_version": __version__,
+            "protocol_version": PROTOCOL_VERSION,
+            "server_version": __version__,
             "versions": _versions(),
             "limits": {
-                "max_instances": config.max_instances, "max_num_envs": config.max_num_envs,
+                "max_instances": config.max_instances,
+                "max_num_envs": config.max_num_envs,
                 "max_body_bytes": config.max_body_bytes,
                 "idle_timeout_s": float(config.idle_timeout_s),
                 "q_star_max_work": config.q_star_max_work,
-                "max_connections": config.max_connections, "env_threads": config.env_threads,
-                **{name: float(getattr(config, name)) for name in (
-                    "call_timeout_s", "header_timeout_s", "body_timeout_s",
-                    "keep_alive_timeout_s", "shutdown_timeout_s")},
+                "max_connections": config.max_connections,
+                "env_threads": config.env_threads,
+                **{
+                    name: float(getattr(config, name))
+                    for name in (
+                        "call_timeout_s",
+                        "header_timeout_s",
+                        "body_timeout_s",
+                        "keep_alive_timeout_s",
+                        "shutdown_timeout_s",
+                    )
+                },
             },
-            "auth_required": self._token is not None, "autoreset_mode": AUTORESET_MODE,
+            "auth_required": self._token is not None,
+            "autoreset_mode": AUTORESET_MODE,
         }
         self._max_response = config.max_response_bytes
         self._env_list: bytes | None = None
@@ -235,22 +240,22 @@ class App:
             handler = routes.get(scope["method"])
             if handler is None:
                 allowed = sorted(routes)
-                raise errors.MethodNotAllowed(
-                    f"{scope['method']} is not allowed on {path}", allowed=allowed
-                )
+                raise errors.MethodNotAllowed(f"{scope['method']} is not allowed on {path}", allowed=allowed)
             status, body = await handler(arg, scope, receive)
             if len(body) > self._max_response:
                 raise errors.ResponseTooLarge(
-                    f"the response would be {len(body)} bytes, over the server's cap of "
-                    f"{self._max_response}", limit=self._max_response)
+                    f"the response would be {len(body)} bytes, over the server's cap of {self._max_response}",
+                    limit=self._max_response,
+                )
         except errors.Problem as problem:
             await self._send_problem(send, problem)
             return
         except _Disconnected:
             return
         except asyncio.CancelledError:  # the shutdown's grace period ended mid-request
-            await self._send_problem(send, errors.ShuttingDown(
-                "the server is shutting down; this request was cut short"))
+            await self._send_problem(
+                send, errors.ShuttingDown("the server is shutting down; this request was cut short")
+            )
             raise
         except Exception:
             log.exception("internal error on %s %s", scope.get("method"), scope.get("path"))
@@ -290,8 +295,7 @@ class App:
             # `Bearer 1*SP token` (RFC 6750), the scheme in any case (RFC 9110, 11.1);
             # the token compared in constant time.
             scheme, _, credentials = value.partition(b" ")
-            if scheme.lower() == b"bearer" and hmac.compare_digest(credentials.lstrip(b" "),
-                                                                   self._token):
+            if scheme.lower() == b"bearer" and hmac.compare_digest(credentials.lstrip(b" "), self._token):
                 return
         raise errors.Unauthorized("a valid bearer token is required")
 
@@ -300,13 +304,13 @@ class App:
         if routes is not None:
             return routes, None
         if path.startswith("/v1/instances/"):
-            parts = path[len("/v1/instances/"):].split("/")
+            parts = path[len("/v1/instances/") :].split("/")
             if parts[0] and len(parts) <= 2:
                 routes = self._instance_routes.get(parts[1] if len(parts) == 2 else None)
                 if routes is not None:
                     return routes, parts[0]
         elif path.startswith("/v1/envs/") and len(path) > len("/v1/envs/"):
-            return self._env_route, path[len("/v1/envs/"):]
+            return self._env_route, path[len("/v1/envs/") :]
         raise errors.NotFound(f"no route {path}")
 
     async def _send_problem(self, send, problem: errors.Problem) -> None:
@@ -356,9 +360,7 @@ class App:
         for value in types:
             if not _is_json_type(value):
                 shown = value.decode("latin-1")
-                raise errors.UnsupportedMediaType(
-                    f"the body must be application/json, not {shown!r}"
-                )
+                raise errors.UnsupportedMediaType(f"the body must be application/json, not {shown!r}")
         raw = await self._read_body(scope, receive)
         if raw and not types:
             raise errors.UnsupportedMediaType("a body needs Content-Type: application/json")
@@ -377,8 +379,7 @@ class App:
 
     async def _get_info(self, _arg, _scope, _receive):
         pool = self.manager.pool
-        budget = {**self.manager.budget.to_json(),
-                  "env_threads": {"cap": pool.threads, "used": pool.running}}
+        budget = {**self.manager.budget.to_json(), "env_threads": {"cap": pool.threads, "used": pool.running}}
         return 200, orjson.dumps({**self._info, "budget": budget})
 
     async def _get_openapi(self, _arg, _scope, _receive):
@@ -398,8 +399,7 @@ class App:
         if spec is None:
             lane = self.manager.pool.lane()
             try:
-                spec = orjson.dumps(await build_on(lane, env_id, _build_spec, entry,
-                                                   self.config.debug))
+                spec = orjson.dumps(await build_on(lane, env_id, _build_spec, entry, self.config.debug))
             finally:
                 lane.close()
             self._env_specs[env_id] = spec
@@ -464,11 +464,13 @@ class App:
 
 
 async def _send(send, status: int, body: bytes, content_type: bytes, headers=()) -> None:
-    await send({
-        "type": "http.response.start", "status": status,
-        "headers": [(b"content-type", content_type),
-                    (b"content-length", str(len(body)).encode()), *headers],
-    })
+    await send(
+        {
+            "type": "http.response.start",
+            "status": status,
+            "headers": [(b"content-type", content_type), (b"content-length", str(len(body)).encode()), *headers],
+        }
+    )
     await send({"type": "http.response.body", "body": body})
 
 

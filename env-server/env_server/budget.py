@@ -29,14 +29,18 @@ class Cost:
     instances: int = 1
 
     def __add__(self, other: Cost) -> Cost:
-        return Cost(self.observation_bytes + other.observation_bytes,
-                    self.worker_processes + other.worker_processes,
-                    self.instances + other.instances)
+        return Cost(
+            self.observation_bytes + other.observation_bytes,
+            self.worker_processes + other.worker_processes,
+            self.instances + other.instances,
+        )
 
     def __sub__(self, other: Cost) -> Cost:
-        return Cost(self.observation_bytes - other.observation_bytes,
-                    self.worker_processes - other.worker_processes,
-                    self.instances - other.instances)
+        return Cost(
+            self.observation_bytes - other.observation_bytes,
+            self.worker_processes - other.worker_processes,
+            self.instances - other.instances,
+        )
 
 
 NOTHING = Cost(0, 0, 0)
@@ -64,16 +68,18 @@ def requested_cost(observation, copies: int, workers: int) -> Cost:
 
 
 class Budget:
-    def __init__(self, max_observation_bytes: int, max_worker_processes: int,
-                 max_instances: int, max_response_bytes: int) -> None:
+    def __init__(
+        self, max_observation_bytes: int, max_worker_processes: int, max_instances: int, max_response_bytes: int
+    ) -> None:
         self.caps = Cost(max_observation_bytes, max_worker_processes, max_instances)
         self.max_response_bytes = max_response_bytes
         self.used = NOTHING
 
     def to_json(self) -> dict:
-        return {name: {"cap": getattr(self.caps, name), "used": getattr(self.used, name)}
-                for name in ("observation_bytes", "worker_processes", "instances")} | {
-            "response_bytes": {"cap": self.max_response_bytes}}
+        return {
+            name: {"cap": getattr(self.caps, name), "used": getattr(self.used, name)}
+            for name in ("observation_bytes", "worker_processes", "instances")
+        } | {"response_bytes": {"cap": self.max_response_bytes}}
 
     def reserve(self, cost: Cost) -> None:
         """Take cost out of the budget, or refuse: over_budget (413) when it could never
@@ -83,15 +89,17 @@ class Budget:
             want, cap = getattr(cost, name), getattr(self.caps, name)
             if want > cap:
                 raise errors.OverBudget(
-                    f"this create needs {want} {name.replace('_', ' ')}, more than the "
-                    f"server's cap of {cap}", budget=self._shown(cost))
+                    f"this create needs {want} {name.replace('_', ' ')}, more than the server's cap of {cap}",
+                    budget=self._shown(cost),
+                )
             if getattr(self.used, name) + want > cap:
                 if name == "instances":
                     raise errors.TooManyInstances(f"{cap} instances are open", limit=cap)
                 raise errors.BudgetFull(
                     f"this create needs {want} {name.replace('_', ' ')}; open instances "
                     f"hold {getattr(self.used, name)} of the cap of {cap}",
-                    budget=self._shown(cost))
+                    budget=self._shown(cost),
+                )
         self.used = self.used + cost
 
     def release(self, cost: Cost) -> None:
@@ -102,7 +110,9 @@ class Budget:
         if encoded > self.max_response_bytes:
             raise errors.OverBudget(
                 f"a step would answer about {encoded} bytes of observations, more than the "
-                f"server's response cap of {self.max_response_bytes}", budget=self._shown(cost))
+                f"server's response cap of {self.max_response_bytes}",
+                budget=self._shown(cost),
+            )
 
     def _shown(self, cost: Cost) -> dict:
         shown = self.to_json()

@@ -34,8 +34,8 @@ class _State:
     def __init__(self, window_s: float, listen_fd: int) -> None:
         self.window_s = window_s
         self.listen_fd = listen_fd
-        self.spin = True        # spin after the next response?
-        self.idle_since = 0.0   # when the last response left with nothing else in flight
+        self.spin = True  # spin after the next response?
+        self.idle_since = 0.0  # when the last response left with nothing else in flight
 
     def request_arrived(self) -> None:
         if self.idle_since:

@@ -59,13 +59,19 @@ class KwargSpec:
             return [self._scalar(name, self.type[:-5], x) for x in value]
         value = self._scalar(name, self.type, value)
         if self.choices is not None and value not in self.choices:
-            raise errors.InvalidKwargs(f"kwargs.{name} = {value!r} is not one of {list(self.choices)}", field=f"kwargs.{name}")
+            raise errors.InvalidKwargs(
+                f"kwargs.{name} = {value!r} is not one of {list(self.choices)}", field=f"kwargs.{name}"
+            )
         return value
 
     def _scalar(self, name: str, kind: str, value: Any) -> Any:
         number = isinstance(value, (int, float)) and not isinstance(value, bool)
-        ok = {"bool": isinstance(value, bool), "str": isinstance(value, str),
-              "int": number and isinstance(value, int), "float": number}[kind]
+        ok = {
+            "bool": isinstance(value, bool),
+            "str": isinstance(value, str),
+            "int": number and isinstance(value, int),
+            "float": number,
+        }[kind]
         if not ok:
             raise errors.InvalidKwargs(f"kwargs.{name}: {value!r} is not a {kind}", field=f"kwargs.{name}")
         if kind == "float":
@@ -74,11 +80,13 @@ class KwargSpec:
                 raise errors.InvalidKwargs(f"kwargs.{name}: {value!r} is not finite", field=f"kwargs.{name}")
         if kind in ("int", "float"):
             if self.minimum is not None and value < self.minimum:
-                raise errors.InvalidKwargs(f"kwargs.{name}: {value!r} is below the minimum {self.minimum}",
-                                           field=f"kwargs.{name}")
+                raise errors.InvalidKwargs(
+                    f"kwargs.{name}: {value!r} is below the minimum {self.minimum}", field=f"kwargs.{name}"
+                )
             if self.maximum is not None and value > self.maximum:
-                raise errors.InvalidKwargs(f"kwargs.{name}: {value!r} is above the maximum {self.maximum}",
-                                           field=f"kwargs.{name}")
+                raise errors.InvalidKwargs(
+                    f"kwargs.{name}: {value!r} is above the maximum {self.maximum}", field=f"kwargs.{name}"
+                )
         return value
 
 
@@ -111,18 +119,26 @@ class EnvEntry:
     inline: bool = False
 
     def summary(self) -> dict:
-        return {"id": self.id, "source": self.source, "description": self.description,
-                "kwargs": {name: spec.to_json() for name, spec in self.kwargs.items()},
-                "supports_pixels": self.supports_pixels, "has_q_star": self.has_q_star}
+        return {
+            "id": self.id,
+            "source": self.source,
+            "description": self.description,
+            "kwargs": {name: spec.to_json() for name, spec in self.kwargs.items()},
+            "supports_pixels": self.supports_pixels,
+            "has_q_star": self.has_q_star,
+        }
 
     def validate_kwargs(self, kwargs: dict) -> dict:
         for name in kwargs:
             if name not in self.kwargs:
                 declared = ", ".join(self.kwargs) or "none"
-                raise errors.InvalidKwargs(f"{self.id} declares no kwarg {name!r} (declared: {declared})",
-                                           field=f"kwargs.{name}")
-        return {name: spec.resolve(name, kwargs[name]) if name in kwargs else copy.deepcopy(spec.default)
-                for name, spec in self.kwargs.items()}
+                raise errors.InvalidKwargs(
+                    f"{self.id} declares no kwarg {name!r} (declared: {declared})", field=f"kwargs.{name}"
+                )
+        return {
+            name: spec.resolve(name, kwargs[name]) if name in kwargs else copy.deepcopy(spec.default)
+            for name, spec in self.kwargs.items()
+        }
 
     def make(self, kwargs: dict, observation: ObservationConfig) -> gymnasium.Env:
         if observation.mode != "state" and not self.supports_pixels:
@@ -176,67 +192,111 @@ def _steps(default):
 
 # id -> (description, declared kwargs). Other registered ids take no kwargs.
 DECLARED: dict[str, tuple[str, dict[str, KwargSpec]]] = {
-    "CartPole-v1": ("Balance a pole on a cart by pushing it left or right; +1 per step.", {
-        "sutton_barto_reward": _bool(False, "reward 0 per step and -1 on failure instead of +1 per step"),
-    }),
-    "LunarLander-v3": ("Land a lander on the pad (Box2D); 8-d state, 4 discrete engine actions.", {
-        "continuous": _bool(False, "continuous Box(2) engine throttles instead of 4 discrete actions"),
-        "gravity": _float(-10.0, "gravity (strictly between -12 and 0)", -11.99, -0.01),
-        "enable_wind": _bool(False, "apply wind and turbulence"),
-        "wind_power": _float(15.0, "maximum linear wind force", 0.0, 20.0),
-        "turbulence_power": _float(1.5, "maximum rotational turbulence", 0.0, 2.0),
-    }),
-    "BipedalWalker-v3": ("Walk a 4-joint biped forward over terrain (Box2D).", {
-        "hardcore": _bool(False, "terrain with ladders, stumps and pitfalls"),
-    }),
-    "Pendulum-v1": ("Swing a pendulum up and keep it upright; continuous torque.", {
-        "g": _float(10.0, "gravitational acceleration", 0.0, 30.0),
-    }),
-    "Reacher-v5": ("MuJoCo two-link arm reaching a random target.", {
-        "frame_skip": KwargSpec("int", 2, "MuJoCo steps per env step", 1, 10),
-        "reward_dist_weight": _float(1.0, "weight of the distance term", 0.0, 10.0),
-        "reward_control_weight": _float(1.0, "weight of the control cost", 0.0, 10.0),
-    }),
+    "CartPole-v1": (
+        "Balance a pole on a cart by pushing it left or right; +1 per step.",
+        {
+            "sutton_barto_reward": _bool(False, "reward 0 per step and -1 on failure instead of +1 per step"),
+        },
+    ),
+    "LunarLander-v3": (
+        "Land a lander on the pad (Box2D); 8-d state, 4 discrete engine actions.",
+        {
+            "continuous": _bool(False, "continuous Box(2) engine throttles instead of 4 discrete actions"),
+            "gravity": _float(-10.0, "gravity (strictly between -12 and 0)", -11.99, -0.01),
+            "enable_wind": _bool(False, "apply wind and turbulence"),
+            "wind_power": _float(15.0, "maximum linear wind force", 0.0, 20.0),
+            "turbulence_power": _float(1.5, "maximum rotational turbulence", 0.0, 2.0),
+        },
+    ),
+    "BipedalWalker-v3": (
+        "Walk a 4-joint biped forward over terrain (Box2D).",
+        {
+            "hardcore": _bool(False, "terrain with ladders, stumps and pitfalls"),
+        },
+    ),
+    "Pendulum-v1": (
+        "Swing a pendulum up and keep it upright; continuous torque.",
+        {
+            "g": _float(10.0, "gravitational acceleration", 0.0, 30.0),
+        },
+    ),
+    "Reacher-v5": (
+        "MuJoCo two-link arm reaching a random target.",
+        {
+            "frame_skip": KwargSpec("int", 2, "MuJoCo steps per env step", 1, 10),
+            "reward_dist_weight": _float(1.0, "weight of the distance term", 0.0, 10.0),
+            "reward_control_weight": _float(1.0, "weight of the control cost", 0.0, 10.0),
+        },
+    ),
     "RobotGridWorld-v0": (
         "Grid navigation (paper III-A): Discrete(4) up/down/left/right, observation normalised "
-        "[row, col], reward 1 on entering the goal (terminal) else 0, exact Q* by value iteration.", {
+        "[row, col], reward 1 on entering the goal (terminal) else 0, exact Q* by value iteration.",
+        {
             "rows": KwargSpec("int", grid_world.DEFAULT_ROWS, "grid rows", 1, 50),
             "cols": KwargSpec("int", grid_world.DEFAULT_COLS, "grid columns", 1, 50),
-            "walls": KwargSpec("cells", grid_world.DEFAULT_WALLS,
-                               "wall cells [row, col] (the default is for the 10 x 10 grid)", 0, 49),
-            "start": KwargSpec("int_list", grid_world.DEFAULT_START,
-                               "start cell [row, col], or [] for a random free cell each reset", 0, 49),
+            "walls": KwargSpec(
+                "cells", grid_world.DEFAULT_WALLS, "wall cells [row, col] (the default is for the 10 x 10 grid)", 0, 49
+            ),
+            "start": KwargSpec(
+                "int_list",
+                grid_world.DEFAULT_START,
+                "start cell [row, col], or [] for a random free cell each reset",
+                0,
+                49,
+            ),
             "goal": KwargSpec("int_list", grid_world.DEFAULT_GOAL, "goal cell [row, col]", 0, 49),
             "slip": _float(0.0, "probability that one of the other three actions is taken instead", 0.0, 0.99),
             "max_episode_steps": _steps(100),
-        }),
+        },
+    ),
     "Robot2DReach-v0": (
         "Two-link planar arm (links 0.1) reaching a random target; Box(2) joint velocity increments, "
-        "reward -distance - control cost, info is_success within the threshold; no termination.", {
+        "reward -distance - control cost, info is_success within the threshold; no termination.",
+        {
             "success_threshold": _float(0.01, "distance counted as success", 0.001, 0.1),
             "control_cost": _float(0.01, "weight of |action|^2 in the reward", 0.0, 1.0),
             "max_episode_steps": _steps(100),
-        }),
-    **{env_id: (f"Parallel-jaw gripper picking a block off a table (MuJoCo, 'front' camera); {actions}, "
-                "reward (reach + grasp + lift) / 3 - 1, terminated on info is_success (block held up).", {
-                    "block_range": _float(0.1, "the block starts at a uniform (x, y) in [-r, r]^2 (m)", 0.0, 0.12),
-                    "lift_height": _float(0.05, "rise of the held block counted as success (m)", 0.01, 0.15),
-                    "observe_block": _bool(True, "observation has the block's position (false: only the "
-                                                 "gripper's 4 entries, for learning from pixels in mode both)"),
-                    "max_episode_steps": _steps(50),
-                })
-       for env_id, actions in [("RobotGrasp-v0", "Box(4) grip-point moves and finger opening"),
-                               ("RobotGraspDiscrete-v0", "Discrete(8) moves along +-x, +-y, +-z, open, close")]},
+        },
+    ),
+    **{
+        env_id: (
+            f"Parallel-jaw gripper picking a block off a table (MuJoCo, 'front' camera); {actions}, "
+            "reward (reach + grasp + lift) / 3 - 1, terminated on info is_success (block held up).",
+            {
+                "block_range": _float(0.1, "the block starts at a uniform (x, y) in [-r, r]^2 (m)", 0.0, 0.12),
+                "lift_height": _float(0.05, "rise of the held block counted as success (m)", 0.01, 0.15),
+                "observe_block": _bool(
+                    True,
+                    "observation has the block's position (false: only the "
+                    "gripper's 4 entries, for learning from pixels in mode both)",
+                ),
+                "max_episode_steps": _steps(50),
+            },
+        )
+        for env_id, actions in [
+            ("RobotGrasp-v0", "Box(4) grip-point moves and finger opening"),
+            ("RobotGraspDiscrete-v0", "Discrete(8) moves along +-x, +-y, +-z, open, close"),
+        ]
+    },
 }
 
 PROJECT_IDS = ("RobotGridWorld-v0", "Robot2DReach-v0", "RobotGrasp-v0", "RobotGraspDiscrete-v0")
 REWARD_RANGES = {"RobotGridWorld-v0": (0.0, 1.0), "RobotGrasp-v0": (-1.0, 0.0), "RobotGraspDiscrete-v0": (-1.0, 0.0)}
 
-INLINE_MODULES = ("gymnasium.envs.classic_control.", "gymnasium.envs.toy_text.",
-                  "env_server.tasks.grid_world:", "env_server.tasks.robot_arm:")
+INLINE_MODULES = (
+    "gymnasium.envs.classic_control.",
+    "gymnasium.envs.toy_text.",
+    "env_server.tasks.grid_world:",
+    "env_server.tasks.robot_arm:",
+)
 DEFAULT_ALLOWLIST: list[str] = [
-    "CartPole-v1", "LunarLander-v3", "BipedalWalker-v3", "Pendulum-v1", "Reacher-v5",
-    *PROJECT_IDS, "dm_control/*",
+    "CartPole-v1",
+    "LunarLander-v3",
+    "BipedalWalker-v3",
+    "Pendulum-v1",
+    "Reacher-v5",
+    *PROJECT_IDS,
+    "dm_control/*",
 ]
 
 
@@ -262,10 +322,13 @@ def _gymnasium_entry(env_id: str) -> EnvEntry:
     creator = _creator(env_id)
     render_modes = getattr(creator, "metadata", {}).get("render_modes", [])
     return EnvEntry(
-        id=env_id, source="project" if env_id in PROJECT_IDS else "gymnasium",
-        description=description, kwargs=kwargs,
+        id=env_id,
+        source="project" if env_id in PROJECT_IDS else "gymnasium",
+        description=description,
+        kwargs=kwargs,
         heavy=_is_mujoco(env_id) or any(word in str(spec.entry_point).lower() for word in ("mujoco", "box2d")),
-        supports_pixels="rgb_array" in render_modes, has_q_star=hasattr(creator, "q_star"),
+        supports_pixels="rgb_array" in render_modes,
+        has_q_star=hasattr(creator, "q_star"),
         reward_range=REWARD_RANGES.get(env_id, (-INF, INF)),
         inline=str(spec.entry_point).startswith(INLINE_MODULES),
     )
@@ -275,8 +338,10 @@ def _gymnasium_entry(env_id: str) -> EnvEntry:
 def _dm_control_ids() -> frozenset[str]:
     from dm_control import manipulation, suite
 
-    return frozenset([f"dm_control/{domain}/{task}" for domain, task in suite.ALL_TASKS]
-                     + [f"dm_control/manipulation/{name}" for name in manipulation.ALL])
+    return frozenset(
+        [f"dm_control/{domain}/{task}" for domain, task in suite.ALL_TASKS]
+        + [f"dm_control/manipulation/{name}" for name in manipulation.ALL]
+    )
 
 
 def _dm_control_entry(env_id: str) -> EnvEntry:
@@ -292,10 +357,24 @@ def _dm_control_entry(env_id: str) -> EnvEntry:
         description = f"dm_control suite {domain}/{task}: {summary}"
         limit = default_time_limit(domain, task)
         # The lqr tasks have no time limit (an infinite default is not JSON); they declare none.
-        kwargs = {} if math.isinf(limit) else {"time_limit": _float(
-            limit, "episode length in seconds (steps = time_limit / control timestep)", 0.01, 10_000.0)}
-    return EnvEntry(id=env_id, source="dm_control", description=description, kwargs=kwargs,
-                    heavy=True, supports_pixels=True, has_q_star=False)
+        kwargs = (
+            {}
+            if math.isinf(limit)
+            else {
+                "time_limit": _float(
+                    limit, "episode length in seconds (steps = time_limit / control timestep)", 0.01, 10_000.0
+                )
+            }
+        )
+    return EnvEntry(
+        id=env_id,
+        source="dm_control",
+        description=description,
+        kwargs=kwargs,
+        heavy=True,
+        supports_pixels=True,
+        has_q_star=False,
+    )
 
 
 class Catalog:

@@ -61,7 +61,7 @@ def parse_host(text: str) -> tuple[str, int | None]:
         end = text.find("]")
         if end < 0:
             raise ValueError(f"unclosed [ in {text!r}")
-        host, rest = text[:end + 1], text[end + 1:]
+        host, rest = text[: end + 1], text[end + 1 :]
         if rest and not rest.startswith(":"):
             raise ValueError(f"{text!r} has more after its ]")
         port = rest[1:] if rest else None

@@ -48,8 +48,15 @@ class DmControlEnv(gymnasium.Env):
     """``time_limit`` (seconds) applies to suite tasks; None keeps the task's default.
     Manipulation tasks have dm_control's fixed 10 s limit."""
 
-    def __init__(self, domain: str, task: str, *, time_limit: float | None = None,
-                 render_height: int = 240, render_width: int = 320):
+    def __init__(
+        self,
+        domain: str,
+        task: str,
+        *,
+        time_limit: float | None = None,
+        render_height: int = 240,
+        render_width: int = 320,
+    ):
         self._domain, self._task = domain, task
         self._manipulation = domain == "manipulation"
         if not self._manipulation and time_limit is None:
@@ -66,12 +73,14 @@ class DmControlEnv(gymnasium.Env):
 
         obs_spec = self._env.observation_spec()
         self.observation_space = spaces.Dict(
-            {name: _box(spec, self._manipulation) for name, spec in obs_spec.items()}, sort_keys=False)
+            {name: _box(spec, self._manipulation) for name, spec in obs_spec.items()}, sort_keys=False
+        )
         self._action_spec = self._env.action_spec()
         self.action_space = spaces.Box(
             np.broadcast_to(self._action_spec.minimum, self._action_spec.shape).astype(np.float32),
             np.broadcast_to(self._action_spec.maximum, self._action_spec.shape).astype(np.float32),
-            dtype=np.float32)
+            dtype=np.float32,
+        )
 
     def _load(self):
         if self._manipulation:
@@ -83,8 +92,10 @@ class DmControlEnv(gymnasium.Env):
         return suite.load(self._domain, self._task, task_kwargs={"time_limit": self._time_limit})
 
     def _observation(self, observation) -> dict:
-        return {name: np.asarray(observation[name], dtype=space.dtype).reshape(space.shape)
-                for name, space in self.observation_space.items()}
+        return {
+            name: np.asarray(observation[name], dtype=space.dtype).reshape(space.shape)
+            for name, space in self.observation_space.items()
+        }
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
@@ -106,8 +117,13 @@ class DmControlEnv(gymnasium.Env):
         discount = float(timestep.discount)
         last = timestep.last()
         reward = 0.0 if timestep.reward is None else float(timestep.reward)
-        return (self._observation(timestep.observation), reward, last and discount == 0.0,
-                last and discount > 0.0, {"discount": discount})
+        return (
+            self._observation(timestep.observation),
+            reward,
+            last and discount == 0.0,
+            last and discount > 0.0,
+            {"discount": discount},
+        )
 
     def render(self):
         height, width = self._render_size

@@ -44,9 +44,13 @@ class ProblemProtocol(HttpToolsProtocol):
         super().connection_made(transport)
         if self.max_connections and len(self.connections) > self.max_connections:
             # Closed at once, no lingering: under a flood, descriptors are what is short.
-            self._answer(errors.TooManyConnections(
-                f"the server has {self.max_connections} connections open; try again later",
-                limit=self.max_connections), linger=False)
+            self._answer(
+                errors.TooManyConnections(
+                    f"the server has {self.max_connections} connections open; try again later",
+                    limit=self.max_connections,
+                ),
+                linger=False,
+            )
             return
         self._arm(self.header_timeout_s, self._head_timed_out)
 
@@ -97,8 +101,7 @@ class ProblemProtocol(HttpToolsProtocol):
 
     def _head_timed_out(self) -> None:
         self._timer = None
-        self._answer(errors.RequestTimeout(
-            f"no whole request head within {self.header_timeout_s:g} s"))
+        self._answer(errors.RequestTimeout(f"no whole request head within {self.header_timeout_s:g} s"))
 
     def _body_timed_out(self) -> None:
         self._timer = None
@@ -110,8 +113,7 @@ class ProblemProtocol(HttpToolsProtocol):
             if cycle.response_started:
                 self.transport.close()
                 return
-        self._answer(errors.RequestTimeout(
-            f"the request body did not arrive within {self.body_timeout_s:g} s"))
+        self._answer(errors.RequestTimeout(f"the request body did not arrive within {self.body_timeout_s:g} s"))
 
     def send_400_response(self, msg: str) -> None:
         # uvicorn calls this inside its `except httptools.HttpParserError`: the parser's own
@@ -119,8 +121,7 @@ class ProblemProtocol(HttpToolsProtocol):
         error = sys.exc_info()[1]
         if isinstance(error, httptools.HttpParserCallbackError) and error.__context__:
             error = error.__context__  # one of ours, e.g. _count_head's
-        reason = f": {error}" if str(error) and isinstance(
-            error, (httptools.HttpParserError, ValueError)) else ""
+        reason = f": {error}" if str(error) and isinstance(error, (httptools.HttpParserError, ValueError)) else ""
         self._answer(errors.InvalidRequest(f"the request is not valid HTTP/1.1{reason}"))
 
     def _answer(self, problem: errors.Problem, linger: bool = True) -> None:
@@ -132,9 +133,15 @@ class ProblemProtocol(HttpToolsProtocol):
         head = [STATUS_LINE[problem.status]]
         for name, value in self.server_state.default_headers:
             head += [name, b": ", value, b"\r\n"]
-        head += [b"content-type: ", PROBLEM, b"\r\n",
-                 b"content-length: ", str(len(body)).encode(), b"\r\n",
-                 b"connection: close\r\n\r\n"]
+        head += [
+            b"content-type: ",
+            PROBLEM,
+            b"\r\n",
+            b"content-length: ",
+            str(len(body)).encode(),
+            b"\r\n",
+            b"connection: close\r\n\r\n",
+        ]
         self.transport.write(b"".join(head) + body)
         if not linger:
             self.transport.close()
@@ -160,7 +167,12 @@ class ProblemProtocol(HttpToolsProtocol):
 
 def configured(base: type[ProblemProtocol], config) -> type[ProblemProtocol]:
     """base with the server's read timeouts and connection cap."""
-    return type(base.__name__, (base,), {
-        "header_timeout_s": config.header_timeout_s, "body_timeout_s": config.body_timeout_s,
-        "max_connections": config.max_connections,
-    })
+    return type(
+        base.__name__,
+        (base,),
+        {
+            "header_timeout_s": config.header_timeout_s,
+            "body_timeout_s": config.body_timeout_s,
+            "max_connections": config.max_connections,
+        },
+    )

@@ -58,8 +58,7 @@ def _rearm_reset_check(env: gymnasium.Env) -> None:
     that reset runs; when it raised, the first step later fails on the reset data it never
     got (TypeError, gymnasium 1.4). Before any step, the next reset is checked again."""
     while isinstance(env, gymnasium.Wrapper):
-        if (isinstance(env, PassiveEnvChecker) and not env.checked_step
-                and getattr(env, "_previous_data", True) is None):
+        if isinstance(env, PassiveEnvChecker) and not env.checked_step and getattr(env, "_previous_data", True) is None:
             env.checked_reset = False
         env = env.env
 
@@ -69,10 +68,23 @@ def _guarded(make, kwargs: dict, observation) -> gymnasium.Env:
 
 
 class Instance:
-    def __init__(self, instance_id: str, entry: catalog.EnvEntry, kwargs: dict, env: Any, *,
-                 num_envs: int | None, vectorization: str, seed: int | None, encoding: str,
-                 max_episode_steps: int | None, config: ServerConfig, lane: Lane,
-                 cost: budget.Cost, pixels: bool) -> None:
+    def __init__(
+        self,
+        instance_id: str,
+        entry: catalog.EnvEntry,
+        kwargs: dict,
+        env: Any,
+        *,
+        num_envs: int | None,
+        vectorization: str,
+        seed: int | None,
+        encoding: str,
+        max_episode_steps: int | None,
+        config: ServerConfig,
+        lane: Lane,
+        cost: budget.Cost,
+        pixels: bool,
+    ) -> None:
         self.id = instance_id
         self.entry = entry
         self.kwargs = kwargs
@@ -90,8 +102,9 @@ class Instance:
         self.cost = cost
         # Only the calls of a known light env with small state observations run on the
         # event loop; everything else runs on the instance's lane, with a deadline.
-        self.offload = (not entry.inline or vectorization == "async" or pixels
-                        or cost.observation_bytes > INLINE_OBSERVATION_BYTES)
+        self.offload = (
+            not entry.inline or vectorization == "async" or pixels or cost.observation_bytes > INLINE_OBSERVATION_BYTES
+        )
         self.lock = asyncio.Lock()
         self.was_reset = False
         self.ended = False
@@ -114,14 +127,21 @@ class Instance:
     def to_json(self) -> dict[str, Any]:
         low, high = self.entry.reward_range
         return {
-            "instance_id": self.id, "env_id": self.entry.id, "kwargs": self.kwargs,
-            "num_envs": self.num_envs, "vectorization": self.vectorization,
-            "observation_space": self._space_json[0], "action_space": self._space_json[1],
+            "instance_id": self.id,
+            "env_id": self.entry.id,
+            "kwargs": self.kwargs,
+            "num_envs": self.num_envs,
+            "vectorization": self.vectorization,
+            "observation_space": self._space_json[0],
+            "action_space": self._space_json[1],
             "max_episode_steps": self.max_episode_steps,
             "reward_range": [tensors.json_float(low), tensors.json_float(high)],
-            "status": self.status, "episode_steps": self.episode_steps,
-            "created_at": self.created_at, "last_used_at": self.last_used_at,
-            "idle_timeout_s": self.idle_timeout_s, "autoreset_mode": AUTORESET_MODE,
+            "status": self.status,
+            "episode_steps": self.episode_steps,
+            "created_at": self.created_at,
+            "last_used_at": self.last_used_at,
+            "idle_timeout_s": self.idle_timeout_s,
+            "autoreset_mode": AUTORESET_MODE,
             "render_fps": self.render_fps,
         }
 
@@ -136,13 +156,9 @@ class Instance:
         async with self.lock:
             self._check_usable()
             if self.num_envs is None and type(seed) is list:
-                raise errors.InvalidRequest(
-                    "seed must be an integer for a single env", field="seed"
-                )
+                raise errors.InvalidRequest("seed must be an integer for a single env", field="seed")
             if type(seed) is list and len(seed) != self.num_envs:
-                raise errors.InvalidRequest(
-                    f"seed lists {len(seed)} seeds for {self.num_envs} copies", field="seed"
-                )
+                raise errors.InvalidRequest(f"seed lists {len(seed)} seeds for {self.num_envs} copies", field="seed")
             if seed is None and not self.was_reset:
                 seed = self.seed
             reset = functools.partial(self._reset_call, seed, options)
@@ -153,7 +169,8 @@ class Instance:
                 self.ended = True
                 raise errors.InvalidOptions(
                     f"{self.entry.id} rejected the reset options {options}: {rejected}",
-                    field="options", instance_id=self.id,
+                    field="options",
+                    instance_id=self.id,
                 )
             self.was_reset, self.ended = True, False
             self.episode_steps = 0
@@ -179,7 +196,8 @@ class Instance:
                 return {
                     "observation": obs,
                     "reward": tensors.json_float(float(reward)),
-                    "terminated": bool(terminated), "truncated": bool(truncated),
+                    "terminated": bool(terminated),
+                    "truncated": bool(truncated),
                     "info": encoded_info,
                 }
             autoreset = self._pending.tolist()
@@ -187,16 +205,16 @@ class Instance:
             return {
                 "observation": obs,
                 "reward": tensors.encode(np.asarray(reward, dtype=np.float64), self.encoding),
-                "terminated": terminated.tolist(), "truncated": truncated.tolist(),
-                "autoreset": autoreset, "info": encoded_info,
+                "terminated": terminated.tolist(),
+                "truncated": truncated.tolist(),
+                "autoreset": autoreset,
+                "info": encoded_info,
             }
 
     async def render(self, index: int) -> dict[str, Any]:
         async with self.lock:
             if not self.entry.supports_pixels:
-                raise errors.PixelsUnsupported(
-                    f"{self.entry.id} cannot render", env_id=self.entry.id
-                )
+                raise errors.PixelsUnsupported(f"{self.entry.id} cannot render", env_id=self.entry.id)
             self._check_frame(index)
             frame = await self._run(self._render, index)
             return {"frame": tensors.encode(frame, self.encoding)}
@@ -211,17 +229,24 @@ class Instance:
                 raise errors.QStarTooCostly(
                     f"Q* at gamma {gamma} would take about {work} cell-sweeps on this grid, "
                     f"more than the server's cap of {self.q_star_max_work}; a smaller gamma "
-                    "or grid converges sooner", instance_id=self.id, work=work,
-                    max_work=self.q_star_max_work)
+                    "or grid converges sooner",
+                    instance_id=self.id,
+                    work=work,
+                    max_work=self.q_star_max_work,
+                )
             result = await self._run(self._q_star, gamma, q_star=True)
             if result is None:
                 raise errors.QStarTooCostly(
                     f"Q* at gamma {gamma} did not converge within the server's cap of "
-                    f"{self.q_star_max_work} cell-sweeps", instance_id=self.id, work=work,
-                    max_work=self.q_star_max_work)
+                    f"{self.q_star_max_work} cell-sweeps",
+                    instance_id=self.id,
+                    work=work,
+                    max_work=self.q_star_max_work,
+                )
             enc = self.encoding
             return {
-                "gamma": gamma, "actions": list(result["actions"]),
+                "gamma": gamma,
+                "actions": list(result["actions"]),
                 "observations": tensors.encode(np.asarray(result["observations"], np.float32), enc),
                 "q": tensors.encode(np.asarray(result["q"], np.float64), enc),
                 "cells": tensors.encode(np.asarray(result["cells"], np.int64), enc),
@@ -271,9 +296,7 @@ class Instance:
         if self.closed:
             raise errors.UnknownInstance(f"no instance {self.id}", instance_id=self.id)
         if self.broken:
-            raise errors.InstanceBroken(
-                f"instance {self.id} is broken: its env raised earlier", instance_id=self.id
-            )
+            raise errors.InstanceBroken(f"instance {self.id} is broken: its env raised earlier", instance_id=self.id)
 
     def _check_frame(self, index: int) -> None:
         self._check_usable()
@@ -301,8 +324,10 @@ class Instance:
             else:
                 self.stuck = True
             raise errors.EnvTimeout(
-                f"{what} did not answer within {self.timeout_s:g} s; it is broken, "
-                "delete it", instance_id=self.id, timeout_s=self.timeout_s) from None
+                f"{what} did not answer within {self.timeout_s:g} s; it is broken, delete it",
+                instance_id=self.id,
+                timeout_s=self.timeout_s,
+            ) from None
         except Exception as e:
             self.broken = True
             dead = []
@@ -312,7 +337,8 @@ class Instance:
                 log.error("%s lost its worker process(es) %s", what, dead)
                 raise errors.WorkerDied(
                     f"{what}: worker process {', '.join(map(str, dead))} died ({type(e).__name__})",
-                    instance_id=self.id, worker_pids=dead,
+                    instance_id=self.id,
+                    worker_pids=dead,
                 ) from None
             raise _env_error(what, e, self.debug, instance_id=self.id) from None
 
@@ -420,9 +446,14 @@ def _make_in_worker(make: functools.partial) -> gymnasium.Env:
     return make()
 
 
-def build(entry: catalog.EnvEntry, kwargs: dict, observation: catalog.ObservationConfig,
-          num_envs: int | None = None, vectorization: str = "none",
-          debug: bool = False) -> tuple[Any, int | None]:
+def build(
+    entry: catalog.EnvEntry,
+    kwargs: dict,
+    observation: catalog.ObservationConfig,
+    num_envs: int | None = None,
+    vectorization: str = "none",
+    debug: bool = False,
+) -> tuple[Any, int | None]:
     """The env (or vector env) and its time limit; an env raising while built is env_error."""
     try:
         return _build(entry, kwargs, observation, num_envs, vectorization)
@@ -432,8 +463,13 @@ def build(entry: catalog.EnvEntry, kwargs: dict, observation: catalog.Observatio
         raise _env_error(f"building {entry.id}", e, debug, env_id=entry.id) from None
 
 
-def _build(entry: catalog.EnvEntry, kwargs: dict, observation: catalog.ObservationConfig,
-           num_envs: int | None, vectorization: str) -> tuple[Any, int | None]:
+def _build(
+    entry: catalog.EnvEntry,
+    kwargs: dict,
+    observation: catalog.ObservationConfig,
+    num_envs: int | None,
+    vectorization: str,
+) -> tuple[Any, int | None]:
     make = functools.partial(_guarded, entry.make, kwargs, observation)
     if num_envs is None:
         env = make()
@@ -443,8 +479,10 @@ def _build(entry: catalog.EnvEntry, kwargs: dict, observation: catalog.Observati
         return env, catalog.episode_limit(env.envs[0])
     multiprocessing.set_forkserver_preload(["env_server.instances"])
     env = AsyncVectorEnv(
-        [functools.partial(_make_in_worker, make)] * num_envs, shared_memory=True,
-        context="forkserver", autoreset_mode=AutoresetMode.NEXT_STEP,
+        [functools.partial(_make_in_worker, make)] * num_envs,
+        shared_memory=True,
+        context="forkserver",
+        autoreset_mode=AutoresetMode.NEXT_STEP,
     )
     probe = make()  # the copies live in workers; the time limit is read off a local one
     try:
@@ -459,8 +497,9 @@ async def build_on(lane: Lane, env_id: str, fn, *args, on_late=None):
         return await lane.run(fn, *args, on_late=on_late)
     except CallTimedOut:
         timeout = lane.pool.timeout_s
-        raise errors.EnvTimeout(f"building {env_id} took more than {timeout:g} s",
-                                env_id=env_id, timeout_s=timeout) from None
+        raise errors.EnvTimeout(
+            f"building {env_id} took more than {timeout:g} s", env_id=env_id, timeout_s=timeout
+        ) from None
 
 
 class InstanceManager:
@@ -469,12 +508,21 @@ class InstanceManager:
         self.catalog = envs
         self.instances: dict[str, Instance] = {}
         self.pool = EnvPool(config.env_threads, config.call_timeout_s)
-        self.budget = budget.Budget(config.max_observation_bytes, config.max_worker_processes,
-                                    config.max_instances, config.max_response_bytes)
+        self.budget = budget.Budget(
+            config.max_observation_bytes, config.max_worker_processes, config.max_instances, config.max_response_bytes
+        )
 
-    async def create(self, env_id: str, *, seed: int | None, kwargs: dict, num_envs: int | None,
-                     vectorization: str, observation: catalog.ObservationConfig,
-                     encoding: str) -> Instance:
+    async def create(
+        self,
+        env_id: str,
+        *,
+        seed: int | None,
+        kwargs: dict,
+        num_envs: int | None,
+        vectorization: str,
+        observation: catalog.ObservationConfig,
+        encoding: str,
+    ) -> Instance:
         entry = self.catalog.get(env_id)
         resolved = entry.validate_kwargs(kwargs)
         if num_envs is None:
@@ -489,8 +537,17 @@ class InstanceManager:
         env, lane = None, self.pool.lane()
         try:
             env, steps = await build_on(
-                lane, entry.id, build, entry, resolved, observation, num_envs, vectorization,
-                self.config.debug, on_late=lambda built: built[0].close())
+                lane,
+                entry.id,
+                build,
+                entry,
+                resolved,
+                observation,
+                num_envs,
+                vectorization,
+                self.config.debug,
+                on_late=lambda built: built[0].close(),
+            )
             # Now costed from the real observation space (a state part, a frame stack).
             self.budget.release(held)
             held = budget.NOTHING
@@ -498,9 +555,18 @@ class InstanceManager:
             self.budget.reserve(real)
             held = real
             instance = Instance(
-                secrets.token_hex(8), entry, resolved, env, num_envs=num_envs,
-                vectorization=vectorization, seed=seed, encoding=encoding,
-                max_episode_steps=steps, config=self.config, lane=lane, cost=real,
+                secrets.token_hex(8),
+                entry,
+                resolved,
+                env,
+                num_envs=num_envs,
+                vectorization=vectorization,
+                seed=seed,
+                encoding=encoding,
+                max_episode_steps=steps,
+                config=self.config,
+                lane=lane,
+                cost=real,
                 pixels=observation.mode != "state",
             )
         except BaseException:
@@ -553,8 +619,7 @@ class InstanceManager:
 
     async def _reap(self, timeout: float) -> None:
         now = time.time()
-        idle = [i for i in self.instances.values()
-                if now - i.last_used_at > timeout and not i.lock.locked()]
+        idle = [i for i in self.instances.values() if now - i.last_used_at > timeout and not i.lock.locked()]
         for instance in idle:
             if self.instances.pop(instance.id, None) is not None:
                 log.info("closing instance %s: idle for %.1f s", instance.id, timeout)

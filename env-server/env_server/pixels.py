@@ -53,14 +53,16 @@ class FlattenDict(gymnasium.ObservationWrapper):
             raise errors.InvalidRequest(f"flatten needs a Dict of Boxes, got {space}", field="observation.flatten")
         self._numeric = [key for key, sub in space.items() if not is_image(sub)]
         self._images = [key for key, sub in space.items() if is_image(sub)]
-        flat = spaces.Box(np.concatenate([space[key].low.ravel() for key in self._numeric]).astype(np.float32),
-                          np.concatenate([space[key].high.ravel() for key in self._numeric]).astype(np.float32),
-                          dtype=np.float32)
+        flat = spaces.Box(
+            np.concatenate([space[key].low.ravel() for key in self._numeric]).astype(np.float32),
+            np.concatenate([space[key].high.ravel() for key in self._numeric]).astype(np.float32),
+            dtype=np.float32,
+        )
         self._names = ["pixels"] if len(self._images) == 1 else self._images
         if self._images:
             self.observation_space = spaces.Dict(
-                {"state": flat, **{name: space[key] for name, key in zip(self._names, self._images)}},
-                sort_keys=False)
+                {"state": flat, **{name: space[key] for name, key in zip(self._names, self._images)}}, sort_keys=False
+            )
         else:
             self.observation_space = flat
 

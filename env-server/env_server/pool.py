@@ -14,7 +14,8 @@ import asyncio
 import concurrent.futures
 import functools
 import threading
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 
 class CallTimedOut(Exception):
@@ -54,8 +55,7 @@ class Lane:
         self._executor = concurrent.futures.ThreadPoolExecutor(1, "env-call")
         self.in_call = False  # its thread is inside a call now
 
-    async def run(self, fn: Callable[..., Any], *args: Any,
-                  on_late: Callable[[Any], None] | None = None) -> Any:
+    async def run(self, fn: Callable[..., Any], *args: Any, on_late: Callable[[Any], None] | None = None) -> Any:
         """fn(*args) on this lane; CallTimedOut after the pool's timeout_s. A result that
         comes after that goes to on_late, on this lane (e.g. to close an env built late)."""
         async with self.pool._slots:

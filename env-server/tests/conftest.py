@@ -16,7 +16,8 @@ import pytest
 PLUGINS_DIR = Path(__file__).parent / "plugins"
 sys.path.insert(0, str(PLUGINS_DIR))  # the tests build the plugin envs locally too
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
-from procs import descendants  # noqa: E402  (re-exported to the tests)
+from procs import descendants  # noqa: E402, F401  (re-exported to the tests)
+
 TEST_ENVS = ["test/Raising-v0", "test/Spaces-v0", "test/Slow-v0", "test/BrokenBuild-v0"]
 
 
@@ -39,8 +40,15 @@ class Client:
         self.token = token
         self.created: list[str] = []
 
-    def request(self, method: str, path: str, body=None, *, raw: bytes | None = None,
-                headers: dict[str, str | None] | None = None) -> Response:
+    def request(
+        self,
+        method: str,
+        path: str,
+        body=None,
+        *,
+        raw: bytes | None = None,
+        headers: dict[str, str | None] | None = None,
+    ) -> Response:
         """headers add to or replace the defaults; a None value leaves that header out."""
         all_headers = {"Content-Type": "application/json"}
         if self.token:
@@ -92,31 +100,40 @@ def alive(pid: int) -> bool:
         return False
 
 
-PYTHON_SERVER = [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent",
-                 "--log-level", "warning"]
+PYTHON_SERVER = [
+    sys.executable,
+    "-m",
+    "env_server",
+    "serve",
+    "--port",
+    "0",
+    "--exit-with-parent",
+    "--log-level",
+    "warning",
+]
 # The Rust server (env-server-rs/src/main.rs), which the Makefile builds before pytest.
-RUST_SERVER_BIN = Path(os.environ.get("ENV_SERVER_RS")
-                       or Path(__file__).resolve().parents[2] / "target" / "release" / "env-server-rs")
-RUST_SERVER = [str(RUST_SERVER_BIN), "serve", "--port", "0", "--exit-with-parent",
-               "--log-level", "warning"]
+RUST_SERVER_BIN = Path(
+    os.environ.get("ENV_SERVER_RS") or Path(__file__).resolve().parents[2] / "target" / "release" / "env-server-rs"
+)
+RUST_SERVER = [str(RUST_SERVER_BIN), "serve", "--port", "0", "--exit-with-parent", "--log-level", "warning"]
 
 
 class Server:
     """A server process on a free port: the Python one with args added, or any command that
     prints the same readiness line (`env-server listening on http://127.0.0.1:PORT`)."""
 
-    def __init__(self, *args: str, env: dict[str, str] | None = None,
-                 command: list[str] | None = None) -> None:
+    def __init__(self, *args: str, env: dict[str, str] | None = None, command: list[str] | None = None) -> None:
         full_env = dict(os.environ)
-        full_env["PYTHONPATH"] = os.pathsep.join(
-            filter(None, [str(PLUGINS_DIR), full_env.get("PYTHONPATH")])
-        )
+        full_env["PYTHONPATH"] = os.pathsep.join(filter(None, [str(PLUGINS_DIR), full_env.get("PYTHONPATH")]))
         full_env["ENV_SERVER_PLUGINS"] = "plugin_envs"
         full_env.pop("ENV_SERVER_TOKEN", None)
         full_env.update(env or {})
         self.proc = subprocess.Popen(
             [*(command or PYTHON_SERVER), *args],
-            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=full_env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=full_env,
         )
         self.stderr: list[str] = []
         line = self._readiness_line()
@@ -124,7 +141,7 @@ class Server:
         if not line.startswith(prefix):
             self.stop()
             raise RuntimeError(f"no readiness line, got {line!r}; stderr:\n{''.join(self.stderr)}")
-        self.port = int(line[len(prefix):])
+        self.port = int(line[len(prefix) :])
         threading.Thread(target=self._drain, daemon=True).start()
 
     def _readiness_line(self) -> str:
@@ -194,8 +211,7 @@ def start_server():
     """Start extra short-lived servers with options; all are stopped at teardown."""
     started: list[Server] = []
 
-    def start(*args: str, env: dict[str, str] | None = None,
-              command: list[str] | None = None) -> Server:
+    def start(*args: str, env: dict[str, str] | None = None, command: list[str] | None = None) -> Server:
         s = Server(*args, env=env, command=command)
         started.append(s)
         return s

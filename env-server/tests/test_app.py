@@ -9,7 +9,6 @@ import gymnasium
 import numpy as np
 import plugin_envs
 import pytest
-
 from conftest import env_path
 from env_server import spaces, tensors
 
@@ -24,14 +23,22 @@ def test_no_cors_headers_and_preflights_are_refused(client):
     """A cross-origin page may send, but its browser shows it no answer and no preflight passes."""
     origin = {"Origin": "http://evil.example"}
     iid = client.create()
-    answers = [client.get("/v1/info", headers=origin),
-               client.post("/v1/instances", {"env_id": "CartPole-v1"}, headers=origin),
-               client.post(f"/v1/instances/{iid}/reset", {}, headers=origin)]
+    answers = [
+        client.get("/v1/info", headers=origin),
+        client.post("/v1/instances", {"env_id": "CartPole-v1"}, headers=origin),
+        client.post(f"/v1/instances/{iid}/reset", {}, headers=origin),
+    ]
     client.created.append(answers[1].json["instance_id"])
     for method in ("POST", "DELETE"):
-        preflight = client.request("OPTIONS", f"/v1/instances/{iid}", headers={
-            **origin, "Access-Control-Request-Method": method,
-            "Access-Control-Request-Headers": "content-type"})
+        preflight = client.request(
+            "OPTIONS",
+            f"/v1/instances/{iid}",
+            headers={
+                **origin,
+                "Access-Control-Request-Method": method,
+                "Access-Control-Request-Headers": "content-type",
+            },
+        )
         assert preflight.status == 405 and preflight.json["code"] == "method_not_allowed"
         answers.append(preflight)
     for r in answers:
@@ -41,9 +48,11 @@ def test_no_cors_headers_and_preflights_are_refused(client):
 def test_websocket_upgrades_are_not_made(server):
     """Browsers open WebSockets to any origin without CORS; the server speaks plain HTTP only."""
     with socket.create_connection(("127.0.0.1", server.port), timeout=30) as s:
-        s.sendall(b"GET /v1/health HTTP/1.1\r\nHost: localhost\r\nConnection: Upgrade\r\n"
-                  b"Upgrade: websocket\r\nSec-WebSocket-Version: 13\r\n"
-                  b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nOrigin: http://evil.example\r\n\r\n")
+        s.sendall(
+            b"GET /v1/health HTTP/1.1\r\nHost: localhost\r\nConnection: Upgrade\r\n"
+            b"Upgrade: websocket\r\nSec-WebSocket-Version: 13\r\n"
+            b"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nOrigin: http://evil.example\r\n\r\n"
+        )
         data = b"".join(iter(lambda: s.recv(65536), b""))  # closed after the answer
     assert data.startswith(b"HTTP/1.1 200 ") and b"upgrade" not in data.lower()
     assert data.endswith(b'{"status":"ok"}')
@@ -56,10 +65,16 @@ def test_info(client):
     assert info["versions"]["gymnasium"] == version("gymnasium")
     assert set(info["versions"]) == {"python", "numpy", "gymnasium", "mujoco", "dm_control"}
     limits = info["limits"]
-    assert {name: limits[name] for name in ("max_instances", "max_num_envs", "max_body_bytes",
-                                            "idle_timeout_s", "call_timeout_s")} == {
-        "max_instances": 64, "max_num_envs": 256, "max_body_bytes": 8 * 1024 * 1024,
-        "idle_timeout_s": 600.0, "call_timeout_s": 60.0}
+    assert {
+        name: limits[name]
+        for name in ("max_instances", "max_num_envs", "max_body_bytes", "idle_timeout_s", "call_timeout_s")
+    } == {
+        "max_instances": 64,
+        "max_num_envs": 256,
+        "max_body_bytes": 8 * 1024 * 1024,
+        "idle_timeout_s": 600.0,
+        "call_timeout_s": 60.0,
+    }
     cpus = os.cpu_count()
     assert info["budget"]["worker_processes"]["cap"] == 4 * cpus
     assert info["budget"]["instances"]["cap"] == 64
@@ -71,8 +86,7 @@ def test_env_list(client):
     assert {"CartPole-v1", "RobotGridWorld-v0", "test/Spaces-v0"} <= set(envs)
     assert "test/Hidden-v0" not in envs
     cartpole = envs["CartPole-v1"]
-    assert set(cartpole) == {"id", "source", "description", "kwargs", "supports_pixels",
-                             "has_q_star"}
+    assert set(cartpole) == {"id", "source", "description", "kwargs", "supports_pixels", "has_q_star"}
     assert cartpole["kwargs"]["sutton_barto_reward"]["default"] is False
     assert envs["RobotGridWorld-v0"]["has_q_star"] is True
     assert {e["source"] for e in envs.values()} <= {"gymnasium", "dm_control", "project"}
@@ -90,9 +104,7 @@ def test_env_spec_builds_the_env_once(client):
 def test_env_spec_with_a_slash_in_the_id_keeps_every_space_kind(client):
     spec = client.ok("GET", env_path("test/Spaces-v0"))
     assert spaces.from_json(spec["observation_space"]) == plugin_envs.SpacesEnv.observation_space
-    assert list(spec["observation_space"]["spaces"]) == list(
-        plugin_envs.SpacesEnv.observation_space.keys()
-    )
+    assert list(spec["observation_space"]["spaces"]) == list(plugin_envs.SpacesEnv.observation_space.keys())
     assert spaces.from_json(spec["action_space"]) == plugin_envs.SpacesEnv.action_space
     assert spec["max_episode_steps"] is None
 
@@ -177,9 +189,15 @@ def test_every_space_kind_over_the_wire(client):
     assert type(remote["z_discrete"]) is int and type(remote["tuple"]) is list
     action = [2, [0.5, -1.0], [1, 2], [1, 0], {"arm": [1.5], "grip": 1}]
     r = client.step(iid, action)
-    obs, reward, *_ = local.step((2, np.array([0.5, -1.0], np.float32), np.array([1, 2]),
-                                  np.array([1, 0], np.int8),
-                                  {"arm": np.array([1.5], np.float32), "grip": 1}))
+    obs, reward, *_ = local.step(
+        (
+            2,
+            np.array([0.5, -1.0], np.float32),
+            np.array([1, 2]),
+            np.array([1, 0], np.int8),
+            {"arm": np.array([1.5], np.float32), "grip": 1},
+        )
+    )
     assert r["observation"] == spaces.encoder(local.observation_space, "json")(obs)
     assert r["reward"] == reward == 2.0
     tensor_action = spaces.encoder(local.action_space, "base64")(local.action_space.sample())
@@ -243,8 +261,9 @@ def test_both_observation_mode(client):
 
 
 def test_q_star_of_the_grid_world(client):
-    iid = client.create("RobotGridWorld-v0", kwargs={"rows": 3, "cols": 3, "walls": [],
-                                                     "start": [0, 0], "goal": [2, 2]})
+    iid = client.create(
+        "RobotGridWorld-v0", kwargs={"rows": 3, "cols": 3, "walls": [], "start": [0, 0], "goal": [2, 2]}
+    )
     q = client.ok("GET", f"/v1/instances/{iid}/q_star?gamma=0.9")
     assert q["gamma"] == 0.9 and len(q["actions"]) == 4
     values = tensors.decode(q["q"], "q")
@@ -256,7 +275,7 @@ def test_q_star_of_the_grid_world(client):
     assert cells[goal].tolist() == [2, 2]
     start = cells.tolist().index([0, 0])
     # Four moves from the corner to the goal: the reward 1 comes on the fourth.
-    assert values[start].max() == pytest.approx(0.9 ** 3)
+    assert values[start].max() == pytest.approx(0.9**3)
 
 
 def test_dm_control_step_reports_the_discount(client):

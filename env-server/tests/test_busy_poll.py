@@ -23,8 +23,12 @@ def _episode(client, steps: int = 40) -> list:
 
 @pytest.mark.parametrize("value", ["-1", "nan", "100001", "x"])
 def test_bad_window_is_refused(value):
-    r = subprocess.run([sys.executable, "-m", "env_server", "serve", "--port", "0",
-                        "--busy-poll", value], capture_output=True, text=True, timeout=60)
+    r = subprocess.run(
+        [sys.executable, "-m", "env_server", "serve", "--port", "0", "--busy-poll", value],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert r.returncode == 2 and "--busy-poll" in r.stderr
 
 

@@ -6,13 +6,21 @@ import sys
 import gymnasium
 import numpy as np
 import pytest
-from gymnasium.vector import SyncVectorEnv
-
 from env_server import catalog, errors
 from env_server.catalog import Catalog, EnvEntry, KwargSpec, ObservationConfig, episode_limit
+from gymnasium.vector import SyncVectorEnv
 
-PAPER_IDS = ["CartPole-v1", "LunarLander-v3", "BipedalWalker-v3", "Pendulum-v1", "Reacher-v5",
-             "RobotGridWorld-v0", "Robot2DReach-v0", "RobotGrasp-v0", "RobotGraspDiscrete-v0"]
+PAPER_IDS = [
+    "CartPole-v1",
+    "LunarLander-v3",
+    "BipedalWalker-v3",
+    "Pendulum-v1",
+    "Reacher-v5",
+    "RobotGridWorld-v0",
+    "Robot2DReach-v0",
+    "RobotGrasp-v0",
+    "RobotGraspDiscrete-v0",
+]
 
 
 @pytest.fixture(scope="module")
@@ -28,13 +36,18 @@ def test_default_ids(cat):
     dm = [i for i in ids if i.startswith("dm_control/")]
     assert len(dm) == len(suite.ALL_TASKS) + len(manipulation.ALL)
     assert set(ids) == set(PAPER_IDS) | set(dm)
-    assert {"dm_control/reacher/easy", "dm_control/manipulation/lift_brick_vision",
-            "dm_control/manipulation/reach_site_vision"} <= set(dm)
+    assert {
+        "dm_control/reacher/easy",
+        "dm_control/manipulation/lift_brick_vision",
+        "dm_control/manipulation/reach_site_vision",
+    } <= set(dm)
 
 
 def test_entries_flags(cat):
-    flags = {i: (cat.get(i).source, cat.get(i).heavy, cat.get(i).supports_pixels, cat.get(i).has_q_star)
-             for i in PAPER_IDS + ["dm_control/reacher/easy", "dm_control/manipulation/lift_brick_vision"]}
+    flags = {
+        i: (cat.get(i).source, cat.get(i).heavy, cat.get(i).supports_pixels, cat.get(i).has_q_star)
+        for i in PAPER_IDS + ["dm_control/reacher/easy", "dm_control/manipulation/lift_brick_vision"]
+    }
     assert flags == {
         "CartPole-v1": ("gymnasium", False, True, False),
         "LunarLander-v3": ("gymnasium", True, True, False),
@@ -55,8 +68,13 @@ def test_every_summary_is_json(cat):
     text = json.dumps(summaries, allow_nan=False)
     assert json.loads(text)[0].keys() == {"id", "source", "description", "kwargs", "supports_pixels", "has_q_star"}
     lander = cat.get("LunarLander-v3").summary()["kwargs"]
-    assert lander["gravity"] == {"type": "float", "default": -10.0, "description": lander["gravity"]["description"],
-                                 "minimum": -11.99, "maximum": -0.01}
+    assert lander["gravity"] == {
+        "type": "float",
+        "default": -10.0,
+        "description": lander["gravity"]["description"],
+        "minimum": -11.99,
+        "maximum": -0.01,
+    }
     assert cat.get("dm_control/reacher/easy").summary()["kwargs"]["time_limit"]["default"] == 20.0
     assert cat.get("dm_control/manipulation/lift_brick_vision").summary()["kwargs"] == {}
     assert cat.get("dm_control/lqr/lqr_2_1").summary()["kwargs"] == {}  # no time limit at all
@@ -80,8 +98,8 @@ def test_unregistered_ids_are_unknown():
 
 def test_a_module_named_in_the_id_is_never_imported(tmp_path, monkeypatch):
     (tmp_path / "catalog_probe_module.py").write_text(
-        "import gymnasium\n"
-        "gymnasium.register('Probe-v0', entry_point='gymnasium.envs.classic_control:CartPoleEnv')\n")
+        "import gymnasium\ngymnasium.register('Probe-v0', entry_point='gymnasium.envs.classic_control:CartPoleEnv')\n"
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     with pytest.raises(errors.UnknownEnv):
         Catalog(["*"]).get("catalog_probe_module:Probe-v0")
@@ -103,7 +121,12 @@ def test_operator_registered_ids_take_no_kwargs():
 def test_validate_kwargs_fills_defaults_and_normalises(cat):
     lander = cat.get("LunarLander-v3")
     assert lander.validate_kwargs({"gravity": -5}) == {
-        "continuous": False, "gravity": -5.0, "enable_wind": False, "wind_power": 15.0, "turbulence_power": 1.5}
+        "continuous": False,
+        "gravity": -5.0,
+        "enable_wind": False,
+        "wind_power": 15.0,
+        "turbulence_power": 1.5,
+    }
     assert type(lander.validate_kwargs({"gravity": -5})["gravity"]) is float
     grid = cat.get("RobotGridWorld-v0").validate_kwargs({"walls": [(1, 1)], "start": []})
     assert grid["walls"] == [[1, 1]] and grid["start"] == [] and grid["goal"] == [9, 9]
@@ -111,23 +134,26 @@ def test_validate_kwargs_fills_defaults_and_normalises(cat):
     assert cat.get("RobotGridWorld-v0").validate_kwargs({})["walls"][-1] == [9, 6]
 
 
-@pytest.mark.parametrize("env_id, kwargs, field", [
-    ("CartPole-v1", {"gravity": 9.8}, "gravity"),  # undeclared
-    ("CartPole-v1", {"sutton_barto_reward": 1}, "sutton_barto_reward"),  # int is not bool
-    ("Reacher-v5", {"frame_skip": True}, "frame_skip"),  # bool is not int
-    ("Reacher-v5", {"frame_skip": 2.0}, "frame_skip"),  # float is not int
-    ("Reacher-v5", {"frame_skip": 0}, "frame_skip"),  # below the minimum
-    ("Reacher-v5", {"xml_file": "/etc/passwd"}, "xml_file"),  # real but undeclared
-    ("LunarLander-v3", {"gravity": -12.0}, "gravity"),
-    ("LunarLander-v3", {"gravity": float("nan")}, "gravity"),
-    ("LunarLander-v3", {"wind_power": "strong"}, "wind_power"),
-    ("RobotGridWorld-v0", {"walls": [[1, 2, 3]]}, "walls"),
-    ("RobotGridWorld-v0", {"walls": [[1, -1]]}, "walls"),
-    ("RobotGridWorld-v0", {"walls": "none"}, "walls"),
-    ("RobotGridWorld-v0", {"start": [0, True]}, "start"),
-    ("RobotGridWorld-v0", {"slip": 1.0}, "slip"),
-    ("dm_control/reacher/easy", {"time_limit": 0}, "time_limit"),
-])
+@pytest.mark.parametrize(
+    "env_id, kwargs, field",
+    [
+        ("CartPole-v1", {"gravity": 9.8}, "gravity"),  # undeclared
+        ("CartPole-v1", {"sutton_barto_reward": 1}, "sutton_barto_reward"),  # int is not bool
+        ("Reacher-v5", {"frame_skip": True}, "frame_skip"),  # bool is not int
+        ("Reacher-v5", {"frame_skip": 2.0}, "frame_skip"),  # float is not int
+        ("Reacher-v5", {"frame_skip": 0}, "frame_skip"),  # below the minimum
+        ("Reacher-v5", {"xml_file": "/etc/passwd"}, "xml_file"),  # real but undeclared
+        ("LunarLander-v3", {"gravity": -12.0}, "gravity"),
+        ("LunarLander-v3", {"gravity": float("nan")}, "gravity"),
+        ("LunarLander-v3", {"wind_power": "strong"}, "wind_power"),
+        ("RobotGridWorld-v0", {"walls": [[1, 2, 3]]}, "walls"),
+        ("RobotGridWorld-v0", {"walls": [[1, -1]]}, "walls"),
+        ("RobotGridWorld-v0", {"walls": "none"}, "walls"),
+        ("RobotGridWorld-v0", {"start": [0, True]}, "start"),
+        ("RobotGridWorld-v0", {"slip": 1.0}, "slip"),
+        ("dm_control/reacher/easy", {"time_limit": 0}, "time_limit"),
+    ],
+)
 def test_invalid_kwargs_name_their_field(cat, env_id, kwargs, field):
     with pytest.raises(errors.InvalidKwargs) as e:
         cat.get(env_id).validate_kwargs(kwargs)
@@ -151,8 +177,10 @@ def test_constructor_rejections_become_invalid_kwargs(cat):
 
 def test_make_applies_kwargs_and_time_limits(cat):
     grid = cat.get("RobotGridWorld-v0")
-    env = grid.make(grid.validate_kwargs({"rows": 1, "cols": 4, "walls": [], "goal": [0, 3],
-                                          "max_episode_steps": 2}), ObservationConfig())
+    env = grid.make(
+        grid.validate_kwargs({"rows": 1, "cols": 4, "walls": [], "goal": [0, 3], "max_episode_steps": 2}),
+        ObservationConfig(),
+    )
     assert episode_limit(env) == 2 and env.reset(seed=0)[0].tolist() == [0.0, 0.0]
     assert env.step(2)[3] is False and env.step(2)[3] is True
     lander = cat.get("LunarLander-v3")
@@ -170,8 +198,10 @@ def test_made_envs_render_rgb_arrays_in_state_mode(cat):
 
 
 def test_make_partials_pickle_for_vector_workers(cat):
-    for env_id, observation in [("RobotGridWorld-v0", ObservationConfig()),
-                                ("dm_control/reacher/easy", ObservationConfig(mode="both", flatten=True))]:
+    for env_id, observation in [
+        ("RobotGridWorld-v0", ObservationConfig()),
+        ("dm_control/reacher/easy", ObservationConfig(mode="both", flatten=True)),
+    ]:
         entry = cat.get(env_id)
         make = pickle.loads(pickle.dumps(functools.partial(entry.make, entry.validate_kwargs({}), observation)))
         assert isinstance(make.func.__self__, EnvEntry)

@@ -6,19 +6,16 @@ from __future__ import annotations
 import gc
 import warnings
 
+import env_server.tasks  # noqa: F401  (registers RobotGridWorld-v0 for the local side)
 import gymnasium
 import numpy as np
+import plugin_envs  # noqa: F401  (conftest puts tests/plugins on the path; registers test/Spaces-v0 locally)
 import pytest
-from gymnasium.utils.env_checker import check_env
-from gymnasium.vector import AutoresetMode, SyncVectorEnv
-
-import env_server.tasks  # noqa: F401  (registers RobotGridWorld-v0 for the local side)
+from conftest import Server
 from env_server import errors
 from env_server.client import RemoteEnv, RemoteError, RemoteVectorEnv, Session
-
-
-import plugin_envs  # noqa: F401  (conftest puts tests/plugins on the path; registers test/Spaces-v0 locally)
-from conftest import Server
+from gymnasium.utils.env_checker import check_env
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 
 @pytest.fixture(scope="module")
@@ -60,9 +57,8 @@ def assert_same(a, b) -> None:
 
 # ------------------------------------------------------------ gymnasium's checker
 
-@pytest.mark.parametrize(
-    "env_id", ["CartPole-v1", "LunarLander-v3", "dm_control/reacher/easy", "RobotGridWorld-v0"]
-)
+
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "LunarLander-v3", "dm_control/reacher/easy", "RobotGridWorld-v0"])
 def test_check_env(url, env_id):
     env = RemoteEnv(env_id, url=url, seed=0, render_mode="rgb_array")
     try:
@@ -100,14 +96,14 @@ def test_check_env_on_every_space_kind(url):
     env = RemoteEnv("test/Spaces-v0", url=url, seed=0)
     try:
         assert env.observation_space == gymnasium.make("test/Spaces-v0").observation_space
-        assert list(env.observation_space.spaces) == [
-            "z_discrete", "box", "multi_discrete", "multi_binary", "tuple"]
+        assert list(env.observation_space.spaces) == ["z_discrete", "box", "multi_discrete", "multi_binary", "tuple"]
         check_env(env, skip_render_check=True)
     finally:
         env.close()
 
 
 # ------------------------------------------------------------ local vs remote
+
 
 def run_episodes(env, seeds, actions_rng, episodes: int, render: bool = False):
     """Transitions of `episodes` episodes; the first reset of each is seeded from seeds."""
@@ -186,11 +182,11 @@ def test_grid_world_local_and_remote_agree_with_q_star(url):
 
 # ------------------------------------------------------------------ vector env
 
+
 def test_vector_cartpole_matches_sync_vector_env(url):
     n = 4
     remote = RemoteVectorEnv("CartPole-v1", num_envs=n, url=url)
-    local = SyncVectorEnv([lambda: gymnasium.make("CartPole-v1")] * n,
-                          autoreset_mode=AutoresetMode.NEXT_STEP)
+    local = SyncVectorEnv([lambda: gymnasium.make("CartPole-v1")] * n, autoreset_mode=AutoresetMode.NEXT_STEP)
     try:
         assert remote.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
         assert remote.num_envs == n
@@ -231,8 +227,7 @@ def test_vector_cartpole_matches_sync_vector_env(url):
 def test_vector_of_every_space_kind_matches_sync_vector_env(url, tensor_encoding):
     n = 3
     remote = RemoteVectorEnv("test/Spaces-v0", num_envs=n, url=url, tensor_encoding=tensor_encoding)
-    local = SyncVectorEnv([lambda: gymnasium.make("test/Spaces-v0")] * n,
-                          autoreset_mode=AutoresetMode.NEXT_STEP)
+    local = SyncVectorEnv([lambda: gymnasium.make("test/Spaces-v0")] * n, autoreset_mode=AutoresetMode.NEXT_STEP)
     try:
         assert remote.observation_space == local.observation_space
         assert remote.action_space == local.action_space
@@ -258,6 +253,7 @@ def test_vector_render(url):
 
 
 # --------------------------------------------------------------------- errors
+
 
 def test_unknown_env(url):
     with pytest.raises(RemoteError) as caught:

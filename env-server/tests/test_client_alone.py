@@ -22,8 +22,14 @@ CLIENT = ENV_SERVER / "client"
 LOCK = ENV_SERVER / "requirements.lock"
 CEM = Path(__file__).parent / "alone" / "cem_cartpole.py"
 # What pip says when it reached no index (and had no cached wheel to fall back on).
-OFFLINE = ("Could not fetch URL", "NewConnectionError", "Failed to establish a new connection",
-           "Temporary failure in name resolution", "Network is unreachable", "ConnectTimeout")
+OFFLINE = (
+    "Could not fetch URL",
+    "NewConnectionError",
+    "Failed to establish a new connection",
+    "Temporary failure in name resolution",
+    "Network is unreachable",
+    "ConnectTimeout",
+)
 
 
 @pytest.fixture(scope="module")
@@ -35,9 +41,22 @@ def client_python(tmp_path_factory) -> Path:
     python = root / "bin" / "python"
     # This venv's pip installs into the other one (pip --python), so the new one needs no pip.
     result = subprocess.run(
-        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q",
-         "--disable-pip-version-check", "-c", str(LOCK), str(source)],
-        capture_output=True, text=True, env={**os.environ, "PIP_RETRIES": "1"},
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            "install",
+            "-q",
+            "--disable-pip-version-check",
+            "-c",
+            str(LOCK),
+            str(source),
+        ],
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PIP_RETRIES": "1"},
     )
     if result.returncode != 0:
         if any(sign in result.stderr for sign in OFFLINE):
@@ -48,8 +67,9 @@ def client_python(tmp_path_factory) -> Path:
 
 def test_the_client_alone_trains_against_a_server(client_python, server):
     # -I: neither PYTHONPATH (this checkout's sources) nor user site-packages.
-    result = subprocess.run([str(client_python), "-I", str(CEM), server.url],
-                            capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [str(client_python), "-I", str(CEM), server.url], capture_output=True, text=True, timeout=300
+    )
     assert result.returncode == 0, result.stderr[-3000:]
     report = json.loads(result.stdout.splitlines()[-1])
     assert Path(report["client_file"]).is_relative_to(client_python.parents[1]), report

@@ -5,7 +5,6 @@ import time
 from pathlib import Path
 
 import gymnasium
-
 from env_server import tensors
 
 

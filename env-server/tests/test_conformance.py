@@ -17,42 +17,53 @@ from pathlib import Path
 
 import pytest
 import urllib3
-
 from conftest import PYTHON_SERVER, RUST_SERVER, Server
 
 MAX_INSTANCES = 16
 MAX_BODY = 65536
 IDLE_TIMEOUT_S = 2
 TOKEN = "conformance-token"
-LIMITS = ["--max-instances", str(MAX_INSTANCES), "--max-body-bytes", str(MAX_BODY),
-          "--idle-timeout", str(IDLE_TIMEOUT_S)]
+LIMITS = [
+    "--max-instances",
+    str(MAX_INSTANCES),
+    "--max-body-bytes",
+    str(MAX_BODY),
+    "--idle-timeout",
+    str(IDLE_TIMEOUT_S),
+]
 
 
 @dataclass
 class UnderTest:
     command: list[str]
     flags: list[str]  # limits (and what else the server needs) for the suite
-    envs: list[str]   # the envs the env checks run on (--env)
+    envs: list[str]  # the envs the env checks run on (--env)
     skips: set[str] = field(default_factory=lambda: {"token"})  # checks that may skip
     schemathesis: bool = True  # False where another test runs it (the Python server: test_openapi)
     token_flags: list[str] = field(default_factory=lambda: ["--token", TOKEN])
 
 
 SERVERS = {
-    "python": UnderTest(PYTHON_SERVER, LIMITS + ["--allow", "test/Spaces-v0"],
-                        ["CartPole-v1", "Pendulum-v1", "RobotGridWorld-v0", "test/Spaces-v0"],
-                        schemathesis=False),
+    "python": UnderTest(
+        PYTHON_SERVER,
+        LIMITS + ["--allow", "test/Spaces-v0"],
+        ["CartPole-v1", "Pendulum-v1", "RobotGridWorld-v0", "test/Spaces-v0"],
+        schemathesis=False,
+    ),
     # env-server-rs serves four native envs: none has a space of these kinds.
-    "rust": UnderTest(RUST_SERVER, LIMITS, ["CartPole-v1", "MountainCar-v0", "Pendulum-v1",
-                                            "RobotGridWorld-v0"],
-                      skips={"token", "space multi_discrete", "space multi_binary", "space dict",
-                             "space tuple"}),
+    "rust": UnderTest(
+        RUST_SERVER,
+        LIMITS,
+        ["CartPole-v1", "MountainCar-v0", "Pendulum-v1", "RobotGridWorld-v0"],
+        skips={"token", "space multi_discrete", "space multi_binary", "space dict", "space tuple"},
+    ),
 }
 
 
 def conformance(url: str, *args: str) -> tuple[int, str]:
-    result = subprocess.run([sys.executable, "-m", "env_client.conformance", url, *args],
-                            capture_output=True, text=True, timeout=300)
+    result = subprocess.run(
+        [sys.executable, "-m", "env_client.conformance", url, *args], capture_output=True, text=True, timeout=300
+    )
     return result.returncode, result.stdout + result.stderr
 
 
@@ -89,10 +100,10 @@ def test_the_token(under_test):
     spec, _ = under_test
     server = Server(*spec.flags, *spec.token_flags, command=spec.command)
     try:
-        code, output = conformance(server.url, "--token", TOKEN, "--only", "token",
-                                   "--only", "info", "--only", "health")
-        assert code == 0 and outcomes(output) == {
-            "health": "PASS", "info": "PASS", "token": "PASS"}, output
+        code, output = conformance(
+            server.url, "--token", TOKEN, "--only", "token", "--only", "info", "--only", "health"
+        )
+        assert code == 0 and outcomes(output) == {"health": "PASS", "info": "PASS", "token": "PASS"}, output
         code, output = conformance(server.url, "--only", "info")  # no token given
         assert code == 1 and outcomes(output) == {"info": "FAIL"}, output
     finally:
@@ -101,29 +112,48 @@ def test_the_token(under_test):
 
 # ------------------------------------------------------ a broken server
 
+
 @pytest.fixture(scope="module")
 def broken(server):
     """The session server behind broken_proxy.py, with three breaks."""
     proxy = subprocess.Popen(
-        [sys.executable, str(Path(__file__).parent / "broken_proxy.py"), str(server.port),
-         "trailing-slash", "autoreset", "base64"],
-        stdout=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            str(Path(__file__).parent / "broken_proxy.py"),
+            str(server.port),
+            "trailing-slash",
+            "autoreset",
+            "base64",
+        ],
+        stdout=subprocess.PIPE,
+        text=True,
     )
     line = proxy.stdout.readline().strip()
     assert line.startswith("listening on http://127.0.0.1:"), line
-    yield line[len("listening on "):]
+    yield line[len("listening on ") :]
     proxy.terminate()
     proxy.wait(10)
 
 
 def test_a_broken_server_fails_where_it_is_broken(broken):
-    code, output = conformance(broken, "--env", "CartPole-v1", "--only", "health",
-                               "--only", "not_found", "--only", "space box", "--only", "vector")
+    code, output = conformance(
+        broken,
+        "--env",
+        "CartPole-v1",
+        "--only",
+        "health",
+        "--only",
+        "not_found",
+        "--only",
+        "space box",
+        "--only",
+        "vector",
+    )
     assert code == 1, output
     assert outcomes(output) == {
-        "health": "PASS",                        # not broken
-        "not_found": "FAIL",                     # /v1/info/ answered
-        "space box": "FAIL",                     # tensor_encoding base64 ignored
+        "health": "PASS",  # not broken
+        "not_found": "FAIL",  # /v1/info/ answered
+        "space box": "FAIL",  # tensor_encoding base64 ignored
         "vector autoreset (next-step)": "FAIL",  # autoreset flags lost
     }, output
     assert "autoreset is false" in output and "tensor_encoding asked for b64" in output

@@ -1,11 +1,10 @@
 import dm_env
 import numpy as np
 import pytest
-from gymnasium import spaces
-from gymnasium.utils.env_checker import check_env
-
 from env_server import pixels
 from env_server.dm_control_env import DmControlEnv, default_time_limit
+from gymnasium import spaces
+from gymnasium.utils.env_checker import check_env
 
 
 @pytest.fixture(scope="module")

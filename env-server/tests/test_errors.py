@@ -8,7 +8,6 @@ import time
 
 import gymnasium
 import pytest
-
 from conftest import alive, descendants, env_path
 from env_server import errors, tensors
 
@@ -23,28 +22,66 @@ def _problem(r, code):
     return body
 
 
-@pytest.mark.parametrize("path", ["/", "/v1", "/v2/health", "/v1/instances/abc/step/x",
-                                  "/v1/instances//step", "/v1/envs/", "/v1/instances/abc/nope"])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/",
+        "/v1",
+        "/v2/health",
+        "/v1/instances/abc/step/x",
+        "/v1/instances//step",
+        "/v1/envs/",
+        "/v1/instances/abc/nope",
+    ],
+)
 def test_not_found(client, path):
     _problem(client.get(path), "not_found")
 
 
-@pytest.mark.parametrize("host", ["evil.example", "evil.example:{port}", "localhost.evil.example",
-                                  "127.0.0.1.nip.io:{port}", "0.0.0.0:{port}", "::1", "[::2]",
-                                  "localhost:http", "[::1]x", "localhost/", ""])
+@pytest.mark.parametrize(
+    "host",
+    [
+        "evil.example",
+        "evil.example:{port}",
+        "localhost.evil.example",
+        "127.0.0.1.nip.io:{port}",
+        "0.0.0.0:{port}",
+        "::1",
+        "[::2]",
+        "localhost:http",
+        "[::1]x",
+        "localhost/",
+        "",
+    ],
+)
 def test_a_host_not_on_the_list_is_refused(server, client, host):
     """DNS rebinding: a page whose name now resolves to 127.0.0.1 still sends its own name."""
     host = host.format(port=server.port)
-    for method, path in (("GET", "/v1/health"), ("GET", "/v1/instances"),
-                         ("POST", "/v1/instances"), ("GET", "/v1/nothing-here")):
+    for method, path in (
+        ("GET", "/v1/health"),
+        ("GET", "/v1/instances"),
+        ("POST", "/v1/instances"),
+        ("GET", "/v1/nothing-here"),
+    ):
         before = len(client.ok("GET", "/v1/instances")["instances"])
         r = client.request(method, path, {"env_id": "CartPole-v1"}, headers={"Host": host})
         assert _problem(r, "host_not_allowed")["host"] == host
         assert len(client.ok("GET", "/v1/instances")["instances"]) == before
 
 
-@pytest.mark.parametrize("host", ["localhost", "localhost:{port}", "LocalHost:{port}", "127.0.0.1",
-                                  "127.0.0.1:{port}", "127.0.0.1:1", "[::1]", "[::1]:{port}"])
+@pytest.mark.parametrize(
+    "host",
+    [
+        "localhost",
+        "localhost:{port}",
+        "LocalHost:{port}",
+        "127.0.0.1",
+        "127.0.0.1:{port}",
+        "127.0.0.1:1",
+        "[::1]",
+        "[::1]:{port}",
+    ],
+)
 def test_loopback_hosts_are_answered(server, client, host):
     r = client.get("/v1/info", headers={"Host": host.format(port=server.port)})
     assert r.status == 200, r
@@ -76,11 +113,11 @@ MALFORMED = {
     "bad header name": b"GET /v1/health HTTP/1.1\r\nHost: localhost\r\nBad Header: y\r\n\r\n",
     "control char in a value": b"GET /v1/health HTTP/1.1\r\nHost: localhost\r\nX: a\x01b\r\n\r\n",
     "two Content-Lengths": b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\n"
-                           b"Content-Length: 2\r\nContent-Length: 3\r\n\r\n{}",
+    b"Content-Length: 2\r\nContent-Length: 3\r\n\r\n{}",
     "Content-Length and chunked": b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\n"
-                                  b"Content-Length: 3\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n",
+    b"Content-Length: 3\r\nTransfer-Encoding: chunked\r\n\r\n0\r\n\r\n",
     "bad chunk size": b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Type: application/json"
-                      b"\r\nTransfer-Encoding: chunked\r\n\r\nzz\r\n{}\r\n0\r\n\r\n",
+    b"\r\nTransfer-Encoding: chunked\r\n\r\nzz\r\n{}\r\n0\r\n\r\n",
     "non-ASCII path": b"GET /v1/\xff HTTP/1.1\r\nHost: localhost\r\n\r\n",
     "HTTP/2 preface": b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n",
 }
@@ -90,26 +127,33 @@ MALFORMED = {
 def test_requests_http_cannot_parse_are_invalid_request_problems(server, client, data):
     """uvicorn's own 400 (text/plain by default) comes as problem+json; the server goes on."""
     status, headers, body = raw_request(server.port, data)
-    assert (status, headers["content-type"], headers["connection"]) == (
-        400, "application/problem+json", "close")
+    assert (status, headers["content-type"], headers["connection"]) == (400, "application/problem+json", "close")
     problem = json.loads(body)
     assert problem["code"] == "invalid_request" and problem["status"] == 400
     assert problem["detail"].startswith("the request is not valid HTTP/1.1")
     assert client.get("/v1/health").status == 200
 
 
-@pytest.mark.parametrize("data, status, code", [
-    (b"GET /v2 HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n", 404, "not_found"),
-    (b"OPTIONS /v1/info HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n", 405,
-     "method_not_allowed"),
-    (b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Length: 99999999\r\n"
-     b"Connection: close\r\n\r\n", 413, "body_too_large"),
-    (b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Type: text/plain\r\n"
-     b"Content-Length: 2\r\nConnection: close\r\n\r\n{}", 415, "unsupported_media_type"),
-    (b"GET /v1/info HTTP/1.1\r\nHost: evil.example\r\nConnection: close\r\n\r\n", 421,
-     "host_not_allowed"),
-    (b"GET /v1/info HTTP/1.0\r\n\r\n", 400, "invalid_request"),  # no Host
-])
+@pytest.mark.parametrize(
+    "data, status, code",
+    [
+        (b"GET /v2 HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n", 404, "not_found"),
+        (b"OPTIONS /v1/info HTTP/1.1\r\nHost: localhost\r\nConnection: close\r\n\r\n", 405, "method_not_allowed"),
+        (
+            b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Length: 99999999\r\nConnection: close\r\n\r\n",
+            413,
+            "body_too_large",
+        ),
+        (
+            b"POST /v1/instances HTTP/1.1\r\nHost: localhost\r\nContent-Type: text/plain\r\n"
+            b"Content-Length: 2\r\nConnection: close\r\n\r\n{}",
+            415,
+            "unsupported_media_type",
+        ),
+        (b"GET /v1/info HTTP/1.1\r\nHost: evil.example\r\nConnection: close\r\n\r\n", 421, "host_not_allowed"),
+        (b"GET /v1/info HTTP/1.0\r\n\r\n", 400, "invalid_request"),  # no Host
+    ],
+)
 def test_the_http_layer_answers_problems(server, data, status, code):
     got, headers, body = raw_request(server.port, data)
     assert (got, headers["content-type"]) == (status, "application/problem+json")
@@ -194,9 +238,11 @@ def test_invalid_instance_requests(client, cartpole, route, raw, field):
 def test_malformed_tensor_action_is_an_invalid_request(client):
     iid = client.create("Pendulum-v1")
     client.reset(iid)
-    for action, field in [({"dtype": "float32", "shape": [1]}, "action"),
-                          ({"dtype": "float32", "shape": [1], "b64": "!!"}, "action.b64"),
-                          ({"dtype": "float32", "shape": [2], "data": [0.0]}, "action.data")]:
+    for action, field in [
+        ({"dtype": "float32", "shape": [1]}, "action"),
+        ({"dtype": "float32", "shape": [1], "b64": "!!"}, "action.b64"),
+        ({"dtype": "float32", "shape": [2], "data": [0.0]}, "action.data"),
+    ]:
         r = client.post(f"/v1/instances/{iid}/step", {"action": action})
         assert _problem(r, "invalid_request")["field"] == field
     assert client.ok("GET", f"/v1/instances/{iid}")["episode_steps"] == 0
@@ -210,39 +256,51 @@ def test_a_deeply_nested_action_is_still_an_invalid_action(client):
     assert (body["reason"], body["value"]) == ("wrong_shape", None)
 
 
-@pytest.mark.parametrize("query, field", [("?index=1", "index"), ("?index=x", "index"),
-                                          ("?index=-1", "index"), ("?scale=2", "scale"),
-                                          ("?index=" + "9" * 5000, "index"),
-                                          ("?index=0&index=0", "index")])
+@pytest.mark.parametrize(
+    "query, field",
+    [
+        ("?index=1", "index"),
+        ("?index=x", "index"),
+        ("?index=-1", "index"),
+        ("?scale=2", "scale"),
+        ("?index=" + "9" * 5000, "index"),
+        ("?index=0&index=0", "index"),
+    ],
+)
 def test_bad_render_queries(client, cartpole, query, field):
     body = _problem(client.get(f"/v1/instances/{cartpole}/render{query}"), "invalid_request")
     assert body["field"] == field
 
 
-@pytest.mark.parametrize("query", ["", "?gamma=1", "?gamma=-0.1", "?gamma=nan", "?gamma=x",
-                                   "?gamma=0.9&index=0"])
+@pytest.mark.parametrize("query", ["", "?gamma=1", "?gamma=-0.1", "?gamma=nan", "?gamma=x", "?gamma=0.9&index=0"])
 def test_bad_q_star_queries(client, query):
     iid = client.create("RobotGridWorld-v0")
     body = _problem(client.get(f"/v1/instances/{iid}/q_star{query}"), "invalid_request")
     assert body["field"] in ("gamma", "index")
 
 
-@pytest.mark.parametrize("content_type", ["text/plain", "application/x-www-form-urlencoded",
-                                          "multipart/form-data; boundary=x", None,
-                                          "application/json; charset=latin-1",
-                                          "application/json-seq", "application/problem+json"])
+@pytest.mark.parametrize(
+    "content_type",
+    [
+        "text/plain",
+        "application/x-www-form-urlencoded",
+        "multipart/form-data; boundary=x",
+        None,
+        "application/json; charset=latin-1",
+        "application/json-seq",
+        "application/problem+json",
+    ],
+)
 def test_a_body_that_is_not_declared_json_is_unsupported(client, content_type):
     """What a browser sends cross-origin without a preflight (text/plain, forms) creates nothing."""
     before = len(client.ok("GET", "/v1/instances")["instances"])
-    r = client.post("/v1/instances", {"env_id": "CartPole-v1"},
-                    headers={"Content-Type": content_type})
+    r = client.post("/v1/instances", {"env_id": "CartPole-v1"}, headers={"Content-Type": content_type})
     _problem(r, "unsupported_media_type")
     assert len(client.ok("GET", "/v1/instances")["instances"]) == before
 
 
 def test_json_content_types_and_body_less_posts_are_accepted(client, cartpole):
-    for content_type in ("application/json", "application/json; charset=utf-8",
-                         'Application/JSON;charset="UTF-8"'):
+    for content_type in ("application/json", "application/json; charset=utf-8", 'Application/JSON;charset="UTF-8"'):
         r = client.post("/v1/instances", {"env_id": "CartPole-v1"}, headers={"Content-Type": content_type})
         assert r.status == 201, r
         client.created.append(iid := r.json["instance_id"])
@@ -257,21 +315,23 @@ def test_json_content_types_and_body_less_posts_are_accepted(client, cartpole):
     assert client.ok("GET", f"/v1/instances/{cartpole}")["episode_steps"] == 0
 
 
-@pytest.mark.parametrize("fields, options", [
-    ({}, {"low": "abc"}),
-    ({}, {"low": 0.1, "high": -0.1}),
-    ({}, {"high": [1]}),
-    ({"num_envs": 2, "vectorization": "sync"}, {"low": "abc"}),
-    ({"num_envs": 2, "vectorization": "async"}, {"low": "abc"}),  # its workers live on
-])
+@pytest.mark.parametrize(
+    "fields, options",
+    [
+        ({}, {"low": "abc"}),
+        ({}, {"low": 0.1, "high": -0.1}),
+        ({}, {"high": [1]}),
+        ({"num_envs": 2, "vectorization": "sync"}, {"low": "abc"}),
+        ({"num_envs": 2, "vectorization": "async"}, {"low": "abc"}),  # its workers live on
+    ],
+)
 def test_bad_reset_options_are_invalid_options_and_the_instance_goes_on(client, fields, options):
     iid = client.create("CartPole-v1", seed=4, **fields)
     single = "num_envs" not in fields
     action = 0 if single else [0, 0]
 
     def refused():
-        body = _problem(client.post(f"/v1/instances/{iid}/reset", {"options": options}),
-                        "invalid_options")
+        body = _problem(client.post(f"/v1/instances/{iid}/reset", {"options": options}), "invalid_options")
         assert (body["field"], body["instance_id"]) == ("options", iid)
         assert "CartPole-v1 rejected the reset options" in body["detail"] and "ValueError" in body["detail"]
         assert client.ok("GET", f"/v1/instances/{iid}")["status"] == "needs_reset"
@@ -296,17 +356,24 @@ def test_empty_reset_body_is_an_empty_reset(client, cartpole):
     assert client.post(f"/v1/instances/{cartpole}/reset", raw=b"").status == 200
 
 
-@pytest.mark.parametrize("env_id", ["NoSuchEnv-v0", "test/Hidden-v0", "dm_control/cartpole/nope",
-                                    "Acrobot-v1"])
+@pytest.mark.parametrize("env_id", ["NoSuchEnv-v0", "test/Hidden-v0", "dm_control/cartpole/nope", "Acrobot-v1"])
 def test_unknown_env(client, env_id):
     assert _problem(client.get(env_path(env_id)), "unknown_env")["env_id"] == env_id
     r = client.post("/v1/instances", {"env_id": env_id})
     assert _problem(r, "unknown_env")["env_id"] == env_id
 
 
-@pytest.mark.parametrize("method, route", [("GET", ""), ("DELETE", ""), ("POST", "/reset"),
-                                           ("POST", "/step"), ("GET", "/render"),
-                                           ("GET", "/q_star?gamma=0.5")])
+@pytest.mark.parametrize(
+    "method, route",
+    [
+        ("GET", ""),
+        ("DELETE", ""),
+        ("POST", "/reset"),
+        ("POST", "/step"),
+        ("GET", "/render"),
+        ("GET", "/q_star?gamma=0.5"),
+    ],
+)
 def test_unknown_instance(client, method, route):
     body = {"action": 0} if route == "/step" else {}
     r = client.request(method, f"/v1/instances/0123456789abcdef{route}", body)
@@ -367,8 +434,7 @@ def test_env_error_breaks_only_that_instance(client, cartpole):
     assert body["instance_id"] == iid and "traceback" not in body
     assert "step asked to raise" in body["detail"]
     assert client.ok("GET", f"/v1/instances/{iid}")["status"] == "broken"
-    for method, route, payload in [("POST", "reset", {}), ("POST", "step", {"action": 0}),
-                                   ("GET", "render", None)]:
+    for method, route, payload in [("POST", "reset", {}), ("POST", "step", {"action": 0}), ("GET", "render", None)]:
         r = client.request(method, f"/v1/instances/{iid}/{route}", payload)
         assert _problem(r, "instance_broken")["instance_id"] == iid
     assert client.step(cartpole, 0)["reward"] == 1.0
@@ -399,10 +465,13 @@ def test_a_dead_worker_is_worker_died_and_its_instance_closes(start_server):
     assert "closing instance" not in "".join(server.stderr)
 
 
-@pytest.mark.parametrize("method, route, payload", [
-    ("POST", "reset", {"options": {"raise": True}}),
-    ("GET", "render", None),
-])
+@pytest.mark.parametrize(
+    "method, route, payload",
+    [
+        ("POST", "reset", {"options": {"raise": True}}),
+        ("GET", "render", None),
+    ],
+)
 def test_env_error_in_reset_and_render(client, method, route, payload):
     iid = client.create("test/Raising-v0")
     if route == "render":
@@ -412,8 +481,10 @@ def test_env_error_in_reset_and_render(client, method, route, payload):
 
 
 def test_env_error_while_building(client):
-    for r in (client.post("/v1/instances", {"env_id": "test/BrokenBuild-v0"}),
-              client.get(env_path("test/BrokenBuild-v0"))):
+    for r in (
+        client.post("/v1/instances", {"env_id": "test/BrokenBuild-v0"}),
+        client.get(env_path("test/BrokenBuild-v0")),
+    ):
         body = _problem(r, "env_error")
         assert body["env_id"] == "test/BrokenBuild-v0" and "cannot build" in body["detail"]
     assert client.get("/v1/health").status == 200

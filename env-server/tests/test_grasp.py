@@ -3,12 +3,11 @@ from concurrent.futures import ThreadPoolExecutor
 import gymnasium
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
-
 from env_server.catalog import Catalog, ObservationConfig
 from env_server.client import RemoteEnv
 from env_server.tasks import grasp
 from env_server.tasks.grasp import RobotGraspDiscreteEnv, RobotGraspEnv
+from gymnasium.utils.env_checker import check_env
 
 IDS = ["RobotGrasp-v0", "RobotGraspDiscrete-v0"]
 OPEN, CLOSE = 6, 7  # discrete actions
@@ -25,8 +24,12 @@ def scripted(obs, phase):
         phase["closed"] = phase.get("closed", 0) + 1
         if phase["closed"] > 3:
             phase["name"] = "lift"
-    action = {"over": [*rel[:2] / grasp.MOVE, 0, 1], "down": [*rel / grasp.MOVE, 1],
-              "close": [0, 0, 0, -1], "lift": [0, 0, 1, -1]}[phase["name"]]
+    action = {
+        "over": [*rel[:2] / grasp.MOVE, 0, 1],
+        "down": [*rel / grasp.MOVE, 1],
+        "close": [0, 0, 0, -1],
+        "lift": [0, 0, 1, -1],
+    }[phase["name"]]
     return np.clip(action, -1, 1).astype(np.float32)
 
 

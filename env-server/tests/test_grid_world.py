@@ -3,10 +3,9 @@ from collections import Counter, deque
 import gymnasium
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
-
 from env_server.tasks import grid_world
 from env_server.tasks.grid_world import RobotGridWorldEnv
+from gymnasium.utils.env_checker import check_env
 
 MOVES = {0: (-1, 0), 1: (1, 0), 2: (0, -1), 3: (0, 1)}
 
@@ -84,13 +83,16 @@ def test_random_start_is_a_free_non_goal_cell():
     assert starts <= free and len(starts) > 40
 
 
-@pytest.mark.parametrize("kwargs", [
-    {"rows": 5},  # the default walls leave the 5 x 5 grid
-    {"goal": [0, 3]},  # a wall
-    {"start": [9, 9]},  # the goal
-    {"start": [0, 3]},  # a wall
-    {"slip": 1.0},
-])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"rows": 5},  # the default walls leave the 5 x 5 grid
+        {"goal": [0, 3]},  # a wall
+        {"start": [9, 9]},  # the goal
+        {"start": [0, 3]},  # a wall
+        {"slip": 1.0},
+    ],
+)
 def test_bad_layouts_are_rejected(kwargs):
     with pytest.raises(ValueError):
         RobotGridWorldEnv(**kwargs)
@@ -103,9 +105,7 @@ def test_q_star_on_a_corridor_matches_hand_values():
     assert q["actions"] == ["up", "down", "left", "right"]
     assert q["cells"].tolist() == [[0, 0], [0, 1], [0, 2]] and q["cells"].dtype == np.int64
     assert q["terminal"].tolist() == [False, False, True]
-    expected = [[0.81, 0.81, 0.81, 0.9],
-                [0.9, 0.9, 0.81, 1.0],
-                [0.0, 0.0, 0.0, 0.0]]
+    expected = [[0.81, 0.81, 0.81, 0.9], [0.9, 0.9, 0.81, 1.0], [0.0, 0.0, 0.0, 0.0]]
     np.testing.assert_allclose(q["q"], expected, atol=1e-9)
     assert q["q"].dtype == np.float64
     np.testing.assert_array_equal(q["observations"], np.array([[0, 0], [0, 0.5], [0, 1]], np.float32))

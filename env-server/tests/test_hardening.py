@@ -13,8 +13,8 @@ import time
 
 import pytest
 from conftest import PYTHON_SERVER, alive, descendants
-from procs import rss_kib
 from env_server import budget
+from procs import rss_kib
 
 CARTPOLE_PIXELS = {"mode": "pixels", "width": 64, "height": 64}
 
@@ -65,13 +65,16 @@ def _problem_of(raw: bytes, status: int, code: str) -> dict:
 
 
 def test_a_create_over_the_budget_is_refused_before_it_is_built(start_server):
-    server = start_server("--max-worker-processes", "3",
-                          "--max-observation-bytes", str(4 * 64 * 64 * 3))
+    server = start_server("--max-worker-processes", "3", "--max-observation-bytes", str(4 * 64 * 64 * 3))
     c = server.client()
     before = rss_kib(server.proc.pid)
     # The issue's reproductions, each inside every per-field limit.
-    huge = {"env_id": "CartPole-v1", "num_envs": 16, "vectorization": "sync",
-            "observation": {"mode": "pixels", "width": 1024, "height": 1024, "frame_stack": 16}}
+    huge = {
+        "env_id": "CartPole-v1",
+        "num_envs": 16,
+        "vectorization": "sync",
+        "observation": {"mode": "pixels", "width": 1024, "height": 1024, "frame_stack": 16},
+    }
     many = {"env_id": "CartPole-v1", "num_envs": 256, "vectorization": "async"}
     for _ in range(20):
         budget = _problem(c.post("/v1/instances", huge), "over_budget", 413)["budget"]
@@ -87,14 +90,16 @@ def test_a_create_over_the_budget_is_refused_before_it_is_built(start_server):
     first = c.create("CartPole-v1", num_envs=2, vectorization="sync", observation=CARTPOLE_PIXELS)
     info = c.ok("GET", "/v1/info")["budget"]
     assert info["observation_bytes"] == {"cap": 4 * 64 * 64 * 3, "used": 2 * 64 * 64 * 3}
-    pixels3 = {"env_id": "CartPole-v1", "num_envs": 3, "vectorization": "sync",
-               "observation": CARTPOLE_PIXELS}
+    pixels3 = {"env_id": "CartPole-v1", "num_envs": 3, "vectorization": "sync", "observation": CARTPOLE_PIXELS}
     budget = _problem(c.post("/v1/instances", pixels3), "budget_full", 429)["budget"]
     assert budget["observation_bytes"]["requested"] == 3 * 64 * 64 * 3
     async2 = c.create("CartPole-v1", num_envs=2, vectorization="async")
     async2_more = {"env_id": "CartPole-v1", "num_envs": 2, "vectorization": "async"}
-    assert _problem(c.post("/v1/instances", async2_more), "budget_full", 429)[
-        "budget"]["worker_processes"] == {"cap": 3, "used": 2, "requested": 2}
+    assert _problem(c.post("/v1/instances", async2_more), "budget_full", 429)["budget"]["worker_processes"] == {
+        "cap": 3,
+        "used": 2,
+        "requested": 2,
+    }
     c.reset(first)
     c.step(first, [0, 1])  # the instances in the budget work as ever
     assert c.request("DELETE", f"/v1/instances/{first}").status == 204
@@ -113,8 +118,10 @@ def test_responses_over_the_cap_are_refused_and_lose_nothing(start_server):
     # A 64 x 64 RGB frame is 12,288 bytes, 16,384 encoded: one copy fits, two do not.
     c.create("CartPole-v1", num_envs=1, observation=CARTPOLE_PIXELS)
     big = {"env_id": "CartPole-v1", "num_envs": 2, "observation": CARTPOLE_PIXELS}
-    assert _problem(c.post("/v1/instances", big), "over_budget", 413)["budget"][
-        "response_bytes"] == {"cap": cap, "requested": 2 * 64 * 64 * 4 + budget.FRAMING_BYTES}
+    assert _problem(c.post("/v1/instances", big), "over_budget", 413)["budget"]["response_bytes"] == {
+        "cap": cap,
+        "requested": 2 * 64 * 64 * 4 + budget.FRAMING_BYTES,
+    }
     iid = c.create("CartPole-v1", seed=0)
     c.reset(iid)
     # CartPole renders 600 x 400 frames: over the cap, and the instance goes on.
@@ -130,9 +137,11 @@ def test_stalled_requests_are_answered_408_and_closed(start_server):
     head_only = socket.create_connection(("127.0.0.1", server.port))
     head_only.sendall(b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n")
     short_body = socket.create_connection(("127.0.0.1", server.port))
-    short_body.sendall(b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n"
-                       b"Content-Type: application/json\r\nContent-Length: 100\r\n\r\n"
-                       b'{"env_id": ')
+    short_body.sendall(
+        b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+        b"Content-Type: application/json\r\nContent-Length: 100\r\n\r\n"
+        b'{"env_id": '
+    )
     # While those stall, another client is served in full.
     c = server.client()
     iid = c.create("CartPole-v1")
@@ -151,8 +160,10 @@ def test_an_endless_request_head_is_refused(start_server):
     server = start_server()
     sock = socket.create_connection(("127.0.0.1", server.port))
     # 100 x 1 KiB headers: over the 64 KiB cap on a request head.
-    sock.sendall(b"GET /v1/health HTTP/1.1\r\nHost: 127.0.0.1\r\n"
-                 + b"".join(b"X-Pad-%d: %s\r\n" % (i, b"a" * 1024) for i in range(100)))
+    sock.sendall(
+        b"GET /v1/health HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+        + b"".join(b"X-Pad-%d: %s\r\n" % (i, b"a" * 1024) for i in range(100))
+    )
     assert "65536 bytes" in _problem_of(_raw_answer(sock), 400, "invalid_request")["detail"]
     sock.close()
 
@@ -193,9 +204,10 @@ def test_shutdown_completes_while_a_worker_hangs_mid_step(start_server):
         os.kill(pid, signal.SIGSTOP)
     stepping = socket.create_connection(("127.0.0.1", server.port))
     body = b'{"action": [0]}'
-    stepping.sendall(b"POST /v1/instances/%s/step HTTP/1.1\r\nHost: 127.0.0.1\r\n"
-                     b"Content-Type: application/json\r\nContent-Length: %d\r\n\r\n%s"
-                     % (iid.encode(), len(body), body))
+    stepping.sendall(
+        b"POST /v1/instances/%s/step HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+        b"Content-Type: application/json\r\nContent-Length: %d\r\n\r\n%s" % (iid.encode(), len(body), body)
+    )
     assert server.client().ok("GET", "/v1/health") == {"status": "ok"}  # the step is in
     server.proc.send_signal(signal.SIGTERM)
     server.proc.wait(60)
@@ -208,8 +220,10 @@ def test_q_star_does_not_stall_other_clients(start_server):
     server = start_server("--q-star-max-work", str(10**10), "--shutdown-timeout", "1")
     c, other = server.client(), server.client()
     # 50 x 50 open grid, slip 0.75: at gamma 0.9999 value iteration takes minutes.
-    grid = c.create("RobotGridWorld-v0", kwargs={"rows": 50, "cols": 50, "walls": [],
-                                                 "start": [0, 0], "goal": [49, 49], "slip": 0.75})
+    grid = c.create(
+        "RobotGridWorld-v0",
+        kwargs={"rows": 50, "cols": 50, "walls": [], "start": [0, 0], "goal": [49, 49], "slip": 0.75},
+    )
     cartpole = other.create("CartPole-v1", seed=0)
     other.reset(cartpole)
     answered = threading.Event()
@@ -250,8 +264,7 @@ def test_q_star_refuses_what_it_cannot_do_in_time(client):
 
 def test_a_flood_of_idle_connections_cannot_exhaust_the_descriptors(start_server):
     # 128 descriptors: the server keeps max_connections below that (64 here).
-    server = start_server("--header-timeout", "0",
-                          command=["prlimit", "--nofile=128:128", "--", *PYTHON_SERVER])
+    server = start_server("--header-timeout", "0", command=["prlimit", "--nofile=128:128", "--", *PYTHON_SERVER])
     assert server.client().ok("GET", "/v1/info")["limits"]["max_connections"] == 64
     flood = [socket.create_connection(("127.0.0.1", server.port)) for _ in range(150)]
     # Beyond the cap each one is told so and closed, not reset, nor left hanging.
@@ -277,10 +290,15 @@ def test_a_flood_of_idle_connections_cannot_exhaust_the_descriptors(start_server
 
 def test_a_browser_simple_request_creates_nothing_and_gets_no_cors(client):
     # What a web page may send to any origin without a preflight: a text/plain POST.
-    listed = lambda: [i["instance_id"] for i in client.ok("GET", "/v1/instances")["instances"]]
+    def listed():
+        return [i["instance_id"] for i in client.ok("GET", "/v1/instances")["instances"]]
+
     before = listed()
-    r = client.post("/v1/instances", raw=b'{"env_id": "CartPole-v1"}',
-                    headers={"Content-Type": "text/plain", "Origin": "http://evil.example"})
+    r = client.post(
+        "/v1/instances",
+        raw=b'{"env_id": "CartPole-v1"}',
+        headers={"Content-Type": "text/plain", "Origin": "http://evil.example"},
+    )
     _problem(r, "unsupported_media_type", 415)
     assert not any(name.startswith("access-control-") for name in r.headers)
     assert listed() == before
@@ -291,8 +309,7 @@ def test_a_browser_simple_request_creates_nothing_and_gets_no_cors(client):
 def test_a_hung_env_call_times_out_and_its_thread_is_left_alone(start_server, tmp_path):
     # Slow-v0's step lasts until the gate file exists (plugins/plugin_envs.py).
     gate = tmp_path / "gate"
-    server = start_server("--allow", "test/Slow-v0", "--call-timeout", "1",
-                          env={"ENV_SERVER_TEST_GATE": str(gate)})
+    server = start_server("--allow", "test/Slow-v0", "--call-timeout", "1", env={"ENV_SERVER_TEST_GATE": str(gate)})
     c = server.client()
     iid = c.create("test/Slow-v0")
     c.reset(iid)

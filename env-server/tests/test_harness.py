@@ -18,13 +18,27 @@ import harness  # noqa: E402
 
 #: The shape of scripts/sb3/run.py's JSON line (numbers from a 3000-step run).
 CANNED = {
-    "system": "sb3-dqn", "algo": "dqn", "env": "CartPole-v1", "seed": 3, "steps": 3000, "episodes": 109,
-    "updates": 1024, "final_return": 163.7,
-    "evals": [{"step": 1000, "mean": 13.3, "returns": [13.0, 14.0, 13.0]},
-              {"step": 2000, "mean": 179.7, "returns": [121.0, 198.0, 220.0]},
-              {"step": 3000, "mean": 163.7, "returns": [152.0, 167.0, 172.0]}],
-    "inner_wall_s": 20.0, "import_s": 2.2, "setup_s": 1.7, "learn_s": 16.1, "eval_s": 0.5, "peak_rss_mib": 704.9,
-    "torch_num_threads": 2, "device": "cpu",
+    "system": "sb3-dqn",
+    "algo": "dqn",
+    "env": "CartPole-v1",
+    "seed": 3,
+    "steps": 3000,
+    "episodes": 109,
+    "updates": 1024,
+    "final_return": 163.7,
+    "evals": [
+        {"step": 1000, "mean": 13.3, "returns": [13.0, 14.0, 13.0]},
+        {"step": 2000, "mean": 179.7, "returns": [121.0, 198.0, 220.0]},
+        {"step": 3000, "mean": 163.7, "returns": [152.0, 167.0, 172.0]},
+    ],
+    "inner_wall_s": 20.0,
+    "import_s": 2.2,
+    "setup_s": 1.7,
+    "learn_s": 16.1,
+    "eval_s": 0.5,
+    "peak_rss_mib": 704.9,
+    "torch_num_threads": 2,
+    "device": "cpu",
     "versions": {"python": "3.11.7", "torch": "2.16.0", "stable_baselines3": "2.9.2", "gymnasium": "1.4.0"},
     "hyperparameters": {"learning_rate": 0.0023, "batch_size": 64, "policy_kwargs": {"net_arch": [256, 256]}},
 }
@@ -54,8 +68,9 @@ def run_args(name: str, sb3_python: Path) -> argparse.Namespace:
 
 
 def test_an_sb3_arm_writes_a_record_of_the_agents_shape(tmp_exp: Path, tmp_path: Path) -> None:
-    (tmp_exp / "x.toml").write_text('about = "x"\neval_seeds = [3]\n' + TASK
-                                    + 'arms = { sb3 = { sb3 = "dqn", threads = 1 } }\n')
+    (tmp_exp / "x.toml").write_text(
+        'about = "x"\neval_seeds = [3]\n' + TASK + 'arms = { sb3 = { sb3 = "dqn", threads = 1 } }\n'
+    )
     canned = tmp_path / "canned.json"
     canned.write_text(json.dumps(CANNED) + "\n")
     python = tmp_path / "python"  # stands in for the SB3 environment's interpreter
@@ -66,43 +81,70 @@ def test_an_sb3_arm_writes_a_record_of_the_agents_shape(tmp_exp: Path, tmp_path:
 
     argv = (tmp_path / "argv").read_text().split()
     assert argv[0] == str(ROOT / "scripts" / "sb3" / "run.py")
-    assert argv[1:] == ["--algo", "dqn", "--env", "CartPole-v1", "--seed", "3", "--steps", "3000",
-                        "--eval-interval", "1000", "--eval-episodes", "3", "--threads", "1"]
+    assert argv[1:] == [
+        "--algo",
+        "dqn",
+        "--env",
+        "CartPole-v1",
+        "--seed",
+        "3",
+        "--steps",
+        "3000",
+        "--eval-interval",
+        "1000",
+        "--eval-episodes",
+        "3",
+        "--threads",
+        "1",
+    ]
     rec = json.loads((tmp_path / "runs" / "x" / "cartpole-sb3-seed3.json").read_text())
     agent_rec = json.loads(next((ROOT / "docs" / "results" / "runs" / "overlap").glob("*.json")).read_text())
     # The agent's fields less its own (agent, config), SB3's in their place, and the cost of both kinds.
-    assert set(rec) == set(agent_rec) - {"agent", "config"} | {"sb3", "versions", "hyperparameters",
-                                                                "outer_wall_s", "peak_rss_mib", "env_steps_per_s"}
+    assert set(rec) == set(agent_rec) - {"agent", "config"} | {
+        "sb3",
+        "versions",
+        "hyperparameters",
+        "outer_wall_s",
+        "peak_rss_mib",
+        "env_steps_per_s",
+    }
     assert (rec["experiment"], rec["task"], rec["arm"], rec["seed"], rec["steps"]) == ("x", "cartpole", "sb3", 3, 3000)
     assert rec["sb3"] == "sb3-dqn" and rec["versions"]["stable_baselines3"] == "2.9.2"
     assert rec["command"] == ["scripts/sb3/run.py", *argv[1:]]
     assert rec["evals"] == [{**e, "success_rate": None} for e in CANNED["evals"]]
     assert rec["hyperparameters"] == CANNED["hyperparameters"]
-    assert rec["config_sha256"] == hashlib.sha256(
-        json.dumps(CANNED["hyperparameters"], sort_keys=True).encode()).hexdigest()
+    assert (
+        rec["config_sha256"]
+        == hashlib.sha256(json.dumps(CANNED["hyperparameters"], sort_keys=True).encode()).hexdigest()
+    )
     assert rec["wall_s"] == 20.0 and rec["env_steps_per_s"] == 150.0
     assert rec["outer_wall_s"] > 0 and rec["peak_rss_mib"] > 0  # the stand-in's own, measured around it
     assert harness.provenance(rec) == "SB3 2.9.2"
 
 
-def test_sb3_arms_are_skipped_without_their_interpreter(tmp_exp: Path, tmp_path: Path,
-                                                        capsys: pytest.CaptureFixture) -> None:
+def test_sb3_arms_are_skipped_without_their_interpreter(
+    tmp_exp: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     (tmp_exp / "x.toml").write_text('about = "x"\neval_seeds = [0]\n' + TASK + 'arms = { sb3 = { sb3 = "dqn" } }\n')
     assert harness.run_cmd(run_args("x", tmp_path / "missing" / "python")) == 0
     assert "skipping 1 SB3 runs" in capsys.readouterr().out
     assert not (tmp_path / "runs" / "x").exists()
 
 
-TUNED = """about = "x"
+TUNED = (
+    """about = "x"
 eval_seeds = [0, 1]
 tuning_seeds = [100, 101, 102, 103]
 [tuning]
 key = "lr"
 values = [1e-4, 3e-4, 1e-3]
 arms = ["a", "b"]
-""" + TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0") + """\
+"""
+    + TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
+    + """\
 arms = { a = ["--algo", "dqn"], b = ["--algo", "bt-dqn"], c = ["--algo", "per-dqn"] }
 """
+)
 #: Per arm and value, each tuning seed's evaluation means (random 0, reference 100: AUC = mean / 100).
 #: a: 1e-4 has the best final return, 1e-3 the best mean AUC (one outlier seed), 3e-4 the best IQM
 #: of AUC; b: 1e-4 and 1e-3 tie.
@@ -121,8 +163,9 @@ def write_tuning_records(exp: dict) -> None:
         for seed, means in zip(exp["tuning_seeds"], curves, strict=True):
             path = harness.tuning_path("x", exp, "cartpole", arm, v, seed)
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps({"evals": [{"step": 1000 * (i + 1), "mean": m} for i, m in enumerate(means)],
-                                        "wall_s": 1.0}))
+            path.write_text(
+                json.dumps({"evals": [{"step": 1000 * (i + 1), "mean": m} for i, m in enumerate(means)], "wall_s": 1.0})
+            )
 
 
 def test_the_tuning_rule_takes_the_best_iqm_of_auc_and_the_earlier_value_of_a_tie(tmp_exp: Path) -> None:
@@ -157,8 +200,9 @@ lines.append({{"kind": "timing", "step": 3000, "wall_s": 1.5}})
 """
 
 
-def test_run_evaluates_each_tuned_arm_with_its_chosen_value(tmp_exp: Path, tmp_path: Path,
-                                                             capsys: pytest.CaptureFixture) -> None:
+def test_run_evaluates_each_tuned_arm_with_its_chosen_value(
+    tmp_exp: Path, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     (tmp_exp / "x.toml").write_text(TUNED)
     exp = harness.load("x")
     write_tuning_records(exp)
@@ -187,32 +231,45 @@ def test_run_evaluates_each_tuned_arm_with_its_chosen_value(tmp_exp: Path, tmp_p
         harness.report_lines("x")
 
 
-@pytest.mark.parametrize(("arm", "key", "message"), [
-    ('["--algo", "dqn", "--set", "lr=0.1"]', "lr", "already sets lr, the tuning key"),
-    ('["--lr", "0.1"]', "lr", "already sets lr, the tuning key"),
-    ('["--batch-size=32"]', "batch_size", "already sets batch_size, the tuning key"),
-    ('{ sb3 = "dqn" }', "lr", "is an SB3 arm"),
-    ('["--algo", "dqn"]', "eval_interval", "the harness sets eval_interval itself"),
-])
+@pytest.mark.parametrize(
+    ("arm", "key", "message"),
+    [
+        ('["--algo", "dqn", "--set", "lr=0.1"]', "lr", "already sets lr, the tuning key"),
+        ('["--lr", "0.1"]', "lr", "already sets lr, the tuning key"),
+        ('["--batch-size=32"]', "batch_size", "already sets batch_size, the tuning key"),
+        ('{ sb3 = "dqn" }', "lr", "is an SB3 arm"),
+        ('["--algo", "dqn"]', "eval_interval", "the harness sets eval_interval itself"),
+    ],
+)
 def test_a_tuning_key_an_arm_sets_is_refused(tmp_exp: Path, arm: str, key: str, message: str) -> None:
-    (tmp_exp / "x.toml").write_text(f'about = "x"\neval_seeds = [0]\ntuning_seeds = [100]\n'
-                                    f'[tuning]\nkey = "{key}"\nvalues = [1, 2]\narms = ["a"]\n'
-                                    + TASK + f"arms = {{ a = {arm}, b = [\"--set\", \"{key}=1\"] }}\n")
+    (tmp_exp / "x.toml").write_text(
+        f'about = "x"\neval_seeds = [0]\ntuning_seeds = [100]\n'
+        f'[tuning]\nkey = "{key}"\nvalues = [1, 2]\narms = ["a"]\n'
+        + TASK
+        + f'arms = {{ a = {arm}, b = ["--set", "{key}=1"] }}\n'
+    )
     with pytest.raises(SystemExit, match=message):
         harness.load("x")
 
 
 def test_the_aggregate_across_tasks_needs_the_same_seeds_everywhere(tmp_exp: Path) -> None:
     task = TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
-    (tmp_exp / "x.toml").write_text('about = "x"\neval_seeds = [0, 1]\n[compare]\nb = "a"\n'
-                                    + task + 'arms = { a = [], b = [] }\n'
-                                    + task.replace("cartpole", "other") + 'arms = { a = [], b = [] }\n')
+    (tmp_exp / "x.toml").write_text(
+        'about = "x"\neval_seeds = [0, 1]\n[compare]\nb = "a"\n'
+        + task
+        + "arms = { a = [], b = [] }\n"
+        + task.replace("cartpole", "other")
+        + "arms = { a = [], b = [] }\n"
+    )
     for task, arm, seed in harness.runs(harness.load("x")):
         path = harness.record_path("x", task, arm, seed)
         path.parent.mkdir(parents=True, exist_ok=True)
         mean = {"a": 20.0, "b": 60.0}[arm] + seed
-        path.write_text(json.dumps({"evals": [{"step": 1000, "mean": mean}], "wall_s": 2.0,
-                                    "agent": "agent 0.0.0 (commit test123)"}))
+        path.write_text(
+            json.dumps(
+                {"evals": [{"step": 1000, "mean": mean}], "wall_s": 2.0, "agent": "agent 0.0.0 (commit test123)"}
+            )
+        )
 
     page = harness.report_lines("x")
     assert "| b | 0.605 [0.600, 0.610] | 0.605 [0.600, 0.610] | 0.605 [0.600, 0.610] | 0.605 [0.600, 0.610] |" in page
@@ -230,22 +287,32 @@ def test_the_aggregate_across_tasks_needs_the_same_seeds_everywhere(tmp_exp: Pat
     assert harness.shared(harness.load("x"), "x") == (["a"], ["cartpole", "other"], [0], False)
 
 
-def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(tmp_exp: Path, tmp_path: Path,
-                                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
+    tmp_exp: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     task = TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
-    (tmp_exp / "e.toml").write_text('about = "e"\neval_seeds = [0, 1]\n' + task + 'arms = { dqn = [], bt = [] }\n')
+    (tmp_exp / "e.toml").write_text('about = "e"\neval_seeds = [0, 1]\n' + task + "arms = { dqn = [], bt = [] }\n")
     for arm, level in (("dqn", 20.0), ("bt", 40.0)):
         for seed in (0, 1):
             path = harness.record_path("e", "cartpole", arm, seed)
             path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(json.dumps({"evals": [{"step": 1000, "mean": level + seed}], "wall_s": 1.0,
-                                        "agent": "agent 0.0.0 (commit abc1234)"}))
+            path.write_text(
+                json.dumps(
+                    {
+                        "evals": [{"step": 1000, "mean": level + seed}],
+                        "wall_s": 1.0,
+                        "agent": "agent 0.0.0 (commit abc1234)",
+                    }
+                )
+            )
     spec = tmp_path / "headline.toml"
-    spec.write_text('[paper]\ndiscrete = 0.28\ncontinuous = 0.78\n'
-                    '[[tasks]]\nlabel = "CartPole-v1"\nfamily = "discrete"\nexperiment = "e"\ntask = "cartpole"\n'
-                    'base = "dqn"\nbt = "bt"\n'
-                    '[[tasks]]\nlabel = "LunarLander-v3"\nfamily = "discrete"\nexperiment = "nothing-yet"\n'
-                    'task = "lunarlander"\nbase = "dqn"\nbt = "bt"\n')
+    spec.write_text(
+        "[paper]\ndiscrete = 0.28\ncontinuous = 0.78\n"
+        '[[tasks]]\nlabel = "CartPole-v1"\nfamily = "discrete"\nexperiment = "e"\ntask = "cartpole"\n'
+        'base = "dqn"\nbt = "bt"\n'
+        '[[tasks]]\nlabel = "LunarLander-v3"\nfamily = "discrete"\nexperiment = "nothing-yet"\n'
+        'task = "lunarlander"\nbase = "dqn"\nbt = "bt"\n'
+    )
     monkeypatch.setattr(harness, "HEADLINE", spec)
     results = tmp_path / "RESULTS.md"
     results.write_text("# Results\n\n<!-- headline:begin -->\nstale\n<!-- headline:end -->\n\nThe rest.\n")
@@ -256,8 +323,9 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(tmp_
     assert text.endswith("<!-- headline:end -->\n\nThe rest.\n")
     rows = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
     # IQM of AUC: dqn 0.205, bt 0.405 (two seeds: the plain mean); (0.405 - 0.205) / 0.205 = +98%.
-    assert rows["CartPole-v1"].startswith("| CartPole-v1 | dqn | bt | 0.205 [0.200, 0.210] | 0.405 [0.400, 0.410] "
-                                          "| +98% [")
+    assert rows["CartPole-v1"].startswith(
+        "| CartPole-v1 | dqn | bt | 0.205 [0.200, 0.210] | 0.405 [0.400, 0.410] | +98% ["
+    )
     assert rows["CartPole-v1"].endswith("| 1.00 [1.00, 1.00] | 0, 1 | abc1234 | |")
     assert rows["LunarLander-v3"] == "| LunarLander-v3 | dqn | bt | not run yet | | | | | | |"
     assert rows["**discrete: 1 of 2 tasks**"].endswith("| 0, 1 | abc1234 | +28% |")

@@ -22,9 +22,8 @@ import schemathesis
 import schemathesis.checks as st_checks
 import urllib3
 import yaml
-from hypothesis import HealthCheck, settings
-
 from conftest import Server
+from hypothesis import HealthCheck, settings
 
 ROOT = Path(__file__).resolve().parents[2]
 OPENAPI = ROOT / "protocol" / "openapi.yaml"
@@ -52,10 +51,16 @@ GENERATION = settings(
 
 # ------------------------------------------------------------------ server
 
+
 @pytest.fixture(scope="module")
 def server():
-    server = Server(*[a for env_id in PLUGIN_ENVS for a in ("--allow", env_id)],
-                    "--max-instances", str(MAX_INSTANCES), "--max-body-bytes", str(MAX_BODY))
+    server = Server(
+        *[a for env_id in PLUGIN_ENVS for a in ("--allow", env_id)],
+        "--max-instances",
+        str(MAX_INSTANCES),
+        "--max-body-bytes",
+        str(MAX_BODY),
+    )
     yield server.url
     server.stop()
     # a 500 is reported by the checks; the server's log of an internal error helps to read it
@@ -74,8 +79,9 @@ def _json(response) -> dict:
 
 
 def _create(http, body: dict) -> str:
-    response = http.request("POST", "/v1/instances", body=orjson.dumps(body),
-                            headers={"Content-Type": "application/json"})
+    response = http.request(
+        "POST", "/v1/instances", body=orjson.dumps(body), headers={"Content-Type": "application/json"}
+    )
     assert response.status == 201, response.data
     return _json(response)["instance_id"]
 
@@ -253,15 +259,15 @@ def test_schemas_accept_and_reject(validate):
     validate("Tensor", {"dtype": "float32", "shape": [4], "data": [0.01, -0.2, "inf", 0.0]})
     validate("Tensor", {"dtype": "uint8", "shape": [2, 2], "b64": "AAECAw=="})
     for bad in (
-        {"dtype": "uint8", "shape": [1], "data": [1], "b64": "AQ=="},   # both forms
-        {"dtype": "uint8", "shape": [1]},                                # neither
-        {"dtype": "uint8", "shape": [1], "data": [256]},                 # out of range
-        {"dtype": "int64", "shape": [1], "data": ["inf"]},               # non-finite int
-        {"dtype": "bool", "shape": [1], "data": [1]},                    # bool as number
+        {"dtype": "uint8", "shape": [1], "data": [1], "b64": "AQ=="},  # both forms
+        {"dtype": "uint8", "shape": [1]},  # neither
+        {"dtype": "uint8", "shape": [1], "data": [256]},  # out of range
+        {"dtype": "int64", "shape": [1], "data": ["inf"]},  # non-finite int
+        {"dtype": "bool", "shape": [1], "data": [1]},  # bool as number
         {"dtype": "float32", "shape": [1], "data": ["Infinity"]},
         {"dtype": "float32", "shape": [-1], "data": []},
         {"dtype": "complex64", "shape": [], "data": [1]},
-        {"dtype": "uint8", "shape": [1], "b64": "AQ"},                   # no padding
+        {"dtype": "uint8", "shape": [1], "b64": "AQ"},  # no padding
     ):
         with pytest.raises(AssertionError):
             validate("Tensor", bad)
@@ -270,11 +276,28 @@ def test_schemas_accept_and_reject(validate):
     with pytest.raises(AssertionError):
         validate("Space", {"type": "box", "shape": [1], "dtype": "float32"})
     with pytest.raises(AssertionError):  # an extra member of another code
-        validate("Problem", {"type": "urn:env-server:problem:not_found", "title": "Not found",
-                             "status": 404, "code": "not_found", "detail": "x", "env_id": "y"})
+        validate(
+            "Problem",
+            {
+                "type": "urn:env-server:problem:not_found",
+                "title": "Not found",
+                "status": 404,
+                "code": "not_found",
+                "detail": "x",
+                "env_id": "y",
+            },
+        )
     with pytest.raises(AssertionError):  # status of another code
-        validate("Problem", {"type": "urn:env-server:problem:not_found", "title": "Not found",
-                             "status": 400, "code": "not_found", "detail": "x"})
+        validate(
+            "Problem",
+            {
+                "type": "urn:env-server:problem:not_found",
+                "title": "Not found",
+                "status": 400,
+                "code": "not_found",
+                "detail": "x",
+            },
+        )
 
 
 def _problem(response, validate, code: str) -> dict:
@@ -316,8 +339,7 @@ def test_a_host_not_answered_is_misdirected(http, validate):
 
 def test_a_body_not_sent_as_json_is_unsupported(http, validate):
     for headers in ({"Content-Type": "text/plain"}, {}):
-        response = http.request("POST", "/v1/instances", body=b'{"env_id": "CartPole-v1"}',
-                                headers=headers)
+        response = http.request("POST", "/v1/instances", body=b'{"env_id": "CartPole-v1"}', headers=headers)
         assert response.status == 415, headers
         _problem(response, validate, "unsupported_media_type")
 
@@ -351,8 +373,7 @@ def test_info_and_health(call):
 
 
 def test_create_problems(call):
-    body = call("POST", "/v1/instances", 422,
-                body={"env_id": "CartPole-v1", "kwargs": {"no_such_kwarg": 1}}).json()
+    body = call("POST", "/v1/instances", 422, body={"env_id": "CartPole-v1", "kwargs": {"no_such_kwarg": 1}}).json()
     assert body["code"] == "invalid_kwargs" and body["field"]
     body = call("POST", "/v1/instances", 400, body={"env_id": "CartPole-v1", "colour": 1}).json()
     assert body["field"] == "colour"
@@ -362,29 +383,32 @@ def test_create_problems(call):
 def test_single_episode_lifecycle(call, http):
     with _instance(call, {"env_id": "CartPole-v1", "seed": 3, "tensor_encoding": "base64"}) as (created, ids):
         assert created["status"] == "needs_reset" and created["vectorization"] == "none"
-        assert call("POST", "/v1/instances/{instance_id}/step", 409, path_parameters=ids,
-                    body={"action": 0}).json()["code"] == "not_reset"
-        reset = call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids,
-                     body={"seed": 3}).json()
+        assert (
+            call("POST", "/v1/instances/{instance_id}/step", 409, path_parameters=ids, body={"action": 0}).json()[
+                "code"
+            ]
+            == "not_reset"
+        )
+        reset = call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={"seed": 3}).json()
         assert "b64" in reset["observation"]
-        bad = call("POST", "/v1/instances/{instance_id}/step", 422, path_parameters=ids,
-                   body={"action": 2}).json()
+        bad = call("POST", "/v1/instances/{instance_id}/step", 422, path_parameters=ids, body={"action": 2}).json()
         assert bad["reason"] == "out_of_bounds" and bad["space"]["type"] == "discrete"
         for _ in range(600):
-            step = call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids,
-                        body={"action": 1}).json()
+            step = call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids, body={"action": 1}).json()
             if step["terminated"] or step["truncated"]:
                 break
         assert step["terminated"]
-        assert call("POST", "/v1/instances/{instance_id}/step", 409, path_parameters=ids,
-                    body={"action": 1}).json()["code"] == "episode_ended"
+        assert (
+            call("POST", "/v1/instances/{instance_id}/step", 409, path_parameters=ids, body={"action": 1}).json()[
+                "code"
+            ]
+            == "episode_ended"
+        )
         frame = call("GET", "/v1/instances/{instance_id}/render", 200, path_parameters=ids).json()["frame"]
         h, w, c = frame["shape"]
         assert len(base64.b64decode(frame["b64"])) == h * w * c
-        call("GET", "/v1/instances/{instance_id}/q_star", 422, path_parameters=ids,
-             query={"gamma": 0.9})
-        call("GET", "/v1/instances/{instance_id}/q_star", 400, path_parameters=ids,
-             query={"gamma": 1.0})
+        call("GET", "/v1/instances/{instance_id}/q_star", 422, path_parameters=ids, query={"gamma": 0.9})
+        call("GET", "/v1/instances/{instance_id}/q_star", 400, path_parameters=ids, query={"gamma": 1.0})
         listed = call("GET", "/v1/instances", 200).json()["instances"]
         assert created["instance_id"] in [i["instance_id"] for i in listed]
     call("DELETE", "/v1/instances/{instance_id}", 404, path_parameters=ids)
@@ -393,8 +417,9 @@ def test_single_episode_lifecycle(call, http):
 
 def test_refused_reset_options_leave_the_instance_usable(call):
     with _instance(call, {"env_id": "CartPole-v1", "seed": 2}) as (created, ids):
-        body = call("POST", "/v1/instances/{instance_id}/reset", 422, path_parameters=ids,
-                    body={"options": {"low": "abc"}}).json()
+        body = call(
+            "POST", "/v1/instances/{instance_id}/reset", 422, path_parameters=ids, body={"options": {"low": "abc"}}
+        ).json()
         assert body["code"] == "invalid_options" and body["field"] == "options"
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
         call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids, body={"action": 1})
@@ -404,14 +429,13 @@ def test_vector_instance(call):
     body = {"env_id": "CartPole-v1", "num_envs": 3, "vectorization": "sync", "tensor_encoding": "json"}
     with _instance(call, body) as (created, ids):
         assert created["num_envs"] == 3 and created["vectorization"] == "sync"
-        call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids,
-             body={"seed": [1, None, 3]})
-        call("POST", "/v1/instances/{instance_id}/reset", 400, path_parameters=ids,
-             body={"seed": [1, 2]})
+        call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={"seed": [1, None, 3]})
+        call("POST", "/v1/instances/{instance_id}/reset", 400, path_parameters=ids, body={"seed": [1, 2]})
         autoreset_seen = False
         for _ in range(40):
-            step = call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids,
-                        body={"action": [1, 1, 1]}).json()
+            step = call(
+                "POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids, body={"action": [1, 1, 1]}
+            ).json()
             assert step["reward"]["shape"] == [3]
             autoreset_seen |= any(step["autoreset"])
         assert autoreset_seen
@@ -422,8 +446,7 @@ def test_vector_instance(call):
 def test_grid_world_q_star(call):
     with _instance(call, {"env_id": "RobotGridWorld-v0"}) as (created, ids):
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
-        q = call("GET", "/v1/instances/{instance_id}/q_star", 200, path_parameters=ids,
-                 query={"gamma": 0.9}).json()
+        q = call("GET", "/v1/instances/{instance_id}/q_star", 200, path_parameters=ids, query={"gamma": 0.9}).json()
         states, actions = q["q"]["shape"]
         assert actions == len(q["actions"]) and len(q["terminal"]) == states
         assert q["cells"]["shape"] == [states, 2] and q["observations"]["shape"][0] == states
@@ -433,8 +456,9 @@ def test_dm_control_instance(call):
     with _instance(call, {"env_id": "dm_control/reacher/easy", "seed": 0}) as (created, ids):
         assert created["observation_space"]["type"] == "dict"
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
-        step = call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids,
-                    body={"action": [0.1, -0.1]}).json()
+        step = call(
+            "POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids, body={"action": [0.1, -0.1]}
+        ).json()
         assert "discount" in step["info"]
 
 
@@ -457,10 +481,17 @@ def test_token(validate):
     try:
         http = urllib3.connection_from_url(url)
         assert http.request("GET", "/v1/health").status == 200
-        for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": TOKEN},
-                        {"Authorization": f"Basic {TOKEN}"}, {"Authorization": f"Bearer{TOKEN}"},
-                        {"Authorization": f"Bearer {TOKEN[:-1]}"}, {"Authorization": "Bearer"},
-                        {"Authorization": f"Bearer {TOKEN}x"}, {"Authorization": f"Bearer x{TOKEN}"}):
+        for headers in (
+            {},
+            {"Authorization": "Bearer wrong"},
+            {"Authorization": TOKEN},
+            {"Authorization": f"Basic {TOKEN}"},
+            {"Authorization": f"Bearer{TOKEN}"},
+            {"Authorization": f"Bearer {TOKEN[:-1]}"},
+            {"Authorization": "Bearer"},
+            {"Authorization": f"Bearer {TOKEN}x"},
+            {"Authorization": f"Bearer x{TOKEN}"},
+        ):
             response = http.request("GET", "/v1/info", headers=headers)
             assert response.status == 401, headers
             assert response.headers["www-authenticate"].startswith("Bearer")
@@ -478,37 +509,55 @@ def test_token(validate):
 def test_every_space_kind(call):
     spec = call("GET", "/v1/envs/{env_id}", 200, path_parameters={"env_id": "test/Spaces-v0"}).json()
     assert list(spec["observation_space"]["spaces"]) == [
-        "z_discrete", "box", "multi_discrete", "multi_binary", "tuple"]  # key order kept
+        "z_discrete",
+        "box",
+        "multi_discrete",
+        "multi_binary",
+        "tuple",
+    ]  # key order kept
     for encoding in ("auto", "json", "base64"):
         with _instance(call, {"env_id": "test/Spaces-v0", "tensor_encoding": encoding}) as (created, ids):
             call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={"seed": 0})
-            action = [2, [0.5, -0.5], {"dtype": "int64", "shape": [2], "data": [1, 2]},
-                      {"dtype": "int8", "shape": [2], "b64": "AAE="}, {"arm": [1.5], "grip": 1}]
-            step = call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids,
-                        body={"action": action}).json()
+            action = [
+                2,
+                [0.5, -0.5],
+                {"dtype": "int64", "shape": [2], "data": [1, 2]},
+                {"dtype": "int8", "shape": [2], "b64": "AAE="},
+                {"arm": [1.5], "grip": 1},
+            ]
+            step = call(
+                "POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids, body={"action": action}
+            ).json()
             assert step["reward"] == 2.0
-            bad = call("POST", "/v1/instances/{instance_id}/step", 422, path_parameters=ids,
-                       body={"action": action[:4] + [{"arm": [2.5], "grip": 1}]}).json()
+            bad = call(
+                "POST",
+                "/v1/instances/{instance_id}/step",
+                422,
+                path_parameters=ids,
+                body={"action": action[:4] + [{"arm": [2.5], "grip": 1}]},
+            ).json()
             assert bad["field"] == "action[4].arm[0]" and bad["reason"] == "out_of_bounds"
             assert bad["space"]["type"] == "box"
     with _instance(call, {"env_id": "test/Spaces-v0", "num_envs": 2}) as (created, ids):
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={"seed": 0})
-        batched = [{"dtype": "int64", "shape": [2], "data": [0, 1]}, [[0.5, -0.5], [0.0, 0.0]],
-                   [[1, 2], [0, 0]], [[0, 1], [1, 1]], {"arm": [[1.5], [0.0]], "grip": [1, 0]}]
+        batched = [
+            {"dtype": "int64", "shape": [2], "data": [0, 1]},
+            [[0.5, -0.5], [0.0, 0.0]],
+            [[1, 2], [0, 0]],
+            [[0, 1], [1, 1]],
+            {"arm": [[1.5], [0.0]], "grip": [1, 0]},
+        ]
         for _ in range(4):  # through the autoreset after 3 steps
-            call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids,
-                 body={"action": batched})
+            call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids, body={"action": batched})
 
 
 def test_env_errors_break_only_their_instance(call):
     with _instance(call, {"env_id": "test/Raising-v0"}) as (created, ids):
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
-        step = call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids,
-                    body={"action": 0}).json()
+        step = call("POST", "/v1/instances/{instance_id}/step", 200, path_parameters=ids, body={"action": 0}).json()
         assert step["info"]["note"] == "fine" and step["info"]["count"] == 3
         assert step["info"]["array"]["shape"] == [3] and isinstance(step["info"]["obj"], str)
-        body = call("POST", "/v1/instances/{instance_id}/step", 500, path_parameters=ids,
-                    body={"action": 1}).json()
+        body = call("POST", "/v1/instances/{instance_id}/step", 500, path_parameters=ids, body={"action": 1}).json()
         assert body["code"] == "env_error" and body["instance_id"] == ids["instance_id"]
         assert call("GET", "/v1/instances/{instance_id}", 200, path_parameters=ids).json()["status"] == "broken"
         for method, path, kwargs in (
@@ -519,5 +568,4 @@ def test_env_errors_break_only_their_instance(call):
             assert call(method, path, 409, path_parameters=ids, **kwargs).json()["code"] == "instance_broken"
     with _instance(call, {"env_id": "test/Raising-v0"}) as (created, ids):
         call("POST", "/v1/instances/{instance_id}/reset", 200, path_parameters=ids, body={})
-        assert call("GET", "/v1/instances/{instance_id}/render", 500,
-                    path_parameters=ids).json()["code"] == "env_error"
+        assert call("GET", "/v1/instances/{instance_id}/render", 500, path_parameters=ids).json()["code"] == "env_error"

@@ -11,13 +11,20 @@ import threading
 import time
 
 import pytest
-
 from conftest import Server, alive, descendants, env_path
 
 
 def test_token_from_the_environment_and_small_limits(start_server):
-    server = start_server("--max-instances", "2", "--max-body-bytes", "300", "--debug",
-                          "--allow", "test/Raising-v0", env={"ENV_SERVER_TOKEN": "s3cret"})
+    server = start_server(
+        "--max-instances",
+        "2",
+        "--max-body-bytes",
+        "300",
+        "--debug",
+        "--allow",
+        "test/Raising-v0",
+        env={"ENV_SERVER_TOKEN": "s3cret"},
+    )
     anonymous, wrong, good = server.client(), server.client("nope"), server.client("s3cret")
     assert anonymous.get("/v1/health").status == 200
     for c in (anonymous, wrong):
@@ -60,8 +67,9 @@ def test_token_from_the_environment_and_small_limits(start_server):
 def test_idle_instances_are_reaped_and_used_ones_kept(start_server, tmp_path):
     allow = tmp_path / "allow.txt"
     allow.write_text("# extra ids\ntest/Hid*   # a pattern\n\n")
-    server = start_server("--idle-timeout", "0.6", "--token", "flag-token",
-                          "--allowlist-file", str(allow), "--allow", "Acrobot-v1")
+    server = start_server(
+        "--idle-timeout", "0.6", "--token", "flag-token", "--allowlist-file", str(allow), "--allow", "Acrobot-v1"
+    )
     c = server.client("flag-token")
     assert c.ok("GET", "/v1/info")["limits"]["idle_timeout_s"] == 0.6
     ids = {e["id"] for e in c.ok("GET", "/v1/envs")["envs"]}
@@ -86,14 +94,31 @@ def test_idle_instances_are_reaped_and_used_ones_kept(start_server, tmp_path):
 
 
 def test_allow_host_admits_names_and_name_port_pairs(start_server):
-    server = start_server("--allow-host", "gpu-box", "--allow-host", "Lab.Example:9000",
-                          "--allow-host", "::2", "--token", "t0ken",
-                          env={"ENV_SERVER_ALLOW_HOSTS": "env.example, other.example:1"})
+    server = start_server(
+        "--allow-host",
+        "gpu-box",
+        "--allow-host",
+        "Lab.Example:9000",
+        "--allow-host",
+        "::2",
+        "--token",
+        "t0ken",
+        env={"ENV_SERVER_ALLOW_HOSTS": "env.example, other.example:1"},
+    )
     c = server.client("t0ken")
-    for host, status in (("gpu-box", 200), ("GPU-BOX:8000", 200), ("lab.example:9000", 200),
-                         ("lab.example:9001", 421), ("lab.example", 421), ("[::2]:5", 200),
-                         ("env.example", 200), ("other.example:1", 200), ("other.example", 421),
-                         ("localhost", 200), ("evil.example", 421)):
+    for host, status in (
+        ("gpu-box", 200),
+        ("GPU-BOX:8000", 200),
+        ("lab.example:9000", 200),
+        ("lab.example:9001", 421),
+        ("lab.example", 421),
+        ("[::2]:5", 200),
+        ("env.example", 200),
+        ("other.example:1", 200),
+        ("other.example", 421),
+        ("localhost", 200),
+        ("evil.example", 421),
+    ):
         r = c.get("/v1/info", headers={"Host": host})
         assert r.status == status, (host, r)
     # The Host comes first: a stranger learns nothing, not even that a token is needed.
@@ -101,12 +126,22 @@ def test_allow_host_admits_names_and_name_port_pairs(start_server):
     assert (r.status, r.json["code"]) == (421, "host_not_allowed")
 
 
-@pytest.mark.parametrize("flags, env", [(["--allow-host", "a:b"], {}),
-                                        (["--allow-host", "x:1:y"], {}),
-                                        ([], {"ENV_SERVER_ALLOW_HOSTS": "ok.example,[::1"})])
+@pytest.mark.parametrize(
+    "flags, env",
+    [
+        (["--allow-host", "a:b"], {}),
+        (["--allow-host", "x:1:y"], {}),
+        ([], {"ENV_SERVER_ALLOW_HOSTS": "ok.example,[::1"}),
+    ],
+)
 def test_a_malformed_allowed_host_is_refused_at_start(flags, env):
-    done = subprocess.run([sys.executable, "-m", "env_server", "serve", "--port", "0", *flags],
-                          capture_output=True, text=True, timeout=60, env={**os.environ, **env})
+    done = subprocess.run(
+        [sys.executable, "-m", "env_server", "serve", "--port", "0", *flags],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env={**os.environ, **env},
+    )
     assert done.returncode != 0 and done.stdout == ""
     assert "--allow-host" in done.stderr or "ENV_SERVER_ALLOW_HOSTS" in done.stderr
 
@@ -115,9 +150,24 @@ def _serve(*args: str, token: str | None = None, env: dict[str, str] | None = No
     env = {**{k: v for k, v in os.environ.items() if not k.startswith("ENV_SERVER_")}, **(env or {})}
     if token:
         env["ENV_SERVER_TOKEN"] = token
-    return subprocess.Popen([sys.executable, "-m", "env_server", "serve", "--port", "0",
-                             "--exit-with-parent", "--log-level", "warning", *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "env_server",
+            "serve",
+            "--port",
+            "0",
+            "--exit-with-parent",
+            "--log-level",
+            "warning",
+            *args,
+        ],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
 
 
 def _first_line(proc: subprocess.Popen) -> str:
@@ -152,11 +202,14 @@ def test_a_non_loopback_bind_without_a_token_is_refused():
     assert "ENV_SERVER_TOKEN" in err and "--insecure-no-token" in err
 
 
-@pytest.mark.parametrize("args, token, warned", [
-    (["--host", "0.0.0.0", "--insecure-no-token"], None, True),
-    (["--host", "0.0.0.0"], "s3cret", False),
-    (["--host", "127.0.0.2"], None, False),  # all of 127/8 is loopback
-])
+@pytest.mark.parametrize(
+    "args, token, warned",
+    [
+        (["--host", "0.0.0.0", "--insecure-no-token"], None, True),
+        (["--host", "0.0.0.0"], "s3cret", False),
+        (["--host", "127.0.0.2"], None, False),  # all of 127/8 is loopback
+    ],
+)
 def test_a_non_loopback_bind_serves_with_a_token_or_the_insecure_flag(args, token, warned):
     proc = _serve(*args, token=token)
     try:
@@ -164,8 +217,7 @@ def test_a_non_loopback_bind_serves_with_a_token_or_the_insecure_flag(args, toke
         address = args[1]
         assert line.startswith(f"env-server listening on http://{address}:"), line
         port = int(line.rsplit(":", 1)[1])
-        conn = http.client.HTTPConnection("127.0.0.2" if address == "127.0.0.2" else "127.0.0.1",
-                                          port, timeout=30)
+        conn = http.client.HTTPConnection("127.0.0.2" if address == "127.0.0.2" else "127.0.0.1", port, timeout=30)
         conn.request("GET", "/v1/info", headers={"Authorization": f"Bearer {token}"} if token else {})
         response = conn.getresponse()
         assert response.status == 200, response.read()  # 127.0.0.2: its --host is a Host answered
@@ -271,8 +323,9 @@ def test_exit_with_parent_and_a_fixed_port():
         print(p.pid, p.stdout.readline().strip(), flush=True)
     """)
     # The server's stderr must not hold a pipe of ours open: it outlives the launcher.
-    out = subprocess.run([sys.executable, "-c", launcher], stdout=subprocess.PIPE,
-                         stderr=subprocess.DEVNULL, text=True, timeout=60).stdout.split(maxsplit=1)
+    out = subprocess.run(
+        [sys.executable, "-c", launcher], stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, timeout=60
+    ).stdout.split(maxsplit=1)
     pid, line = int(out[0]), out[1].strip()
     assert line == f"env-server listening on http://127.0.0.1:{port}"
     deadline = time.monotonic() + 10
@@ -282,17 +335,39 @@ def test_exit_with_parent_and_a_fixed_port():
 
 
 def test_help_explains_the_flags():
-    out = subprocess.run([sys.executable, "-m", "env_server", "serve", "--help"],
-                         capture_output=True, text=True, timeout=60).stdout
-    for flag in ("--host", "--port", "--token", "--allow", "--allow-host", "--allowlist-file",
-                 "--insecure-no-token",
-                 "--max-instances", "ENV_SERVER_ALLOW_HOSTS",
-                 "--max-body-bytes", "--max-num-envs", "--idle-timeout", "--debug",
-                 "--exit-with-parent", "--log-level", "ENV_SERVER_PLUGINS", "ENV_SERVER_TOKEN",
-                 "--max-observation-bytes", "--max-worker-processes", "--max-response-bytes",
-                 "--q-star-max-work", "--call-timeout", "--env-threads", "--header-timeout",
-                 "--body-timeout", "--keep-alive-timeout", "--max-connections",
-                 "--shutdown-timeout"):
+    out = subprocess.run(
+        [sys.executable, "-m", "env_server", "serve", "--help"], capture_output=True, text=True, timeout=60
+    ).stdout
+    for flag in (
+        "--host",
+        "--port",
+        "--token",
+        "--allow",
+        "--allow-host",
+        "--allowlist-file",
+        "--insecure-no-token",
+        "--max-instances",
+        "ENV_SERVER_ALLOW_HOSTS",
+        "--max-body-bytes",
+        "--max-num-envs",
+        "--idle-timeout",
+        "--debug",
+        "--exit-with-parent",
+        "--log-level",
+        "ENV_SERVER_PLUGINS",
+        "ENV_SERVER_TOKEN",
+        "--max-observation-bytes",
+        "--max-worker-processes",
+        "--max-response-bytes",
+        "--q-star-max-work",
+        "--call-timeout",
+        "--env-threads",
+        "--header-timeout",
+        "--body-timeout",
+        "--keep-alive-timeout",
+        "--max-connections",
+        "--shutdown-timeout",
+    ):
         assert flag in out
 
 

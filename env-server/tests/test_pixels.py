@@ -1,10 +1,9 @@
 import gymnasium
 import numpy as np
 import pytest
-from gymnasium import spaces
-
 from env_server import catalog, errors
 from env_server.catalog import ObservationConfig
+from gymnasium import spaces
 
 
 class NoRender(gymnasium.Env):
@@ -29,13 +28,16 @@ def make(env_id, **observation):
     return entry.make(entry.validate_kwargs({}), ObservationConfig(**observation))
 
 
-@pytest.mark.parametrize("observation, shape", [
-    ({}, (84, 84, 3)),
-    ({"width": 64, "height": 48}, (48, 64, 3)),
-    ({"grayscale": True}, (84, 84)),
-    ({"frame_stack": 4}, (4, 84, 84, 3)),
-    ({"grayscale": True, "frame_stack": 3}, (3, 84, 84)),
-])
+@pytest.mark.parametrize(
+    "observation, shape",
+    [
+        ({}, (84, 84, 3)),
+        ({"width": 64, "height": 48}, (48, 64, 3)),
+        ({"grayscale": True}, (84, 84)),
+        ({"frame_stack": 4}, (4, 84, 84, 3)),
+        ({"grayscale": True, "frame_stack": 3}, (3, 84, 84)),
+    ],
+)
 def test_pixel_shapes(observation, shape):
     env = make("CartPole-v1", mode="pixels", **observation)
     assert env.observation_space == spaces.Box(0, 255, shape, np.uint8)

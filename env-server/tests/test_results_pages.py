@@ -22,8 +22,9 @@ REPORTED = [d.stem for d in DEFS if (ROOT / "docs" / "results" / f"{d.stem}.md")
 @pytest.mark.parametrize("name", REPORTED)
 def test_the_page_regenerates_from_its_records(name: str, tmp_path: Path) -> None:
     out = tmp_path / f"{name}.md"
-    subprocess.run([sys.executable, str(HARNESS), "report", name, "--out", str(out)],
-                   check=True, capture_output=True, text=True)
+    subprocess.run(
+        [sys.executable, str(HARNESS), "report", name, "--out", str(out)], check=True, capture_output=True, text=True
+    )
     committed = (ROOT / "docs" / "results" / f"{name}.md").read_text()
     assert out.read_text() == committed, f"docs/results/{name}.md does not match its records"
     figures = re.findall(r"!\[[^]]*\]\(([^)]+)\)", committed)
@@ -65,7 +66,8 @@ def test_the_headline_of_results_md_regenerates(tmp_path: Path) -> None:
     results = tmp_path / "RESULTS.md"
     committed = (ROOT / "docs" / "RESULTS.md").read_text()
     results.write_text(committed)
-    subprocess.run([sys.executable, str(HARNESS), "headline", "--file", str(results)],
-                   check=True, capture_output=True, text=True)
+    subprocess.run(
+        [sys.executable, str(HARNESS), "headline", "--file", str(results)], check=True, capture_output=True, text=True
+    )
     assert "<!-- headline:begin -->" in committed
     assert results.read_text() == committed, "docs/RESULTS.md's headline does not match the records"

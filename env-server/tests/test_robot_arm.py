@@ -1,10 +1,9 @@
 import gymnasium
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
-
 from env_server.tasks import robot_arm
 from env_server.tasks.robot_arm import Robot2DReachEnv
+from gymnasium.utils.env_checker import check_env
 
 
 def test_env_checker_passes():

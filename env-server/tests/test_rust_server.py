@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
-
+from conftest import RUST_SERVER, RUST_SERVER_BIN, Server
 from env_server import spaces
 from env_server.client import RemoteEnv, RemoteVectorEnv, Session
-from conftest import RUST_SERVER, RUST_SERVER_BIN, Server
+from gymnasium.utils.env_checker import check_env
 
 ENV_IDS = ["CartPole-v1", "MountainCar-v0", "Pendulum-v1", "RobotGridWorld-v0"]
 
@@ -17,8 +16,9 @@ ENV_IDS = ["CartPole-v1", "MountainCar-v0", "Pendulum-v1", "RobotGridWorld-v0"]
 @pytest.fixture(scope="module")
 def rust_url():
     if not RUST_SERVER_BIN.exists():
-        pytest.fail(f"no {RUST_SERVER_BIN}: cargo build --release -p env-server-rs "
-                    "(make test does), or set ENV_SERVER_RS")
+        pytest.fail(
+            f"no {RUST_SERVER_BIN}: cargo build --release -p env-server-rs (make test does), or set ENV_SERVER_RS"
+        )
     server = Server(command=RUST_SERVER)
     yield server.url
     server.stop()
@@ -145,8 +145,7 @@ PIXEL_CONFIGS = [
     ("pixels-stack-4", {"mode": "pixels", "width": 32, "height": 32, "frame_stack": 4}, None),
     ("state-stack-3", {"frame_stack": 3}, None),
     ("vector-3-pixels", {"mode": "pixels", "width": 42, "height": 42}, 3),
-    ("vector-2-both-stack-2", {"mode": "both", "width": 20, "height": 20, "grayscale": True,
-                               "frame_stack": 2}, 2),
+    ("vector-2-both-stack-2", {"mode": "both", "width": 20, "height": 20, "grayscale": True, "frame_stack": 2}, 2),
 ]
 # The shortest way to the default goal (Q*'s greedy actions), then some steps of the next episode.
 GRID_ACTIONS = [1] * 7 + [3] * 4 + [0] * 5 + [3] * 3 + [1] * 7 + [3] * 2 + [1, 3, 2, 0, 1] * 2
@@ -157,8 +156,7 @@ def _observed_episode(url: str, observation: dict, num_envs: int | None, seed: i
     if num_envs is None:
         env = RemoteEnv("RobotGridWorld-v0", url=url, kwargs=kwargs, observation=observation)
     else:
-        env = RemoteVectorEnv("RobotGridWorld-v0", num_envs, url=url, kwargs=kwargs,
-                              observation=observation)
+        env = RemoteVectorEnv("RobotGridWorld-v0", num_envs, url=url, kwargs=kwargs, observation=observation)
     try:
         space = spaces.from_json(env.instance["observation_space"])
         obs, _ = env.reset(seed=seed)
@@ -187,8 +185,7 @@ def _assert_observations_close(r, p):
         np.testing.assert_allclose(r, p, rtol=1e-6)
 
 
-@pytest.mark.parametrize("observation, num_envs", [c[1:] for c in PIXEL_CONFIGS],
-                         ids=[c[0] for c in PIXEL_CONFIGS])
+@pytest.mark.parametrize("observation, num_envs", [c[1:] for c in PIXEL_CONFIGS], ids=[c[0] for c in PIXEL_CONFIGS])
 def test_observation_configs_are_the_python_servers(rust_url, python_url, observation, num_envs):
     rust_space, rust = _observed_episode(rust_url, observation, num_envs, seed=3)
     python_space, python = _observed_episode(python_url, observation, num_envs, seed=3)

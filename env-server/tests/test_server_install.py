@@ -41,9 +41,21 @@ def server_python(tmp_path_factory) -> Path:
     python = root / "venv" / "bin" / "python"
     args = COMMAND.split()[3:]  # what follows `python -m pip`
     result = subprocess.run(
-        [sys.executable, "-m", "pip", "--python", str(python), *args[:1], "-q", "--disable-pip-version-check",
-         *args[1:]],
-        cwd=repo, capture_output=True, text=True, env={**os.environ, "PIP_RETRIES": "1"},
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "--python",
+            str(python),
+            *args[:1],
+            "-q",
+            "--disable-pip-version-check",
+            *args[1:],
+        ],
+        cwd=repo,
+        capture_output=True,
+        text=True,
+        env={**os.environ, "PIP_RETRIES": "1"},
     )
     if result.returncode != 0:
         if any(sign in result.stderr for sign in OFFLINE):
@@ -54,21 +66,34 @@ def server_python(tmp_path_factory) -> Path:
 
 def test_the_installed_server_serves(server_python, tmp_path):
     # -I: neither PYTHONPATH (this checkout's sources) nor user site-packages.
-    proc = subprocess.Popen([str(server_python), "-I", "-m", "env_server", "serve", "--port", "0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=tmp_path)
+    proc = subprocess.Popen(
+        [str(server_python), "-I", "-m", "env_server", "serve", "--port", "0"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=tmp_path,
+    )
     try:
         url = None
         for line in proc.stdout:
             if "http://" in line:
-                url = line[line.index("http://"):].split()[0]
+                url = line[line.index("http://") :].split()[0]
                 break
         assert url, "the server printed no URL"
         with urllib.request.urlopen(f"{url}/v1/info", timeout=30) as r:
             info = json.load(r)
         assert info["protocol_version"], info
-        check = subprocess.run([str(server_python), "-I", "-c",
-                                "import env_server, env_client; print(env_server.__file__, env_client.__file__)"],
-                               capture_output=True, text=True, check=True)
+        check = subprocess.run(
+            [
+                str(server_python),
+                "-I",
+                "-c",
+                "import env_server, env_client; print(env_server.__file__, env_client.__file__)",
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
         for path in check.stdout.split():
             assert Path(path).is_relative_to(server_python.parents[1]), check.stdout
     finally:

@@ -2,10 +2,9 @@ from collections import OrderedDict
 
 import numpy as np
 import pytest
+from env_server import errors, spaces
 from gymnasium import spaces as S
 from gymnasium.vector.utils import batch_space
-
-from env_server import errors, spaces
 
 ALL_KINDS = [
     S.Discrete(4),
@@ -110,8 +109,7 @@ NESTED = S.Dict(OrderedDict(arm=S.Box(-1.0, 1.0, (2,), np.float32), grip=S.Discr
         (TUPLE, [0, [0.0, "nan", 0.0]], "action[1][1]", "not_finite", "nan"),
         (TUPLE, [0, [0.0, "inf", 0.0]], "action[1][1]", "not_finite", "inf"),
         (TUPLE, [0, [0.0, None, 0.0]], "action[1][1]", "wrong_type", None),
-        (TUPLE, [0, [[0.0], [1.0, 2.0], 0.0]], "action[1]", "wrong_shape",
-         [[0.0], [1.0, 2.0], 0.0]),
+        (TUPLE, [0, [[0.0], [1.0, 2.0], 0.0]], "action[1]", "wrong_shape", [[0.0], [1.0, 2.0], 0.0]),
         (NESTED, {"arm": [0, 0]}, "action.grip", "wrong_shape", None),
         (NESTED, {"arm": [0, 0], "grip": 1, "x": 1}, "action.x", "wrong_shape", 1),
         (NESTED, {"arm": [0, -2], "grip": 1}, "action.arm[1]", "out_of_bounds", -2.0),
@@ -139,13 +137,9 @@ def test_out_of_bounds_detail_names_the_bound():
 
 def test_tensor_of_wrong_kind_or_shape():
     box = S.Box(-1.0, 1.0, (2,), np.float32)
-    assert _error(box, {"dtype": "float32", "shape": [3], "data": [0, 0, 0]})["reason"] == (
-        "wrong_shape"
-    )
+    assert _error(box, {"dtype": "float32", "shape": [3], "data": [0, 0, 0]})["reason"] == ("wrong_shape")
     ints = S.MultiDiscrete([2, 2])
-    assert _error(ints, {"dtype": "float32", "shape": [2], "data": [0, 1]})["reason"] == (
-        "wrong_type"
-    )
+    assert _error(ints, {"dtype": "float32", "shape": [2], "data": [0, 1]})["reason"] == ("wrong_type")
 
 
 def test_malformed_tensor_in_an_action_is_an_invalid_request():

@@ -20,31 +20,35 @@ from tensorboard.compat.tensorflow_stub.pywrap_tensorflow import PyRecordReader_
 from tensorboard.summary.writer.record_writer import RecordWriter
 
 # The agent, which the Makefile builds (release) before pytest, as it builds the Rust server.
-AGENT_BIN = Path(os.environ.get("AGENT_BIN")
-                 or Path(__file__).resolve().parents[2] / "target" / "release" / "agent")
+AGENT_BIN = Path(os.environ.get("AGENT_BIN") or Path(__file__).resolve().parents[2] / "target" / "release" / "agent")
 
 STEPS, LOG, EVAL = 3000, 500, 1000
-FLAGS = ["--set", f"log_interval={LOG}", "--set", f"eval_interval={EVAL}",
-         "--set", "eval_episodes=2", "--set", "learning_starts=500"]
+FLAGS = [
+    "--set",
+    f"log_interval={LOG}",
+    "--set",
+    f"eval_interval={EVAL}",
+    "--set",
+    "eval_episodes=2",
+    "--set",
+    "learning_starts=500",
+]
 
 
 def _agent(*args: str) -> None:
     env = dict(os.environ)
     env.setdefault("ENV_SERVER_PYTHON", sys.executable)  # the embedded server: this venv's
     env.pop("ENV_SERVER_TOKEN", None)
-    done = subprocess.run([str(AGENT_BIN), *args], env=env, capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run([str(AGENT_BIN), *args], env=env, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, f"agent {' '.join(args)}: {done.returncode}\n{done.stderr[-4000:]}"
 
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory) -> Path:
     if not AGENT_BIN.exists():
-        pytest.fail(f"no {AGENT_BIN}: cargo build --release -p agent --bin agent "
-                    "(make test does), or set AGENT_BIN")
+        pytest.fail(f"no {AGENT_BIN}: cargo build --release -p agent --bin agent (make test does), or set AGENT_BIN")
     run = tmp_path_factory.mktemp("tensorboard") / "run"
-    _agent("train", "--algo", "bt-dqn", "--env", "CartPole-v1", "--steps", str(STEPS),
-           "--run-dir", str(run), *FLAGS)
+    _agent("train", "--algo", "bt-dqn", "--env", "CartPole-v1", "--steps", str(STEPS), "--run-dir", str(run), *FLAGS)
     return run
 
 
@@ -92,12 +96,22 @@ def test_a_run_logs_its_metrics_as_tensorboard_scalars(run):
     assert events[0].file_version == "brain.Event:2"
     assert all(e.HasField("summary") for e in events[1:])
     scalars = _scalars(run)
-    for tag in ("episode/return", "episode/length", "train/loss", "train/mean_q", "train/epsilon",
-                "train/recent_return", "perf/env_steps_per_s", "perf/updates_per_s",
-                "eval/mean_return", "eval/std_return"):
+    for tag in (
+        "episode/return",
+        "episode/length",
+        "train/loss",
+        "train/mean_q",
+        "train/epsilon",
+        "train/recent_return",
+        "perf/env_steps_per_s",
+        "perf/updates_per_s",
+        "eval/mean_return",
+        "eval/std_return",
+    ):
         assert tag in scalars, (tag, sorted(scalars))
-    assert not any(t.startswith(("train/actor_loss", "train/noise_scale", "eval/success_rate"))
-                   for t in scalars), "DQN on CartPole has no actor, noise or success"
+    assert not any(t.startswith(("train/actor_loss", "train/noise_scale", "eval/success_rate")) for t in scalars), (
+        "DQN on CartPole has no actor, noise or success"
+    )
 
     episodes = _records(run, "episode")
     assert len(episodes) >= 5
@@ -124,9 +138,16 @@ def test_a_resumed_run_drops_what_a_killed_one_logged_after_its_checkpoint(run):
     # As if the process had gone on past its last checkpoint (STEPS) and been killed there,
     # in the middle of writing a record.
     (first,) = _event_files(run)
-    stale = Event(step=STEPS + 200, wall_time=1.0, summary=Summary(value=[
-        Summary.Value(tag="episode/return", simple_value=-1.0),
-        Summary.Value(tag="perf/env_steps_per_s", simple_value=-1.0)]))
+    stale = Event(
+        step=STEPS + 200,
+        wall_time=1.0,
+        summary=Summary(
+            value=[
+                Summary.Value(tag="episode/return", simple_value=-1.0),
+                Summary.Value(tag="perf/env_steps_per_s", simple_value=-1.0),
+            ]
+        ),
+    )
     with first.open("ab") as f:
         RecordWriter(f).write(stale.SerializeToString())
         f.write(stale.SerializeToString()[:7])

@@ -2,7 +2,6 @@ import base64
 
 import numpy as np
 import pytest
-
 from env_server import errors, tensors
 
 
@@ -10,7 +9,7 @@ from env_server import errors, tensors
 @pytest.mark.parametrize("encoding", ["json", "base64"])
 def test_every_dtype_round_trips(dtype, encoding):
     rng = np.random.default_rng(0)
-    array = (rng.integers(0, 2, (3, 4)) if dtype == "bool" else rng.integers(0, 100, (3, 4)))
+    array = rng.integers(0, 2, (3, 4)) if dtype == "bool" else rng.integers(0, 100, (3, 4))
     array = array.astype(dtype)
     obj = tensors.encode(array, encoding)
     assert obj["dtype"] == dtype and obj["shape"] == [3, 4]
@@ -95,9 +94,7 @@ def test_malformed_tensors_are_invalid_requests(obj, field):
 
 def test_json_float():
     assert tensors.json_float(1.25) == 1.25
-    assert [tensors.json_float(x) for x in (float("inf"), float("-inf"), float("nan"))] == [
-        "inf", "-inf", "nan"
-    ]
+    assert [tensors.json_float(x) for x in (float("inf"), float("-inf"), float("nan"))] == ["inf", "-inf", "nan"]
 
 
 @pytest.mark.parametrize("extra", [-1, 0, 1, tensors.B64_PIECE + 2])

@@ -6,9 +6,8 @@ import gymnasium
 import numpy as np
 import plugin_envs
 import pytest
-from gymnasium.vector import AutoresetMode, SyncVectorEnv
-
 from env_server import spaces, tensors
+from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 
 def _local(env_fn, n):
@@ -100,8 +99,7 @@ def test_vector_action_errors_name_the_copy(client):
 def test_auto_vectorization_is_async_for_pixels_only(client):
     state = client.create("CartPole-v1", num_envs=2)
     assert client.ok("GET", f"/v1/instances/{state}")["vectorization"] == "sync"
-    pixels = client.create("CartPole-v1", num_envs=2, seed=0,
-                           observation={"mode": "pixels", "width": 16, "height": 12})
+    pixels = client.create("CartPole-v1", num_envs=2, seed=0, observation={"mode": "pixels", "width": 16, "height": 12})
     instance = client.ok("GET", f"/v1/instances/{pixels}")
     assert instance["vectorization"] == "async"
     assert instance["observation_space"]["shape"] == [12, 16, 3]

@@ -16,7 +16,6 @@ import struct
 from pathlib import Path
 
 import numpy as np
-
 import sweep
 
 
@@ -24,13 +23,13 @@ def load_safetensors(path: Path) -> dict[str, np.ndarray]:
     """The f32 tensors of a safetensors file (8-byte header length, JSON header, data)."""
     raw = path.read_bytes()
     n = struct.unpack("<Q", raw[:8])[0]
-    header = json.loads(raw[8:8 + n])
+    header = json.loads(raw[8 : 8 + n])
     out = {}
     for name, meta in header.items():
         if name == "__metadata__" or meta["dtype"] != "F32":
             continue
         start, end = meta["data_offsets"]
-        out[name] = np.frombuffer(raw[8 + n + start:8 + n + end], dtype=np.float32).reshape(meta["shape"])
+        out[name] = np.frombuffer(raw[8 + n + start : 8 + n + end], dtype=np.float32).reshape(meta["shape"])
     return out
 
 
@@ -73,8 +72,10 @@ def main() -> None:
         x = actor_actions(t, "actor.online", obs)
         patterns = len({tuple(r) for r in np.sign(x).astype(int)})
         mean = ", ".join(f"{v:+.2f}" for v in x.mean(0))
-        print(f"{run}: mean |a| {np.abs(x).mean():.3f}, |a| > 0.99 in {(np.abs(x) > 0.99).mean():.1%}, "
-              f"{patterns} distinct sign pattern(s), mean action [{mean}]")
+        print(
+            f"{run}: mean |a| {np.abs(x).mean():.3f}, |a| > 0.99 in {(np.abs(x) > 0.99).mean():.1%}, "
+            f"{patterns} distinct sign pattern(s), mean action [{mean}]"
+        )
 
 
 if __name__ == "__main__":

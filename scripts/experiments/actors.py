@@ -23,7 +23,6 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-
 import returns  # noqa: E402
 import sweep  # noqa: E402
 from sweep import Run  # noqa: E402
@@ -53,22 +52,42 @@ class Setting:
 
 SETTINGS = (
     Setting("k1", "1 actor (the CartPole experiment's runs)", 1, TRAIN_FREQ, TASK.steps),
-    Setting("k16-round", f"{K} actors, updates per vector step as at K = 1 (1/{K} per transition)",
-            K, TRAIN_FREQ, TASK.steps),
-    Setting("k16-round-long", f"{K} actors, per vector step, {K}x the steps (the updates of K = 1)",
-            K, TRAIN_FREQ, K * TASK.steps),
-    Setting("k16-step", f"{K} actors, `train_freq` {TRAIN_FREQ // K}: the updates per transition of K = 1",
-            K, TRAIN_FREQ // K, TASK.steps),
+    Setting(
+        "k16-round",
+        f"{K} actors, updates per vector step as at K = 1 (1/{K} per transition)",
+        K,
+        TRAIN_FREQ,
+        TASK.steps,
+    ),
+    Setting(
+        "k16-round-long",
+        f"{K} actors, per vector step, {K}x the steps (the updates of K = 1)",
+        K,
+        TRAIN_FREQ,
+        K * TASK.steps,
+    ),
+    Setting(
+        "k16-step",
+        f"{K} actors, `train_freq` {TRAIN_FREQ // K}: the updates per transition of K = 1",
+        K,
+        TRAIN_FREQ // K,
+        TASK.steps,
+    ),
 )
 
 
 def runs(setting: Setting, seeds: list[int], out: Path) -> tuple[list[Run], Path]:
     """The setting's runs and the folder they live under."""
     if setting.actors == 1:
-        return [Run(ALGO, TASK.env, s, TASK.steps, "", None, returns.sets_for(TASK, TASK.steps))
-                for s in seeds], out / "cartpole"
-    sets = (f"eval_episodes={TASK.eval_episodes}", f"eval_interval={setting.eval_interval}",
-            f"actors={setting.actors}", f"train_freq={setting.train_freq}")
+        return [
+            Run(ALGO, TASK.env, s, TASK.steps, "", None, returns.sets_for(TASK, TASK.steps)) for s in seeds
+        ], out / "cartpole"
+    sets = (
+        f"eval_episodes={TASK.eval_episodes}",
+        f"eval_interval={setting.eval_interval}",
+        f"actors={setting.actors}",
+        f"train_freq={setting.train_freq}",
+    )
     return [Run(ALGO, TASK.env, s, setting.steps, setting.name, None, sets) for s in seeds], out / "cartpole-actors"
 
 
@@ -76,9 +95,13 @@ def scores(path: Path) -> dict:
     evals = {st: r["mean_return"] for st, r in sweep.by_step(path, "eval").items()}
     steps = sorted(evals)
     done = json.loads((path / sweep.DONE_MARKER).read_text())
-    return {"evals": evals, "reach": next((st for st in steps if evals[st] >= TASK.threshold), None),
-            "final": evals[steps[-1]], "updates": final_state(path)["updates"],
-            "wall_s": done["wall_s"]}
+    return {
+        "evals": evals,
+        "reach": next((st for st in steps if evals[st] >= TASK.threshold), None),
+        "final": evals[steps[-1]],
+        "updates": final_state(path)["updates"],
+        "wall_s": done["wall_s"],
+    }
 
 
 def final_state(path: Path) -> dict:
@@ -98,8 +121,9 @@ def plot(done: dict[str, list[dict]]) -> Path:
         mean = [statistics.fmean(e[st] for e in evals) for st in steps]
         sd = [statistics.stdev([e[st] for e in evals]) if len(evals) > 1 else 0.0 for st in steps]
         ax.plot(steps, mean, color=color, label=f"{setting.name}: {setting.about}")
-        ax.fill_between(steps, [m - d for m, d in zip(mean, sd)], [m + d for m, d in zip(mean, sd)],
-                        color=color, alpha=0.15)
+        ax.fill_between(
+            steps, [m - d for m, d in zip(mean, sd)], [m + d for m, d in zip(mean, sd)], color=color, alpha=0.15
+        )
     ax.axhline(TASK.threshold, color="grey", ls="--", lw=0.8)
     ax.set_xscale("log")
     ax.set_xlabel("env steps (all actors)")
@@ -116,31 +140,39 @@ def report(args) -> None:
         rs, folder = runs(setting, args.seeds, args.out)
         done[setting.name] = [scores(r.path(folder)) for r in rs if sweep.is_complete(r, folder)]
     png = plot(done)
-    L = ["## K actors: what 16 actors cost in learning", "",
-         f"BT DQN on CartPole-v1 with the tuned defaults, seeds {' '.join(map(str, args.seeds))}, greedy "
-         f"evaluation ({TASK.eval_episodes} episodes) every {TASK.eval_interval:,} steps ({K}x that for "
-         f"the {K}x longer runs). `train_freq` counts vector steps (one step of every actor), so {K} "
-         f"actors at the tuned `train_freq` {TRAIN_FREQ} do 1/{K} of the updates per transition; "
-         f"`train_freq` {TRAIN_FREQ // K} keeps K = 1's. Wall time: each run's, beside other jobs on "
-         "the same 2 cores, so only a rough guide.", "",
-         f"- Reproduce: `.venv/bin/python {SCRIPT} --seeds {' '.join(map(str, args.seeds))} --jobs 2` "
-         "after `returns.py cartpole`.",
-         f"- Machine: {sweep.machine_line()}. Commit: {sweep.git_commit()}.", "",
-         f"![1 vs {K} actors]({png.relative_to(sweep.DOCS)})", "",
-         "| run | setting | env steps | learner updates | seeds reaching 475 | median steps to 475 "
-         "| return at the end | wall time (s) |",
-         "|---|---|---:|---:|---:|---:|---:|---:|"]
+    L = [
+        "## K actors: what 16 actors cost in learning",
+        "",
+        f"BT DQN on CartPole-v1 with the tuned defaults, seeds {' '.join(map(str, args.seeds))}, greedy "
+        f"evaluation ({TASK.eval_episodes} episodes) every {TASK.eval_interval:,} steps ({K}x that for "
+        f"the {K}x longer runs). `train_freq` counts vector steps (one step of every actor), so {K} "
+        f"actors at the tuned `train_freq` {TRAIN_FREQ} do 1/{K} of the updates per transition; "
+        f"`train_freq` {TRAIN_FREQ // K} keeps K = 1's. Wall time: each run's, beside other jobs on "
+        "the same 2 cores, so only a rough guide.",
+        "",
+        f"- Reproduce: `.venv/bin/python {SCRIPT} --seeds {' '.join(map(str, args.seeds))} --jobs 2` "
+        "after `returns.py cartpole`.",
+        f"- Machine: {sweep.machine_line()}. Commit: {sweep.git_commit()}.",
+        "",
+        f"![1 vs {K} actors]({png.relative_to(sweep.DOCS)})",
+        "",
+        "| run | setting | env steps | learner updates | seeds reaching 475 | median steps to 475 "
+        "| return at the end | wall time (s) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
     for setting in SETTINGS:
         sc = done[setting.name]
         if not sc:
             L.append(f"| {setting.name} | {setting.about} | {setting.steps:,} | (no runs) | | | | |")
             continue
         reach = {i: s["reach"] for i, s in enumerate(sc)}
-        L.append(f"| {setting.name} | {setting.about} | {setting.steps:,} "
-                 f"| {statistics.fmean(s['updates'] for s in sc):,.0f} "
-                 f"| {sum(v is not None for v in reach.values())} of {len(sc)} "
-                 f"| {returns.fmt_steps(returns.median_steps(reach))} | {returns.ms([s['final'] for s in sc])} "
-                 f"| {statistics.median(s['wall_s'] for s in sc):.0f} |")
+        L.append(
+            f"| {setting.name} | {setting.about} | {setting.steps:,} "
+            f"| {statistics.fmean(s['updates'] for s in sc):,.0f} "
+            f"| {sum(v is not None for v in reach.values())} of {len(sc)} "
+            f"| {returns.fmt_steps(returns.median_steps(reach))} | {returns.ms([s['final'] for s in sc])} "
+            f"| {statistics.median(s['wall_s'] for s in sc):.0f} |"
+        )
     sweep.write_section("actors", SCRIPT, L)
 
 

@@ -83,24 +83,30 @@ def reference_runs(task: str, algo: str, args) -> tuple[list[Run], Path]:
     env, steps = env_steps(task)
     if task in ("cartpole", "robot2d"):
         return [Run(algo, env, s, steps, "", None, base_sets(task)) for s in args.seeds], args.out / task
-    return ([Run(algo, env, s, steps, "tuned", None, base_sets(task)) for s in args.seeds],
-            args.out / "grid-world")
+    return ([Run(algo, env, s, steps, "tuned", None, base_sets(task)) for s in args.seeds], args.out / "grid-world")
 
 
 # --------------------------------------------------------------------------- per-run scores
 
+
 def cartpole_scores(path: Path) -> dict:
     evals = {st: r["mean_return"] for st, r in sweep.by_step(path, "eval").items()}
     steps = sorted(evals)
-    return {"reach": next((st for st in steps if evals[st] >= 475.0), None),
-            "final": evals[steps[-1]], "mean": statistics.fmean(evals.values())}
+    return {
+        "reach": next((st for st in steps if evals[st] >= 475.0), None),
+        "final": evals[steps[-1]],
+        "mean": statistics.fmean(evals.values()),
+    }
 
 
 def robot2d_scores(path: Path) -> dict:
     evals = sweep.by_step(path, "eval")
     last = evals[max(evals)]
-    return {"success": last["success_rate"], "final": last["mean_return"],
-            "mean_success": statistics.fmean(r["success_rate"] for r in evals.values())}
+    return {
+        "success": last["success_rate"],
+        "final": last["mean_return"],
+        "mean_success": statistics.fmean(r["success_rate"] for r in evals.values()),
+    }
 
 
 def grid_scores(path: Path) -> dict:
@@ -114,6 +120,7 @@ def scores(task: str, runs: list[Run], out: Path) -> list[dict]:
 
 
 # --------------------------------------------------------------------------- report
+
 
 def rows(task: str, args) -> list[tuple[str, str, list[dict]]]:
     bt, base = ALGOS[task]
@@ -130,9 +137,12 @@ def rows(task: str, args) -> list[tuple[str, str, list[dict]]]:
 
 def cartpole_cells(sc: list[dict]) -> list[str]:
     reach = {i: s["reach"] for i, s in enumerate(sc)}
-    return [f"{sum(v is not None for v in reach.values())} of {len(sc)}",
-            returns.fmt_steps(returns.median_steps(reach)), returns.ms([s["final"] for s in sc]),
-            returns.ms([s["mean"] for s in sc])]
+    return [
+        f"{sum(v is not None for v in reach.values())} of {len(sc)}",
+        returns.fmt_steps(returns.median_steps(reach)),
+        returns.ms([s["final"] for s in sc]),
+        returns.ms([s["mean"] for s in sc]),
+    ]
 
 
 def grid_cells(sc: list[dict]) -> list[str]:
@@ -140,17 +150,22 @@ def grid_cells(sc: list[dict]) -> list[str]:
 
 
 def robot2d_cells(sc: list[dict]) -> list[str]:
-    return [str(len(sc)), returns.rate_ms([s["success"] for s in sc]),
-            returns.rate_ms([s["mean_success"] for s in sc]), returns.ms([s["final"] for s in sc])]
+    return [
+        str(len(sc)),
+        returns.rate_ms([s["success"] for s in sc]),
+        returns.rate_ms([s["mean_success"] for s in sc]),
+        returns.ms([s["final"] for s in sc]),
+    ]
 
 
 #: task -> (the table's score columns, the cells of one row's runs).
 COLUMNS = {
-    "cartpole": (("seeds reaching 475", "median steps to 475", "return at 50,000",
-                  "mean eval return over the run"), cartpole_cells),
+    "cartpole": (
+        ("seeds reaching 475", "median steps to 475", "return at 50,000", "mean eval return over the run"),
+        cartpole_cells,
+    ),
     "grid-world": (("n", "mean \\|Q - Q*\\| over training", "at 20,000 steps"), grid_cells),
-    "robot2d": (("n", "success rate at 50,000", "mean success rate over the run", "return at 50,000"),
-                robot2d_cells),
+    "robot2d": (("n", "success rate at 50,000", "mean success rate over the run", "return at 50,000"), robot2d_cells),
 }
 
 
@@ -167,51 +182,70 @@ def best(task: str, args) -> str:
     """Which run is best by each of the task's measures."""
     scored = [(label, sc) for label, _, sc in rows(task, args) if sc]
     if task == "cartpole":
-        steps = {lab: returns._inf(returns.median_steps(dict(enumerate(s["reach"] for s in sc))))
-                 for lab, sc in scored}
+        steps = {lab: returns._inf(returns.median_steps(dict(enumerate(s["reach"] for s in sc)))) for lab, sc in scored}
         final = {lab: statistics.fmean(s["final"] for s in sc) for lab, sc in scored}
-        return (f"Fewest median steps to 475: {min(steps, key=steps.get)}; highest mean return at "
-                f"50,000: {max(final, key=final.get)}.")
+        return (
+            f"Fewest median steps to 475: {min(steps, key=steps.get)}; highest mean return at "
+            f"50,000: {max(final, key=final.get)}."
+        )
     if task == "robot2d":
         rate = {lab: statistics.fmean(s["success"] for s in sc) for lab, sc in scored}
         over = {lab: statistics.fmean(s["mean_success"] for s in sc) for lab, sc in scored}
-        return (f"Highest success rate at 50,000: {max(rate, key=rate.get)}; highest over the run: "
-                f"{max(over, key=over.get)}.")
+        return (
+            f"Highest success rate at 50,000: {max(rate, key=rate.get)}; highest over the run: "
+            f"{max(over, key=over.get)}."
+        )
     mean = {lab: statistics.fmean(s["mean"] for s in sc) for lab, sc in scored}
     final = {lab: statistics.fmean(s["final"] for s in sc) for lab, sc in scored}
-    return (f"Lowest mean error over training: {min(mean, key=mean.get)}; lowest at the end: "
-            f"{min(final, key=final.get)}.")
+    return (
+        f"Lowest mean error over training: {min(mean, key=mean.get)}; lowest at the end: {min(final, key=final.get)}."
+    )
 
 
 def report(args) -> None:
-    L = ["## Backtrack sampling's parameters, one at a time", "",
-         "Backtrack-sampling variants against the defaults (h0 2, kappa 0.5, rho 0.2, lambda_trunc 0.5, "
-         f"beta0 0.4, h_max the longest episode seen), seeds {' '.join(map(str, args.seeds))}, every other "
-         "setting as in the main experiment of the task (same seeds, same budget); the reference rows are "
-         "that experiment's runs.", "",
-         f"- Reproduce: `.venv/bin/python {SCRIPT}` after `returns.py cartpole`, `grid_world.py` and "
-         "`returns.py robot2d` (Robot 2D's rows: `--tasks robot2d --seeds 0 1 2 --jobs 2`).",
-         f"- Machine: {sweep.machine_line()}. Commit: {sweep.git_commit()}.", ""]
-    titles = {"cartpole": "CartPole-v1, BT DQN (greedy return, 20 episodes every 2,500 steps)",
-              "grid-world": "RobotGridWorld-v0, BT DQN, tuned config (mean over the four action classes)",
-              "robot2d": "Robot2DReach-v0, BT DDPG (greedy success rate and return, 10 episodes every 2,500 steps)"}
+    L = [
+        "## Backtrack sampling's parameters, one at a time",
+        "",
+        "Backtrack-sampling variants against the defaults (h0 2, kappa 0.5, rho 0.2, lambda_trunc 0.5, "
+        f"beta0 0.4, h_max the longest episode seen), seeds {' '.join(map(str, args.seeds))}, every other "
+        "setting as in the main experiment of the task (same seeds, same budget); the reference rows are "
+        "that experiment's runs.",
+        "",
+        f"- Reproduce: `.venv/bin/python {SCRIPT}` after `returns.py cartpole`, `grid_world.py` and "
+        "`returns.py robot2d` (Robot 2D's rows: `--tasks robot2d --seeds 0 1 2 --jobs 2`).",
+        f"- Machine: {sweep.machine_line()}. Commit: {sweep.git_commit()}.",
+        "",
+    ]
+    titles = {
+        "cartpole": "CartPole-v1, BT DQN (greedy return, 20 episodes every 2,500 steps)",
+        "grid-world": "RobotGridWorld-v0, BT DQN, tuned config (mean over the four action classes)",
+        "robot2d": "Robot2DReach-v0, BT DDPG (greedy success rate and return, 10 episodes every 2,500 steps)",
+    }
     for task in TASKS:
         # Every task with runs is reported, over the seeds its variants ran with.
         done = seeds_run(task, args)
         if not done:
             continue
         targs = argparse.Namespace(**{**vars(args), "seeds": done})
-        L += [f"### {titles[task]}", "", f"Seeds {' '.join(map(str, done))}.", "",
-              *table(task, targs), "", best(task, targs), ""]
+        L += [
+            f"### {titles[task]}",
+            "",
+            f"Seeds {' '.join(map(str, done))}.",
+            "",
+            *table(task, targs),
+            "",
+            best(task, targs),
+            "",
+        ]
     L.append("(mean ± std over seeds.)")
     sweep.write_section("bt-variants", SCRIPT, L)
 
 
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT,
-                    help="the experiments' root (default %(default)s)")
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="the experiments' root (default %(default)s)")
     ap.add_argument("--tasks", nargs="+", default=list(TASKS), choices=TASKS)
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(5)))
     ap.add_argument("--jobs", type=int, default=1)

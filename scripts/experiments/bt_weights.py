@@ -30,8 +30,10 @@ def batch_stats(episodes: int, length: int, step: int, total: int, h0=2.0, kappa
 
 
 def main() -> None:
-    print("| task | learner step | episodes in the buffer | h(l) | batch share from the last 10 steps "
-          "| effective transitions / buffer | mean IS weight |")
+    print(
+        "| task | learner step | episodes in the buffer | h(l) | batch share from the last 10 steps "
+        "| effective transitions / buffer | mean IS weight |"
+    )
     print("|---|---:|---:|---:|---:|---:|---:|")
     for name, (length, total) in TASKS.items():
         for step in (1_000, 2_000, 10_000, 25_000, total):

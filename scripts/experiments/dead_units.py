@@ -18,12 +18,12 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tomllib
 from pathlib import Path
+
+import tomllib
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 import numpy as np  # noqa: E402
-
 import sweep  # noqa: E402
 from actor_saturation import latest_learner, layer_norm, load_safetensors, mlp  # noqa: E402
 
@@ -41,7 +41,7 @@ def conv(x: np.ndarray, w: np.ndarray, stride: int) -> np.ndarray:
     out = np.empty((rows, cols, w.shape[3]), np.float32)
     for i in range(rows):
         for j in range(cols):
-            out[i, j] = np.tensordot(x[i * stride:i * stride + kh, j * stride:j * stride + kw], w, axes=3)
+            out[i, j] = np.tensordot(x[i * stride : i * stride + kh, j * stride : j * stride + kw], w, axes=3)
     return out
 
 
@@ -88,21 +88,34 @@ def main() -> None:
         z = mlp(t, "actor.online.head", x_actor, norm)
         a = np.tanh(z)
 
-        def critic_input(a: np.ndarray) -> np.ndarray:  # features, the action, the proprioceptive vector
+        def critic_input(a: np.ndarray, f_critic=f_critic, proprio=proprio) -> np.ndarray:
+            # features, the action, the proprioceptive vector
             return np.concatenate([f_critic, a, np.stack(proprio)], 1)
 
         x_critic = critic_input(a)
-        slope = np.stack([mlp(t, "critic0.online.head", critic_input(a + e), norm)
-                          - mlp(t, "critic0.online.head", critic_input(a - e), norm)
-                          for e in np.eye(a.shape[1]) * 0.01], 1) / 0.02
-        alive = {name: int((first_layer(t, name, x, norm) > 0).any(0).sum())
-                 for name, x in (("actor.online", x_actor), ("critic0.online", x_critic))}
+        slope = (
+            np.stack(
+                [
+                    mlp(t, "critic0.online.head", critic_input(a + e), norm)
+                    - mlp(t, "critic0.online.head", critic_input(a - e), norm)
+                    for e in np.eye(a.shape[1]) * 0.01
+                ],
+                1,
+            )
+            / 0.02
+        )
+        alive = {
+            name: int((first_layer(t, name, x, norm) > 0).any(0).sum())
+            for name, x in (("actor.online", x_actor), ("critic0.online", x_critic))
+        }
         width = t["actor.online.head.layers.0.bias"].shape[0]
-        print(f"{run}: first-layer units positive on some frame: actor {alive['actor.online']} of {width}, "
-              f"critic {alive['critic0.online']} of {t['critic0.online.head.layers.0.bias'].shape[0]}; "
-              f"{len({tuple(r) for r in np.round(a, 2)})} distinct actions over {FRAMES} frames "
-              f"(head_norm {norm}); actor pre-tanh mean |z| {np.abs(z).mean():.2f}, max {np.abs(z).max():.2f}; "
-              f"critic mean |dQ/da| {np.abs(slope).mean():.3f}")
+        print(
+            f"{run}: first-layer units positive on some frame: actor {alive['actor.online']} of {width}, "
+            f"critic {alive['critic0.online']} of {t['critic0.online.head.layers.0.bias'].shape[0]}; "
+            f"{len({tuple(r) for r in np.round(a, 2)})} distinct actions over {FRAMES} frames "
+            f"(head_norm {norm}); actor pre-tanh mean |z| {np.abs(z).mean():.2f}, max {np.abs(z).max():.2f}; "
+            f"critic mean |dQ/da| {np.abs(slope).mean():.3f}"
+        )
 
 
 if __name__ == "__main__":

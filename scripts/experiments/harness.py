@@ -75,11 +75,11 @@ import sys
 import tempfile
 import threading
 import time
-import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -126,8 +126,10 @@ HARNESS_KEYS = ("total_steps", "seed", "eval_interval", "eval_episodes")
 def sets(flags: list[str], key: str) -> bool:
     """Whether `agent train` flags set a config key (`--set key=...`, or its flag `--key-name`)."""
     flag = "--" + key.replace("_", "-")
-    return any(f == flag or f.startswith(flag + "=") or (before == "--set" and f.split("=")[0].strip() == key)
-               for before, f in zip(["", *flags], [*flags, ""], strict=True))
+    return any(
+        f == flag or f.startswith(flag + "=") or (before == "--set" and f.split("=")[0].strip() == key)
+        for before, f in zip(["", *flags], [*flags, ""], strict=True)
+    )
 
 
 def fmt(value) -> str:
@@ -150,8 +152,11 @@ def record_path(name: str, task: str, arm: str, seed: int) -> Path:
 
 def comparisons(exp: dict) -> list[tuple[str, str]]:
     """[compare]'s (candidate, base) pairs: `cand = "base"` or `cand = ["base", "other base"]`."""
-    return [(cand, base) for cand, bases in exp.get("compare", {}).items()
-            for base in ([bases] if isinstance(bases, str) else bases)]
+    return [
+        (cand, base)
+        for cand, bases in exp.get("compare", {}).items()
+        for base in ([bases] if isinstance(bases, str) else bases)
+    ]
 
 
 def tuning_path(name: str, exp: dict, task: str, arm: str, value, seed: int) -> Path:
@@ -160,8 +165,14 @@ def tuning_path(name: str, exp: dict, task: str, arm: str, value, seed: int) -> 
 
 def tuning_runs(exp: dict) -> list[tuple[str, str, object, int]]:
     """The grid on the tuning seeds, seed by seed, for every tuned arm of every task."""
-    return [(task, arm, v, s) for task in exp["tasks"] for s in exp.get("tuning_seeds", [])
-            for v in exp["tuning"]["values"] for arm in exp["tasks"][task]["arms"] if tuned(exp, task, arm)]
+    return [
+        (task, arm, v, s)
+        for task in exp["tasks"]
+        for s in exp.get("tuning_seeds", [])
+        for v in exp["tuning"]["values"]
+        for arm in exp["tasks"][task]["arms"]
+        if tuned(exp, task, arm)
+    ]
 
 
 def runs(exp: dict) -> list[tuple[str, str, int]]:
@@ -213,55 +224,113 @@ def train_agent(agent: Path, exp: dict, task: str, arm: str, seed: int, extra: l
     t = exp["tasks"][task]
     with tempfile.TemporaryDirectory(prefix="exp-") as tmp:
         run = Path(tmp) / "run"
-        cmd = [str(agent), "train", "--env", t["env"], "--steps", str(t["steps"]), "--seed", str(seed),
-               "--run-dir", str(run), "--set", f"eval_interval={t['eval_interval']}",
-               "--set", f"eval_episodes={t['eval_episodes']}", *t["arms"][arm], *extra]
+        cmd = [
+            str(agent),
+            "train",
+            "--env",
+            t["env"],
+            "--steps",
+            str(t["steps"]),
+            "--seed",
+            str(seed),
+            "--run-dir",
+            str(run),
+            "--set",
+            f"eval_interval={t['eval_interval']}",
+            "--set",
+            f"eval_episodes={t['eval_episodes']}",
+            *t["arms"][arm],
+            *extra,
+        ]
         _, outer, rss = measure(cmd, env={**os.environ, "RUST_LOG": "warn"})
         lines = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
         config = (run / "config.toml").read_text()
     version = subprocess.run([str(agent), "--version"], capture_output=True, text=True, check=True).stdout.strip()
     timing = next(line for line in lines if line["kind"] == "timing")
     return {
-        "agent": version, "command": cmd[1:3] + [c for c in cmd[3:] if not c.startswith(tmp)],
-        "config_sha256": hashlib.sha256(config.encode()).hexdigest(), "config": config,
-        "evals": [{"step": line["step"], "mean": line["mean_return"], "returns": line.get("returns"),
-                   "success_rate": line.get("success_rate")} for line in lines if line["kind"] == "eval"],
-        "wall_s": timing["wall_s"], "outer_wall_s": outer, "peak_rss_mib": rss,
-        "env_steps_per_s": timing["step"] / timing["wall_s"], "timing": timing,
+        "agent": version,
+        "command": cmd[1:3] + [c for c in cmd[3:] if not c.startswith(tmp)],
+        "config_sha256": hashlib.sha256(config.encode()).hexdigest(),
+        "config": config,
+        "evals": [
+            {
+                "step": line["step"],
+                "mean": line["mean_return"],
+                "returns": line.get("returns"),
+                "success_rate": line.get("success_rate"),
+            }
+            for line in lines
+            if line["kind"] == "eval"
+        ],
+        "wall_s": timing["wall_s"],
+        "outer_wall_s": outer,
+        "peak_rss_mib": rss,
+        "env_steps_per_s": timing["step"] / timing["wall_s"],
+        "timing": timing,
     }
 
 
 def train_sb3(python: Path, exp: dict, task: str, arm: str, seed: int) -> dict:
     t, spec = exp["tasks"][task], exp["tasks"][task]["arms"][arm]
-    cmd = [str(SB3_RUNNER.relative_to(ROOT)), "--algo", spec["sb3"], "--env", t["env"], "--seed", str(seed),
-           "--steps", str(t["steps"]), "--eval-interval", str(t["eval_interval"]),
-           "--eval-episodes", str(t["eval_episodes"])]
+    cmd = [
+        str(SB3_RUNNER.relative_to(ROOT)),
+        "--algo",
+        spec["sb3"],
+        "--env",
+        t["env"],
+        "--seed",
+        str(seed),
+        "--steps",
+        str(t["steps"]),
+        "--eval-interval",
+        str(t["eval_interval"]),
+        "--eval-episodes",
+        str(t["eval_episodes"]),
+    ]
     cmd += ["--threads", str(spec["threads"])] if "threads" in spec else []
     out, outer, rss = measure([str(python), str(ROOT / cmd[0]), *cmd[1:]])
     res = json.loads(out.strip().splitlines()[-1])
     hyper = json.dumps(res["hyperparameters"], sort_keys=True)
     return {
-        "sb3": res["system"], "versions": res["versions"], "command": cmd,
-        "config_sha256": hashlib.sha256(hyper.encode()).hexdigest(), "hyperparameters": res["hyperparameters"],
-        "evals": [{"step": e["step"], "mean": e["mean"], "returns": e["returns"], "success_rate": None}
-                  for e in res["evals"]],
+        "sb3": res["system"],
+        "versions": res["versions"],
+        "command": cmd,
+        "config_sha256": hashlib.sha256(hyper.encode()).hexdigest(),
+        "hyperparameters": res["hyperparameters"],
+        "evals": [
+            {"step": e["step"], "mean": e["mean"], "returns": e["returns"], "success_rate": None} for e in res["evals"]
+        ],
         # The run's own clock (from its first import), as the agent's timing record.
-        "wall_s": res["inner_wall_s"], "outer_wall_s": outer, "peak_rss_mib": rss,
+        "wall_s": res["inner_wall_s"],
+        "outer_wall_s": outer,
+        "peak_rss_mib": rss,
         "env_steps_per_s": res["steps"] / res["inner_wall_s"],
         "timing": {k: res[k] for k in ("import_s", "setup_s", "learn_s", "eval_s", "torch_num_threads", "device")},
     }
 
 
-def train(args: argparse.Namespace, name: str, exp: dict, task: str, arm: str, seed: int, path: Path,
-          value=None) -> Path:
+def train(
+    args: argparse.Namespace, name: str, exp: dict, task: str, arm: str, seed: int, path: Path, value=None
+) -> Path:
     """One run written to path; value: the tuning key's value for a tuned arm."""
     t = exp["tasks"][task]
     tuning = {} if value is None else {"tuning": {"key": exp["tuning"]["key"], "value": value}}
     extra = [] if value is None else ["--set", f"{exp['tuning']['key']}={fmt(value)}"]
-    run = (train_sb3(args.sb3_python, exp, task, arm, seed) if is_sb3(t["arms"][arm])
-           else train_agent(args.agent, exp, task, arm, seed, extra))
-    record = {"experiment": name, "task": task, "arm": arm, "seed": seed, "env": t["env"], "steps": t["steps"],
-              **tuning, **run}
+    run = (
+        train_sb3(args.sb3_python, exp, task, arm, seed)
+        if is_sb3(t["arms"][arm])
+        else train_agent(args.agent, exp, task, arm, seed, extra)
+    )
+    record = {
+        "experiment": name,
+        "task": task,
+        "arm": arm,
+        "seed": seed,
+        "env": t["env"],
+        "steps": t["steps"],
+        **tuning,
+        **run,
+    }
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record, indent=1) + "\n")
     return path
@@ -283,8 +352,10 @@ def run_cmd(args: argparse.Namespace) -> int:
         key, grid = exp["tuning"]["key"], tuning_runs(exp)
         todo = [r for r in grid if not tuning_path(name, exp, *r).exists()]
         print(f"{name}: tuning {key}: {len(todo)} of {len(grid)} runs to do", flush=True)
-        pool(todo, lambda task, arm, v, s: train(args, name, exp, task, arm, s,
-                                                 tuning_path(name, exp, task, arm, v, s), v))
+        pool(
+            todo,
+            lambda task, arm, v, s: train(args, name, exp, task, arm, s, tuning_path(name, exp, task, arm, v, s), v),
+        )
         for task, t in exp["tasks"].items():
             for arm in t["arms"]:
                 if tuned(exp, task, arm):
@@ -297,12 +368,19 @@ def run_cmd(args: argparse.Namespace) -> int:
     print(f"{name}: {len(todo)} of {len(runs(exp))} runs to do", flush=True)
     sb3 = [r for r in todo if is_sb3(exp["tasks"][r[0]]["arms"][r[1]])]
     if sb3 and not args.sb3_python.exists():
-        print(f"skipping {len(sb3)} SB3 runs: {args.sb3_python} not found (create it with `python3 -m venv "
-              ".venv-sb3 && .venv-sb3/bin/python -m pip install -r scripts/sb3/requirements.txt`, or point "
-              "SB3_PYTHON or --sb3-python at one)", flush=True)
+        print(
+            f"skipping {len(sb3)} SB3 runs: {args.sb3_python} not found (create it with `python3 -m venv "
+            ".venv-sb3 && .venv-sb3/bin/python -m pip install -r scripts/sb3/requirements.txt`, or point "
+            "SB3_PYTHON or --sb3-python at one)",
+            flush=True,
+        )
         todo = [r for r in todo if r not in sb3]
-    pool(todo, lambda task, arm, s: train(args, name, exp, task, arm, s, record_path(name, task, arm, s),
-                                          chosen.get((task, arm))))
+    pool(
+        todo,
+        lambda task, arm, s: train(
+            args, name, exp, task, arm, s, record_path(name, task, arm, s), chosen.get((task, arm))
+        ),
+    )
     return 0
 
 
@@ -324,8 +402,9 @@ def scores(exp: dict, name: str, task: str, arm: str, value=None) -> tuple[np.nd
     return np.array(final), np.array(auc), seeds
 
 
-TUNING_RULE = ("the value with the highest IQM of the normalised AUC over the tuning seeds "
-               "(ties: the earlier value in the grid)")
+TUNING_RULE = (
+    "the value with the highest IQM of the normalised AUC over the tuning seeds (ties: the earlier value in the grid)"
+)
 
 
 def choose(exp: dict, name: str, task: str, arm: str) -> tuple[object, dict]:
@@ -347,13 +426,16 @@ def choose(exp: dict, name: str, task: str, arm: str) -> tuple[object, dict]:
 def tuning_lines(exp: dict, name: str) -> list[str]:
     """Per tuned arm and value the IQM of the AUC on the tuning seeds, the chosen value in bold."""
     key, values, seeds = exp["tuning"]["key"], exp["tuning"]["values"], exp["tuning_seeds"]
-    lines = [f"## Tuning `{key}` over {', '.join(fmt(v) for v in values)}, on tuning seeds "
-             f"{', '.join(map(str, seeds))}", "",
-             f"The rule, fixed in the harness: per task and tuned arm, {TUNING_RULE}; the evaluation runs below "
-             f"use it. A cell is the IQM of the normalised AUC over the tuning seeds; the chosen value in bold. "
-             f"Records: `{rel(RECORDS / name / 'tuning')}/`.", "",
-             "| task | arm | " + " | ".join(f"{key}={fmt(v)}" for v in values) + " |",
-             "|---|---|" + "---:|" * len(values)]
+    lines = [
+        f"## Tuning `{key}` over {', '.join(fmt(v) for v in values)}, on tuning seeds {', '.join(map(str, seeds))}",
+        "",
+        f"The rule, fixed in the harness: per task and tuned arm, {TUNING_RULE}; the evaluation runs below "
+        f"use it. A cell is the IQM of the normalised AUC over the tuning seeds; the chosen value in bold. "
+        f"Records: `{rel(RECORDS / name / 'tuning')}/`.",
+        "",
+        "| task | arm | " + " | ".join(f"{key}={fmt(v)}" for v in values) + " |",
+        "|---|---|" + "---:|" * len(values),
+    ]
     for task, t in exp["tasks"].items():
         for arm in (a for a in t["arms"] if tuned(exp, task, a)):
             best, table = choose(exp, name, task, arm)
@@ -373,8 +455,10 @@ def check_tuned(exp: dict, name: str, task: str, arm: str, recs: dict) -> None:
     for s, rec in recs.items():
         ran = rec.get("tuning", {}).get("value")
         if ran != best or best is None:
-            raise SystemExit(f"{rel(record_path(name, task, arm, s))} ran with {exp['tuning']['key']}={ran}, "
-                             f"but the tuning records choose {best}")
+            raise SystemExit(
+                f"{rel(record_path(name, task, arm, s))} ran with {exp['tuning']['key']}={ran}, "
+                f"but the tuning records choose {best}"
+            )
 
 
 def provenance(rec: dict) -> str:
@@ -384,15 +468,17 @@ def provenance(rec: dict) -> str:
     return rec["agent"].split("commit ")[-1].rstrip(")")
 
 
-METRIC = ("**Final return**: the mean return of a run's last greedy evaluation (its episodes on an env of their "
-          "own). **AUC** (area under the curve: sample efficiency): the mean of all the run's evaluation means, each "
-          "evaluation weighted alike. Both are **normalised** per task as (x - random) / (reference - random), so 0 "
-          "is a uniform random policy and 1 the reference: *random* is the mean return of uniform random actions "
-          "(`harness.py random ENV`, 200 episodes) and *reference* a score of the task named with its source, both "
-          "in each task's heading. **IQM**: the interquartile mean over seeds, the mean of the middle 50% of runs. "
-          "**Intervals**: 95% stratified bootstrap confidence intervals, {reps} resamples from a fixed seed. "
-          "**P(X > Y)**: the probability of improvement, the chance that a run of X scores above a run of Y (ties "
-          "count half), with its interval. The statistics and figures are rliable's.")
+METRIC = (
+    "**Final return**: the mean return of a run's last greedy evaluation (its episodes on an env of their "
+    "own). **AUC** (area under the curve: sample efficiency): the mean of all the run's evaluation means, each "
+    "evaluation weighted alike. Both are **normalised** per task as (x - random) / (reference - random), so 0 "
+    "is a uniform random policy and 1 the reference: *random* is the mean return of uniform random actions "
+    "(`harness.py random ENV`, 200 episodes) and *reference* a score of the task named with its source, both "
+    "in each task's heading. **IQM**: the interquartile mean over seeds, the mean of the middle 50% of runs. "
+    "**Intervals**: 95% stratified bootstrap confidence intervals, {reps} resamples from a fixed seed. "
+    "**P(X > Y)**: the probability of improvement, the chance that a run of X scores above a run of Y (ties "
+    "count half), with its interval. The statistics and figures are rliable's."
+)
 
 
 def fmt_ci(est, ci, form: str = "{:.3f}") -> str:
@@ -415,14 +501,18 @@ def cost_line(exp: dict, name: str) -> str:
     recs = [json.loads(p.read_text()) for p in paths]
     walls = [r["wall_s"] for r in recs]
     measured = [r for r in recs if "peak_rss_mib" in r]
-    line = (f"**Cost**: {len(recs)} runs ({len(set(paths) & set(tuning))} of them tuning), "
-            f"{sum(walls):,.0f} s of wall time in all ({sum(walls) / 3600:.1f} h), median "
-            f"{np.median(walls):,.0f} s per run, on each run's own clock.")
+    line = (
+        f"**Cost**: {len(recs)} runs ({len(set(paths) & set(tuning))} of them tuning), "
+        f"{sum(walls):,.0f} s of wall time in all ({sum(walls) / 3600:.1f} h), median "
+        f"{np.median(walls):,.0f} s per run, on each run's own clock."
+    )
     if not measured:
         return line + " (These records predate the harness's env steps per second and peak RSS.)"
-    return (f"{line} Over the {len(measured)} records that measure them, medians: "
-            f"{median_of(measured, 'env_steps_per_s')} env steps per second, "
-            f"{median_of(measured, 'peak_rss_mib')} MiB peak RSS of the run's process tree.")
+    return (
+        f"{line} Over the {len(measured)} records that measure them, medians: "
+        f"{median_of(measured, 'env_steps_per_s')} env steps per second, "
+        f"{median_of(measured, 'peak_rss_mib')} MiB peak RSS of the run's process tree."
+    )
 
 
 def save(fig, path: Path) -> None:
@@ -450,14 +540,24 @@ def curve_figure(exp: dict, name: str, task: str, arms: list[str], path: Path) -
     for arm in arms:
         recs = [json.loads(record_path(name, task, arm, s).read_text()) for s in scores(exp, name, task, arm)[2]]
         n = min(len(r["evals"]) for r in recs)  # the evaluation steps every seed has
-        means = np.array([[(e["mean"] - t["random"]) / (t["reference"] - t["random"]) for e in r["evals"][:n]]
-                          for r in recs])
-        est, ci = rly.get_interval_estimates({arm: means[:, None, :]}, iqm_per_step, reps=BOOTSTRAP_REPS,
-                                             random_state=np.random.RandomState(0))
-        plot_utils.plot_sample_efficiency_curve([e["step"] for e in recs[0]["evals"][:n]], est, ci, [arm],
-                                                colors=colors, ax=ax, xlabel="env steps",
-                                                ylabel="normalised return, IQM", labelsize="large",
-                                                ticklabelsize="medium")
+        means = np.array(
+            [[(e["mean"] - t["random"]) / (t["reference"] - t["random"]) for e in r["evals"][:n]] for r in recs]
+        )
+        est, ci = rly.get_interval_estimates(
+            {arm: means[:, None, :]}, iqm_per_step, reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0)
+        )
+        plot_utils.plot_sample_efficiency_curve(
+            [e["step"] for e in recs[0]["evals"][:n]],
+            est,
+            ci,
+            [arm],
+            colors=colors,
+            ax=ax,
+            xlabel="env steps",
+            ylabel="normalised return, IQM",
+            labelsize="large",
+            ticklabelsize="medium",
+        )
     ax.set_title(f"{task}: {t['env']}")
     ax.legend()
     save(fig, path)
@@ -478,10 +578,16 @@ def profile_figure(scores_by_arm: dict[str, np.ndarray], path: Path) -> None:
     with mock.patch.object(rly, "get_interval_estimates", seeded):
         profiles, cis = rly.create_performance_profile(scores_by_arm, taus, reps=BOOTSTRAP_REPS)
     fig, ax = plt.subplots(figsize=(7, 4.5))
-    plot_utils.plot_performance_profiles(profiles, taus, performance_profile_cis=cis, ax=ax,
-                                         xlabel=r"normalised final return ($\tau$)",
-                                         ylabel=r"fraction of runs with score $> \tau$", labelsize="large",
-                                         ticklabelsize="medium")
+    plot_utils.plot_performance_profiles(
+        profiles,
+        taus,
+        performance_profile_cis=cis,
+        ax=ax,
+        xlabel=r"normalised final return ($\tau$)",
+        ylabel=r"fraction of runs with score $> \tau$",
+        labelsize="large",
+        ticklabelsize="medium",
+    )
     ax.legend()
     save(fig, path)
 
@@ -516,37 +622,49 @@ def across_tasks_lines(exp: dict, name: str, figures: Path | None) -> list[str]:
             cols.append([final_auc[i][have.index(s)] for s in seeds])
         return np.array(cols).T
 
-    lines = ["## Performance profiles", "",
-             f"![Performance profiles of the normalised final return]({name}/profile.png)", "",
-             f"Performance profiles of the normalised final return over tasks {', '.join(tasks)}, seeds "
-             f"{', '.join(map(str, seeds))} (what every arm has): at each threshold tau, the "
-             "fraction of runs scoring above it, with 95% stratified bootstrap bands (rliable).", ""]
+    lines = [
+        "## Performance profiles",
+        "",
+        f"![Performance profiles of the normalised final return]({name}/profile.png)",
+        "",
+        f"Performance profiles of the normalised final return over tasks {', '.join(tasks)}, seeds "
+        f"{', '.join(map(str, seeds))} (what every arm has): at each threshold tau, the "
+        "fraction of runs scoring above it, with 95% stratified bootstrap bands (rliable).",
+        "",
+    ]
     if figures is not None:
         profile_figure({a: matrix(a, 0) for a in arms}, figures / "profile.png")
     if not everything or len(tasks) < 2:
         return lines
     iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
     mean = lambda x: np.array([metrics.aggregate_mean(x)])  # noqa: E731
-    lines += ["## Aggregate across tasks", "",
-              f"Over the {len(tasks)} tasks, seeds {', '.join(map(str, seeds))} on each, the "
-              "bootstrap stratified by task:", "",
-              "| arm | final: IQM [95% CI] | final: mean [95% CI] | AUC: IQM [95% CI] | AUC: mean [95% CI] |",
-              "|---|---|---|---|---|"]
+    lines += [
+        "## Aggregate across tasks",
+        "",
+        f"Over the {len(tasks)} tasks, seeds {', '.join(map(str, seeds))} on each, the bootstrap stratified by task:",
+        "",
+        "| arm | final: IQM [95% CI] | final: mean [95% CI] | AUC: IQM [95% CI] | AUC: mean [95% CI] |",
+        "|---|---|---|---|---|",
+    ]
     for arm in arms:
         cells = []
         for i in (0, 1):
             for fn in (iqm, mean):
-                est, ci = rly.get_interval_estimates({"x": matrix(arm, i)}, fn, reps=BOOTSTRAP_REPS,
-                                                     random_state=np.random.RandomState(0))
+                est, ci = rly.get_interval_estimates(
+                    {"x": matrix(arm, i)}, fn, reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0)
+                )
                 cells.append(fmt_ci(est["x"], ci["x"]))
         lines.append(f"| {arm} | " + " | ".join(cells) + " |")
     lines.append("")
     for cand, base in comparisons(exp):
         if cand in arms and base in arms:
             for i, what in enumerate(("final", "AUC")):
-                est, ci = rly.get_interval_estimates({"p": (matrix(cand, i), matrix(base, i))},
-                                                     metrics.probability_of_improvement, reps=BOOTSTRAP_REPS,
-                                                     random_state=np.random.RandomState(0))
+                est, ci = rly.get_interval_estimates(
+                    {"p": (matrix(cand, i), matrix(base, i))},
+                    metrics.probability_of_improvement,
+                    reps=BOOTSTRAP_REPS,
+                    random_state=np.random.RandomState(0),
+                )
                 lines.append(f"- P({cand} > {base}) across tasks, {what}: {fmt_ci(est['p'], ci['p'], '{:.2f}')}")
     return [*lines, ""]
 
@@ -562,21 +680,35 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
     exp = load(name)
     np.random.seed(0)  # arch's bootstrap also draws from numpy's global state
     iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
-    lines = [f"# Experiment `{name}`", "", exp["about"], "", METRIC.format(reps=BOOTSTRAP_REPS), "",
-             f"Records: `{rel(RECORDS / name)}/`, one JSON file per run (every evaluation's returns, the config or "
-             f"hyperparameters, the cost); regenerate this page and its figures with "
-             f"`scripts/experiments/harness.py report {name}`.", "", cost_line(exp, name), ""]
+    lines = [
+        f"# Experiment `{name}`",
+        "",
+        exp["about"],
+        "",
+        METRIC.format(reps=BOOTSTRAP_REPS),
+        "",
+        f"Records: `{rel(RECORDS / name)}/`, one JSON file per run (every evaluation's returns, the config or "
+        f"hyperparameters, the cost); regenerate this page and its figures with "
+        f"`scripts/experiments/harness.py report {name}`.",
+        "",
+        cost_line(exp, name),
+        "",
+    ]
     if "tuning" in exp:
         lines += tuning_lines(exp, name)
     curves = []
     for task, t in exp["tasks"].items():
-        lines += [f"## {task}: {t['env']}, {t['steps']:,} steps, greedy evaluation of {t['eval_episodes']} "
-                  f"episodes every {t['eval_interval']:,} steps", "",
-                  f"Random {t['random']} ({t.get('random_from', 'uniform random actions, 200 episodes')}); "
-                  f"reference {t['reference']} ({t.get('reference_from', 'the experiment file')}).", "",
-                  "| arm | seeds | final: IQM [95% CI] | AUC: IQM [95% CI] | final return per seed | wall s (median) "
-                  "| env steps/s (median) | peak RSS MiB (median) | commits |",
-                  "|---|---:|---|---|---|---:|---:|---:|---|"]
+        lines += [
+            f"## {task}: {t['env']}, {t['steps']:,} steps, greedy evaluation of {t['eval_episodes']} "
+            f"episodes every {t['eval_interval']:,} steps",
+            "",
+            f"Random {t['random']} ({t.get('random_from', 'uniform random actions, 200 episodes')}); "
+            f"reference {t['reference']} ({t.get('reference_from', 'the experiment file')}).",
+            "",
+            "| arm | seeds | final: IQM [95% CI] | AUC: IQM [95% CI] | final return per seed | wall s (median) "
+            "| env steps/s (median) | peak RSS MiB (median) | commits |",
+            "|---|---:|---|---|---|---:|---:|---:|---|",
+        ]
         if not any(scores(exp, name, task, arm)[2] for arm in t["arms"]):
             lines[-2:] = ["No records yet.", ""]
             continue
@@ -589,28 +721,41 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
             recs = [json.loads(record_path(name, task, arm, s).read_text()) for s in seeds]
             if tuned(exp, task, arm):
                 check_tuned(exp, name, task, arm, dict(zip(seeds, recs, strict=True)))
-            est, ci = rly.get_interval_estimates({"f": final[:, None], "a": auc[:, None]}, iqm, reps=BOOTSTRAP_REPS,
-                                                 random_state=np.random.RandomState(0))
+            est, ci = rly.get_interval_estimates(
+                {"f": final[:, None], "a": auc[:, None]},
+                iqm,
+                reps=BOOTSTRAP_REPS,
+                random_state=np.random.RandomState(0),
+            )
             raw = ", ".join(f"{r['evals'][-1]['mean']:.0f}" for r in recs)
             commits = ", ".join(sorted({provenance(r) for r in recs}))
-            lines.append(f"| {arm} | {len(seeds)} | {fmt_ci(est['f'], ci['f'])} | {fmt_ci(est['a'], ci['a'])} | "
-                         f"{raw} | {median_of(recs, 'wall_s')} | {median_of(recs, 'env_steps_per_s')} | "
-                         f"{median_of(recs, 'peak_rss_mib')} | {commits} |")
+            lines.append(
+                f"| {arm} | {len(seeds)} | {fmt_ci(est['f'], ci['f'])} | {fmt_ci(est['a'], ci['a'])} | "
+                f"{raw} | {median_of(recs, 'wall_s')} | {median_of(recs, 'env_steps_per_s')} | "
+                f"{median_of(recs, 'peak_rss_mib')} | {commits} |"
+            )
         lines.append("")
         for cand, base in comparisons(exp):
             if cand in per_arm and base in per_arm:
                 for i, what in enumerate(("final", "AUC")):
                     x, y = per_arm[cand][i], per_arm[base][i]
-                    est, ci = rly.get_interval_estimates({"p": (x[:, None], y[:, None])},
-                                                         metrics.probability_of_improvement, reps=BOOTSTRAP_REPS,
-                                                         random_state=np.random.RandomState(0))
+                    est, ci = rly.get_interval_estimates(
+                        {"p": (x[:, None], y[:, None])},
+                        metrics.probability_of_improvement,
+                        reps=BOOTSTRAP_REPS,
+                        random_state=np.random.RandomState(0),
+                    )
                     lines.append(f"- P({cand} > {base}), {what}: {fmt_ci(est['p'], ci['p'], '{:.2f}')}")
         if lines[-1]:
             lines.append("")
         if per_arm:
-            lines += [f"![{task}: IQM of the normalised evaluation return]({name}/{task}-curve.png)", "",
-                      "The IQM over seeds of the normalised evaluation return at each evaluation step, with its "
-                      "95% stratified bootstrap band.", ""]
+            lines += [
+                f"![{task}: IQM of the normalised evaluation return]({name}/{task}-curve.png)",
+                "",
+                "The IQM over seeds of the normalised evaluation return at each evaluation step, with its "
+                "95% stratified bootstrap band.",
+                "",
+            ]
             curves.append((task, list(per_arm)))
     lines += across_tasks_lines(exp, name, figures)
     if figures is not None:  # after the tables: their bootstrap draws stay those of earlier pages
@@ -646,8 +791,13 @@ def headline_pair(entry: dict) -> tuple[np.ndarray, np.ndarray, list[int], list[
     if not seeds:
         return None
     bt, base = (np.array([[have[a][1][have[a][2].index(s)]] for s in seeds]) for a in (entry["bt"], entry["base"]))
-    commits = sorted({provenance(json.loads(record_path(entry["experiment"], entry["task"], a, s).read_text()))
-                      for a in have for s in seeds})
+    commits = sorted(
+        {
+            provenance(json.loads(record_path(entry["experiment"], entry["task"], a, s).read_text()))
+            for a in have
+            for s in seeds
+        }
+    )
     return bt, base, seeds, commits
 
 
@@ -659,30 +809,40 @@ def headline_cells(bt: np.ndarray, base: np.ndarray) -> list[str]:
     iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
     relative = lambda x, y: (iqm(x) - iqm(y)) / np.abs(iqm(y))  # noqa: E731
     cells = []
-    for what, fn, form in ((base, iqm, "{:.3f}"), (bt, iqm, "{:.3f}"), ((bt, base), relative, "{:+.0%}"),
-                           ((bt, base), metrics.probability_of_improvement, "{:.2f}")):
-        est, ci = rly.get_interval_estimates({"x": what}, fn, reps=BOOTSTRAP_REPS,
-                                             random_state=np.random.RandomState(0))
+    for what, fn, form in (
+        (base, iqm, "{:.3f}"),
+        (bt, iqm, "{:.3f}"),
+        ((bt, base), relative, "{:+.0%}"),
+        ((bt, base), metrics.probability_of_improvement, "{:.2f}"),
+    ):
+        est, ci = rly.get_interval_estimates(
+            {"x": what}, fn, reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0)
+        )
         cells.append(fmt_ci(est["x"], ci["x"], form))
     return cells
 
 
 def headline_lines() -> list[str]:
     spec = tomllib.loads(HEADLINE.read_text())
-    lines = ["## Headline: backtrack sampling against its base, the paper's eight tasks", "",
-             "Each task is scored by its runs' normalised AUC: the mean of a run's evaluation means, as "
-             "(x - random) / (reference - random) per task (each experiment's page defines them). Per task, on "
-             "the seeds both arms have: the IQM over seeds of the base and of BT with 95% stratified bootstrap "
-             "intervals; *BT vs base*, (IQM_BT - IQM_base) / |IQM_base|, with its bootstrap interval; "
-             "P(BT > base), the probability of improvement. A family's row aggregates its tasks that have "
-             "records, on the seeds they all share, beside the improvement the paper reports for the family. "
-             f"Written by `scripts/experiments/harness.py headline` from the committed records and "
-             f"scripts/experiments/headline.toml (rliable, {BOOTSTRAP_REPS} resamples from a fixed seed).", "",
-             "Our BT formula is a reconstruction ([BACKTRACK.md](BACKTRACK.md)): the paper's main text, with its "
-             "equations, is unavailable to us, so a gap to the paper's numbers may be ours.", "",
-             "| task | base | BT | base: IQM [95% CI] | BT: IQM [95% CI] | BT vs base [95% CI] "
-             "| P(BT > base) [95% CI] | seeds | commits | the paper |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "## Headline: backtrack sampling against its base, the paper's eight tasks",
+        "",
+        "Each task is scored by its runs' normalised AUC: the mean of a run's evaluation means, as "
+        "(x - random) / (reference - random) per task (each experiment's page defines them). Per task, on "
+        "the seeds both arms have: the IQM over seeds of the base and of BT with 95% stratified bootstrap "
+        "intervals; *BT vs base*, (IQM_BT - IQM_base) / |IQM_base|, with its bootstrap interval; "
+        "P(BT > base), the probability of improvement. A family's row aggregates its tasks that have "
+        "records, on the seeds they all share, beside the improvement the paper reports for the family. "
+        f"Written by `scripts/experiments/harness.py headline` from the committed records and "
+        f"scripts/experiments/headline.toml (rliable, {BOOTSTRAP_REPS} resamples from a fixed seed).",
+        "",
+        "Our BT formula is a reconstruction ([BACKTRACK.md](BACKTRACK.md)): the paper's main text, with its "
+        "equations, is unavailable to us, so a gap to the paper's numbers may be ours.",
+        "",
+        "| task | base | BT | base: IQM [95% CI] | BT: IQM [95% CI] | BT vs base [95% CI] "
+        "| P(BT > base) [95% CI] | seeds | commits | the paper |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for family in ("discrete", "continuous"):
         done = []
         for entry in (e for e in spec["tasks"] if e["family"] == family):
@@ -695,8 +855,9 @@ def headline_lines() -> list[str]:
                 continue
             done.append(pair)
             bt, base, seeds, commits = pair
-            lines.append(f"{head} {' | '.join(headline_cells(bt, base))} | {seed_list(seeds)} "
-                         f"| {', '.join(commits)} | |")
+            lines.append(
+                f"{head} {' | '.join(headline_cells(bt, base))} | {seed_list(seeds)} | {', '.join(commits)} | |"
+            )
         n = sum(e["family"] == family for e in spec["tasks"])
         head = f"| **{family}: {len(done)} of {n} tasks** | | |"
         paper = f"{spec['paper'][family]:+.0%}"
@@ -706,8 +867,9 @@ def headline_lines() -> list[str]:
             continue
         bt, base = (np.hstack([p[i][[p[2].index(s) for s in seeds]] for p in done]) for i in (0, 1))
         commits = sorted({c for p in done for c in p[3]})
-        lines.append(f"{head} {' | '.join(headline_cells(bt, base))} | {seed_list(seeds)} | {', '.join(commits)} "
-                     f"| {paper} |")
+        lines.append(
+            f"{head} {' | '.join(headline_cells(bt, base))} | {seed_list(seeds)} | {', '.join(commits)} | {paper} |"
+        )
     return lines
 
 
@@ -719,7 +881,7 @@ def headline_cmd(args: argparse.Namespace) -> int:
     if begin < 0 or end < begin:
         raise SystemExit(f"{path}: no {MARKERS[0]} ... {MARKERS[1]} block")
     block = "\n".join([MARKERS[0], *headline_lines(), MARKERS[1]])
-    path.write_text(text[:begin] + block + text[end + len(MARKERS[1]):])
+    path.write_text(text[:begin] + block + text[end + len(MARKERS[1]) :])
     print(block)
     return 0
 
@@ -737,8 +899,10 @@ def random_cmd(args: argparse.Namespace) -> int:
             _, r, term, trunc, _ = env.step(env.action_space.sample())
             total, done = total + float(r), term or trunc
         returns.append(total)
-    print(f"{args.env_id}: uniform random actions, {args.episodes} episodes: "
-          f"mean {np.mean(returns):.1f}, std {np.std(returns):.1f}")
+    print(
+        f"{args.env_id}: uniform random actions, {args.episodes} episodes: "
+        f"mean {np.mean(returns):.1f}, std {np.std(returns):.1f}"
+    )
     return 0
 
 
@@ -752,9 +916,13 @@ def main() -> int:
     r.add_argument("name")
     r.add_argument("--jobs", type=int, default=1)
     r.add_argument("--agent", type=Path, default=Path(os.environ.get("AGENT_BIN", ROOT / "target/release/agent")))
-    r.add_argument("--sb3-python", type=Path, default=Path(os.environ.get("SB3_PYTHON", ROOT / ".venv-sb3/bin/python")),
-                   help="interpreter of scripts/sb3/requirements.txt's environment (default: $SB3_PYTHON or "
-                        ".venv-sb3/bin/python); SB3 arms are skipped without it")
+    r.add_argument(
+        "--sb3-python",
+        type=Path,
+        default=Path(os.environ.get("SB3_PYTHON", ROOT / ".venv-sb3/bin/python")),
+        help="interpreter of scripts/sb3/requirements.txt's environment (default: $SB3_PYTHON or "
+        ".venv-sb3/bin/python); SB3 arms are skipped without it",
+    )
     r.set_defaults(fn=run_cmd)
     p = sub.add_parser("report", help="the tables and intervals from the committed records alone")
     p.add_argument("name")

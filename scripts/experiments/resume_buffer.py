@@ -40,22 +40,33 @@ SETS = ["checkpoint_interval=5000"]
 
 def train(run: Path, extra: list[str]) -> None:
     with open(run.parent / f"{run.name}.log", "a") as logf:
-        subprocess.run([str(AGENT), "train", *extra], cwd=ROOT, stdout=logf,
-                       stderr=subprocess.STDOUT, check=True)
+        subprocess.run([str(AGENT), "train", *extra], cwd=ROOT, stdout=logf, stderr=subprocess.STDOUT, check=True)
 
 
 def start(seed: int, run: Path, buffer: bool) -> list[str]:
     sets = SETS + [f"checkpoint_buffer={'true' if buffer else 'false'}"]
-    return ["--algo", "bt-dqn", "--env", "CartPole-v1", "--steps", str(STEPS), "--seed", str(seed),
-            "--run-dir", str(run), *[a for s in sets for a in ("--set", s)]]
+    return [
+        "--algo",
+        "bt-dqn",
+        "--env",
+        "CartPole-v1",
+        "--steps",
+        str(STEPS),
+        "--seed",
+        str(seed),
+        "--run-dir",
+        str(run),
+        *[a for s in sets for a in ("--set", s)],
+    ]
 
 
 def killed_at(run: Path, seed: int) -> None:
     """Trains until the checkpoint at KILL_AT is complete, then SIGKILLs the agent."""
     want = f"step-{KILL_AT:010d}"
     with open(run.parent / f"{run.name}.log", "a") as logf:
-        agent = subprocess.Popen([str(AGENT), "train", *start(seed, run, True)], cwd=ROOT,
-                                 stdout=logf, stderr=subprocess.STDOUT)
+        agent = subprocess.Popen(
+            [str(AGENT), "train", *start(seed, run, True)], cwd=ROOT, stdout=logf, stderr=subprocess.STDOUT
+        )
         pointer = run / "checkpoints" / "latest"
         while not (pointer.exists() and pointer.read_text().strip() == want):
             if agent.poll() is not None:
@@ -89,8 +100,11 @@ def summary(run: Path) -> dict:
     evals = records(run, "eval")
     returns = [e["mean_return"] for e in evals]
     after = [e["mean_return"] for e in evals if e["step"] > KILL_AT]
-    return {"final": returns[-1], "after_kill": statistics.fmean(after),
-            "evals": [{"step": e["step"], "mean_return": e["mean_return"]} for e in evals]}
+    return {
+        "final": returns[-1],
+        "after_kill": statistics.fmean(after),
+        "evals": [{"step": e["step"], "mean_return": e["mean_return"]} for e in evals],
+    }
 
 
 def spread(xs: list[float]) -> float:
@@ -102,19 +116,18 @@ def plot(results: dict) -> Path:
 
     fig, ax = plt.subplots(figsize=(8, 5))
     for variant, color in zip(VARIANTS, ("tab:blue", "tab:green", "tab:red")):
-        curves = [{e["step"]: e["mean_return"] for e in seed[variant]["evals"]}
-                  for seed in results.values()]
+        curves = [{e["step"]: e["mean_return"] for e in seed[variant]["evals"]} for seed in results.values()]
         steps = sorted(set.intersection(*(set(c) for c in curves)))
         mean = [statistics.fmean(c[st] for c in curves) for st in steps]
         sd = [spread([c[st] for c in curves]) for st in steps]
         ax.plot(steps, mean, color=color, marker="o", ms=3, label=variant)
-        ax.fill_between(steps, [m - d for m, d in zip(mean, sd)], [m + d for m, d in zip(mean, sd)],
-                        color=color, alpha=0.15)
+        ax.fill_between(
+            steps, [m - d for m, d in zip(mean, sd)], [m + d for m, d in zip(mean, sd)], color=color, alpha=0.15
+        )
     ax.axvline(KILL_AT, color="grey", ls="--", lw=0.8)
     ax.set_xlabel("env steps")
     ax.set_ylabel("greedy eval return (20 episodes)")
-    ax.set_title(f"BT DQN on CartPole-v1, killed at {KILL_AT:,} and resumed "
-                 f"(mean ± std over {len(results)} seeds)")
+    ax.set_title(f"BT DQN on CartPole-v1, killed at {KILL_AT:,} and resumed (mean ± std over {len(results)} seeds)")
     ax.legend(fontsize=8)
     return sweep.save_figure(fig, "resume-buffer", dpi=110)
 
@@ -130,17 +143,31 @@ def main() -> int:
     with ThreadPoolExecutor(max_workers=max(1, a.jobs)) as pool:
         list(pool.map(lambda s: seed_runs(s, a.out), a.seeds))
     results = {str(s): {v: summary(a.out / f"seed{s}" / v) for v in VARIANTS} for s in a.seeds}
-    (RESULTS_DIR / "resume-buffer.json").write_text(json.dumps(
-        {"task": f"bt-dqn on CartPole-v1, {STEPS} steps, killed at {KILL_AT}", "seeds": a.seeds,
-         "binary": sweep.agent_version(), "results": results}, indent=1) + "\n")
+    (RESULTS_DIR / "resume-buffer.json").write_text(
+        json.dumps(
+            {
+                "task": f"bt-dqn on CartPole-v1, {STEPS} steps, killed at {KILL_AT}",
+                "seeds": a.seeds,
+                "binary": sweep.agent_version(),
+                "results": results,
+            },
+            indent=1,
+        )
+        + "\n"
+    )
     log(f"wrote {RESULTS_DIR / 'resume-buffer.json'} and {plot(results)}")
-    rows = ["| seed | " + " | ".join(f"{v}: final / mean after {KILL_AT:,}" for v in VARIANTS) + " |",
-            "|---|" + "---|" * len(VARIANTS)]
+    rows = [
+        "| seed | " + " | ".join(f"{v}: final / mean after {KILL_AT:,}" for v in VARIANTS) + " |",
+        "|---|" + "---|" * len(VARIANTS),
+    ]
     for s in a.seeds:
         cells = [f"{results[str(s)][v]['final']:.1f} / {results[str(s)][v]['after_kill']:.1f}" for v in VARIANTS]
         rows.append(f"| {s} | " + " | ".join(cells) + " |")
-    means = [f"{statistics.fmean(results[str(s)][v]['final'] for s in a.seeds):.1f} / "
-             f"{statistics.fmean(results[str(s)][v]['after_kill'] for s in a.seeds):.1f}" for v in VARIANTS]
+    means = [
+        f"{statistics.fmean(results[str(s)][v]['final'] for s in a.seeds):.1f} / "
+        f"{statistics.fmean(results[str(s)][v]['after_kill'] for s in a.seeds):.1f}"
+        for v in VARIANTS
+    ]
     rows.append("| mean | " + " | ".join(means) + " |")
     after = {v: [results[str(s)][v]["after_kill"] for s in a.seeds] for v in VARIANTS}
     body = [

@@ -26,10 +26,11 @@ import shutil
 import subprocess
 import sys
 import time
-import tomllib
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import tomllib
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "scripts"))
@@ -64,8 +65,20 @@ class Run:
         return (out / self.variant if self.variant else out) / f"{self.algo}-seed{self.seed}"
 
     def command(self, out: Path) -> list[str]:
-        cmd = [str(AGENT), "train", "--algo", self.algo, "--env", self.env,
-               "--steps", str(self.steps), "--seed", str(self.seed), "--run-dir", str(self.path(out))]
+        cmd = [
+            str(AGENT),
+            "train",
+            "--algo",
+            self.algo,
+            "--env",
+            self.env,
+            "--steps",
+            str(self.steps),
+            "--seed",
+            str(self.seed),
+            "--run-dir",
+            str(self.path(out)),
+        ]
         if self.preset:
             cmd += ["--preset", self.preset]
         for s in self.sets:
@@ -173,10 +186,21 @@ def _one(run: Run, out: Path, label: str) -> str | None:
     if rc != 0:
         log(f"{label} failed (exit {rc}); see {path.parent / (path.name + '.log')}")
         return str(path.relative_to(out))
-    (path / DONE_MARKER).write_text(json.dumps(
-        {"algo": run.algo, "seed": run.seed, "steps": run.steps, "variant": run.variant,
-         "wall_s": round(wall, 1), "commit": commit, "binary": binary,
-         "finished": _dt.datetime.now().astimezone().isoformat(timespec="seconds")}) + "\n")
+    (path / DONE_MARKER).write_text(
+        json.dumps(
+            {
+                "algo": run.algo,
+                "seed": run.seed,
+                "steps": run.steps,
+                "variant": run.variant,
+                "wall_s": round(wall, 1),
+                "commit": commit,
+                "binary": binary,
+                "finished": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
+            }
+        )
+        + "\n"
+    )
     log(f"{label} done in {wall:.0f} s")
     return None
 
@@ -211,27 +235,29 @@ def run_all(runs: list[Run], out: Path, jobs: int = 1, max_minutes: float | None
 
 # --------------------------------------------------------------------------- report helpers
 
+
 def machine_line() -> str:
     gib = machine.memory_gib()
     mem = "" if gib is None else f", {gib:.0f} GiB RAM"
-    return (f"{machine.cpu_model()}, {os.cpu_count()} logical CPUs{mem}; "
-            f"{platform.system()} {platform.release()}; CPU only")
+    return (
+        f"{machine.cpu_model()}, {os.cpu_count()} logical CPUs{mem}; {platform.system()} {platform.release()}; CPU only"
+    )
 
 
 def git_commit() -> str:
     try:
-        c = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT,
-                           capture_output=True, text=True, check=True).stdout.strip()
-        status = subprocess.run(["git", "status", "--porcelain"], cwd=ROOT,
-                                capture_output=True, text=True).stdout.splitlines()
+        c = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        status = subprocess.run(
+            ["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.splitlines()
         # The experiment scripts' own outputs do not count.
-        dirty = [ln[3:] for ln in status
-                 if not ln[3:].startswith(("docs/RESULTS.md", "docs/results"))]
+        dirty = [ln[3:] for ln in status if not ln[3:].startswith(("docs/RESULTS.md", "docs/results"))]
         if not dirty:
             return f"`{c}`"
         more = f", and {len(dirty) - 6} more" if len(dirty) > 6 else ""
-        return (f"`{c}`, plus uncommitted changes in the work tree: "
-                + ", ".join(f"`{d}`" for d in dirty[:6]) + more)
+        return f"`{c}`, plus uncommitted changes in the work tree: " + ", ".join(f"`{d}`" for d in dirty[:6]) + more
     except (OSError, subprocess.CalledProcessError):
         return "`unknown`"
 
@@ -249,8 +275,11 @@ def commits(markers: list[dict]) -> str:
     """The binaries the runs were made with and the work tree's commit then (as their markers
     say; older markers have the work tree's only), and the commit aggregating them."""
     made = collections.Counter(
-        f"{m['binary']} from a work tree at {m.get('commit', 'not recorded')}" if m.get("binary")
-        else m.get("commit", "not recorded") for m in markers)
+        f"{m['binary']} from a work tree at {m.get('commit', 'not recorded')}"
+        if m.get("binary")
+        else m.get("commit", "not recorded")
+        for m in markers
+    )
     runs = "; ".join(f"{c} ({n} run{'s' if n > 1 else ''})" for c, n in made.most_common())
     return f"runs made at {runs}; aggregated at {git_commit()}"
 
@@ -266,9 +295,13 @@ def run_dates(markers: list[dict]) -> str:
 def write_section(name: str, script: str, body: list[str]) -> None:
     """Replace (or append) the section of docs/RESULTS.md that `script` owns."""
     doc_sections.write_section(
-        RESULTS_MD, name, script, body,
+        RESULTS_MD,
+        name,
+        script,
+        body,
         "# Results\n\nLearning-curve experiments with the `agent` binary. Each section is "
-        "written by the script it names; rerun that script to refresh it.")
+        "written by the script it names; rerun that script to refresh it.",
+    )
     log(f"wrote {RESULTS_MD.relative_to(ROOT)} ({name})")
 
 
@@ -286,6 +319,7 @@ def save_figure(fig, name: str, dpi: float | None = None) -> Path:
 
 def config_diff(paths: list[Path]) -> list[str]:
     """The dotted config keys whose values differ between these runs' configs."""
+
     def flat(d, pre=""):
         for k, v in d.items():
             if isinstance(v, dict):
@@ -300,9 +334,11 @@ def config_diff(paths: list[Path]) -> list[str]:
 
 # --------------------------------------------------------------------------- CLI
 
+
 def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     ap.add_argument("--env", required=True)
     ap.add_argument("--algos", nargs="+", default=["dqn", "per-dqn", "bt-dqn"])
     ap.add_argument("--seeds", type=int, nargs="+", default=list(range(5)))
@@ -314,8 +350,11 @@ def main() -> int:
     ap.add_argument("--jobs", type=int, default=1, help="runs at a time (default 1)")
     ap.add_argument("--max-minutes", type=float)
     args = ap.parse_args()
-    runs = [Run(a, args.env, s, args.steps, args.variant, args.preset, tuple(args.sets))
-            for s in args.seeds for a in args.algos]
+    runs = [
+        Run(a, args.env, s, args.steps, args.variant, args.preset, tuple(args.sets))
+        for s in args.seeds
+        for a in args.algos
+    ]
     res = run_all(runs, args.out.resolve(), args.jobs, args.max_minutes)
     log(f"finished in {res['minutes']:.1f} min; not run: {res['not_run'] or 'none'}")
     return 1 if res["not_run"] else 0

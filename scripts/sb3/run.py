@@ -46,28 +46,72 @@ ALGOS = {"dqn": DQN, "td3": TD3, "sac": SAC}
 ZOO = {
     # dqn.yml, CartPole-v1 ("Almost Tuned")
     ("dqn", "CartPole-v1"): dict(
-        learning_rate=2.3e-3, batch_size=64, buffer_size=100_000, learning_starts=1000, gamma=0.99,
-        target_update_interval=10, train_freq=256, gradient_steps=128, exploration_fraction=0.16,
-        exploration_final_eps=0.04, policy_kwargs=dict(net_arch=[256, 256])),
+        learning_rate=2.3e-3,
+        batch_size=64,
+        buffer_size=100_000,
+        learning_starts=1000,
+        gamma=0.99,
+        target_update_interval=10,
+        train_freq=256,
+        gradient_steps=128,
+        exploration_fraction=0.16,
+        exploration_final_eps=0.04,
+        policy_kwargs=dict(net_arch=[256, 256]),
+    ),
     # dqn.yml, LunarLander-v3 ("Tuned")
     ("dqn", "LunarLander-v3"): dict(
-        learning_rate=6.3e-4, batch_size=128, buffer_size=50_000, learning_starts=0, gamma=0.99,
-        target_update_interval=250, train_freq=4, gradient_steps=-1, exploration_fraction=0.12,
-        exploration_final_eps=0.1, policy_kwargs=dict(net_arch=[256, 256])),
+        learning_rate=6.3e-4,
+        batch_size=128,
+        buffer_size=50_000,
+        learning_starts=0,
+        gamma=0.99,
+        target_update_interval=250,
+        train_freq=4,
+        gradient_steps=-1,
+        exploration_fraction=0.12,
+        exploration_final_eps=0.1,
+        policy_kwargs=dict(net_arch=[256, 256]),
+    ),
     # td3.yml, Pendulum-v1
     ("td3", "Pendulum-v1"): dict(
-        gamma=0.98, buffer_size=200_000, learning_starts=10_000, noise_type="normal", noise_std=0.1,
-        gradient_steps=1, train_freq=1, learning_rate=1e-3, policy_kwargs=dict(net_arch=[400, 300])),
+        gamma=0.98,
+        buffer_size=200_000,
+        learning_starts=10_000,
+        noise_type="normal",
+        noise_std=0.1,
+        gradient_steps=1,
+        train_freq=1,
+        learning_rate=1e-3,
+        policy_kwargs=dict(net_arch=[400, 300]),
+    ),
     # td3.yml, BipedalWalker-v3
     ("td3", "BipedalWalker-v3"): dict(
-        gamma=0.98, buffer_size=200_000, learning_starts=10_000, noise_type="normal", noise_std=0.1,
-        gradient_steps=1, train_freq=1, learning_rate=1e-3, policy_kwargs=dict(net_arch=[400, 300])),
+        gamma=0.98,
+        buffer_size=200_000,
+        learning_starts=10_000,
+        noise_type="normal",
+        noise_std=0.1,
+        gradient_steps=1,
+        train_freq=1,
+        learning_rate=1e-3,
+        policy_kwargs=dict(net_arch=[400, 300]),
+    ),
     # sac.yml, Pendulum-v1 (only the learning rate; the rest are SAC's defaults)
     ("sac", "Pendulum-v1"): dict(learning_rate=1e-3),
 }
 #: Constructor arguments that are not hyperparameters (or are replaced by ZOO's noise).
-NOT_HYPER = {"self", "policy", "env", "verbose", "seed", "device", "tensorboard_log", "_init_setup_model",
-             "stats_window_size", "action_noise"}
+NOT_HYPER = {
+    "self",
+    "policy",
+    "env",
+    "verbose",
+    "seed",
+    "device",
+    "tensorboard_log",
+    "_init_setup_model",
+    "stats_window_size",
+    "action_noise",
+}
 
 
 class Eval(BaseCallback):
@@ -81,11 +125,13 @@ class Eval(BaseCallback):
 
     def evaluate(self) -> None:
         t = time.perf_counter()
-        returns, _ = evaluate_policy(self.model, self.env, n_eval_episodes=self.episodes, deterministic=True,
-                                     return_episode_rewards=True)
+        returns, _ = evaluate_policy(
+            self.model, self.env, n_eval_episodes=self.episodes, deterministic=True, return_episode_rewards=True
+        )
         self.seconds += time.perf_counter() - t
-        self.evals.append({"step": self.num_timesteps, "mean": float(np.mean(returns)),
-                           "returns": [float(r) for r in returns]})
+        self.evals.append(
+            {"step": self.num_timesteps, "mean": float(np.mean(returns)), "returns": [float(r) for r in returns]}
+        )
 
     def _on_step(self) -> bool:
         if self.interval > 0 and self.num_timesteps % self.interval == 0:
@@ -101,8 +147,11 @@ def hyperparameters(algo: str, env: str) -> dict:
     """The constructor's defaults with the zoo's values laid over them: everything the run used."""
     if (algo, env) not in ZOO:
         raise SystemExit(f"no rl-baselines3-zoo hyperparameters here for {algo} on {env}: {sorted(ZOO)}")
-    defaults = {k: p.default for k, p in inspect.signature(ALGOS[algo].__init__).parameters.items()
-                if k not in NOT_HYPER and p.default is not inspect.Parameter.empty}
+    defaults = {
+        k: p.default
+        for k, p in inspect.signature(ALGOS[algo].__init__).parameters.items()
+        if k not in NOT_HYPER and p.default is not inspect.Parameter.empty
+    }
     return {**defaults, **ZOO[algo, env]}
 
 
@@ -123,8 +172,9 @@ def main() -> None:
     ap.add_argument("--eval-interval", type=int, default=2500)
     ap.add_argument("--eval-episodes", type=int, default=20)
     ap.add_argument("--device", default="cpu", help="torch device of the model (default: cpu, as the agent)")
-    ap.add_argument("--threads", type=int, default=0,
-                    help="torch.set_num_threads(N) first; 0 (default): torch's own default")
+    ap.add_argument(
+        "--threads", type=int, default=0, help="torch.set_num_threads(N) first; 0 (default): torch's own default"
+    )
     args = ap.parse_args()
     if args.threads > 0:
         torch.set_num_threads(args.threads)
@@ -140,18 +190,31 @@ def main() -> None:
     t_end = time.perf_counter()
 
     out = {
-        "system": f"sb3-{args.algo}", "algo": args.algo, "env": args.env, "seed": args.seed,
-        "steps": model.num_timesteps, "episodes": int(model._episode_num), "updates": int(model._n_updates),
-        "final_return": callback.evals[-1]["mean"], "evals": callback.evals,
+        "system": f"sb3-{args.algo}",
+        "algo": args.algo,
+        "env": args.env,
+        "seed": args.seed,
+        "steps": model.num_timesteps,
+        "episodes": int(model._episode_num),
+        "updates": int(model._n_updates),
+        "final_return": callback.evals[-1]["mean"],
+        "evals": callback.evals,
         # From the first line of this module: imports, setup and training.
         "inner_wall_s": t_end - T0,
-        "import_s": t_setup - T0, "setup_s": t_learn - t_setup, "learn_s": t_end - t_learn,
+        "import_s": t_setup - T0,
+        "setup_s": t_learn - t_setup,
+        "learn_s": t_end - t_learn,
         "eval_s": callback.seconds,
         # This process alone (DummyVecEnv steps the envs in it); Linux reports KiB.
         "peak_rss_mib": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-        "torch_num_threads": torch.get_num_threads(), "device": str(model.device),
-        "versions": {"python": sys.version.split()[0], "torch": torch.__version__,
-                     "stable_baselines3": stable_baselines3.__version__, "gymnasium": gym.__version__},
+        "torch_num_threads": torch.get_num_threads(),
+        "device": str(model.device),
+        "versions": {
+            "python": sys.version.split()[0],
+            "torch": torch.__version__,
+            "stable_baselines3": stable_baselines3.__version__,
+            "gymnasium": gym.__version__,
+        },
         "hyperparameters": hyper,
     }
     print(json.dumps(out, default=str), flush=True)

@@ -39,6 +39,7 @@ _NONFINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
 
 # ------------------------------------------------------------------- errors
 
+
 class RemoteError(errors.Problem):
     """A problem the server answered with (or a response that was no problem at all).
 
@@ -66,8 +67,7 @@ class RemoteError(errors.Problem):
 
 
 _CLASSES: dict[str, type[RemoteError]] = {
-    cls.code: type("Remote" + cls.__name__, (RemoteError, cls), {"__module__": __name__})
-    for cls in errors.ALL
+    cls.code: type("Remote" + cls.__name__, (RemoteError, cls), {"__module__": __name__}) for cls in errors.ALL
 }
 
 
@@ -91,11 +91,13 @@ def _raise_for(response: urllib3.BaseHTTPResponse) -> None:
 
 # ------------------------------------------------------------------ transport
 
+
 class Session:
     """One server: a keep-alive connection pool, the token, JSON in and out."""
 
-    def __init__(self, url: str = DEFAULT_URL, token: str | None = None, timeout: float = 30.0,
-                 maxsize: int = 1) -> None:
+    def __init__(
+        self, url: str = DEFAULT_URL, token: str | None = None, timeout: float = 30.0, maxsize: int = 1
+    ) -> None:
         parts = urlsplit(url)
         if parts.scheme not in ("http", "https") or not parts.hostname:
             raise ValueError(f"url must be http(s)://host[:port][/prefix], got {url!r}")
@@ -124,8 +126,7 @@ class Session:
         url = self.prefix + path
         if query:
             url += "?" + "&".join(f"{quote(k)}={quote(str(v))}" for k, v in query.items())
-        response = self.pool.urlopen(method, url, body=data, headers=headers, redirect=False,
-                                     preload_content=True)
+        response = self.pool.urlopen(method, url, body=data, headers=headers, redirect=False, preload_content=True)
         if not 200 <= response.status < 300:
             _raise_for(response)
         if response.status == 204 or not response.data:
@@ -147,6 +148,7 @@ def _delete_instance(session: Session, instance_id: str) -> None:
 
 
 # -------------------------------------------------------------------- values
+
 
 def value_decoder(space: gym_spaces.Space, batched: bool = False):
     """A function turning the JSON form of a value of space into the value gymnasium would give.
@@ -243,16 +245,21 @@ def _metadata(instance: dict[str, Any]) -> dict[str, Any]:
     return metadata
 
 
-def _observation_body(observation: dict[str, Any] | None, kwargs: dict[str, Any] | None,
-                      seed: int | None, tensor_encoding: str) -> dict[str, Any]:
-    body: dict[str, Any] = {"seed": None if seed is None else int(seed), "kwargs": dict(kwargs or {}),
-                            "tensor_encoding": tensor_encoding}
+def _observation_body(
+    observation: dict[str, Any] | None, kwargs: dict[str, Any] | None, seed: int | None, tensor_encoding: str
+) -> dict[str, Any]:
+    body: dict[str, Any] = {
+        "seed": None if seed is None else int(seed),
+        "kwargs": dict(kwargs or {}),
+        "tensor_encoding": tensor_encoding,
+    }
     if observation is not None:
         body["observation"] = dict(observation)
     return body
 
 
 # ----------------------------------------------------------------------- env
+
 
 class RemoteEnv(_Remote, gymnasium.Env):
     """A single env on an env-server, as a gymnasium.Env.
@@ -270,16 +277,25 @@ class RemoteEnv(_Remote, gymnasium.Env):
         tensor_encoding: CreateInstance.tensor_encoding.
     """
 
-    def __init__(self, env_id: str, url: str = DEFAULT_URL, token: str | None = None,
-                 seed: int | None = None, kwargs: dict[str, Any] | None = None,
-                 observation: dict[str, Any] | None = None, timeout: float = 30.0,
-                 render_mode: str | None = None, tensor_encoding: str = "auto") -> None:
+    def __init__(
+        self,
+        env_id: str,
+        url: str = DEFAULT_URL,
+        token: str | None = None,
+        seed: int | None = None,
+        kwargs: dict[str, Any] | None = None,
+        observation: dict[str, Any] | None = None,
+        timeout: float = 30.0,
+        render_mode: str | None = None,
+        tensor_encoding: str = "auto",
+    ) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.env_id = env_id
         self.render_mode = render_mode
-        instance = self._create(env_id, url, token, timeout,
-                                _observation_body(observation, kwargs, seed, tensor_encoding))
+        instance = self._create(
+            env_id, url, token, timeout, _observation_body(observation, kwargs, seed, tensor_encoding)
+        )
         self.metadata = _metadata(instance)
         self.observation_space = spaces.from_json(instance["observation_space"])
         self.action_space = spaces.from_json(instance["action_space"])
@@ -334,6 +350,7 @@ class RemoteEnv(_Remote, gymnasium.Env):
 
 # ---------------------------------------------------------------- vector env
 
+
 class RemoteVectorEnv(_Remote, VectorEnv):
     """`num_envs` copies of an env on an env-server, stepped together in one request each.
 
@@ -344,11 +361,20 @@ class RemoteVectorEnv(_Remote, VectorEnv):
     the other arguments are RemoteEnv's.
     """
 
-    def __init__(self, env_id: str, num_envs: int, url: str = DEFAULT_URL, token: str | None = None,
-                 seed: int | None = None, kwargs: dict[str, Any] | None = None,
-                 observation: dict[str, Any] | None = None, vectorization: str = "auto",
-                 timeout: float = 30.0, render_mode: str | None = None,
-                 tensor_encoding: str = "auto") -> None:
+    def __init__(
+        self,
+        env_id: str,
+        num_envs: int,
+        url: str = DEFAULT_URL,
+        token: str | None = None,
+        seed: int | None = None,
+        kwargs: dict[str, Any] | None = None,
+        observation: dict[str, Any] | None = None,
+        vectorization: str = "auto",
+        timeout: float = 30.0,
+        render_mode: str | None = None,
+        tensor_encoding: str = "auto",
+    ) -> None:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.env_id = env_id

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 from collections import OrderedDict
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -21,13 +22,18 @@ def to_json(space: spaces.Space) -> dict[str, Any]:
         return {"type": "discrete", "n": int(space.n), "start": int(space.start)}
     if isinstance(space, spaces.Box):
         return {
-            "type": "box", "shape": list(space.shape), "dtype": space.dtype.name,
-            "low": tensors.encode(space.low), "high": tensors.encode(space.high),
+            "type": "box",
+            "shape": list(space.shape),
+            "dtype": space.dtype.name,
+            "low": tensors.encode(space.low),
+            "high": tensors.encode(space.high),
         }
     if isinstance(space, spaces.MultiDiscrete):
         return {
-            "type": "multi_discrete", "nvec": tensors.encode(space.nvec),
-            "start": tensors.encode(space.start), "dtype": space.dtype.name,
+            "type": "multi_discrete",
+            "nvec": tensors.encode(space.nvec),
+            "start": tensors.encode(space.start),
+            "dtype": space.dtype.name,
         }
     if isinstance(space, spaces.MultiBinary):
         return {"type": "multi_binary", "shape": list(space.shape)}
@@ -91,9 +97,7 @@ def decoder(space: spaces.Space) -> Callable[[Any, str], Any]:
 
 
 def _invalid(space: spaces.Space, field: str, value: Any, reason: str, detail: str):
-    return errors.InvalidAction(
-        f"{field} {detail}", field=field, value=value, reason=reason, space=to_json(space)
-    )
+    return errors.InvalidAction(f"{field} {detail}", field=field, value=value, reason=reason, space=to_json(space))
 
 
 def _discrete_decoder(space: spaces.Discrete):
@@ -103,8 +107,7 @@ def _discrete_decoder(space: spaces.Discrete):
         if type(obj) is not int:
             raise _invalid(space, field, obj, "wrong_type", "must be an integer")
         if not low <= obj <= high:
-            raise _invalid(space, field, obj, "out_of_bounds",
-                           f"= {obj} is outside [{low}, {high}]")
+            raise _invalid(space, field, obj, "out_of_bounds", f"= {obj} is outside [{low}, {high}]")
         return obj
 
     return decode
@@ -125,24 +128,30 @@ def _array_decoder(space):
         if tensors.is_tensor(obj):
             array = tensors.decode(obj, field)
             if array.dtype.kind not in accepted:
-                raise _invalid(space, field, obj, "wrong_type",
-                               f"is a {array.dtype} tensor, expected {dtype}")
+                raise _invalid(space, field, obj, "wrong_type", f"is a {array.dtype} tensor, expected {dtype}")
             if array.shape != shape:
-                raise _invalid(space, field, obj, "wrong_shape",
-                               f"has shape {list(array.shape)}, expected {list(shape)}")
+                raise _invalid(
+                    space, field, obj, "wrong_shape", f"has shape {list(array.shape)}, expected {list(shape)}"
+                )
         else:
             array = _plain(obj, field, shape, wide, space)
         if array.dtype.kind == "f" and not np.isfinite(array).all():
             i = _first(~np.isfinite(array))
-            raise _invalid(space, field + _index(i, shape), tensors.json_float(array[i].item()),
-                           "not_finite", "is not finite")
+            raise _invalid(
+                space, field + _index(i, shape), tensors.json_float(array[i].item()), "not_finite", "is not finite"
+            )
         below, above = array < low, array > high
         if below.any() or above.any():
             i = _first(below | above)
             side, name, bound = ("below", "low", low[i]) if below[i] else ("above", "high", high[i])
             value = array[i].item()
-            raise _invalid(space, field + _index(i, shape), value, "out_of_bounds",
-                           f"= {value} is {side} the {name} {bound.item()}")
+            raise _invalid(
+                space,
+                field + _index(i, shape),
+                value,
+                "out_of_bounds",
+                f"= {value} is {side} the {name} {bound.item()}",
+            )
         return array.astype(dtype, copy=False)
 
     return decode
@@ -162,8 +171,7 @@ def _plain(obj, field, shape, wide, space) -> np.ndarray:
     for k, x in enumerate(flat):
         if not tensors.is_scalar_of(x, wide.kind):
             i = np.unravel_index(k, shape)
-            raise _invalid(space, field + _index(i, shape), x, "wrong_type",
-                           f"must be {_SCALAR_NAMES[wide.kind]}")
+            raise _invalid(space, field + _index(i, shape), x, "wrong_type", f"must be {_SCALAR_NAMES[wide.kind]}")
     try:
         return tensors.from_scalars(flat, wide).reshape(shape)
     except ValueError as e:
@@ -201,8 +209,7 @@ def _dict_decoder(space: spaces.Dict):
 
     def decode(obj, field):
         if type(obj) is not dict or tensors.is_tensor(obj):
-            raise _invalid(space, field, obj, "wrong_type",
-                           f"must be an object with keys {list(parts)}")
+            raise _invalid(space, field, obj, "wrong_type", f"must be an object with keys {list(parts)}")
         if obj.keys() != parts.keys():
             name = next(iter((obj.keys() - parts.keys()) or (parts.keys() - obj.keys())))
             detail = "is missing" if name in parts else "is not a key of the dict space"
@@ -217,11 +224,9 @@ def _tuple_decoder(space: spaces.Tuple):
 
     def decode(obj, field):
         if type(obj) is not list:
-            raise _invalid(space, field, obj, "wrong_type",
-                           f"must be an array of {len(parts)} values")
+            raise _invalid(space, field, obj, "wrong_type", f"must be an array of {len(parts)} values")
         if len(obj) != len(parts):
-            raise _invalid(space, field, obj, "wrong_shape",
-                           f"has {len(obj)} values, expected {len(parts)}")
+            raise _invalid(space, field, obj, "wrong_shape", f"has {len(obj)} values, expected {len(parts)}")
         return tuple(dec(x, f"{field}[{i}]") for i, (dec, x) in enumerate(zip(parts, obj)))
 
     return decode

@@ -14,8 +14,18 @@ from . import errors
 DTYPES = {
     name: np.dtype(name)
     for name in (
-        "bool", "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32",
-        "uint64", "float16", "float32", "float64",
+        "bool",
+        "int8",
+        "int16",
+        "int32",
+        "int64",
+        "uint8",
+        "uint16",
+        "uint32",
+        "uint64",
+        "float16",
+        "float32",
+        "float64",
     )
 }
 _NAMES = {dtype: name for name, dtype in DTYPES.items()}  # dtype.name is slow on the hot path
@@ -26,7 +36,10 @@ B64_PIECE = 3 * 256 * 1024  # a multiple of 3, so pieces join into one base64 st
 _NONFINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
 _KEYS = {"dtype", "shape", "data", "b64"}
 _KIND_NAMES = {
-    "b": "booleans", "f": 'numbers or "inf", "-inf", "nan"', "i": "integers", "u": "integers",
+    "b": "booleans",
+    "f": 'numbers or "inf", "-inf", "nan"',
+    "i": "integers",
+    "u": "integers",
 }
 
 
@@ -59,8 +72,7 @@ def _b64(raw: bytes) -> str:
     if len(raw) <= B64_PIECE:
         return base64.b64encode(raw).decode("ascii")
     view = memoryview(raw)
-    return "".join(base64.b64encode(view[i:i + B64_PIECE]).decode("ascii")
-                   for i in range(0, len(raw), B64_PIECE))
+    return "".join(base64.b64encode(view[i : i + B64_PIECE]).decode("ascii") for i in range(0, len(raw), B64_PIECE))
 
 
 def is_tensor(obj: Any) -> bool:
@@ -78,14 +90,10 @@ def decode(obj: Any, field: str) -> np.ndarray:
         raise errors.InvalidRequest(f"unknown tensor member {name!r}", field=f"{field}.{name}")
     dtype = DTYPES.get(obj.get("dtype")) if type(obj.get("dtype")) is str else None
     if dtype is None:
-        raise errors.InvalidRequest(
-            f"{field}.dtype must be one of {', '.join(DTYPES)}", field=f"{field}.dtype"
-        )
+        raise errors.InvalidRequest(f"{field}.dtype must be one of {', '.join(DTYPES)}", field=f"{field}.dtype")
     shape = obj.get("shape")
     if type(shape) is not list or not all(type(d) is int and d >= 0 for d in shape):
-        raise errors.InvalidRequest(
-            f"{field}.shape must be a list of non-negative integers", field=f"{field}.shape"
-        )
+        raise errors.InvalidRequest(f"{field}.shape must be a list of non-negative integers", field=f"{field}.shape")
     count = math.prod(shape)
     if ("data" in obj) == ("b64" in obj):
         raise errors.InvalidRequest(f"{field} needs exactly one of data or b64", field=field)
@@ -144,8 +152,7 @@ def _from_b64(text: Any, dtype: np.dtype, shape: list, count: int, field: str) -
         raise errors.InvalidRequest(f"{field} is not valid base64", field=field) from None
     if len(raw) != count * dtype.itemsize:
         raise errors.InvalidRequest(
-            f"{field} holds {len(raw)} bytes, shape {shape} of {dtype} needs "
-            f"{count * dtype.itemsize}",
+            f"{field} holds {len(raw)} bytes, shape {shape} of {dtype} needs {count * dtype.itemsize}",
             field=field,
         )
     if dtype.kind == "b" and raw and max(raw) > 1:

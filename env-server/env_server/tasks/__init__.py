@@ -11,5 +11,4 @@ TASKS = (
 )
 
 for env_id, entry_point, max_episode_steps in TASKS:
-    gymnasium.register(id=env_id, entry_point=f"env_server.tasks.{entry_point}",
-                       max_episode_steps=max_episode_steps)
+    gymnasium.register(id=env_id, entry_point=f"env_server.tasks.{entry_point}", max_episode_steps=max_episode_steps)

@@ -78,8 +78,14 @@ class RobotGraspEnv(MujocoEnv):
         self.lift_height = float(lift_height)
         self.observe_block = bool(observe_block)
         size = 10 if self.observe_block else 4
-        super().__init__(str(MODEL), FRAME_SKIP, spaces.Box(-np.inf, np.inf, (size,), np.float32),
-                         render_mode=render_mode, width=width, height=height)
+        super().__init__(
+            str(MODEL),
+            FRAME_SKIP,
+            spaces.Box(-np.inf, np.inf, (size,), np.float32),
+            render_mode=render_mode,
+            width=width,
+            height=height,
+        )
         self._camera = None  # made at the first render: state-only runs never make a GL context
         self._low, self._high = self.model.actuator_ctrlrange.T
         self._fingers = {self.model.geom(name).id for name in ("left_finger", "right_finger")}
@@ -97,7 +103,7 @@ class RobotGraspEnv(MujocoEnv):
         qpos = self.init_qpos.copy()
         qpos[:5] = [*START, self._high[3], self._high[4]]
         block_xy = self.np_random.uniform(-self.block_range, self.block_range, 2)
-        qpos[self._block_qpos:self._block_qpos + 7] = [*block_xy, BLOCK_HALF, 1, 0, 0, 0]
+        qpos[self._block_qpos : self._block_qpos + 7] = [*block_xy, BLOCK_HALF, 1, 0, 0, 0]
         self.set_state(qpos, self.init_qvel)
         self.data.ctrl[:] = qpos[:5]
         return self._observe()
@@ -112,7 +118,7 @@ class RobotGraspEnv(MujocoEnv):
 
     def _positions(self):
         """The grip point and the block centre."""
-        return self.data.qpos[:3], self.data.qpos[self._block_qpos:self._block_qpos + 3]
+        return self.data.qpos[:3], self.data.qpos[self._block_qpos : self._block_qpos + 3]
 
     def _observe(self):
         grip, block = self._positions()
@@ -122,8 +128,11 @@ class RobotGraspEnv(MujocoEnv):
 
     def _touching_block(self):
         """The geoms in contact with the block."""
-        return {g1 + g2 - self._block for g1, g2 in zip(self.data.contact.geom1, self.data.contact.geom2)
-                if self._block in (g1, g2)}
+        return {
+            g1 + g2 - self._block
+            for g1, g2 in zip(self.data.contact.geom1, self.data.contact.geom2)
+            if self._block in (g1, g2)
+        }
 
     def _grasped(self, grip, block):
         tips_low = bool(grip[2] - self._tip_below_grip <= block[2] + BLOCK_HALF - HOLD_DEPTH)
@@ -141,8 +150,12 @@ class RobotGraspEnv(MujocoEnv):
         lift = float(np.clip(rise / self.lift_height, 0.0, 1.0)) if grasped else 0.0
         reach = 1.0 - float(np.tanh(10.0 * distance))
         reward = (reach + float(grasped) + lift) / 3.0 - 1.0
-        return reward, {"distance": distance, "grasped": grasped, "block_rise": rise,
-                        "is_success": grasped and rise >= self.lift_height}
+        return reward, {
+            "distance": distance,
+            "grasped": grasped,
+            "block_rise": rise,
+            "is_success": grasped and rise >= self.lift_height,
+        }
 
     def render(self):
         if self._camera is None:
@@ -179,8 +192,9 @@ class Camera:
         self._camera.fixedcamid = model.camera(camera).id
 
     def render(self, data):
-        mujoco.mjv_updateScene(self._model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL,
-                               self._scene)
+        mujoco.mjv_updateScene(
+            self._model, data, self._option, None, self._camera, mujoco.mjtCatBit.mjCAT_ALL, self._scene
+        )
         frame = np.empty((self._rect.height, self._rect.width, 3), np.uint8)
         with self._gl.as_current():
             mujoco.mjr_render(self._rect, self._scene, self._context)

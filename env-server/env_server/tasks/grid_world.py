@@ -56,8 +56,16 @@ class RobotGridWorldEnv(gymnasium.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
 
-    def __init__(self, rows=DEFAULT_ROWS, cols=DEFAULT_COLS, walls=DEFAULT_WALLS,
-                 start=DEFAULT_START, goal=DEFAULT_GOAL, slip=0.0, render_mode=None):
+    def __init__(
+        self,
+        rows=DEFAULT_ROWS,
+        cols=DEFAULT_COLS,
+        walls=DEFAULT_WALLS,
+        start=DEFAULT_START,
+        goal=DEFAULT_GOAL,
+        slip=0.0,
+        render_mode=None,
+    ):
         if rows < 1 or cols < 1:
             raise ValueError(f"rows and cols must be >= 1, got {rows} x {cols}")
         if not 0.0 <= slip < 1.0:
@@ -70,12 +78,15 @@ class RobotGridWorldEnv(gymnasium.Env):
             raise ValueError(f"goal {list(self.goal)} is a wall")
 
         # Free cells in row-major order; a state is an index into this list.
-        self.cells = np.array([(r, c) for r in range(rows) for c in range(cols) if (r, c) not in walls],
-                              dtype=np.int64).reshape(-1, 2)
+        self.cells = np.array(
+            [(r, c) for r in range(rows) for c in range(cols) if (r, c) not in walls], dtype=np.int64
+        ).reshape(-1, 2)
         index = {tuple(cell): i for i, cell in enumerate(self.cells.tolist())}
         self.goal_index = index[self.goal]
-        self.next_index = np.array([[index.get((r + dr, c + dc), index[(r, c)]) for dr, dc in MOVES]
-                                    for r, c in self.cells.tolist()], dtype=np.int64)
+        self.next_index = np.array(
+            [[index.get((r + dr, c + dc), index[(r, c)]) for dr, dc in MOVES] for r, c in self.cells.tolist()],
+            dtype=np.int64,
+        )
         self.observations = (self.cells / [max(rows - 1, 1), max(cols - 1, 1)]).astype(np.float32)
 
         if len(start) == 0:
@@ -94,8 +105,10 @@ class RobotGridWorldEnv(gymnasium.Env):
 
     def _cell(self, name, cell):
         if len(cell) != 2 or not (0 <= cell[0] < self.rows and 0 <= cell[1] < self.cols):
-            raise ValueError(f"{name}: {list(cell)} is not a [row, col] cell of the {self.rows} x {self.cols} grid "
-                             "(pass walls, start and goal when changing rows or cols)")
+            raise ValueError(
+                f"{name}: {list(cell)} is not a [row, col] cell of the {self.rows} x {self.cols} grid "
+                "(pass walls, start and goal when changing rows or cols)"
+            )
         return int(cell[0]), int(cell[1])
 
     def reset(self, *, seed=None, options=None):
@@ -152,8 +165,13 @@ class RobotGridWorldEnv(gymnasium.Env):
                 break
         terminal = np.zeros(len(self.cells), dtype=bool)
         terminal[self.goal_index] = True
-        return {"actions": list(ACTIONS), "observations": self.observations.copy(), "q": q,
-                "cells": self.cells.copy(), "terminal": terminal}
+        return {
+            "actions": list(ACTIONS),
+            "observations": self.observations.copy(),
+            "q": q,
+            "cells": self.cells.copy(),
+            "terminal": terminal,
+        }
 
     def render(self):
         kinds = np.zeros((self.rows, self.cols), dtype=np.int64)  # 0 wall, 1 free, 2 goal, 3 robot

@@ -10,16 +10,15 @@ import importlib.util
 import json
 import sys
 
-import numpy as np
-
 import env_client
+import numpy as np
 from env_client import RemoteVectorEnv
 
 CANDIDATES = 24
 ELITE = 6
-MEAN_COPIES = 8   # copies acting with the mean policy: its return, measured each iteration
+MEAN_COPIES = 8  # copies acting with the mean policy: its return, measured each iteration
 ITERATIONS = 20
-TARGET = 475.0    # the mean policy's mean return that ends the run
+TARGET = 475.0  # the mean policy's mean return that ends the run
 
 
 def episode_returns(envs: RemoteVectorEnv, weights: np.ndarray, seed: int) -> np.ndarray:
@@ -53,12 +52,16 @@ def main(url: str) -> None:
     finally:
         envs.close()
     heavy = ["mujoco", "dm_control", "cv2", "Box2D", "env_server"]
-    print(json.dumps({
-        "client_file": env_client.__file__,
-        "importable": [name for name in heavy if importlib.util.find_spec(name) is not None],
-        "history": history,
-        "target": TARGET,
-    }))
+    print(
+        json.dumps(
+            {
+                "client_file": env_client.__file__,
+                "importable": [name for name in heavy if importlib.util.find_spec(name) is not None],
+                "history": history,
+                "target": TARGET,
+            }
+        )
+    )
 
 
 if __name__ == "__main__":

@@ -30,4 +30,3 @@ def _probed_poll(self, connections) -> bool:
 
 busy_poll._State.__init__ = _probed_init
 busy_poll._State._poll = _probed_poll
-

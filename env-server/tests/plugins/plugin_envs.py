@@ -48,21 +48,24 @@ class RaisingEnv(gymnasium.Env):
 class SpacesEnv(gymnasium.Env):
     """Every space kind in both spaces; observations are seeded samples, episodes 3 steps."""
 
-    observation_space = spaces.Dict(OrderedDict(
-        z_discrete=spaces.Discrete(3, start=-1),
-        box=spaces.Box(np.array([-1.0, -np.inf]), np.array([1.0, np.inf]), (2,), np.float64),
-        multi_discrete=spaces.MultiDiscrete([2, 3]),
-        multi_binary=spaces.MultiBinary(4),
-        tuple=spaces.Tuple([spaces.Discrete(2), spaces.Box(0, 255, (2, 2), np.uint8)]),
-    ))
-    action_space = spaces.Tuple([
-        spaces.Discrete(3),
-        spaces.Box(-1.0, 1.0, (2,), np.float32),
-        spaces.MultiDiscrete([2, 3]),
-        spaces.MultiBinary(2),
-        spaces.Dict(OrderedDict(arm=spaces.Box(-2.0, 2.0, (1,), np.float32),
-                                grip=spaces.Discrete(2))),
-    ])
+    observation_space = spaces.Dict(
+        OrderedDict(
+            z_discrete=spaces.Discrete(3, start=-1),
+            box=spaces.Box(np.array([-1.0, -np.inf]), np.array([1.0, np.inf]), (2,), np.float64),
+            multi_discrete=spaces.MultiDiscrete([2, 3]),
+            multi_binary=spaces.MultiBinary(4),
+            tuple=spaces.Tuple([spaces.Discrete(2), spaces.Box(0, 255, (2, 2), np.uint8)]),
+        )
+    )
+    action_space = spaces.Tuple(
+        [
+            spaces.Discrete(3),
+            spaces.Box(-1.0, 1.0, (2,), np.float32),
+            spaces.MultiDiscrete([2, 3]),
+            spaces.MultiBinary(2),
+            spaces.Dict(OrderedDict(arm=spaces.Box(-2.0, 2.0, (1,), np.float32), grip=spaces.Discrete(2))),
+        ]
+    )
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)

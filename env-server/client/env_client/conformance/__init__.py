@@ -7,8 +7,8 @@ protocol/PROTOCOL.md. Documented for implementers in protocol/CONFORMANCE.md.
 from __future__ import annotations
 
 import traceback
+from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Iterator
 
 from .checks import CHECKS, Context, Skipped
 from .values import Failed
@@ -24,8 +24,13 @@ class Result:
     detail: str
 
 
-def run(url: str, token: str | None = None, env_ids: list[str] | None = None, max_envs: int = 10,
-        only: list[str] | None = None) -> Iterator[Result]:
+def run(
+    url: str,
+    token: str | None = None,
+    env_ids: list[str] | None = None,
+    max_envs: int = 10,
+    only: list[str] | None = None,
+) -> Iterator[Result]:
     """Run the checks (those whose names contain one of `only`, when given), one Result each."""
     ctx = Context(Wire(url, token), env_ids, max_envs)
     try:

@@ -8,19 +8,31 @@ import json
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
-from .values import Actions, Failed, conform, copy_of, decoded, expect, gym_space, kinds, same, \
-    same_copy, tensor
+from .values import Actions, Failed, conform, copy_of, decoded, expect, gym_space, kinds, same, same_copy, tensor
 from .wire import Answer, Wire, env_path, instance_path
 
-CHECKS: list[tuple[str, Callable[["Context"], str | None]]] = []
+CHECKS: list[tuple[str, Callable[[Context], str | None]]] = []
 SPACE_KINDS = ("discrete", "box", "multi_discrete", "multi_binary", "dict", "tuple")
-DTYPES = ("bool", "int8", "int16", "int32", "int64", "uint8", "uint16", "uint32", "uint64",
-          "float16", "float32", "float64")
+DTYPES = (
+    "bool",
+    "int8",
+    "int16",
+    "int32",
+    "int64",
+    "uint8",
+    "uint16",
+    "uint32",
+    "uint64",
+    "float16",
+    "float32",
+    "float64",
+)
 SEED = 12345
 EPISODE_CAP = 1000  # steps of one episode the checks play at most
 
@@ -33,12 +45,14 @@ def check(name: str):
     def register(fn):
         CHECKS.append((name, fn))
         return fn
+
     return register
 
 
 @dataclass
 class Episode:
     """One episode of seeded random actions, as played by Context.episode."""
+
     env_id: str
     length: int
     terminated: bool
@@ -68,8 +82,7 @@ class Context:
         expect(answer.status == status, f"{what}: expected {status}, got {answer!r}")
         if status != 204:
             media = answer.headers.get("content-type", "")
-            expect(media.startswith("application/json"),
-                   f"{what}: Content-Type {media!r}, expected application/json")
+            expect(media.startswith("application/json"), f"{what}: Content-Type {media!r}, expected application/json")
             expect(answer.json is not None, f"{what}: the body is not JSON: {answer.raw[:200]!r}")
         return answer.json
 
@@ -77,11 +90,15 @@ class Context:
         """answer is the problem `code` with HTTP status `status`, with every member it must have."""
         body = answer.json
         got = body.get("code") if isinstance(body, dict) else None
-        expect(answer.status == status and got == code,
-               f"{what}: expected {status} {code}, got {answer.status} {got or answer.raw[:200]!r}")
+        expect(
+            answer.status == status and got == code,
+            f"{what}: expected {status} {code}, got {answer.status} {got or answer.raw[:200]!r}",
+        )
         media = answer.headers.get("content-type", "")
-        expect(media.startswith("application/problem+json"),
-               f"{what}: a problem's Content-Type is {media!r}, not application/problem+json")
+        expect(
+            media.startswith("application/problem+json"),
+            f"{what}: a problem's Content-Type is {media!r}, not application/problem+json",
+        )
         for name, kind in (("type", str), ("title", str), ("status", int), ("detail", str)):
             expect(isinstance(body.get(name), kind), f"{what}: the problem has no {name} ({body})")
         expect(body["status"] == status, f"{what}: the problem's status {body['status']} is not {status}")
@@ -126,8 +143,10 @@ class Context:
     def envs(self) -> list[dict]:
         if self._envs is None:
             listed = self.ok(self.request("GET", "/v1/envs"), 200, "GET /v1/envs")
-            expect(isinstance(listed, dict) and isinstance(listed.get("envs"), list),
-                   f"GET /v1/envs: no envs list: {str(listed)[:200]}")
+            expect(
+                isinstance(listed, dict) and isinstance(listed.get("envs"), list),
+                f"GET /v1/envs: no envs list: {str(listed)[:200]}",
+            )
             self._envs = listed["envs"]
         return self._envs
 
@@ -135,7 +154,7 @@ class Context:
     def specs(self) -> dict[str, dict]:
         """EnvSpec of the envs the checks use: --env ones, else the first --max-envs listed."""
         if self._specs is None:
-            ids = self.env_ids or [e["id"] for e in self.envs[:self.max_envs]]
+            ids = self.env_ids or [e["id"] for e in self.envs[: self.max_envs]]
             self._specs = {}
             for env_id in ids:
                 answer = self.request("GET", env_path(env_id))
@@ -161,19 +180,23 @@ class Context:
             instance = self.create(env_id, seed=SEED)
             actions = Actions(spec["action_space"], SEED)
             self.reset(instance["instance_id"], seed=SEED)
-            for t in range(1, EPISODE_CAP + 1):
+            # t is the episode's length after the loop.
+            for t in range(1, EPISODE_CAP + 1):  # noqa: B007
                 result = self.step(instance["instance_id"], actions.json(actions.sample()))
                 if result["terminated"] or result["truncated"]:
                     break
             self.delete(instance["instance_id"])
-            self._episodes[env_id] = Episode(env_id, t, result["terminated"], result["truncated"],
-                                             spec["max_episode_steps"])
+            self._episodes[env_id] = Episode(
+                env_id, t, result["terminated"], result["truncated"], spec["max_episode_steps"]
+            )
         return self._episodes[env_id]
 
     def short_episodes(self, count: int = 3) -> list[Episode]:
         """Episodes of the `count` envs with the shortest time limits (none last)."""
-        order = sorted(self.specs, key=lambda i: (self.specs[i]["max_episode_steps"] is None,
-                                                  self.specs[i]["max_episode_steps"] or 0))
+        order = sorted(
+            self.specs,
+            key=lambda i: (self.specs[i]["max_episode_steps"] is None, self.specs[i]["max_episode_steps"] or 0),
+        )
         return [self.episode(env_id) for env_id in order[:count]]
 
     def ending_env(self) -> Episode:
@@ -186,6 +209,7 @@ class Context:
 
 # --------------------------------------------------------------- the server
 
+
 @check("health")
 def _health(ctx: Context):
     body = ctx.ok(ctx.request("GET", "/v1/health", token=False), 200, "GET /v1/health without a token")
@@ -195,24 +219,29 @@ def _health(ctx: Context):
 @check("info")
 def _info(ctx: Context):
     info = ctx.info
-    for name in ("protocol_version", "server_version", "versions", "limits", "auth_required",
-                 "autoreset_mode"):
+    for name in ("protocol_version", "server_version", "versions", "limits", "auth_required", "autoreset_mode"):
         expect(name in info, f"ServerInfo has no {name}")
     version = str(info["protocol_version"])
     expect(version.split(".")[0] == "1", f"protocol_version {version!r} is not 1 or 1.x")
-    expect(isinstance(info["versions"], dict) and all(
-        v is None or isinstance(v, str) for v in info["versions"].values()),
-        f"versions must map names to strings or null: {info['versions']}")
+    expect(
+        isinstance(info["versions"], dict) and all(v is None or isinstance(v, str) for v in info["versions"].values()),
+        f"versions must map names to strings or null: {info['versions']}",
+    )
     limits = info["limits"]
     for name in ("max_instances", "max_num_envs", "max_body_bytes"):
         expect(type(limits.get(name)) is int and limits[name] >= 1, f"limits.{name}: {limits.get(name)!r}")
-    expect(isinstance(limits.get("idle_timeout_s"), (int, float)) and limits["idle_timeout_s"] >= 0,
-           f"limits.idle_timeout_s: {limits.get('idle_timeout_s')!r}")
+    expect(
+        isinstance(limits.get("idle_timeout_s"), (int, float)) and limits["idle_timeout_s"] >= 0,
+        f"limits.idle_timeout_s: {limits.get('idle_timeout_s')!r}",
+    )
     expect(info["autoreset_mode"] == "next_step", f"autoreset_mode {info['autoreset_mode']!r}")
     expect(type(info["auth_required"]) is bool, "auth_required is not a boolean")
-    expect(info["auth_required"] == bool(ctx.wire.token),
-           "the server needs a token and none was given (--token)" if info["auth_required"]
-           else "a token was given but the server says auth_required: false")
+    expect(
+        info["auth_required"] == bool(ctx.wire.token),
+        "the server needs a token and none was given (--token)"
+        if info["auth_required"]
+        else "a token was given but the server says auth_required: false",
+    )
     return f"protocol {version}, max_num_envs {limits['max_num_envs']}"
 
 
@@ -224,9 +253,16 @@ def _openapi(ctx: Context):
     doc = ctx.ok(answer, 200, "GET /v1/openapi.json")
     expect(str(doc.get("openapi", "")).startswith("3.1"), f"openapi {doc.get('openapi')!r}, not 3.1.x")
     paths = set(doc.get("paths", {}))
-    for path in ("/v1/health", "/v1/info", "/v1/envs", "/v1/envs/{env_id}", "/v1/instances",
-                 "/v1/instances/{instance_id}", "/v1/instances/{instance_id}/reset",
-                 "/v1/instances/{instance_id}/step"):
+    for path in (
+        "/v1/health",
+        "/v1/info",
+        "/v1/envs",
+        "/v1/envs/{env_id}",
+        "/v1/instances",
+        "/v1/instances/{instance_id}",
+        "/v1/instances/{instance_id}/reset",
+        "/v1/instances/{instance_id}/step",
+    ):
         expect(path in paths, f"the document has no path {path}")
 
 
@@ -234,8 +270,14 @@ def _openapi(ctx: Context):
 def _env_list(ctx: Context):
     expect(ctx.envs, "GET /v1/envs lists no env")
     for entry in ctx.envs:
-        for name, kind in (("id", str), ("source", str), ("description", str), ("kwargs", dict),
-                           ("supports_pixels", bool), ("has_q_star", bool)):
+        for name, kind in (
+            ("id", str),
+            ("source", str),
+            ("description", str),
+            ("kwargs", dict),
+            ("supports_pixels", bool),
+            ("has_q_star", bool),
+        ):
             expect(isinstance(entry.get(name), kind), f"EnvSummary {entry.get('id')}: {name} is no {kind.__name__}")
         expect(entry["id"] and entry["source"], f"EnvSummary {entry}: empty id or source")
     for env_id, spec in ctx.specs.items():
@@ -261,6 +303,7 @@ def _float(x: Any, where: str) -> float:
 
 # ------------------------------------------------------------------ routing
 
+
 @check("not_found")
 def _not_found(ctx: Context):
     for path in ("/v1/nope", "/v2/info", "/v1/info/", "/v1/envs/", "/v1/instances/x/step/more"):
@@ -269,8 +312,11 @@ def _not_found(ctx: Context):
 
 @check("method_not_allowed")
 def _method_not_allowed(ctx: Context):
-    for method, path, allowed in (("PUT", "/v1/info", {"GET"}), ("DELETE", "/v1/instances", {"GET", "POST"}),
-                                  ("GET", instance_path("x", "step"), {"POST"})):
+    for method, path, allowed in (
+        ("PUT", "/v1/info", {"GET"}),
+        ("DELETE", "/v1/instances", {"GET", "POST"}),
+        ("GET", instance_path("x", "step"), {"POST"}),
+    ):
         answer = ctx.request(method, path)
         body = ctx.problem(answer, 405, "method_not_allowed", f"{method} {path}")
         expect(set(body.get("allowed", [])) == allowed, f"{method} {path}: allowed {body.get('allowed')}")
@@ -280,8 +326,12 @@ def _method_not_allowed(ctx: Context):
 
 @check("host_not_allowed")
 def _host(ctx: Context):
-    body = ctx.problem(ctx.request("GET", "/v1/info", headers={"Host": "rebound.example"}),
-                       421, "host_not_allowed", "GET /v1/info with Host: rebound.example")
+    body = ctx.problem(
+        ctx.request("GET", "/v1/info", headers={"Host": "rebound.example"}),
+        421,
+        "host_not_allowed",
+        "GET /v1/info with Host: rebound.example",
+    )
     expect(body.get("host") == "rebound.example", f"host_not_allowed names host {body.get('host')!r}")
 
 
@@ -290,12 +340,19 @@ def _token(ctx: Context):
     if not ctx.wire.token:
         raise Skipped("no --token given (the server needs none)")
     token = ctx.wire.token
-    for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": token},
-                    {"Authorization": f"Basic {token}"}, {"Authorization": f"Bearer {token}x"}):
+    for headers in (
+        {},
+        {"Authorization": "Bearer wrong"},
+        {"Authorization": token},
+        {"Authorization": f"Basic {token}"},
+        {"Authorization": f"Bearer {token}x"},
+    ):
         answer = ctx.request("GET", "/v1/info", headers=headers, token=False)
         ctx.problem(answer, 401, "unauthorized", f"GET /v1/info with {headers or 'no token'}")
-        expect(answer.headers.get("www-authenticate", "").lower().startswith("bearer"),
-               "a 401 needs WWW-Authenticate: Bearer")
+        expect(
+            answer.headers.get("www-authenticate", "").lower().startswith("bearer"),
+            "a 401 needs WWW-Authenticate: Bearer",
+        )
     for scheme in ("bearer", "BEARER"):
         answer = ctx.request("GET", "/v1/info", headers={"Authorization": f"{scheme} {token}"}, token=False)
         ctx.ok(answer, 200, f"GET /v1/info with the scheme {scheme!r} (case-insensitive)")
@@ -304,26 +361,44 @@ def _token(ctx: Context):
 @check("unsupported_media_type")
 def _media(ctx: Context):
     raw = json.dumps({"env_id": ctx.envs[0]["id"]}).encode()
-    for headers in ({"Content-Type": "text/plain"}, {"Content-Type": None},
-                    {"Content-Type": "application/x-www-form-urlencoded"}):
-        ctx.problem(ctx.request("POST", "/v1/instances", raw=raw, headers=headers), 415,
-                    "unsupported_media_type", f"POST /v1/instances with {headers}")
+    for headers in (
+        {"Content-Type": "text/plain"},
+        {"Content-Type": None},
+        {"Content-Type": "application/x-www-form-urlencoded"},
+    ):
+        ctx.problem(
+            ctx.request("POST", "/v1/instances", raw=raw, headers=headers),
+            415,
+            "unsupported_media_type",
+            f"POST /v1/instances with {headers}",
+        )
 
 
 @check("invalid_request")
 def _invalid_request(ctx: Context):
     env_id = ctx.envs[0]["id"]
     json_type = {"Content-Type": "application/json"}
-    for raw, why in ((b"{not json", "a body that is not JSON"), (b"[1, 2]", "a body that is no object"),
-                     (b"{}", "no env_id"), (json.dumps({"env_id": env_id, "colour": 1}).encode(),
-                                            "an unknown field"),
-                     (json.dumps({"env_id": env_id, "seed": -1}).encode(), "a negative seed"),
-                     (json.dumps({"env_id": env_id, "num_envs": 0}).encode(), "num_envs 0")):
-        ctx.problem(ctx.request("POST", "/v1/instances", raw=raw, headers=json_type), 400,
-                    "invalid_request", f"POST /v1/instances with {why}")
+    for raw, why in (
+        (b"{not json", "a body that is not JSON"),
+        (b"[1, 2]", "a body that is no object"),
+        (b"{}", "no env_id"),
+        (json.dumps({"env_id": env_id, "colour": 1}).encode(), "an unknown field"),
+        (json.dumps({"env_id": env_id, "seed": -1}).encode(), "a negative seed"),
+        (json.dumps({"env_id": env_id, "num_envs": 0}).encode(), "num_envs 0"),
+    ):
+        ctx.problem(
+            ctx.request("POST", "/v1/instances", raw=raw, headers=json_type),
+            400,
+            "invalid_request",
+            f"POST /v1/instances with {why}",
+        )
     limit = ctx.info["limits"]["max_num_envs"]
-    ctx.problem(ctx.request("POST", "/v1/instances", {"env_id": env_id, "num_envs": limit + 1}), 400,
-                "invalid_request", f"num_envs {limit + 1}, over limits.max_num_envs")
+    ctx.problem(
+        ctx.request("POST", "/v1/instances", {"env_id": env_id, "num_envs": limit + 1}),
+        400,
+        "invalid_request",
+        f"num_envs {limit + 1}, over limits.max_num_envs",
+    )
 
 
 @check("body_too_large")
@@ -334,30 +409,44 @@ def _body_limit(ctx: Context):
     head = b'{"env_id": "NoSuchEnv-v0"'
     at_limit = head + b" " * (limit - len(head) - 1) + b"}"
     json_type = {"Content-Type": "application/json"}
-    body = ctx.problem(ctx.request("POST", "/v1/instances", raw=at_limit + b" ", headers=json_type),
-                       413, "body_too_large", f"a body of max_body_bytes + 1 = {limit + 1} bytes")
+    body = ctx.problem(
+        ctx.request("POST", "/v1/instances", raw=at_limit + b" ", headers=json_type),
+        413,
+        "body_too_large",
+        f"a body of max_body_bytes + 1 = {limit + 1} bytes",
+    )
     expect(body.get("limit") == limit, f"body_too_large says limit {body.get('limit')}, not {limit}")
-    ctx.problem(ctx.request("POST", "/v1/instances", raw=at_limit, headers=json_type), 404,
-                "unknown_env", f"a body of exactly max_body_bytes = {limit} bytes (allowed)")
+    ctx.problem(
+        ctx.request("POST", "/v1/instances", raw=at_limit, headers=json_type),
+        404,
+        "unknown_env",
+        f"a body of exactly max_body_bytes = {limit} bytes (allowed)",
+    )
 
 
 @check("unknown_env")
 def _unknown_env(ctx: Context):
     body = ctx.problem(ctx.request("GET", env_path("NoSuchEnv-v0")), 404, "unknown_env", "GET an unknown env")
     expect(body.get("env_id") == "NoSuchEnv-v0", f"unknown_env names {body.get('env_id')!r}")
-    ctx.problem(ctx.request("POST", "/v1/instances", {"env_id": "NoSuchEnv-v0"}), 404, "unknown_env",
-                "create an unknown env")
+    ctx.problem(
+        ctx.request("POST", "/v1/instances", {"env_id": "NoSuchEnv-v0"}), 404, "unknown_env", "create an unknown env"
+    )
 
 
 @check("invalid_kwargs")
 def _invalid_kwargs(ctx: Context):
     env_id = ctx.envs[0]["id"]
-    body = ctx.problem(ctx.request("POST", "/v1/instances", {"env_id": env_id, "kwargs": {"no_such_kwarg_x": 1}}),
-                       422, "invalid_kwargs", f"create {env_id} with an undeclared kwarg")
+    body = ctx.problem(
+        ctx.request("POST", "/v1/instances", {"env_id": env_id, "kwargs": {"no_such_kwarg_x": 1}}),
+        422,
+        "invalid_kwargs",
+        f"create {env_id} with an undeclared kwarg",
+    )
     expect(body.get("field") == "kwargs.no_such_kwarg_x", f"invalid_kwargs field {body.get('field')!r}")
 
 
 # ---------------------------------------------------------------- instances
+
 
 @check("instance lifecycle")
 def _lifecycle(ctx: Context):
@@ -365,25 +454,45 @@ def _lifecycle(ctx: Context):
     instance = ctx.create(env_id)
     iid = instance["instance_id"]
     expect(isinstance(iid, str) and iid and "/" not in iid, f"instance_id {iid!r}")
-    for name, want in (("env_id", env_id), ("num_envs", None), ("vectorization", "none"),
-                       ("status", "needs_reset"), ("episode_steps", 0), ("autoreset_mode", "next_step")):
+    for name, want in (
+        ("env_id", env_id),
+        ("num_envs", None),
+        ("vectorization", "none"),
+        ("status", "needs_reset"),
+        ("episode_steps", 0),
+        ("autoreset_mode", "next_step"),
+    ):
         expect(instance.get(name) == want, f"a new Instance has {name} {instance.get(name)!r}, expected {want!r}")
-    for name in ("kwargs", "observation_space", "action_space", "max_episode_steps", "reward_range",
-                 "created_at", "last_used_at", "idle_timeout_s"):
+    for name in (
+        "kwargs",
+        "observation_space",
+        "action_space",
+        "max_episode_steps",
+        "reward_range",
+        "created_at",
+        "last_used_at",
+        "idle_timeout_s",
+    ):
         expect(name in instance, f"Instance has no {name}")
     got = ctx.ok(ctx.request("GET", instance_path(iid)), 200, "GET the instance")
     expect(got["instance_id"] == iid, "GET gives another instance")
     listed = ctx.ok(ctx.request("GET", "/v1/instances"), 200, "GET /v1/instances")
     expect(iid in [i["instance_id"] for i in listed["instances"]], "the instance is not listed")
     ctx.reset(iid, seed=1)
-    expect(ctx.ok(ctx.request("GET", instance_path(iid)), 200, "GET")["status"] == "running",
-           "status after a reset is not running")
+    expect(
+        ctx.ok(ctx.request("GET", instance_path(iid)), 200, "GET")["status"] == "running",
+        "status after a reset is not running",
+    )
     ctx.ok(ctx.request("DELETE", instance_path(iid)), 204, "DELETE the instance")
     ctx.created.remove(iid)
     for method, route in (("GET", ""), ("DELETE", ""), ("POST", "reset"), ("POST", "step")):
         body = {} if route == "reset" else ({"action": 0} if route == "step" else None)
-        ctx.problem(ctx.request(method, instance_path(iid, route), body), 404, "unknown_instance",
-                    f"{method} {route or 'the instance'} after DELETE")
+        ctx.problem(
+            ctx.request(method, instance_path(iid, route), body),
+            404,
+            "unknown_instance",
+            f"{method} {route or 'the instance'} after DELETE",
+        )
 
 
 @check("not_reset")
@@ -391,19 +500,27 @@ def _not_reset(ctx: Context):
     env_id = next(iter(ctx.specs))
     instance = ctx.create(env_id, seed=0)
     actions = Actions(instance["action_space"], 0)
-    body = ctx.problem(ctx.request("POST", instance_path(instance["instance_id"], "step"),
-                                   {"action": actions.json(actions.sample())}),
-                       409, "not_reset", "step before the first reset")
+    body = ctx.problem(
+        ctx.request("POST", instance_path(instance["instance_id"], "step"), {"action": actions.json(actions.sample())}),
+        409,
+        "not_reset",
+        "step before the first reset",
+    )
     expect(body.get("instance_id") == instance["instance_id"], "not_reset names no instance_id")
-    ctx.problem(ctx.request("POST", instance_path(instance["instance_id"], "reset"), {"options": 5}), 400,
-                "invalid_request", "reset with options that are no object")
+    ctx.problem(
+        ctx.request("POST", instance_path(instance["instance_id"], "reset"), {"options": 5}),
+        400,
+        "invalid_request",
+        "reset with options that are no object",
+    )
     ctx.delete(instance["instance_id"])
 
 
 def _space_check(kind: str):
     def run(ctx: Context):
-        env_id = ctx.env_with(lambda s: kind in kinds(s["observation_space"]) | kinds(s["action_space"]),
-                              f"with a {kind} space")
+        env_id = ctx.env_with(
+            lambda s: kind in kinds(s["observation_space"]) | kinds(s["action_space"]), f"with a {kind} space"
+        )
         spec = ctx.specs[env_id]
         for encoding, form in (("json", "data"), ("base64", "b64")):
             instance = ctx.create(env_id, seed=SEED, tensor_encoding=encoding)
@@ -417,13 +534,16 @@ def _space_check(kind: str):
                 result = ctx.step(iid, actions.json(actions.sample()))
                 conform(obs_space, result["observation"], f"step {t} observation", form=form)
                 _float(result["reward"], "reward")
-                expect(type(result["terminated"]) is bool and type(result["truncated"]) is bool,
-                       "terminated and truncated must be booleans")
+                expect(
+                    type(result["terminated"]) is bool and type(result["truncated"]) is bool,
+                    "terminated and truncated must be booleans",
+                )
                 expect(isinstance(result.get("info"), dict), "info must be an object")
                 if result["terminated"] or result["truncated"]:
                     break
             ctx.delete(iid)
         return env_id
+
     return run
 
 
@@ -433,8 +553,10 @@ for _kind in SPACE_KINDS:
 
 @check("tensor forms and dtypes in actions")
 def _action_forms(ctx: Context):
-    env_id = ctx.env_with(lambda s: s["action_space"]["type"] == "box"
-                          and s["action_space"]["dtype"].startswith("float"), "with a float box action")
+    env_id = ctx.env_with(
+        lambda s: s["action_space"]["type"] == "box" and s["action_space"]["dtype"].startswith("float"),
+        "with a float box action",
+    )
     instance = ctx.create(env_id, seed=SEED)
     iid, space = instance["instance_id"], instance["action_space"]
     ctx.reset(iid, seed=SEED)
@@ -442,29 +564,49 @@ def _action_forms(ctx: Context):
     value = np.asarray(actions.sample())
     forms = {
         "data": {"dtype": space["dtype"], "shape": list(value.shape), "data": value.ravel().tolist()},
-        "b64": {"dtype": value.dtype.name, "shape": list(value.shape),
-                "b64": base64.b64encode(value.astype(value.dtype.newbyteorder("<")).tobytes()).decode()},
-        "float64 data": {"dtype": "float64", "shape": list(value.shape),
-                         "data": value.astype(np.float64).ravel().tolist()},
+        "b64": {
+            "dtype": value.dtype.name,
+            "shape": list(value.shape),
+            "b64": base64.b64encode(value.astype(value.dtype.newbyteorder("<")).tobytes()).decode(),
+        },
+        "float64 data": {
+            "dtype": "float64",
+            "shape": list(value.shape),
+            "data": value.astype(np.float64).ravel().tolist(),
+        },
         "plain list": value.tolist(),
     }
-    for name, action in forms.items():
+    for action in forms.values():
         result = ctx.step(iid, action)
         if result["terminated"] or result["truncated"]:
             ctx.reset(iid)
     wrong = {"dtype": "bool", "shape": list(value.shape), "data": [True] * value.size}
-    body = ctx.problem(ctx.request("POST", instance_path(iid, "step"), {"action": wrong}), 422,
-                       "invalid_action", "a bool tensor for a float box")
+    body = ctx.problem(
+        ctx.request("POST", instance_path(iid, "step"), {"action": wrong}),
+        422,
+        "invalid_action",
+        "a bool tensor for a float box",
+    )
     expect(body.get("reason") == "wrong_type", f"reason {body.get('reason')!r}, expected wrong_type")
     bad_shape = {"dtype": space["dtype"], "shape": [value.size + 1], "data": [0.0] * (value.size + 1)}
-    body = ctx.problem(ctx.request("POST", instance_path(iid, "step"), {"action": bad_shape}), 422,
-                       "invalid_action", "a tensor of the wrong shape")
+    body = ctx.problem(
+        ctx.request("POST", instance_path(iid, "step"), {"action": bad_shape}),
+        422,
+        "invalid_action",
+        "a tensor of the wrong shape",
+    )
     expect(body.get("reason") == "wrong_shape", f"reason {body.get('reason')!r}, expected wrong_shape")
-    for malformed, why in (({"dtype": "float32", "shape": [2], "data": [1.0]}, "data of the wrong length"),
-                           ({"dtype": "complex64", "shape": [], "data": [1]}, "an unknown dtype"),
-                           ({"dtype": "float32", "shape": [1], "b64": "!!"}, "bad base64")):
-        ctx.problem(ctx.request("POST", instance_path(iid, "step"), {"action": malformed}), 400,
-                    "invalid_request", f"a malformed tensor: {why}")
+    for malformed, why in (
+        ({"dtype": "float32", "shape": [2], "data": [1.0]}, "data of the wrong length"),
+        ({"dtype": "complex64", "shape": [], "data": [1]}, "an unknown dtype"),
+        ({"dtype": "float32", "shape": [1], "b64": "!!"}, "bad base64"),
+    ):
+        ctx.problem(
+            ctx.request("POST", instance_path(iid, "step"), {"action": malformed}),
+            400,
+            "invalid_request",
+            f"a malformed tensor: {why}",
+        )
     ctx.delete(iid)
     return env_id
 
@@ -474,33 +616,44 @@ def _invalid_action(ctx: Context):
     done = []
     for kind in ("discrete", "box"):
         try:
-            env_id = ctx.env_with(lambda s: s["action_space"]["type"] == kind, f"with a {kind} action")
+            env_id = ctx.env_with(lambda s, kind=kind: s["action_space"]["type"] == kind, f"with a {kind} action")
         except Skipped:
             continue
         instance = ctx.create(env_id, seed=SEED)
         iid, space = instance["instance_id"], instance["action_space"]
         ctx.reset(iid, seed=SEED)
         if kind == "discrete":
-            cases = [(space["start"] + space["n"], "out_of_bounds"), (space["start"] - 1, "out_of_bounds"),
-                     ("0", "wrong_type"), (True, "wrong_type"), (float(space["start"]), "wrong_type")]
+            cases = [
+                (space["start"] + space["n"], "out_of_bounds"),
+                (space["start"] - 1, "out_of_bounds"),
+                ("0", "wrong_type"),
+                (True, "wrong_type"),
+                (float(space["start"]), "wrong_type"),
+            ]
         else:
             high = tensor(space["high"], "high")
             shape = list(high.shape)
-            cases = [(np.full(high.shape, "x").tolist(), "wrong_type"),
-                     ([[0.0]] * (high.size + 1), "wrong_shape")]
+            cases = [(np.full(high.shape, "x").tolist(), "wrong_type"), ([[0.0]] * (high.size + 1), "wrong_shape")]
             finite = np.isfinite(high)
             if finite.any():
                 above = np.where(finite, high, 0).astype(np.float64)
                 above[np.unravel_index(int(np.argmax(finite)), high.shape)] += 1.0
-                cases.append(({"dtype": "float64", "shape": shape, "data": above.ravel().tolist()},
-                              "out_of_bounds"))
+                cases.append(({"dtype": "float64", "shape": shape, "data": above.ravel().tolist()}, "out_of_bounds"))
         for action, reason in cases:
-            body = ctx.problem(ctx.request("POST", instance_path(iid, "step"), {"action": action}), 422,
-                               "invalid_action", f"{env_id}: action {str(action)[:60]}")
-            expect(body.get("reason") == reason, f"{env_id} action {str(action)[:60]}: reason "
-                                                 f"{body.get('reason')!r}, expected {reason}")
-            expect(isinstance(body.get("field"), str) and body["field"].startswith("action"),
-                   f"invalid_action field {body.get('field')!r}")
+            body = ctx.problem(
+                ctx.request("POST", instance_path(iid, "step"), {"action": action}),
+                422,
+                "invalid_action",
+                f"{env_id}: action {str(action)[:60]}",
+            )
+            expect(
+                body.get("reason") == reason,
+                f"{env_id} action {str(action)[:60]}: reason {body.get('reason')!r}, expected {reason}",
+            )
+            expect(
+                isinstance(body.get("field"), str) and body["field"].startswith("action"),
+                f"invalid_action field {body.get('field')!r}",
+            )
             expect(isinstance(body.get("space"), dict), "invalid_action carries no space")
         ctx.step(iid, Actions(space, 0).json(Actions(space, 0).sample()))  # still usable
         ctx.delete(iid)
@@ -515,6 +668,7 @@ def _before_cast(ctx: Context):
     def has_float32_bound(s):
         a = s["action_space"]
         return a["type"] == "box" and a["dtype"] == "float32" and np.isfinite(tensor(a["high"], "high")).any()
+
     env_id = ctx.env_with(has_float32_bound, "with a float32 box action with a finite high")
     instance = ctx.create(env_id, seed=SEED)
     iid, space = instance["instance_id"], instance["action_space"]
@@ -528,10 +682,16 @@ def _before_cast(ctx: Context):
     nudged = action.copy()
     nudged[i] = np.nextafter(high.ravel()[i], math.inf)  # rounds to the bound in float32
     expect(np.float32(nudged[i]) == np.float32(high.ravel()[i]), "internal: the nudge did not round back")
-    body = ctx.problem(ctx.request("POST", instance_path(iid, "step"),
-                                   {"action": {"dtype": "float64", "shape": list(high.shape),
-                                               "data": nudged.tolist()}}),
-                       422, "invalid_action", f"{env_id}: high + 1 ulp in float64")
+    body = ctx.problem(
+        ctx.request(
+            "POST",
+            instance_path(iid, "step"),
+            {"action": {"dtype": "float64", "shape": list(high.shape), "data": nudged.tolist()}},
+        ),
+        422,
+        "invalid_action",
+        f"{env_id}: high + 1 ulp in float64",
+    )
     expect(body.get("reason") == "out_of_bounds", f"reason {body.get('reason')!r}")
     ctx.delete(iid)
     return env_id
@@ -539,28 +699,48 @@ def _before_cast(ctx: Context):
 
 @check("non-finite floats")
 def _non_finite(ctx: Context):
-    env_id = ctx.env_with(lambda s: s["action_space"]["type"] == "box"
-                          and s["action_space"]["dtype"].startswith("float"), "with a float box action")
+    env_id = ctx.env_with(
+        lambda s: s["action_space"]["type"] == "box" and s["action_space"]["dtype"].startswith("float"),
+        "with a float box action",
+    )
     instance = ctx.create(env_id, seed=SEED, tensor_encoding="json")
     iid, space = instance["instance_id"], instance["action_space"]
     ctx.reset(iid, seed=SEED)
     size = int(np.prod(space["shape"]))
     for text in ("nan", "inf", "-inf"):
-        body = ctx.problem(ctx.request("POST", instance_path(iid, "step"), {"action": {
-            "dtype": space["dtype"], "shape": space["shape"], "data": [text] * size}}),
-            422, "invalid_action", f"an action of {text!r}")
+        body = ctx.problem(
+            ctx.request(
+                "POST",
+                instance_path(iid, "step"),
+                {"action": {"dtype": space["dtype"], "shape": space["shape"], "data": [text] * size}},
+            ),
+            422,
+            "invalid_action",
+            f"an action of {text!r}",
+        )
         expect(body.get("reason") == "not_finite", f"{text!r}: reason {body.get('reason')!r}, not not_finite")
         expect(body.get("value") == text, f"{text!r}: the problem's value is {body.get('value')!r}")
-    body = ctx.problem(ctx.request("POST", instance_path(iid, "step"), {"action": {
-        "dtype": space["dtype"], "shape": space["shape"], "data": ["Infinity"] * size}}),
-        400, "invalid_request", "the string 'Infinity' (only inf, -inf, nan are floats)")
+    body = ctx.problem(
+        ctx.request(
+            "POST",
+            instance_path(iid, "step"),
+            {"action": {"dtype": space["dtype"], "shape": space["shape"], "data": ["Infinity"] * size}},
+        ),
+        400,
+        "invalid_request",
+        "the string 'Infinity' (only inf, -inf, nan are floats)",
+    )
     ctx.delete(iid)
-    unbounded = [i for i, s in ctx.specs.items()
-                 if "inf" in json.dumps(s["observation_space"]) or "inf" in json.dumps(s["reward_range"])]
+    unbounded = [
+        i
+        for i, s in ctx.specs.items()
+        if "inf" in json.dumps(s["observation_space"]) or "inf" in json.dumps(s["reward_range"])
+    ]
     return f"{env_id}; infinite bounds read in {', '.join(unbounded) or 'no env'}"
 
 
 # ------------------------------------------------------------------ episodes
+
 
 def _play(ctx: Context, env_id: str, seed: int, steps: int, encoding: str = "json") -> list[tuple]:
     """(observation, reward, terminated, truncated) of a seeded episode, decoded; its instance deleted."""
@@ -589,8 +769,10 @@ def _seeding(ctx: Context):
     if not _random_start(ctx, env_id):  # a fixed start (a grid's corner): seeds cannot show in it
         return f"{env_id}, {len(a) - 1} steps; its start is fixed"
     others = [_play(ctx, env_id, SEED + k, 0)[0][0] for k in (1, 2, 3)]
-    expect(not all(same(a[0][0], o) for o in others),
-           f"{env_id}: its start is random, but seeds {SEED} to {SEED + 3} give the same first observation")
+    expect(
+        not all(same(a[0][0], o) for o in others),
+        f"{env_id}: its start is random, but seeds {SEED} to {SEED + 3} give the same first observation",
+    )
     return f"{env_id}, {len(a) - 1} steps; other seeds, other starts"
 
 
@@ -608,8 +790,10 @@ def _episode_end(ctx: Context):
     for episode in ctx.short_episodes():
         limit = episode.limit
         if limit is not None:
-            expect(episode.length <= limit, f"{episode.env_id}: an episode ran {episode.length} steps, "
-                                            f"past max_episode_steps {limit}")
+            expect(
+                episode.length <= limit,
+                f"{episode.env_id}: an episode ran {episode.length} steps, past max_episode_steps {limit}",
+            )
         if episode.length == limit and not episode.terminated:
             expect(episode.truncated, f"{episode.env_id}: step {limit} (the time limit) is not truncated")
             seen.append(f"{episode.env_id} truncated at {limit}")
@@ -624,10 +808,16 @@ def _episode_end(ctx: Context):
     ctx.reset(iid, seed=SEED)
     for _ in range(episode.length):
         ctx.step(iid, actions.json(actions.sample()))
-    expect(ctx.ok(ctx.request("GET", instance_path(iid)), 200, "GET")["status"] == "needs_reset",
-           "status after the episode ended is not needs_reset")
-    ctx.problem(ctx.request("POST", instance_path(iid, "step"), {"action": actions.json(actions.sample())}),
-                409, "episode_ended", "a step after the episode ended")
+    expect(
+        ctx.ok(ctx.request("GET", instance_path(iid)), 200, "GET")["status"] == "needs_reset",
+        "status after the episode ended is not needs_reset",
+    )
+    ctx.problem(
+        ctx.request("POST", instance_path(iid, "step"), {"action": actions.json(actions.sample())}),
+        409,
+        "episode_ended",
+        "a step after the episode ended",
+    )
     ctx.reset(iid)
     ctx.step(iid, actions.json(actions.sample()))
     ctx.delete(iid)
@@ -641,20 +831,28 @@ def _vector(ctx: Context):
     n = min(3, ctx.info["limits"]["max_num_envs"])
     vector = ctx.create(env_id, seed=SEED, num_envs=n, tensor_encoding="json")
     vid = vector["instance_id"]
-    expect(vector["num_envs"] == n and vector["vectorization"] in ("sync", "async"),
-           f"a vector Instance has num_envs {vector['num_envs']}, vectorization {vector['vectorization']!r}")
+    expect(
+        vector["num_envs"] == n and vector["vectorization"] in ("sync", "async"),
+        f"a vector Instance has num_envs {vector['num_envs']}, vectorization {vector['vectorization']!r}",
+    )
     obs_space = vector["observation_space"]
     singles = [ctx.create(env_id, seed=SEED + i, tensor_encoding="json")["instance_id"] for i in range(n)]
     actions = Actions(vector["action_space"], SEED)
-    ctx.problem(ctx.request("POST", instance_path(vid, "reset"), {"seed": [SEED] * (n + 1)}), 400,
-                "invalid_request", f"a seed list of {n + 1} for {n} copies")
+    ctx.problem(
+        ctx.request("POST", instance_path(vid, "reset"), {"seed": [SEED] * (n + 1)}),
+        400,
+        "invalid_request",
+        f"a seed list of {n + 1} for {n} copies",
+    )
     first = ctx.reset(vid, seed=SEED)["observation"]
     conform(obs_space, first, "vector reset observation", batch=n, form="data")
     first = decoded(first)
     for i, sid in enumerate(singles):
         want = decoded(ctx.reset(sid, seed=SEED + i)["observation"])
-        expect(same_copy(want, copy_of(first, i), obs_space),
-               f"copy {i} of a vector seeded {SEED} is not a single env seeded {SEED} + {i}")
+        expect(
+            same_copy(want, copy_of(first, i), obs_space),
+            f"copy {i} of a vector seeded {SEED} is not a single env seeded {SEED} + {i}",
+        )
     pending = [False] * n
     resets = [0] * n
     for t in range(min(EPISODE_CAP, 4 * episode.length + 50)):
@@ -666,27 +864,35 @@ def _vector(ctx: Context):
         expect(reward.dtype == np.float64 and reward.shape == (n,), f"vector reward {reward.dtype} {reward.shape}")
         for name in ("terminated", "truncated", "autoreset"):
             flags = result.get(name)
-            expect(isinstance(flags, list) and len(flags) == n and all(type(f) is bool for f in flags),
-                   f"vector {name} must be a list of {n} booleans: {flags}")
+            expect(
+                isinstance(flags, list) and len(flags) == n and all(type(f) is bool for f in flags),
+                f"vector {name} must be a list of {n} booleans: {flags}",
+            )
         for i in range(n):
             where = f"step {t}, copy {i}"
             if pending[i]:
                 expect(result["autoreset"][i], f"{where}: the copy ended last step but autoreset is false")
-                expect(reward[i] == 0 and not result["terminated"][i] and not result["truncated"][i],
-                       f"{where}: an autoreset step has reward {reward[i]} and flags "
-                       f"{result['terminated'][i]}, {result['truncated'][i]}, not 0, false, false")
+                expect(
+                    reward[i] == 0 and not result["terminated"][i] and not result["truncated"][i],
+                    f"{where}: an autoreset step has reward {reward[i]} and flags "
+                    f"{result['terminated'][i]}, {result['truncated'][i]}, not 0, false, false",
+                )
                 want = decoded(ctx.reset(singles[i])["observation"])
-                expect(same_copy(want, copy_of(obs, i), obs_space),
-                       f"{where}: the autoreset observation is not the next episode's first")
+                expect(
+                    same_copy(want, copy_of(obs, i), obs_space),
+                    f"{where}: the autoreset observation is not the next episode's first",
+                )
                 resets[i] += 1
             else:
                 expect(not result["autoreset"][i], f"{where}: autoreset is true, but the copy had not ended")
                 single = ctx.step(singles[i], actions.json(chosen[i]))
-                expect(same_copy(decoded(single["observation"]), copy_of(obs, i), obs_space)
-                       and float(single["reward"]) == reward[i]
-                       and single["terminated"] == result["terminated"][i]
-                       and single["truncated"] == result["truncated"][i],
-                       f"{where}: the copy's step is not the single env's with the same seed and action")
+                expect(
+                    same_copy(decoded(single["observation"]), copy_of(obs, i), obs_space)
+                    and float(single["reward"]) == reward[i]
+                    and single["terminated"] == result["terminated"][i]
+                    and single["truncated"] == result["truncated"][i],
+                    f"{where}: the copy's step is not the single env's with the same seed and action",
+                )
             pending[i] = result["terminated"][i] or result["truncated"][i]
         if all(resets):
             break
@@ -697,6 +903,7 @@ def _vector(ctx: Context):
 
 
 # ------------------------------------------------------------------ ordering
+
 
 def _constant_run(ctx: Context, env_id: str, count: int) -> tuple[Any, list[str]]:
     """One action repeated `count` times (fewer if the episode ends) on a fresh seeded instance:
@@ -716,8 +923,9 @@ def _constant_run(ctx: Context, env_id: str, count: int) -> tuple[Any, list[str]
 
 
 def _canonical(result: dict) -> str:
-    return json.dumps([result["observation"], result["reward"], result["terminated"], result["truncated"]],
-                      sort_keys=True)
+    return json.dumps(
+        [result["observation"], result["reward"], result["terminated"], result["truncated"]], sort_keys=True
+    )
 
 
 @check("ordering: concurrent requests to one instance")
@@ -752,9 +960,11 @@ def _concurrent_one(ctx: Context):
     for w in workers:
         w.join()
     expect(not problems, f"concurrent steps failed: {problems[:2]}")
-    expect(sorted(got) == sorted(reference),
-           f"{len(reference)} concurrent steps ({threads} connections) are not the {len(reference)} "
-           "steps of a sequential run: steps were lost, repeated or interleaved")
+    expect(
+        sorted(got) == sorted(reference),
+        f"{len(reference)} concurrent steps ({threads} connections) are not the {len(reference)} "
+        "steps of a sequential run: steps were lost, repeated or interleaved",
+    )
     steps = ctx.ok(ctx.request("GET", instance_path(iid)), 200, "GET")["episode_steps"]
     expect(steps == len(reference), f"episode_steps {steps} after {len(reference)} steps")
     ctx.delete(iid)
@@ -772,11 +982,14 @@ def _pipelined(ctx: Context):
     ctx.reset(a["instance_id"], seed=SEED)
     ctx.reset(b["instance_id"], seed=SEED)
     reference = [_canonical(ctx.step(a["instance_id"], action)) for action in chosen]
-    answers = ctx.wire.pipelined([("POST", instance_path(b["instance_id"], "step"), {"action": action})
-                                  for action in chosen])
+    answers = ctx.wire.pipelined(
+        [("POST", instance_path(b["instance_id"], "step"), {"action": action}) for action in chosen]
+    )
     expect(all(r.status == 200 for r in answers), f"pipelined steps failed: {answers[:2]}")
-    expect([_canonical(r.json) for r in answers] == reference,
-           f"{count} pipelined steps are not the sequential run of the same actions, in order")
+    expect(
+        [_canonical(r.json) for r in answers] == reference,
+        f"{count} pipelined steps are not the sequential run of the same actions, in order",
+    )
     ctx.delete(a["instance_id"])
     ctx.delete(b["instance_id"])
     return f"{env_id}, {count} steps on one connection"
@@ -796,8 +1009,9 @@ def _concurrent_many(ctx: Context):
     def run(iid: str) -> None:
         wire = Wire(ctx.wire.url, ctx.wire.token)
         try:
-            traces[iid] = [_canonical(wire.request("POST", instance_path(iid, "step"), {"action": action}).json)
-                           for _ in reference]
+            traces[iid] = [
+                _canonical(wire.request("POST", instance_path(iid, "step"), {"action": action}).json) for _ in reference
+            ]
         finally:
             wire.close()
 
@@ -814,6 +1028,7 @@ def _concurrent_many(ctx: Context):
 
 # ------------------------------------------------------------ render and Q*
 
+
 @check("render and pixels_unsupported")
 def _render(ctx: Context):
     done = []
@@ -825,16 +1040,26 @@ def _render(ctx: Context):
         ctx.reset(iid, seed=SEED)
         frame = ctx.ok(ctx.request("GET", instance_path(iid, "render")), 200, "render")["frame"]
         array = tensor(frame, "frame")
-        expect(array.dtype == np.uint8 and array.ndim == 3 and array.shape[2] == 3,
-               f"a frame is {array.dtype} {list(array.shape)}, not uint8 [H, W, 3]")
-        ctx.problem(ctx.request("GET", instance_path(iid, "render") + "?index=1"), 400, "invalid_request",
-                    "render index 1 of a single env")
+        expect(
+            array.dtype == np.uint8 and array.ndim == 3 and array.shape[2] == 3,
+            f"a frame is {array.dtype} {list(array.shape)}, not uint8 [H, W, 3]",
+        )
+        ctx.problem(
+            ctx.request("GET", instance_path(iid, "render") + "?index=1"),
+            400,
+            "invalid_request",
+            "render index 1 of a single env",
+        )
         ctx.delete(iid)
         done.append(f"{pixels[0]} renders {list(array.shape)}")
     blind = [i for i in ctx.specs if not ctx.summary(i)["supports_pixels"]]
     if blind:
-        body = ctx.problem(ctx.request("POST", "/v1/instances", {"env_id": blind[0], "observation": {"mode": "pixels"}}),
-                           422, "pixels_unsupported", f"pixels of {blind[0]}")
+        body = ctx.problem(
+            ctx.request("POST", "/v1/instances", {"env_id": blind[0], "observation": {"mode": "pixels"}}),
+            422,
+            "pixels_unsupported",
+            f"pixels of {blind[0]}",
+        )
         expect(body.get("env_id") == blind[0], "pixels_unsupported names no env_id")
         done.append(f"{blind[0]} pixels_unsupported")
     if not done:
@@ -850,8 +1075,9 @@ def _q_star(ctx: Context):
         instance = ctx.create(without[0], seed=SEED)
         iid = instance["instance_id"]
         ctx.reset(iid, seed=SEED)
-        ctx.problem(ctx.request("GET", instance_path(iid, "q_star") + "?gamma=0.9"), 422, "no_q_star",
-                    f"q_star of {without[0]}")
+        ctx.problem(
+            ctx.request("GET", instance_path(iid, "q_star") + "?gamma=0.9"), 422, "no_q_star", f"q_star of {without[0]}"
+        )
         ctx.delete(iid)
         done.append(f"{without[0]} no_q_star")
     with_q = [e["id"] for e in ctx.envs if e["has_q_star"]]
@@ -862,18 +1088,26 @@ def _q_star(ctx: Context):
         q = ctx.ok(ctx.request("GET", instance_path(iid, "q_star") + "?gamma=0.9"), 200, "q_star")
         values = tensor(q["q"], "q")
         states, count = values.shape
-        expect(len(q["actions"]) == count and len(q["terminal"]) == states
-               and tensor(q["cells"], "cells").shape == (states, 2)
-               and tensor(q["observations"], "observations").shape[0] == states,
-               "QStar's shapes do not agree")
-        ctx.problem(ctx.request("GET", instance_path(iid, "q_star") + "?gamma=1.0"), 400, "invalid_request",
-                    "q_star with gamma 1.0")
+        expect(
+            len(q["actions"]) == count
+            and len(q["terminal"]) == states
+            and tensor(q["cells"], "cells").shape == (states, 2)
+            and tensor(q["observations"], "observations").shape[0] == states,
+            "QStar's shapes do not agree",
+        )
+        ctx.problem(
+            ctx.request("GET", instance_path(iid, "q_star") + "?gamma=1.0"),
+            400,
+            "invalid_request",
+            "q_star with gamma 1.0",
+        )
         ctx.delete(iid)
         done.append(f"{with_q[0]} Q* of {states} states")
     return "; ".join(done)
 
 
 # ------------------------------------------------------------------- limits
+
 
 @check("too_many_instances")
 def _too_many(ctx: Context):
@@ -883,8 +1117,12 @@ def _too_many(ctx: Context):
     env_id = next(iter(ctx.specs))
     listed = ctx.ok(ctx.request("GET", "/v1/instances"), 200, "GET /v1/instances")["instances"]
     made = [ctx.create(env_id)["instance_id"] for _ in range(limit - len(listed))]
-    body = ctx.problem(ctx.request("POST", "/v1/instances", {"env_id": env_id}), 429, "too_many_instances",
-                       f"instance {limit + 1} of max_instances {limit}")
+    body = ctx.problem(
+        ctx.request("POST", "/v1/instances", {"env_id": env_id}),
+        429,
+        "too_many_instances",
+        f"instance {limit + 1} of max_instances {limit}",
+    )
     expect(body.get("limit") == limit, f"too_many_instances says limit {body.get('limit')}")
     for iid in made:
         ctx.delete(iid)
@@ -904,8 +1142,9 @@ def _idle(ctx: Context):
     while time.monotonic() < deadline:
         ctx.ok(ctx.request("GET", instance_path(kept)), 200, "a GET keeps the instance")
         time.sleep(min(timeout / 4, 0.5))
-    ctx.problem(ctx.request("GET", instance_path(left)), 404, "unknown_instance",
-                f"an instance unused for over {timeout} s")
+    ctx.problem(
+        ctx.request("GET", instance_path(left)), 404, "unknown_instance", f"an instance unused for over {timeout} s"
+    )
     ctx.created.remove(left)
     ctx.delete(kept)
     return f"idle_timeout_s {timeout}"

@@ -35,13 +35,12 @@ def kinds(space: dict) -> set[str]:
     """Every space type in a Space JSON, nested ones included."""
     found = {space["type"]}
     inner = space.get("spaces")
-    for sub in (inner.values() if isinstance(inner, dict) else inner or []):
+    for sub in inner.values() if isinstance(inner, dict) else inner or []:
         found |= kinds(sub)
     return found
 
 
-def conform(space: dict, value: Any, where: str, batch: int | None = None,
-            form: str | None = None) -> None:
+def conform(space: dict, value: Any, where: str, batch: int | None = None, form: str | None = None) -> None:
     """value is a value of space (a batch of `batch` values, for a vector instance)."""
     kind = space["type"]
     lead = [] if batch is None else [batch]
@@ -50,29 +49,38 @@ def conform(space: dict, value: Any, where: str, batch: int | None = None,
             expect(type(value) is int, f"{where}: a discrete value must be a JSON integer, got {value!r}")
             return
         array = tensor(value, where, form)
-        expect(array.dtype.kind in "iu" and list(array.shape) == lead,
-               f"{where}: a batched discrete value must be an integer tensor {lead}, got "
-               f"{array.dtype} {list(array.shape)}")
+        expect(
+            array.dtype.kind in "iu" and list(array.shape) == lead,
+            f"{where}: a batched discrete value must be an integer tensor {lead}, got "
+            f"{array.dtype} {list(array.shape)}",
+        )
         return
     if kind in ("box", "multi_discrete", "multi_binary"):
         array = tensor(value, where, form)
-        shape = space["shape"] if kind != "multi_discrete" else list(np.shape(
-            tensor(space["nvec"], f"{where} space nvec")))
+        shape = (
+            space["shape"] if kind != "multi_discrete" else list(np.shape(tensor(space["nvec"], f"{where} space nvec")))
+        )
         dtype = space.get("dtype", "int8")  # gymnasium's MultiBinary is int8
         expect(array.dtype.name == dtype, f"{where}: dtype {array.dtype} where the space has {dtype}")
-        expect(list(array.shape) == lead + list(shape),
-               f"{where}: shape {list(array.shape)} where the space has {lead + list(shape)}")
+        expect(
+            list(array.shape) == lead + list(shape),
+            f"{where}: shape {list(array.shape)} where the space has {lead + list(shape)}",
+        )
         return
     if kind == "dict":
-        expect(isinstance(value, dict) and list(value) == list(space["spaces"]),
-               f"{where}: a dict value must have the keys {list(space['spaces'])} in order, got "
-               f"{list(value) if isinstance(value, dict) else type(value).__name__}")
+        expect(
+            isinstance(value, dict) and list(value) == list(space["spaces"]),
+            f"{where}: a dict value must have the keys {list(space['spaces'])} in order, got "
+            f"{list(value) if isinstance(value, dict) else type(value).__name__}",
+        )
         for key, sub in space["spaces"].items():
             conform(sub, value[key], f"{where}.{key}", batch, form)
         return
     if kind == "tuple":
-        expect(isinstance(value, list) and len(value) == len(space["spaces"]),
-               f"{where}: a tuple value must be a list of {len(space['spaces'])}, got {str(value)[:100]}")
+        expect(
+            isinstance(value, list) and len(value) == len(space["spaces"]),
+            f"{where}: a tuple value must be a list of {len(space['spaces'])}, got {str(value)[:100]}",
+        )
         for i, (sub, item) in enumerate(zip(space["spaces"], value)):
             conform(sub, item, f"{where}[{i}]", batch, form)
         return
@@ -120,8 +128,13 @@ def decoded(value: Any) -> Any:
 def same(a: Any, b: Any) -> bool:
     """Exact equality of decoded values: arrays by dtype, shape and bits (NaN equal to NaN)."""
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
-        return (isinstance(a, np.ndarray) and isinstance(b, np.ndarray) and a.dtype == b.dtype
-                and a.shape == b.shape and np.array_equal(a, b, equal_nan=a.dtype.kind == "f"))
+        return (
+            isinstance(a, np.ndarray)
+            and isinstance(b, np.ndarray)
+            and a.dtype == b.dtype
+            and a.shape == b.shape
+            and np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+        )
     if isinstance(a, dict):
         return isinstance(b, dict) and list(a) == list(b) and all(same(a[k], b[k]) for k in a)
     if isinstance(a, list):

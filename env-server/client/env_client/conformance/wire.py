@@ -49,8 +49,16 @@ class Wire:
         cls = http.client.HTTPSConnection if self.scheme == "https" else http.client.HTTPConnection
         return cls(self.host, self.port, timeout=self.timeout)
 
-    def request(self, method: str, path: str, body: Any = None, *, raw: bytes | None = None,
-                headers: dict[str, str | None] | None = None, token: bool = True) -> Answer:
+    def request(
+        self,
+        method: str,
+        path: str,
+        body: Any = None,
+        *,
+        raw: bytes | None = None,
+        headers: dict[str, str | None] | None = None,
+        token: bool = True,
+    ) -> Answer:
         """body is sent as JSON (with its Content-Type); raw as is. A header given as None is left out."""
         sent: dict[str, str | None] = {}
         if token and self.token:
@@ -85,8 +93,12 @@ class Wire:
         out = b""
         for method, path, body in requests:
             data = json.dumps(body).encode()
-            head = [f"{method} {self.prefix + path} HTTP/1.1", f"Host: {self.netloc}",
-                    "Content-Type: application/json", f"Content-Length: {len(data)}"]
+            head = [
+                f"{method} {self.prefix + path} HTTP/1.1",
+                f"Host: {self.netloc}",
+                "Content-Type: application/json",
+                f"Content-Length: {len(data)}",
+            ]
             if self.token:
                 head.append(f"Authorization: Bearer {self.token}")
             out += ("\r\n".join(head) + "\r\n\r\n").encode() + data
@@ -108,7 +120,7 @@ def _read_answer(reader) -> Answer:
         raise ConnectionError("the server closed the connection before answering every request")
     status = int(status_line.split()[1])
     headers: dict[str, str] = {}
-    while (line := reader.readline().rstrip(b"\r\n")):
+    while line := reader.readline().rstrip(b"\r\n"):
         name, _, value = line.decode("latin-1").partition(":")
         headers[name.strip().lower()] = value.strip()
     if "content-length" not in headers:
