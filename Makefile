@@ -19,7 +19,7 @@ AGENT  := $(abspath $(or $(CARGO_TARGET_DIR),target)/release/agent)
 export AGENT_BIN ?= $(AGENT)
 BUILD_AGENT = $(CARGO) build --release -p agent --bin agent
 
-.PHONY: setup build-agent run demo test test-fast test-learning test-docker bench bench-agent bench-fleet bench-servers bench-run bench-sb3 experiment experiments lock clean
+.PHONY: setup build-agent run demo lint test test-fast test-learning test-docker bench bench-agent bench-fleet bench-servers bench-run bench-sb3 experiment experiments lock clean
 
 # The venv (mostly downloads) and the agent's build (compiling) side by
 # side: on a fresh clone the one hides most of the other.
@@ -46,6 +46,14 @@ run: setup
 
 demo: setup
 	$(CARGO) run --release -p protocol --example demo
+
+# Lint, as CI runs it before the tests: rustfmt, clippy with every target and
+# feature (warnings are errors), ruff's checks and format (pyproject.toml).
+lint: $(VENV)/.installed
+	$(CARGO) fmt --all --check
+	$(CARGO) clippy --workspace --all-targets --all-features -- -D warnings
+	$(VENV)/bin/ruff check .
+	$(VENV)/bin/ruff format --check .
 
 # The learning tier: the seeded runs that must reach a return bound
 # (agent/tests/learning.rs, a test target that plain `cargo test` skips).
