@@ -338,3 +338,29 @@ def test_what_an_arm_sets() -> None:
     assert harness.sets(["--batch-size", "32"], "batch_size") and harness.sets(["--batch-size=32"], "batch_size")
     assert not harness.sets([], "lr")
     assert not harness.sets(["--set", "lr_decay=1", "--lrx", "1"], "lr")
+
+
+def test_a_q_error_task_scores_the_error_curve_lower_is_better(tmp_exp: Path) -> None:
+    (tmp_exp / "q.toml").write_text(
+        'about = "q"\neval_seeds = [0, 1]\n[tasks.gw]\nenv = "RobotGridWorld-v0"\nsteps = 3000\n'
+        'eval_interval = 3000\neval_episodes = 1\nmetric = "q_error"\nrandom = 0.4\nreference = 0.0\n'
+        'arms = { a = ["--algo", "dqn"] }\n'
+    )
+    exp = harness.load("q")
+    for seed, errors in ((0, (0.4, 0.2, 0.1)), (1, (0.4, 0.3, 0.2))):
+        path = harness.record_path("q", "gw", "a", seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        q = [{"step": 1000 * (i + 1), "by_action": {"up": e - 0.05, "down": e + 0.05}} for i, e in enumerate(errors)]
+        # The evaluation returns say otherwise; the task's metric is the error.
+        path.write_text(json.dumps({"evals": [{"step": 3000, "mean": 1.0}], "q_error": q}))
+    final, auc, seeds = harness.scores(exp, "q", "gw", "a")
+    assert seeds == [0, 1]
+    assert final == pytest.approx([1 - 0.1 / 0.4, 1 - 0.2 / 0.4])
+    assert auc == pytest.approx([1 - (0.7 / 3) / 0.4, 1 - 0.3 / 0.4])
+
+
+def test_a_tuning_flag_replaces_set(tmp_exp: Path) -> None:
+    exp = {"tuning": {"key": "lr", "values": [1e-4]}}
+    assert harness.tuning_flags(exp, 1e-4) == ["--set", "lr=0.0001"]
+    exp["tuning"]["flag"] = "--lr"
+    assert harness.tuning_flags(exp, 1e-4) == ["--lr", "0.0001"]

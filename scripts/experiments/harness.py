@@ -5,7 +5,8 @@ An experiment is a TOML file in scripts/experiments/defs/ (its name is the
 file's stem): tasks (env, budget, evaluation schedule, the normalising
 `random` and `reference` scores, `reference_from` saying where the
 reference comes from, `random_from` where random is not harness.py
-random's), each with arms, the evaluation seeds and any tuning seeds
+random's; `metric = "q_error"` scores the grid world's mean |Q - Q*| at
+each log interval instead of the evaluation returns), each with arms, the evaluation seeds and any tuning seeds
 (never the same), and `[compare]`: which arm is a candidate against which
 base (or bases, a list). An arm is a list of `agent train` flags, or a
 table `{ sb3 = "dqn" }` (optionally `threads = N`): Stable-Baselines3's
@@ -16,7 +17,7 @@ algorithm with rl-baselines3-zoo's hyperparameters for the env
     .venv/bin/python scripts/experiments/harness.py run NAME [--jobs 2] [--agent PATH] [--sb3-python PATH]
     .venv/bin/python scripts/experiments/harness.py report NAME [--out PATH]
     .venv/bin/python scripts/experiments/harness.py headline [--file PATH]
-    .venv/bin/python scripts/experiments/harness.py random ENV_ID [--episodes 200]
+    .venv/bin/python scripts/experiments/harness.py random ENV_ID [--episodes 200] [--kwargs JSON]
 
 (`--defs DIR` and `--records DIR` before the command read the experiment
 files and the records elsewhere.) `run` trains every (task, arm, seed)
@@ -53,7 +54,8 @@ the records alone. `random` measures a uniform-action policy's mean return
 on a gymnasium env.
 
 Tuning apart from evaluation: an optional `[tuning]` table names a config
-`key` (passed as `--set key=value`), its `values` and the `arms` it tunes
+`key` (passed as `--set key=value`, or as `FLAG value` where it names a
+`flag`, e.g. `--lr` for all three learning rates), its `values` and the `arms` it tunes
 (agent arms that do not set the key themselves; each gets the same grid
 and rule). `run` first runs the grid on the tuning seeds (records under
 docs/results/runs/NAME/tuning/TASK-ARM-KEY=VALUE-seedS.json), then the
@@ -135,6 +137,13 @@ def sets(flags: list[str], key: str) -> bool:
 def fmt(value) -> str:
     """A tuning value as `--set` and the record's file name spell it."""
     return value if isinstance(value, str) else json.dumps(value, separators=(",", ":"))
+
+
+def tuning_flags(exp: dict, value) -> list[str]:
+    """How a tuning value reaches `agent train`: `FLAG VALUE` where [tuning] names a `flag`
+    (`--lr` sets lr, actor_lr and critic_lr alike, for the actor-critics), else `--set key=VALUE`."""
+    tuning = exp["tuning"]
+    return [tuning["flag"], fmt(value)] if "flag" in tuning else ["--set", f"{tuning['key']}={fmt(value)}"]
 
 
 def tuned(exp: dict, task: str, arm: str) -> bool:
@@ -262,6 +271,12 @@ def train_agent(agent: Path, exp: dict, task: str, arm: str, seed: int, extra: l
             for line in lines
             if line["kind"] == "eval"
         ],
+        # The grid world's mean |Q - Q*| per action class at each log interval (metric = "q_error").
+        "q_error": [
+            {"step": line["step"], "by_action": line["q_error"]}
+            for line in lines
+            if line["kind"] == "interval" and line.get("q_error")
+        ],
         "wall_s": timing["wall_s"],
         "outer_wall_s": outer,
         "peak_rss_mib": rss,
@@ -315,7 +330,7 @@ def train(
     """One run written to path; value: the tuning key's value for a tuned arm."""
     t = exp["tasks"][task]
     tuning = {} if value is None else {"tuning": {"key": exp["tuning"]["key"], "value": value}}
-    extra = [] if value is None else ["--set", f"{exp['tuning']['key']}={fmt(value)}"]
+    extra = [] if value is None else tuning_flags(exp, value)
     run = (
         train_sb3(args.sb3_python, exp, task, arm, seed)
         if is_sb3(t["arms"][arm])
@@ -384,6 +399,15 @@ def run_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
+def points(t: dict, rec: dict) -> list[tuple[int, float]]:
+    """A run's curve of its task's metric: (step, greedy evaluation mean) by default; with
+    `metric = "q_error"`, (step, mean |Q - Q*| over the action classes) at each log interval,
+    which `random` (the untrained nets' error) and `reference` (0, exact Q*) normalise."""
+    if t.get("metric") == "q_error":
+        return [(q["step"], float(np.mean(list(q["by_action"].values())))) for q in rec["q_error"]]
+    return [(e["step"], e["mean"]) for e in rec["evals"]]
+
+
 def scores(exp: dict, name: str, task: str, arm: str, value=None) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Per seed: the normalised final return and area under the curve (of the
     evaluation seeds, or with a tuning value of the tuning seeds)."""
@@ -395,7 +419,7 @@ def scores(exp: dict, name: str, task: str, arm: str, value=None) -> tuple[np.nd
         if not path.exists():
             continue
         rec = json.loads(path.read_text())
-        means = [e["mean"] for e in rec["evals"]]
+        means = [v for _, v in points(t, rec)]
         final.append((means[-1] - lo) / (hi - lo))
         auc.append((float(np.mean(means)) - lo) / (hi - lo))
         seeds.append(s)
@@ -539,15 +563,15 @@ def curve_figure(exp: dict, name: str, task: str, arms: list[str], path: Path) -
     colors = dict(zip(arms, sns.color_palette("colorblind", n_colors=len(arms)), strict=True))
     for arm in arms:
         recs = [json.loads(record_path(name, task, arm, s).read_text()) for s in scores(exp, name, task, arm)[2]]
-        n = min(len(r["evals"]) for r in recs)  # the evaluation steps every seed has
+        n = min(len(points(t, r)) for r in recs)  # the steps every seed has
         means = np.array(
-            [[(e["mean"] - t["random"]) / (t["reference"] - t["random"]) for e in r["evals"][:n]] for r in recs]
+            [[(v - t["random"]) / (t["reference"] - t["random"]) for _, v in points(t, r)[:n]] for r in recs]
         )
         est, ci = rly.get_interval_estimates(
             {arm: means[:, None, :]}, iqm_per_step, reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0)
         )
         plot_utils.plot_sample_efficiency_curve(
-            [e["step"] for e in recs[0]["evals"][:n]],
+            [step for step, _ in points(t, recs[0])[:n]],
             est,
             ci,
             [arm],
@@ -698,14 +722,20 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
         lines += tuning_lines(exp, name)
     curves = []
     for task, t in exp["tasks"].items():
+        q_error = t.get("metric") == "q_error"
+        measure = (
+            "mean |Q - Q*| over the action classes at every log interval (lower is better)"
+            if q_error
+            else f"greedy evaluation of {t['eval_episodes']} episodes every {t['eval_interval']:,} steps"
+        )
         lines += [
-            f"## {task}: {t['env']}, {t['steps']:,} steps, greedy evaluation of {t['eval_episodes']} "
-            f"episodes every {t['eval_interval']:,} steps",
+            f"## {task}: {t['env']}, {t['steps']:,} steps, {measure}",
             "",
             f"Random {t['random']} ({t.get('random_from', 'uniform random actions, 200 episodes')}); "
             f"reference {t['reference']} ({t.get('reference_from', 'the experiment file')}).",
             "",
-            "| arm | seeds | final: IQM [95% CI] | AUC: IQM [95% CI] | final return per seed | wall s (median) "
+            f"| arm | seeds | final: IQM [95% CI] | AUC: IQM [95% CI] | final {'error' if q_error else 'return'} "
+            "per seed | wall s (median) "
             "| env steps/s (median) | peak RSS MiB (median) | commits |",
             "|---|---:|---|---|---|---:|---:|---:|---|",
         ]
@@ -727,7 +757,9 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
                 reps=BOOTSTRAP_REPS,
                 random_state=np.random.RandomState(0),
             )
-            raw = ", ".join(f"{r['evals'][-1]['mean']:.0f}" for r in recs)
+            raw = ", ".join(
+                f"{points(t, r)[-1][1]:.3g}" if t.get("metric") else f"{points(t, r)[-1][1]:.0f}" for r in recs
+            )
             commits = ", ".join(sorted({provenance(r) for r in recs}))
             lines.append(
                 f"| {arm} | {len(seeds)} | {fmt_ci(est['f'], ci['f'])} | {fmt_ci(est['a'], ci['a'])} | "
@@ -887,9 +919,11 @@ def headline_cmd(args: argparse.Namespace) -> int:
 
 
 def random_cmd(args: argparse.Namespace) -> int:
-    import gymnasium as gym
+    # Built as the server builds it, so the project's tasks and dm_control ids resolve too.
+    from env_server import catalog
 
-    env = gym.make(args.env_id)
+    entry = catalog.Catalog().get(args.env_id)
+    env = entry.make(entry.validate_kwargs(json.loads(args.kwargs)), catalog.ObservationConfig())
     env.action_space.seed(12345)
     returns = []
     for i in range(args.episodes):
@@ -934,6 +968,7 @@ def main() -> int:
     q = sub.add_parser("random", help="a uniform-action policy's mean return")
     q.add_argument("env_id")
     q.add_argument("--episodes", type=int, default=200)
+    q.add_argument("--kwargs", default="{}", help="the env's kwargs as JSON, as an arm's env_kwargs")
     q.set_defaults(fn=random_cmd)
     args = ap.parse_args()
     DEFS, RECORDS = args.defs, args.records
