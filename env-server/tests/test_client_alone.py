@@ -32,28 +32,12 @@ OFFLINE = (
 )
 
 
-@pytest.fixture(scope="module")
-def client_python(tmp_path_factory) -> Path:
-    """A venv holding only the client distribution, installed (not editable) at the lock's pins."""
-    root = tmp_path_factory.mktemp("client-venv")
-    source = shutil.copytree(CLIENT, root / "src")  # the build writes beside its sources
-    venv.create(root, with_pip=False)
-    python = root / "bin" / "python"
-    # This venv's pip installs into the other one (pip --python), so the new one needs no pip.
+def pip_install(python: Path, args: list[str], cwd: Path | None = None) -> None:
+    """`pip install ARGS` into the venv of `python` with this venv's pip (pip --python, so the new
+    venv needs no pip of its own); skips where no index or cached wheel is reachable."""
     result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "--python",
-            str(python),
-            "install",
-            "-q",
-            "--disable-pip-version-check",
-            "-c",
-            str(LOCK),
-            str(source),
-        ],
+        [sys.executable, "-m", "pip", "--python", str(python), "install", "-q", "--disable-pip-version-check", *args],
+        cwd=cwd,
         capture_output=True,
         text=True,
         env={**os.environ, "PIP_RETRIES": "1"},
@@ -61,7 +45,17 @@ def client_python(tmp_path_factory) -> Path:
     if result.returncode != 0:
         if any(sign in result.stderr for sign in OFFLINE):
             pytest.skip(f"no package index reachable and no cached wheels: {result.stderr[-300:]}")
-        raise AssertionError(f"installing {CLIENT} failed:\n{result.stderr[-3000:]}")
+        raise AssertionError(f"pip install {' '.join(args)} failed:\n{result.stderr[-3000:]}")
+
+
+@pytest.fixture(scope="module")
+def client_python(tmp_path_factory) -> Path:
+    """A venv holding only the client distribution, installed (not editable) at the lock's pins."""
+    root = tmp_path_factory.mktemp("client-venv")
+    source = shutil.copytree(CLIENT, root / "src")  # the build writes beside its sources
+    venv.create(root, with_pip=False)
+    python = root / "bin" / "python"
+    pip_install(python, ["-c", str(LOCK), str(source)])
     return python
 
 

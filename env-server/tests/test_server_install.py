@@ -8,16 +8,14 @@ wheels, and is skipped, saying so, where pip can reach neither.
 from __future__ import annotations
 
 import json
-import os
 import shutil
 import subprocess
-import sys
 import urllib.request
 import venv
 from pathlib import Path
 
 import pytest
-from test_client_alone import OFFLINE
+from test_client_alone import pip_install
 
 ENV_SERVER = Path(__file__).resolve().parents[1]
 LOCK = ENV_SERVER / "requirements.lock"
@@ -39,28 +37,8 @@ def server_python(tmp_path_factory) -> Path:
     shutil.copytree(ENV_SERVER, repo / "env-server", ignore=shutil.ignore_patterns("tests", "*.egg-info", "build"))
     venv.create(root / "venv", with_pip=False)
     python = root / "venv" / "bin" / "python"
-    args = COMMAND.split()[3:]  # what follows `python -m pip`
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "pip",
-            "--python",
-            str(python),
-            *args[:1],
-            "-q",
-            "--disable-pip-version-check",
-            *args[1:],
-        ],
-        cwd=repo,
-        capture_output=True,
-        text=True,
-        env={**os.environ, "PIP_RETRIES": "1"},
-    )
-    if result.returncode != 0:
-        if any(sign in result.stderr for sign in OFFLINE):
-            pytest.skip(f"no package index reachable and no cached wheels: {result.stderr[-300:]}")
-        raise AssertionError(f"{COMMAND} failed:\n{result.stderr[-3000:]}")
+    assert COMMAND.split()[:4] == ["python", "-m", "pip", "install"]
+    pip_install(python, COMMAND.split()[4:], cwd=repo)
     return python
 
 
