@@ -52,3 +52,69 @@ pub trait Env: Send + 'static {
         Err(EnvError::Failed("this env has no Q*".into()))
     }
 }
+
+/// An env around another, as gymnasium's `Wrapper`: every method passes
+/// through to [`Wrapper::inner`] unless the wrapper writes its own, so a
+/// wrapper writes only what it changes. Every wrapper is an [`Env`].
+pub(crate) trait Wrapper: Send + 'static {
+    fn inner(&self) -> &dyn Env;
+    fn inner_mut(&mut self) -> &mut dyn Env;
+
+    fn observation_space(&self) -> Space {
+        self.inner().observation_space()
+    }
+
+    fn action_space(&self) -> Space {
+        self.inner().action_space()
+    }
+
+    fn reset(
+        &mut self,
+        seed: Option<u64>,
+        options: Option<&serde_json::Value>,
+    ) -> Result<(Value, Info), EnvError> {
+        self.inner_mut().reset(seed, options)
+    }
+
+    fn step(&mut self, action: &Value) -> Result<Transition, EnvError> {
+        self.inner_mut().step(action)
+    }
+
+    fn render(&mut self) -> Result<Tensor, EnvError> {
+        self.inner_mut().render()
+    }
+
+    fn q_star(&self, gamma: f64) -> Result<QStar, EnvError> {
+        self.inner().q_star(gamma)
+    }
+}
+
+impl<W: Wrapper> Env for W {
+    fn observation_space(&self) -> Space {
+        Wrapper::observation_space(self)
+    }
+
+    fn action_space(&self) -> Space {
+        Wrapper::action_space(self)
+    }
+
+    fn reset(
+        &mut self,
+        seed: Option<u64>,
+        options: Option<&serde_json::Value>,
+    ) -> Result<(Value, Info), EnvError> {
+        Wrapper::reset(self, seed, options)
+    }
+
+    fn step(&mut self, action: &Value) -> Result<Transition, EnvError> {
+        Wrapper::step(self, action)
+    }
+
+    fn render(&mut self) -> Result<Tensor, EnvError> {
+        Wrapper::render(self)
+    }
+
+    fn q_star(&self, gamma: f64) -> Result<QStar, EnvError> {
+        Wrapper::q_star(self, gamma)
+    }
+}

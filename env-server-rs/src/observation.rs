@@ -7,9 +7,9 @@ use std::collections::VecDeque;
 use indexmap::IndexMap;
 
 use super::batch::batch;
-use super::env::{Env, EnvError, Transition};
+use super::env::{Env, EnvError, Transition, Wrapper};
 use super::pixels::{resize_area, rgb_to_gray, Image};
-use protocol::types::{Info, QStar};
+use protocol::types::Info;
 use protocol::Space;
 use protocol::Value;
 use protocol::{DType, Tensor};
@@ -143,13 +143,17 @@ impl FrameStack {
     }
 }
 
-impl Env for Rendered {
-    fn observation_space(&self) -> Space {
-        self.space.clone()
+impl Wrapper for Rendered {
+    fn inner(&self) -> &dyn Env {
+        self.env.as_ref()
     }
 
-    fn action_space(&self) -> Space {
-        self.env.action_space()
+    fn inner_mut(&mut self) -> &mut dyn Env {
+        self.env.as_mut()
+    }
+
+    fn observation_space(&self) -> Space {
+        self.space.clone()
     }
 
     fn reset(
@@ -166,23 +170,19 @@ impl Env for Rendered {
         t.observation = self.observe(t.observation)?;
         Ok(t)
     }
-
-    fn render(&mut self) -> Result<Tensor, EnvError> {
-        self.env.render()
-    }
-
-    fn q_star(&self, gamma: f64) -> Result<QStar, EnvError> {
-        self.env.q_star(gamma)
-    }
 }
 
-impl Env for FrameStack {
-    fn observation_space(&self) -> Space {
-        self.space.clone()
+impl Wrapper for FrameStack {
+    fn inner(&self) -> &dyn Env {
+        self.env.as_ref()
     }
 
-    fn action_space(&self) -> Space {
-        self.env.action_space()
+    fn inner_mut(&mut self) -> &mut dyn Env {
+        self.env.as_mut()
+    }
+
+    fn observation_space(&self) -> Space {
+        self.space.clone()
     }
 
     fn reset(
@@ -203,13 +203,5 @@ impl Env for FrameStack {
             .push_back(std::mem::replace(&mut t.observation, Value::Int(0)));
         t.observation = self.stacked()?;
         Ok(t)
-    }
-
-    fn render(&mut self) -> Result<Tensor, EnvError> {
-        self.env.render()
-    }
-
-    fn q_star(&self, gamma: f64) -> Result<QStar, EnvError> {
-        self.env.q_star(gamma)
     }
 }

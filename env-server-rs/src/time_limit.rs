@@ -1,9 +1,7 @@
 //! gymnasium's `TimeLimit`: the step that reaches the limit is `truncated`.
 
-use super::env::{Env, EnvError, Transition};
-use protocol::types::{Info, QStar};
-use protocol::Space;
-use protocol::Tensor;
+use super::env::{Env, EnvError, Transition, Wrapper};
+use protocol::types::Info;
 use protocol::Value;
 
 pub(crate) struct TimeLimit {
@@ -22,13 +20,13 @@ impl TimeLimit {
     }
 }
 
-impl Env for TimeLimit {
-    fn observation_space(&self) -> Space {
-        self.env.observation_space()
+impl Wrapper for TimeLimit {
+    fn inner(&self) -> &dyn Env {
+        self.env.as_ref()
     }
 
-    fn action_space(&self) -> Space {
-        self.env.action_space()
+    fn inner_mut(&mut self) -> &mut dyn Env {
+        self.env.as_mut()
     }
 
     fn reset(
@@ -47,13 +45,5 @@ impl Env for TimeLimit {
             t.truncated = true;
         }
         Ok(t)
-    }
-
-    fn render(&mut self) -> Result<Tensor, EnvError> {
-        self.env.render()
-    }
-
-    fn q_star(&self, gamma: f64) -> Result<QStar, EnvError> {
-        self.env.q_star(gamma)
     }
 }
