@@ -2,11 +2,13 @@ openapi: 3.1.0
 jsonSchemaDialect: https://spec.openapis.org/oas/3.1/dialect/base
 info:
   title: env-server
-  version: "1"
+  version: "1.1"
   summary: Gymnasium, dm_control and robot tasks served over HTTP/JSON.
   description: |
-    Machine-readable form of `protocol/PROTOCOL.md` (wire protocol v1). Where
-    the two disagree, that is a bug in one of them.
+    Machine-readable form of `protocol/PROTOCOL.md` (wire protocol 1.1, the
+    `protocol_version` a server of it reports; `protocol/CHANGELOG.md` says
+    what each version added). Where the two disagree, that is a bug in one
+    of them.
 
     All bodies are JSON (`application/json`, UTF-8); errors are
     `application/problem+json` (RFC 9457) with a stable `code`. A request

@@ -60,7 +60,7 @@ def test_websocket_upgrades_are_not_made(server):
 
 def test_info(client):
     info = client.ok("GET", "/v1/info")
-    assert info["protocol_version"] == "1" and info["server_version"] == "0.1.0"
+    assert info["protocol_version"] == "1.1" and info["server_version"] == "0.1.0"
     assert info["versions"]["numpy"] == version("numpy")
     assert info["versions"]["gymnasium"] == version("gymnasium")
     assert set(info["versions"]) == {"python", "numpy", "gymnasium", "mujoco", "dm_control"}

@@ -231,7 +231,7 @@ async fn server_info_and_catalog() {
     let info = client.info().await.unwrap();
     assert_eq!(
         (info.protocol_version.as_str(), info.auth_required),
-        ("1", false)
+        (protocol::PROTOCOL_VERSION, false)
     );
     assert_eq!(info.autoreset_mode, "next_step");
     assert!(info.versions.contains_key("gymnasium"));

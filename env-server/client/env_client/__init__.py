@@ -10,6 +10,24 @@ against the protocol.
 
 __version__ = "0.1.0"
 
-from .client import RemoteEnv, RemoteError, RemoteVectorEnv, Session, error_class  # noqa: E402
+from .client import (  # noqa: E402
+    PROTOCOL_VERSION,
+    IncompatibleServer,
+    RemoteEnv,
+    RemoteError,
+    RemoteVectorEnv,
+    Session,
+    error_class,
+    same_major,
+)
 
-__all__ = ["RemoteEnv", "RemoteError", "RemoteVectorEnv", "Session", "error_class"]
+__all__ = [
+    "PROTOCOL_VERSION",
+    "IncompatibleServer",
+    "RemoteEnv",
+    "RemoteError",
+    "RemoteVectorEnv",
+    "Session",
+    "error_class",
+    "same_major",
+]

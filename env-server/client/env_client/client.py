@@ -30,8 +30,19 @@ from gymnasium.vector.utils import batch_space
 
 from . import errors, spaces, tensors
 
-__all__ = ["RemoteEnv", "RemoteError", "RemoteVectorEnv", "Session", "error_class"]
+__all__ = [
+    "PROTOCOL_VERSION",
+    "IncompatibleServer",
+    "RemoteEnv",
+    "RemoteError",
+    "RemoteVectorEnv",
+    "Session",
+    "error_class",
+    "same_major",
+]
 
+# The protocol version this client speaks (protocol/CHANGELOG.md: what each version added).
+PROTOCOL_VERSION = "1.1"
 DEFAULT_URL = "http://127.0.0.1:8000"
 TOKEN_VAR = "ENV_SERVER_TOKEN"
 _NONFINITE = {"inf": math.inf, "-inf": -math.inf, "nan": math.nan}
@@ -89,6 +100,24 @@ def _raise_for(response: urllib3.BaseHTTPResponse) -> None:
     raise cls(body, response.status, dict(response.headers))
 
 
+# ------------------------------------------------------------------ versions
+
+
+def same_major(a: str, b: str) -> bool:
+    """Whether two protocol versions share their major number, the part before the first "."
+    ("1", "1.0" and "1.7" do; "1" and "2" do not). A minor version only adds to the protocol, so
+    a client takes any server of its major version, older or newer (Rust: protocol::same_major)."""
+
+    def major(version: str) -> str:
+        return version.split(".")[0].strip()
+
+    return major(a) == major(b)
+
+
+class IncompatibleServer(RuntimeError):
+    """The server speaks another major version of the protocol than this client."""
+
+
 # ------------------------------------------------------------------ transport
 
 
@@ -132,6 +161,18 @@ class Session:
         if response.status == 204 or not response.data:
             return None
         return orjson.loads(response.data)
+
+    def server_info(self) -> dict[str, Any]:
+        """The server's ServerInfo (GET /v1/info); IncompatibleServer if its protocol_version has
+        another major number than this client's PROTOCOL_VERSION."""
+        info = self.request("GET", "/v1/info")
+        theirs = info.get("protocol_version") if isinstance(info, dict) else None
+        if not isinstance(theirs, str) or not same_major(theirs, PROTOCOL_VERSION):
+            raise IncompatibleServer(
+                f"the server at {self.url} speaks protocol version {theirs!r}, this client "
+                f"{PROTOCOL_VERSION}: use a server of major version {PROTOCOL_VERSION.split('.')[0]}"
+            )
+        return info
 
     def close(self) -> None:
         self.pool.close()
