@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import base64
+import http.client
 import json
 import math
 import threading
@@ -409,12 +410,19 @@ def _body_limit(ctx: Context):
     head = b'{"env_id": "NoSuchEnv-v0"'
     at_limit = head + b" " * (limit - len(head) - 1) + b"}"
     json_type = {"Content-Type": "application/json"}
-    body = ctx.problem(
-        ctx.request("POST", "/v1/instances", raw=at_limit + b" ", headers=json_type),
-        413,
-        "body_too_large",
-        f"a body of max_body_bytes + 1 = {limit + 1} bytes",
-    )
+    what = f"a body of max_body_bytes + 1 = {limit + 1} bytes"
+    try:
+        # The server may answer 413 from the head and close before the body is sent: Wire reads
+        # that answer even when sending the rest fails.
+        answer = ctx.request("POST", "/v1/instances", raw=at_limit + b" ", headers=json_type)
+    except (OSError, http.client.HTTPException) as e:
+        raise Failed(
+            f"{what}: no answer could be read, the connection broke ({type(e).__name__}: {e}). A server "
+            "may answer 413 before reading the body and then close, but the answer must reach the client: "
+            "send it, shut down the sending side and read on a little before closing (RFC 9112 9.6), so "
+            "that the unread body does not reset the connection first"
+        ) from None
+    body = ctx.problem(answer, 413, "body_too_large", what)
     expect(body.get("limit") == limit, f"body_too_large says limit {body.get('limit')}, not {limit}")
     ctx.problem(
         ctx.request("POST", "/v1/instances", raw=at_limit, headers=json_type),

@@ -73,7 +73,13 @@ class Wire:
             if conn is None:
                 conn = self._local.conn = self.connection()
             try:
-                conn.request(method, self.prefix + path, body=raw, headers=sent)
+                try:
+                    conn.request(method, self.prefix + path, body=raw, headers=sent)
+                except (BrokenPipeError, ConnectionResetError):
+                    # A server may answer from the head (a 413 for a body over its limit) and
+                    # close before the whole body is sent: that answer is still there to read.
+                    if conn.sock is None:
+                        raise
                 response = conn.getresponse()
                 data = response.read()
             except (ConnectionError, http.client.RemoteDisconnected, http.client.BadStatusLine):
