@@ -7,9 +7,10 @@ serves CartPole-v1 and Pendulum-v1 (gymnasium), state observations only, no Q*.
     -> prints "env-server listening on http://127.0.0.1:PORT"
 
 Where 1.0 left a choice it takes the one the suite must accept: it answers an oversized body with
-413 from the head and closes without reading the body (`--oversized reset`: closes with a TCP
-reset, no answer), leaves out the optional problem members (invalid_request's `field`), and gives
-an invalid_action's `value` as the whole action sent. It lacks what 1.1 added: no Host check, any
+413 from the head and closes without reading the body (`--oversized reset` breaks that: a TCP
+reset and no answer), leaves out the optional problem members (invalid_request's `field`), gives an
+invalid_action's `value` as the whole action sent, and writes an Instance's space bounds in the
+form its `tensor_encoding` asks for too. It lacks what 1.1 added: no Host check, any
 Content-Type is read as JSON, a trailing slash is ignored, an action is cast to the space's dtype
 before its bounds are checked, the Bearer scheme is matched case-sensitively, no /v1/openapi.json.
 """
@@ -89,15 +90,15 @@ def read_tensor(obj: dict) -> np.ndarray:
     return np.array([NONFINITE.get(x, x) if isinstance(x, str) else x for x in data], dtype).reshape(shape)
 
 
-def space_json(space: gym.Space) -> dict:
+def space_json(space: gym.Space, form: str = "data") -> dict:
     if isinstance(space, gym.spaces.Discrete):
         return {"type": "discrete", "n": int(space.n), "start": int(space.start)}
     return {
         "type": "box",
         "shape": list(space.shape),
         "dtype": space.dtype.name,
-        "low": tensor_json(space.low, "data"),
-        "high": tensor_json(space.high, "data"),
+        "low": tensor_json(space.low, form),
+        "high": tensor_json(space.high, form),
     }
 
 
@@ -210,8 +211,8 @@ class Instance:
             "kwargs": {},
             "num_envs": self.num_envs,
             "vectorization": "none" if self.num_envs is None else "sync",
-            "observation_space": space_json(self.single_observation_space),
-            "action_space": space_json(self.single_action_space),
+            "observation_space": space_json(self.single_observation_space, self.form),  # every tensor
+            "action_space": space_json(self.single_action_space, self.form),
             "max_episode_steps": gym.spec(self.env_id).max_episode_steps,
             "reward_range": ["-inf", "inf"],
             "status": self.status,

@@ -60,3 +60,21 @@ def test_a_reset_that_leaves_no_answer_is_a_plain_failure(server_1_0):
     assert code == 1 and line.startswith("FAIL"), output
     assert "no answer could be read, the connection broke" in line and "RFC 9112 9.6" in line, output
     assert "(at " not in line, output  # the suite's message, not an exception it did not foresee
+
+
+def test_problem_members_and_tensor_forms_the_spec_leaves_open(server_1_0):
+    server = server_1_0()
+    wire = Wire(server.url)
+    instance = wire.request("POST", "/v1/instances", {"env_id": "Pendulum-v1", "tensor_encoding": "base64"}).json
+    assert "b64" in instance["action_space"]["high"]  # every tensor in the asked form, the bounds too
+    wire.request("POST", f"/v1/instances/{instance['instance_id']}/reset", {})
+    nan = {"dtype": "float32", "shape": [1], "data": ["nan"]}
+    problem = wire.request("POST", f"/v1/instances/{instance['instance_id']}/step", {"action": nan}).json
+    assert problem["reason"] == "not_finite" and problem["value"] == nan  # the action, not the element
+    problem = wire.request("POST", "/v1/instances", {"env_id": "Pendulum-v1", "colour": 1}).json
+    assert problem["code"] == "invalid_request" and "field" not in problem  # optional: "when known"
+    wire.close()
+    code, output = suite(server.url, "--only", "non-finite", "--only", "space ", "--only", "invalid_action")
+    for check in ("non-finite floats", "space box", "space discrete", "invalid_action"):
+        assert line_of(output, check).startswith("PASS"), output
+    assert code == 0, output

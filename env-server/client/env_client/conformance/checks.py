@@ -15,7 +15,20 @@ from typing import Any
 
 import numpy as np
 
-from .values import Actions, Failed, conform, copy_of, decoded, expect, gym_space, kinds, same, same_copy, tensor
+from .values import (
+    Actions,
+    Failed,
+    conform,
+    copy_of,
+    decoded,
+    expect,
+    gym_space,
+    kinds,
+    same,
+    same_copy,
+    same_space,
+    tensor,
+)
 from .wire import Answer, Wire, env_path, instance_path
 
 CHECKS: list[tuple[str, Callable[[Context], str | None]]] = []
@@ -533,7 +546,8 @@ def _space_check(kind: str):
         for encoding, form in (("json", "data"), ("base64", "b64")):
             instance = ctx.create(env_id, seed=SEED, tensor_encoding=encoding)
             for name in ("observation_space", "action_space"):
-                expect(instance[name] == spec[name], f"the Instance's {name} is not the EnvSpec's")
+                # the same space, its bounds in whichever tensor form (tensor_encoding may reach them)
+                expect(same_space(instance[name], spec[name]), f"the Instance's {name} is not the EnvSpec's")
             iid = instance["instance_id"]
             obs_space = instance["observation_space"]
             conform(obs_space, ctx.reset(iid, seed=SEED)["observation"], "reset observation", form=form)
@@ -727,7 +741,8 @@ def _non_finite(ctx: Context):
             f"an action of {text!r}",
         )
         expect(body.get("reason") == "not_finite", f"{text!r}: reason {body.get('reason')!r}, not not_finite")
-        expect(body.get("value") == text, f"{text!r}: the problem's value is {body.get('value')!r}")
+        # value is required, its form is not: the element, the action as sent, null all do
+        expect("value" in body, f"{text!r}: the invalid_action problem has no value")
     body = ctx.problem(
         ctx.request(
             "POST",

@@ -142,6 +142,29 @@ def same(a: Any, b: Any) -> bool:
     return type(a) is type(b) and a == b
 
 
+def same_space(a: Any, b: Any) -> bool:
+    """Whether two Space JSONs are one space: their tensors (low, high, nvec, start) compared
+    decoded, whichever form each was written in, their members in any order (but a dict space's
+    keys in theirs)."""
+    return same(_space_meaning(a, "space"), _space_meaning(b, "space"))
+
+
+def _space_meaning(space: Any, where: str) -> Any:
+    if not isinstance(space, dict):
+        return space
+    meaning = {}
+    for key in sorted(space):
+        value = space[key]
+        if key in ("low", "high", "nvec", "start") and isinstance(value, dict):
+            value = tensor(value, f"{where}.{key}")
+        elif key == "spaces" and isinstance(value, dict):
+            value = {name: _space_meaning(sub, f"{where}.{name}") for name, sub in value.items()}
+        elif key == "spaces" and isinstance(value, list):
+            value = [_space_meaning(sub, f"{where}[{i}]") for i, sub in enumerate(value)]
+        meaning[key] = value
+    return meaning
+
+
 def copy_of(value: Any, i: int) -> Any:
     """Copy i of a decoded batched value."""
     if isinstance(value, np.ndarray):
