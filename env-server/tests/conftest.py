@@ -5,6 +5,7 @@ from __future__ import annotations
 import http.client
 import json
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -12,6 +13,7 @@ from pathlib import Path
 from urllib.parse import quote
 
 import pytest
+from env_client.conformance import CHECKS
 
 PLUGINS_DIR = Path(__file__).parent / "plugins"
 sys.path.insert(0, str(PLUGINS_DIR))  # the tests build the plugin envs locally too
@@ -86,6 +88,28 @@ class Client:
         for iid in self.created:
             self.request("DELETE", f"/v1/instances/{iid}")
         self.conn.close()
+
+
+def conformance(url: str, *args: str) -> tuple[int, str]:
+    """`python -m env_client.conformance URL ARGS...`: its exit code and output."""
+    result = subprocess.run(
+        [sys.executable, "-m", "env_client.conformance", url, *args], capture_output=True, text=True, timeout=300
+    )
+    return result.returncode, result.stdout + result.stderr
+
+
+def outcomes(output: str) -> dict[str, str]:
+    """check name -> its outcome and the version that requires it ("PASS (1.0)", "INFO (1.1)"),
+    from the suite's lines."""
+    names = sorted((c.name for c in CHECKS), key=len, reverse=True)  # the longest name that fits
+    found = {}
+    for line in output.splitlines():
+        head = re.match(r"(PASS|FAIL|SKIP|INFO) \((\d+\.\d+)\)  ", line)
+        if head:
+            rest = line[head.end() :]
+            name = next(n for n in names if rest == n or rest.startswith((f"{n}:", f"{n} [")))
+            found[name] = f"{head[1]} ({head[2]})"
+    return found
 
 
 def env_path(env_id: str) -> str:

@@ -1,6 +1,6 @@
 """The conformance suite (python -m env_client.conformance) and schemathesis against every
-server under test, each a real process; and the suite against a deliberately broken server,
-whose breaks it must report.
+server under test, each a real process, at the level both report (1.1: every check required);
+and the suite against a deliberately broken server, whose breaks it must report.
 
 SERVERS lists the servers under test: a command that serves on a free port and prints
 `env-server listening on http://127.0.0.1:PORT`, the flags that give it small limits (so the
@@ -17,7 +17,8 @@ from pathlib import Path
 
 import pytest
 import urllib3
-from conftest import PYTHON_SERVER, RUST_SERVER, Server
+from conftest import PYTHON_SERVER, RUST_SERVER, Server, conformance, outcomes
+from env_client.conformance import CHECKS as SUITE_CHECKS  # test_openapi has a CHECKS of its own
 
 MAX_INSTANCES = 16
 MAX_BODY = 65536
@@ -38,7 +39,7 @@ class UnderTest:
     command: list[str]
     flags: list[str]  # limits (and what else the server needs) for the suite
     envs: list[str]  # the envs the env checks run on (--env)
-    skips: set[str] = field(default_factory=lambda: {"token"})  # checks that may skip
+    skips: set[str] = field(default_factory=lambda: {"token", "token scheme in any case"})  # checks that may skip
     schemathesis: bool = True  # False where another test runs it (the Python server: test_openapi)
     token_flags: list[str] = field(default_factory=lambda: ["--token", TOKEN])
 
@@ -55,26 +56,16 @@ SERVERS = {
         RUST_SERVER,
         LIMITS,
         ["CartPole-v1", "MountainCar-v0", "Pendulum-v1", "RobotGridWorld-v0"],
-        skips={"token", "space multi_discrete", "space multi_binary", "space dict", "space tuple"},
+        skips={
+            "token",
+            "token scheme in any case",
+            "space multi_discrete",
+            "space multi_binary",
+            "space dict",
+            "space tuple",
+        },
     ),
 }
-
-
-def conformance(url: str, *args: str) -> tuple[int, str]:
-    result = subprocess.run(
-        [sys.executable, "-m", "env_client.conformance", url, *args], capture_output=True, text=True, timeout=300
-    )
-    return result.returncode, result.stdout + result.stderr
-
-
-def outcomes(output: str) -> dict[str, str]:
-    """check name -> PASS, FAIL or SKIP, from the suite's lines."""
-    found = {}
-    for line in output.splitlines():
-        word, _, rest = line.partition("  ")
-        if word.strip() in ("PASS", "FAIL", "SKIP"):
-            found[rest.split(":")[0]] = word.strip()
-    return found
 
 
 @pytest.fixture(scope="module", params=sorted(SERVERS))
@@ -89,11 +80,19 @@ def test_the_suite_passes(under_test):
     spec, server = under_test
     code, output = conformance(server.url, *[a for env_id in spec.envs for a in ("--env", env_id)])
     print(output)
-    failed = [name for name, outcome in outcomes(output).items() if outcome == "FAIL"]
-    assert code == 0 and not failed, output
-    skipped = {name for name, outcome in outcomes(output).items() if outcome == "SKIP"}
+    lines, found = output.splitlines(), outcomes(output)
+    assert lines[0] == "level 1.1: the server reports protocol_version '1.1'", output
+    assert set(found) == {c.name for c in SUITE_CHECKS}, output  # one line each, with its version
+    assert {found[c.name].split()[1] for c in SUITE_CHECKS} == {"(1.0)", "(1.1)"}, output
+    failed = [name for name, outcome in found.items() if outcome.startswith(("FAIL", "INFO"))]
+    assert code == 0 and not failed, output  # at 1.1 every check is required: none is INFO
+    skipped = {name for name, outcome in found.items() if outcome.startswith("SKIP")}
     assert skipped <= spec.skips, output
-    assert "conformance: " in output.splitlines()[-1]
+    assert lines[-2:] == [
+        "1.1 is the newest level this suite knows",
+        f"conformance at 1.1: {len(SUITE_CHECKS) - len(skipped)} pass, 0 fail, {len(skipped)} skip, 0 info "
+        f"against {server.url}",
+    ], output
 
 
 def test_the_token(under_test):
@@ -103,9 +102,15 @@ def test_the_token(under_test):
         code, output = conformance(
             server.url, "--token", TOKEN, "--only", "token", "--only", "info", "--only", "health"
         )
-        assert code == 0 and outcomes(output) == {"health": "PASS", "info": "PASS", "token": "PASS"}, output
+        assert code == 0 and outcomes(output) == {
+            "health": "PASS (1.0)",
+            "info": "PASS (1.0)",
+            "token": "PASS (1.0)",
+            "token scheme in any case": "PASS (1.1)",
+        }, output
+        assert "PASS (1.0)  token [why: keeps out whoever reaches the port without the token]" in output
         code, output = conformance(server.url, "--only", "info")  # no token given
-        assert code == 1 and outcomes(output) == {"info": "FAIL"}, output
+        assert code == 1 and outcomes(output) == {"info": "FAIL (1.0)"}, output
     finally:
         server.stop()
 
@@ -151,13 +156,18 @@ def test_a_broken_server_fails_where_it_is_broken(broken):
     )
     assert code == 1, output
     assert outcomes(output) == {
-        "health": "PASS",  # not broken
-        "not_found": "FAIL",  # /v1/info/ answered
-        "space box": "FAIL",  # tensor_encoding base64 ignored
-        "vector autoreset (next-step)": "FAIL",  # autoreset flags lost
+        "health": "PASS (1.0)",  # not broken
+        "not_found": "PASS (1.0)",
+        "trailing slash not_found": "FAIL (1.1)",  # /v1/info/ answered
+        "space box": "FAIL (1.0)",  # tensor_encoding base64 ignored
+        "vector autoreset (next-step)": "FAIL (1.0)",  # autoreset flags lost
     }, output
     assert "autoreset is false" in output and "tensor_encoding asked for b64" in output
-    assert "conformance: 1 pass, 3 fail, 0 skip" in output
+    assert "conformance at 1.1: 2 pass, 3 fail, 0 skip, 0 info" in output
+    # held to 1.0, its trailing slashes are no failure (1.1 added that rule), only information
+    code, output = conformance(broken, "--only", "not_found", "--level", "1.0")
+    assert code == 0 and outcomes(output) == {"not_found": "PASS (1.0)", "trailing slash not_found": "INFO (1.1)"}
+    assert "1.1 adds 1 check: trailing slash not_found (would fail)" in output, output
 
 
 # ---------------------------------------------------------- schemathesis

@@ -1,4 +1,5 @@
-"""`python -m env_client.conformance URL`: one line per check, a summary, exit 1 on a failure."""
+"""`python -m env_client.conformance URL`: the level checked, one line per check (with the
+version that requires it), what the next level adds, a summary; exit 1 on a failure."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import argparse
 import os
 import sys
 
-from . import run
+from . import LEVELS, Suite
 
 TOKEN_VAR = "ENV_SERVER_TOKEN"
 
@@ -44,13 +45,39 @@ def main(argv: list[str] | None = None) -> int:
         metavar="WORD",
         help="run only the checks whose names contain WORD (repeatable)",
     )
+    parser.add_argument(
+        "--level",
+        choices=LEVELS,
+        help="the protocol version to hold the server to (default: the protocol_version it reports); "
+        "checks of later versions are shown as INFO, not failures",
+    )
     args = parser.parse_args(argv)
-    counts = {"pass": 0, "fail": 0, "skip": 0}
-    for result in run(args.url, args.token, args.env or None, args.max_envs, args.only):
+    suite = Suite(args.url, args.token, args.env or None, args.max_envs, args.only, args.level)
+    print(f"level {suite.level}: {suite.level_reason}", flush=True)
+    counts = {"pass": 0, "fail": 0, "skip": 0, "info": 0}
+    above: dict[str, list[str]] = {}  # the checks of each later level, by level
+    for result in suite.results():
         counts[result.outcome] += 1
-        line = f"{result.outcome.upper():4}  {result.name}"
-        print(f"{line}: {result.detail}" if result.detail else line, flush=True)
-    print(f"conformance: {counts['pass']} pass, {counts['fail']} fail, {counts['skip']} skip against {args.url}")
+        line = f"{result.outcome.upper():4} ({result.since})  {result.name}"
+        if result.detail:
+            line += f": {result.detail}"
+        if result.why:
+            line += f" [why: {result.why}]"
+        print(line, flush=True)
+        if result.outcome == "info":
+            failing = " (would fail)" if result.as_required == "fail" else ""
+            above.setdefault(result.since, []).append(result.name + failing)
+    later = [level for level in LEVELS if not suite.required_at(level)]
+    for level in later:
+        names = above.get(level, [])
+        count = f"{len(names)} check" + ("s" if len(names) > 1 else "")
+        print(f"{level} adds {count}: {', '.join(names)}" if names else f"{level} adds none of these checks")
+    if not later:
+        print(f"{suite.level} is the newest level this suite knows")
+    print(
+        f"conformance at {suite.level}: {counts['pass']} pass, {counts['fail']} fail, {counts['skip']} skip, "
+        f"{counts['info']} info against {args.url}"
+    )
     return 1 if counts["fail"] else 0
 
 

@@ -1,5 +1,6 @@
 """The checks, in the order they run: each a function of a Context that passes, fails
-(Failed) or skips (Skipped), saying why. They speak only HTTP to the server."""
+(Failed) or skips (Skipped), saying why, registered with the protocol version that requires
+it (protocol/CHANGELOG.md). They speak only HTTP to the server."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import base64
 import http.client
 import json
 import math
+import re
 import threading
 import time
 from collections.abc import Callable
@@ -31,7 +33,7 @@ from .values import (
 )
 from .wire import Answer, Wire, env_path, instance_path
 
-CHECKS: list[tuple[str, Callable[[Context], str | None]]] = []
+LEVELS = ("1.0", "1.1")  # the protocol versions the suite checks against, oldest first
 SPACE_KINDS = ("discrete", "box", "multi_discrete", "multi_binary", "dict", "tuple")
 DTYPES = (
     "bool",
@@ -55,12 +57,39 @@ class Skipped(Exception):
     """A check that does not apply to this server (or needs what it does not offer)."""
 
 
-def check(name: str):
+@dataclass(frozen=True)
+class Check:
+    name: str
+    fn: Callable[[Context], str | None]
+    since: str  # the protocol version that requires it, one of LEVELS
+    why: str | None = None  # a security check: what it keeps out, in a phrase
+
+
+CHECKS: list[Check] = []
+
+
+def check(name: str, since: str = "1.0", why: str | None = None):
+    assert since in LEVELS, since
+
     def register(fn):
-        CHECKS.append((name, fn))
+        CHECKS.append(Check(name, fn, since, why))
         return fn
 
     return register
+
+
+def level_of(version: Any) -> str | None:
+    """The level a protocol_version is checked at: "1" and "1.0" at 1.0, "1.1" at 1.1, a later
+    1.x at the newest level the suite knows; None for another major version or no version."""
+    found = re.fullmatch(r"(\d+)(?:\.(\d+))?", version) if isinstance(version, str) else None
+    if found is None or found[1] != "1":
+        return None
+    newest = LEVELS[-1]
+    return min(f"1.{int(found[2] or 0)}", newest, key=level_key)
+
+
+def level_key(level: str) -> tuple[int, ...]:
+    return tuple(int(part) for part in level.split("."))
 
 
 @dataclass
@@ -235,8 +264,8 @@ def _info(ctx: Context):
     info = ctx.info
     for name in ("protocol_version", "server_version", "versions", "limits", "auth_required", "autoreset_mode"):
         expect(name in info, f"ServerInfo has no {name}")
-    version = str(info["protocol_version"])
-    expect(version.split(".")[0] == "1", f"protocol_version {version!r} is not 1 or 1.x")
+    version = info["protocol_version"]
+    expect(level_of(version) is not None, f"protocol_version {version!r} is not 1 or 1.x (MAJOR or MAJOR.MINOR)")
     expect(
         isinstance(info["versions"], dict) and all(v is None or isinstance(v, str) for v in info["versions"].values()),
         f"versions must map names to strings or null: {info['versions']}",
@@ -259,7 +288,7 @@ def _info(ctx: Context):
     return f"protocol {version}, max_num_envs {limits['max_num_envs']}"
 
 
-@check("openapi document")
+@check("openapi document", since="1.1")
 def _openapi(ctx: Context):
     answer = ctx.request("GET", "/v1/openapi.json")
     if answer.status == 404:
@@ -320,7 +349,13 @@ def _float(x: Any, where: str) -> float:
 
 @check("not_found")
 def _not_found(ctx: Context):
-    for path in ("/v1/nope", "/v2/info", "/v1/info/", "/v1/envs/", "/v1/instances/x/step/more"):
+    for path in ("/v1/nope", "/v2/info", "/v1/instances/x/step/more"):
+        ctx.problem(ctx.request("GET", path), 404, "not_found", f"GET {path}")
+
+
+@check("trailing slash not_found", since="1.1")
+def _trailing_slash(ctx: Context):
+    for path in ("/v1/info/", "/v1/envs/"):
         ctx.problem(ctx.request("GET", path), 404, "not_found", f"GET {path}")
 
 
@@ -338,7 +373,7 @@ def _method_not_allowed(ctx: Context):
         expect(header == allowed, f"{method} {path}: Allow header {header}, expected {allowed}")
 
 
-@check("host_not_allowed")
+@check("host_not_allowed", since="1.1", why="keeps out web pages that point a name of theirs at it (DNS rebinding)")
 def _host(ctx: Context):
     body = ctx.problem(
         ctx.request("GET", "/v1/info", headers={"Host": "rebound.example"}),
@@ -349,7 +384,7 @@ def _host(ctx: Context):
     expect(body.get("host") == "rebound.example", f"host_not_allowed names host {body.get('host')!r}")
 
 
-@check("token")
+@check("token", why="keeps out whoever reaches the port without the token")
 def _token(ctx: Context):
     if not ctx.wire.token:
         raise Skipped("no --token given (the server needs none)")
@@ -367,12 +402,23 @@ def _token(ctx: Context):
             answer.headers.get("www-authenticate", "").lower().startswith("bearer"),
             "a 401 needs WWW-Authenticate: Bearer",
         )
+
+
+@check("token scheme in any case", since="1.1")
+def _token_scheme(ctx: Context):
+    if not ctx.wire.token:
+        raise Skipped("no --token given (the server needs none)")
+    token = ctx.wire.token
     for scheme in ("bearer", "BEARER"):
         answer = ctx.request("GET", "/v1/info", headers={"Authorization": f"{scheme} {token}"}, token=False)
         ctx.ok(answer, 200, f"GET /v1/info with the scheme {scheme!r} (case-insensitive)")
 
 
-@check("unsupported_media_type")
+@check(
+    "unsupported_media_type",
+    since="1.1",
+    why="a web page can POST text/plain or a form to any origin without a CORS preflight",
+)
 def _media(ctx: Context):
     raw = json.dumps({"env_id": ctx.envs[0]["id"]}).encode()
     for headers in (
@@ -406,7 +452,11 @@ def _invalid_request(ctx: Context):
             "invalid_request",
             f"POST /v1/instances with {why}",
         )
-    limit = ctx.info["limits"]["max_num_envs"]
+
+
+@check("num_envs over max_num_envs", since="1.1")
+def _over_max_num_envs(ctx: Context):
+    env_id, limit = ctx.envs[0]["id"], ctx.info["limits"]["max_num_envs"]
     ctx.problem(
         ctx.request("POST", "/v1/instances", {"env_id": env_id, "num_envs": limit + 1}),
         400,
@@ -685,7 +735,7 @@ def _invalid_action(ctx: Context):
     return ", ".join(done)
 
 
-@check("bounds checked before the cast")
+@check("bounds checked before the cast", since="1.1")
 def _before_cast(ctx: Context):
     def has_float32_bound(s):
         a = s["action_space"]
