@@ -23,12 +23,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::adam::Adam;
 use crate::checkpoint::{self, Kind, Named, NetKind};
-use crate::learner::{self, Exploration, Family, Learner, Rows, RunPoint, Setup};
+use crate::host::read_into;
+use crate::learner::{self, restored, Exploration, Family, Learner, Rows, RunPoint, Setup};
 use crate::net::{ConvNet, ImageShape, Mlp};
 use crate::replay::{ActionSpec, Actions, Batch};
 use crate::schedule::linear;
 use crate::target_net::{Net, TargetNet};
-use crate::td::{check_columns, TargetUpdate, TdConfig, UpdateStats};
+use crate::td::{self, check_columns, TargetUpdate, TdConfig, UpdateStats};
 use crate::{Error, Result};
 
 /// DQN as the registry lists it: the MLP on vectors, Table II's conv net
@@ -48,16 +49,13 @@ fn make(s: &Setup, from: Option<&Path>) -> Result<Box<dyn Learner>> {
     let (n, d) = (s.n_actions()?, s.shape.obs_dim);
     let seed = if from.is_some() { 0 } else { s.seed };
     match s.shape.image {
-        None => restored(Dqn::new(d, n, s.td, s.dqn, seed)?, from),
-        Some(image) => restored(Dqn::pixels(image, d, n, s.td, s.dqn, seed)?, from),
+        None => restored(Dqn::new(d, n, s.td, s.dqn, seed)?, from, Dqn::restore),
+        Some(image) => restored(
+            Dqn::pixels(image, d, n, s.td, s.dqn, seed)?,
+            from,
+            Dqn::restore,
+        ),
     }
-}
-
-fn restored<N: Net + Send + 'static>(d: Dqn<N>, from: Option<&Path>) -> Result<Box<dyn Learner>> {
-    Ok(Box::new(match from {
-        Some(path) => d.restore(path)?,
-        None => d,
-    }))
 }
 
 /// The DQN learner's own settings (the config's `lr`, `hidden`,
@@ -334,42 +332,35 @@ impl<N: Net> Dqn<N> {
         let q_t = self.q.online.forward_t(&obs)?;
         read_into(&q_t, &mut s.q)?;
 
-        let gamma = self.td.gamma as f32;
-        let inv_m = 1.0 / rows as f32;
-        let mut td_errors = Vec::with_capacity(rows);
-        let (mut loss, mut sum_q) = (0f64, 0f64);
+        // max_a' Q_target(s', a'), or Double DQN's Q_target(s', argmax_a' Q(s', a')).
+        let q_next: Vec<f32> = (0..rows)
+            .map(|i| {
+                if self.cfg.double_dqn {
+                    let pick = argmax_by(a_n, |a| s.q_next_online[at(a, i)]);
+                    s.q_next[at(pick, i)]
+                } else {
+                    (0..a_n)
+                        .map(|a| s.q_next[at(a, i)])
+                        .fold(f32::NEG_INFINITY, f32::max)
+                }
+            })
+            .collect();
+        let y = td::targets(self.td.gamma, batch, &q_next);
+        let q_sa: Vec<f32> = (0..rows).map(|i| s.q[at(actions[i] as usize, i)]).collect();
+        let step = td::weighted(self.td.loss, &batch.weights, &y, &q_sa);
+        // The loss's slope is in Q(s_i, a_i) alone.
         s.dq.clear();
         s.dq.resize(rows * a_n, 0.0);
         for (i, &act) in actions.iter().enumerate() {
-            let boot = if batch.terminated[i] {
-                0.0
-            } else if self.cfg.double_dqn {
-                let pick = argmax_by(a_n, |a| s.q_next_online[at(a, i)]);
-                s.q_next[at(pick, i)]
-            } else {
-                (0..a_n)
-                    .map(|a| s.q_next[at(a, i)])
-                    .fold(f32::NEG_INFINITY, f32::max)
-            };
-            let y = batch.rewards[i] + gamma * boot;
-            let k = at(act as usize, i);
-            let q_sa = s.q[k];
-            let td = y - q_sa;
-            let w = batch.weights[i];
-            // dL/dQ(s_i, a_i) = -(w_i / M) * dloss/dtd.
-            let (l, dl) = self.td.loss.value_and_slope(td);
-            loss += (w * l) as f64;
-            sum_q += q_sa as f64;
-            s.dq[k] = -w * inv_m * dl;
-            td_errors.push(td);
+            s.dq[at(act as usize, i)] = step.dq[i];
         }
 
         let dq = Tensor::from_slice(&s.dq, (a_n, rows), &Device::Cpu)?;
         let grads = q_t.mul(&dq)?.sum_all()?.backward()?;
         let stats = UpdateStats {
-            loss: (loss / rows as f64) as f32,
-            mean_q: (sum_q / rows as f64) as f32,
-            td_errors,
+            loss: step.loss,
+            mean_q: step.mean_q,
+            td_errors: step.td_errors,
             actor_loss: None,
         };
         Ok((grads, stats))
@@ -512,17 +503,6 @@ fn rows_of(q_t: &Tensor, rows: usize, n: usize) -> Result<Vec<f32>> {
         out.extend((0..n).map(|a| cols[a * rows + i]));
     }
     Ok(out)
-}
-
-/// Copies a contiguous CPU f32 tensor into `out`, reusing its allocation.
-fn read_into(t: &Tensor, out: &mut Vec<f32>) -> Result<()> {
-    let (storage, layout) = t.storage_and_layout();
-    let candle_core::Storage::Cpu(cpu) = &*storage else {
-        return Err(Error::Shape("the learner runs on the CPU only".into()));
-    };
-    out.clear();
-    out.extend_from_slice(crate::inplace::f32_slice(cpu, layout)?);
-    Ok(())
 }
 
 #[cfg(test)]

@@ -14,6 +14,7 @@ pub mod dqn;
 pub mod env;
 pub mod error;
 pub mod eval;
+mod host;
 mod inplace;
 pub mod learner;
 pub mod metrics;

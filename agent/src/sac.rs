@@ -24,16 +24,17 @@ use candle_core::{Device, Tensor, Var};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::actor_critic::{critic_step, read, td_targets, ActionBounds};
+use crate::actor_critic::{critic_step, ActionBounds};
 use crate::adam::{Adam, AdamConfig};
 use crate::checkpoint::{self, Kind, Named, NetKind};
-use crate::learner::{self, Exploration, Family, Learner, Rows, RunPoint, Setup};
+use crate::host::read;
+use crate::learner::{self, restored, Exploration, Family, Learner, Rows, RunPoint, Setup};
 use crate::net::Mlp;
 use crate::noise::standard_normal;
 use crate::policy::{Critic, NetSpec, Nets};
 use crate::replay::{ActionSpec, Actions, Batch};
 use crate::target_net::{name_adam, name_net, Net, TargetNet};
-use crate::td::{check_columns, TargetUpdate, TdConfig, UpdateStats};
+use crate::td::{self, check_columns, TargetUpdate, TdConfig, UpdateStats};
 use crate::{Error, Result};
 
 /// SAC as the registry lists it.
@@ -42,7 +43,7 @@ pub const SAC: Family = Family {
     about: "SAC: tanh-Gaussian actor, twin critics, learned entropy temperature",
     continuous: true,
     build: |s| Ok(Box::new(Sac::new(s, s.seed)?)),
-    load: |s, path| Ok(Box::new(Sac::new(s, 0)?.restore(path)?)),
+    load: |s, path| restored(Sac::new(s, 0)?, Some(path), Sac::restore),
     options: Some(|table| {
         let cfg: SacConfig = toml::Value::Table(table.clone())
             .try_into()
@@ -325,7 +326,7 @@ impl Sac {
         }
 
         let q_next = self.soft_next_values(batch, alpha, rng)?;
-        let y = td_targets(self.td.gamma, batch, &q_next);
+        let y = td::targets(self.td.gamma, batch, &q_next);
         let (mut loss, mean_q, td_errors) =
             critic_step(&mut self.critics[0], self.td.loss, batch, &y)?;
         loss += critic_step(&mut self.critics[1], self.td.loss, batch, &y)?.0;

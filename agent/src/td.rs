@@ -1,6 +1,6 @@
 //! What every learner's TD step shares: its config (discount, loss, target
-//! schedule, gradient clip), the per-sample loss and the target network
-//! schedule.
+//! schedule, gradient clip), the bootstrapped targets, the per-sample loss
+//! and its IS-weighted mean over a batch, and the target network schedule.
 
 use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
@@ -19,6 +19,55 @@ pub struct UpdateStats {
     pub td_errors: Vec<f32>,
     /// DDPG / TD3: the actor's loss `-mean Q(s, mu(s))`, when it stepped.
     pub actor_loss: Option<f32>,
+}
+
+/// `y_i = r_i + gamma * (1 - terminated_i) * q_next_i`: truncation
+/// bootstraps, only termination stops it.
+pub fn targets(gamma: f64, batch: &Batch, q_next: &[f32]) -> Vec<f32> {
+    let gamma = gamma as f32;
+    (0..batch.len())
+        .map(|i| {
+            let boot = if batch.terminated[i] { 0.0 } else { q_next[i] };
+            batch.rewards[i] + gamma * boot
+        })
+        .collect()
+}
+
+/// A batch's IS-weighted TD loss `mean_i(w_i * loss(y_i - q_i))`, as
+/// [`weighted`] measures it before the step.
+pub struct WeightedTd {
+    pub loss: f32,
+    /// Mean of `q_i`.
+    pub mean_q: f32,
+    /// `y_i - q_i`, for `Replay::update_priorities`.
+    pub td_errors: Vec<f32>,
+    /// The loss's slope in each `q_i`: `-(w_i / M) * dloss/dtd`.
+    pub dq: Vec<f32>,
+}
+
+/// The weighted loss of values `q` against targets `y` with the batch's
+/// IS weights (1 where the sampler has none).
+pub fn weighted(loss_fn: Loss, weights: &[f32], y: &[f32], q: &[f32]) -> WeightedTd {
+    let rows = q.len();
+    let inv_m = 1.0 / rows as f32;
+    let (mut loss, mut sum_q) = (0f64, 0f64);
+    let mut td_errors = Vec::with_capacity(rows);
+    let mut dq = Vec::with_capacity(rows);
+    for i in 0..rows {
+        let td = y[i] - q[i];
+        let w = weights[i];
+        let (l, slope) = loss_fn.value_and_slope(td);
+        loss += (w * l) as f64;
+        sum_q += q[i] as f64;
+        dq.push(-w * inv_m * slope);
+        td_errors.push(td);
+    }
+    WeightedTd {
+        loss: (loss / rows as f64) as f32,
+        mean_q: (sum_q / rows as f64) as f32,
+        td_errors,
+        dq,
+    }
 }
 
 /// `rows` row-major observations of `obs_dim` values as a `[rows, obs_dim]` tensor.

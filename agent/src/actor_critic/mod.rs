@@ -21,22 +21,24 @@
 mod bounds;
 mod update;
 
+pub(crate) use update::critic_step;
+
 use std::path::Path;
 
-use candle_core::{Device, Tensor};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
 pub use bounds::ActionBounds;
 
 use crate::checkpoint::{self, Kind, Named, NetKind};
-use crate::learner::{self, Exploration, Family, Learner, Rows, RunPoint, Setup};
+use crate::host::read;
+use crate::learner::{self, restored, Exploration, Family, Learner, Rows, RunPoint, Setup};
 use crate::net::{ConvNet, Mlp};
 use crate::noise::{Noise, NoiseConfig};
 use crate::policy::{Critic, NetSpec, Nets};
 use crate::replay::{ActionSpec, Actions, Batch};
 use crate::target_net::TargetNet;
-use crate::td::{check_columns, Loss, TargetUpdate, TdConfig, UpdateStats};
+use crate::td::{check_columns, TargetUpdate, TdConfig, UpdateStats};
 use crate::{Error, Result};
 
 /// DDPG as the registry lists it.
@@ -68,22 +70,15 @@ fn make(variant: Variant, s: &Setup, from: Option<&Path>) -> Result<Box<dyn Lear
     let (bounds, dim, td, cfg) = (s.bounds()?, s.shape.obs_dim, s.td, s.actor_critic);
     let seed = if from.is_some() { 0 } else { s.seed };
     match s.shape.image {
-        None => restored(ActorCritic::new(variant, dim, bounds, td, cfg, seed)?, from),
+        None => {
+            let fresh = ActorCritic::new(variant, dim, bounds, td, cfg, seed)?;
+            restored(fresh, from, ActorCritic::restore)
+        }
         Some(image) => {
             let fresh = ActorCritic::pixels(variant, image, dim, bounds, td, cfg, seed)?;
-            restored(fresh, from)
+            restored(fresh, from, ActorCritic::restore)
         }
     }
-}
-
-fn restored<N: Critic + Send + 'static>(
-    ac: ActorCritic<N>,
-    from: Option<&Path>,
-) -> Result<Box<dyn Learner>> {
-    Ok(Box::new(match from {
-        Some(path) => ac.restore(path)?,
-        None => ac,
-    }))
 }
 
 /// Which actor-critic.
@@ -467,70 +462,6 @@ impl<N: Critic> ActorCritic<N> {
         Ok(self.bounds.scale_host(&z, rows))
     }
 
-    /// `mu_target(s')`, row-major, in the box, and the target actor's input
-    /// (for [`ActorCritic::target_q`]).
-    fn target_actions(&self, batch: &Batch) -> Result<(Vec<f32>, N::Input)> {
-        let net = &self.actor.target;
-        let x = net.input(&batch.next_obs, &batch.next_pixels, batch.len())?;
-        Ok((self.policy_on(net, &x, batch.len())?, x))
-    }
-
-    /// `Q_target_c(s', a')`, one value per row; `actor_input` is
-    /// [`ActorCritic::target_actions`]'.
-    fn target_q(
-        &self,
-        c: usize,
-        batch: &Batch,
-        actions: &[f32],
-        actor_input: &N::Input,
-    ) -> Result<Vec<f32>> {
-        let net = &self.critics[c].target;
-        let (obs, dim, rows) = (&batch.next_obs, self.bounds.dim(), batch.len());
-        let x = net.beside_actor(actor_input, obs, actions, dim, rows)?;
-        read(&net.forward_t_no_grad(&x)?)
-    }
-
-    fn td_targets(&self, batch: &Batch, q_next: &[f32]) -> Vec<f32> {
-        td_targets(self.td.gamma, batch, q_next)
-    }
-
-    fn critic_step(&mut self, c: usize, batch: &Batch, y: &[f32]) -> Result<CriticStep> {
-        critic_step(&mut self.critics[c], self.td.loss, batch, y)
-    }
-
-    /// One Adam step of the actor up the deterministic policy gradient:
-    /// loss `-mean_i Q_0(s_i, mu(s_i))`, unweighted (Algorithm 1, line 12),
-    /// plus `action_l2` times the mean square of the pre-tanh outputs.
-    /// The critic runs on its detached weights, so only the actor gets
-    /// gradients. Returns the loss before the step.
-    fn actor_step(&mut self, batch: &Batch) -> Result<f32> {
-        let rows = batch.len();
-        let obs_t = self.actor.online.input(&batch.obs, &batch.pixels, rows)?;
-        let z_t = self.actor.online.forward_t(&obs_t)?;
-        let a_t = self.bounds.scale_tensor(&z_t)?;
-        let critic = &self.critics[0].online;
-        let x = critic.with_action_tensor(&obs_t, &a_t)?;
-        let q_t = critic.forward_t_no_grad(&x)?;
-        let mut loss = q_t.sum_all()?.affine(-1.0 / rows as f64, 0.0)?;
-        if self.cfg.action_l2 > 0.0 {
-            let penalty = z_t.sqr()?.mean_all()?.affine(self.cfg.action_l2, 0.0)?;
-            loss = (loss + penalty)?;
-        }
-        let grads = loss.backward()?;
-        self.actor.adam.step(&grads)?;
-        self.actor_updates += 1;
-        Ok(loss.to_scalar::<f32>()?)
-    }
-
-    /// Every target follows its net by the schedule, at update `count`.
-    fn follow_targets(&self, count: u64) -> Result<()> {
-        self.actor.follow(&self.target, count)?;
-        for c in &self.critics {
-            c.follow(&self.target, count)?;
-        }
-        Ok(())
-    }
-
     /// What this learner's checkpoint holds.
     fn kind(&self) -> Kind {
         Kind {
@@ -660,65 +591,6 @@ impl<N: Critic + Send + 'static> Learner for ActorCritic<N> {
     fn named(&self) -> Named {
         ActorCritic::<N>::named(self)
     }
-}
-
-/// `y_i = r_i + gamma * (1 - terminated_i) * q_next_i`: truncation
-/// bootstraps, only termination stops it.
-pub(crate) fn td_targets(gamma: f64, batch: &Batch, q_next: &[f32]) -> Vec<f32> {
-    let gamma = gamma as f32;
-    (0..batch.len())
-        .map(|i| {
-            let boot = if batch.terminated[i] { 0.0 } else { q_next[i] };
-            batch.rewards[i] + gamma * boot
-        })
-        .collect()
-}
-
-/// What a critic's TD step measured, before the step: the weighted loss,
-/// the mean Q and the TD errors.
-pub(crate) type CriticStep = (f32, f32, Vec<f32>);
-
-/// One Adam step of `critic` on `mean_i(w_i * loss(y_i - Q(s_i, a_i)))`
-/// with the batch's continuous actions (checked by the caller).
-pub(crate) fn critic_step<N: Critic>(
-    critic: &mut TargetNet<N>,
-    loss_fn: Loss,
-    batch: &Batch,
-    y: &[f32],
-) -> Result<CriticStep> {
-    let rows = batch.len();
-    let (actions, dim) = batch.actions.as_continuous().expect("checked");
-    let x = critic
-        .online
-        .with_actions(&batch.obs, &batch.pixels, actions, dim, rows)?;
-    let q_t = critic.online.forward_t(&x)?;
-    let q = read(&q_t)?;
-    let inv_m = 1.0 / rows as f32;
-    let (mut loss, mut sum_q) = (0f64, 0f64);
-    let mut td_errors = Vec::with_capacity(rows);
-    let mut dq = Vec::with_capacity(rows);
-    for i in 0..rows {
-        let td = y[i] - q[i];
-        let w = batch.weights[i];
-        let (l, slope) = loss_fn.value_and_slope(td);
-        loss += (w * l) as f64;
-        sum_q += q[i] as f64;
-        dq.push(-w * inv_m * slope);
-        td_errors.push(td);
-    }
-    let dq = Tensor::from_vec(dq, (1, rows), &Device::Cpu)?;
-    let grads = q_t.mul(&dq)?.sum_all()?.backward()?;
-    critic.adam.step(&grads)?;
-    Ok((
-        (loss / rows as f64) as f32,
-        (sum_q / rows as f64) as f32,
-        td_errors,
-    ))
-}
-
-/// A contiguous CPU f32 tensor's values.
-pub(crate) fn read(t: &Tensor) -> Result<Vec<f32>> {
-    Ok(t.flatten_all()?.to_vec1::<f32>()?)
 }
 
 #[cfg(test)]

@@ -65,6 +65,19 @@ pub trait Learner: Send {
     }
 }
 
+/// A family's learner: `fresh`, or where `from` names a checkpoint, `fresh`
+/// with what it holds read in by `restore` (the learner's own).
+pub fn restored<L: Learner + 'static>(
+    fresh: L,
+    from: Option<&Path>,
+    restore: fn(L, &Path) -> Result<L>,
+) -> Result<Box<dyn Learner>> {
+    Ok(Box::new(match from {
+        Some(path) => restore(fresh, path)?,
+        None => fresh,
+    }))
+}
+
 /// Makes `actor`'s acting nets `learner`'s: every online net with its
 /// BatchNorm statistics, not the targets nor Adam's moments, which acting
 /// never reads. Both learners come from the same setup.

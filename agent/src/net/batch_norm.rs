@@ -21,7 +21,7 @@
 
 use candle_core::{CpuStorage, CustomOp3, DType, Device, Layout, Shape, Tensor, Var};
 
-use super::with_f32;
+use crate::host::with_f32;
 use crate::{inplace, Error, Result};
 
 /// Which statistics a forward pass normalises with.

@@ -20,7 +20,7 @@ use std::sync::Mutex;
 use candle_core::backend::BackendStorage;
 use candle_core::{CpuStorage, CustomOp2, Device, Layout, Shape, Tensor};
 
-use super::with_f32;
+use crate::host::with_f32;
 use crate::{inplace, Error, Result};
 
 /// `x [B, H, W, C] (*) w [KH, KW, C, OC] -> [B, OH, OW, OC]` with stride
