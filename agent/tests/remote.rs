@@ -253,7 +253,8 @@ fn a_server_of_another_protocol_version_is_refused() {
     let err = run_err(&mut train(&dir.path().join("run"), url));
     assert!(
         err.contains(&format!(
-            "the server at {url} speaks protocol version 2, this agent 1"
+            "the server at {url} speaks protocol version 2, this agent {}",
+            protocol::PROTOCOL_VERSION
         )),
         "{err}"
     );
