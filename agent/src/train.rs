@@ -825,6 +825,7 @@ impl Trainer {
         tracing::info!(
             steps = summary.steps,
             episodes = summary.episodes,
+            running_steps = summary.running_steps,
             updates = summary.updates,
             final_eval = summary.final_eval,
             best_eval = summary.best_eval,

@@ -100,9 +100,9 @@ fn check_episodes<'a>(lines: &'a [Value], log: &Path, run: &Path) -> Vec<&'a Val
     let lengths: u64 = episodes.iter().map(|e| e["length"].as_u64().unwrap()).sum();
     let text = read(log);
     let running: u64 = text
-        .split("running_steps: ")
+        .split("running_steps=")
         .nth(1)
-        .and_then(|rest| rest.split(',').next())
+        .and_then(|rest| rest.split_whitespace().next())
         .unwrap_or_else(|| panic!("no summary in the log:\n{text}"))
         .parse()
         .unwrap();
