@@ -14,7 +14,18 @@ RUN update-ca-certificates >/dev/null
 ENV CARGO_HTTP_CAINFO=/etc/ssl/certs/ca-certificates.crt \
     CARGO_TERM_PROGRESS_WHEN=never
 WORKDIR /src
+# The dependency graph first, from the manifests and the lock alone (empty
+# sources in their place), so that a change to the project's code reuses
+# this layer and compiles only the project's crates below.
 COPY Cargo.toml Cargo.lock ./
+COPY protocol/Cargo.toml protocol/
+COPY env-server-rs/Cargo.toml env-server-rs/
+COPY agent/Cargo.toml agent/
+COPY tests/Cargo.toml tests/
+COPY docker/cargo-stubs.sh /usr/local/bin/
+RUN cargo-stubs.sh protocol/Cargo.toml env-server-rs/Cargo.toml agent/Cargo.toml tests/Cargo.toml \
+    && cargo build --release --locked -p agent \
+    && rm -rf protocol env-server-rs agent tests
 COPY protocol protocol
 COPY env-server-rs env-server-rs
 COPY agent agent
@@ -22,7 +33,9 @@ COPY tests tests
 # No .git in the context: the commit comes in as a build argument.
 ARG AGENT_COMMIT=unknown
 ENV AGENT_COMMIT=${AGENT_COMMIT}
-RUN cargo build --release --locked -p agent \
+# The sources are newer than the stubs' build, whatever times COPY kept.
+RUN find protocol env-server-rs agent tests -name '*.rs' -exec touch {} + \
+    && cargo build --release --locked -p agent \
     && install -m 0755 target/release/agent /usr/local/bin/agent
 
 FROM ${RUNTIME_IMAGE}
