@@ -19,7 +19,7 @@ AGENT  := $(abspath $(or $(CARGO_TARGET_DIR),target)/release/agent)
 export AGENT_BIN ?= $(AGENT)
 BUILD_AGENT = $(CARGO) build --release -p agent --bin agent
 
-.PHONY: setup build-agent run demo lint test test-fast test-learning test-docker bench bench-agent bench-fleet bench-servers bench-run bench-sb3 experiment experiments lock clean
+.PHONY: setup build-agent run demo lint test test-fast test-learning test-docker bench bench-agent bench-fleet bench-servers bench-run bench-sb3 experiment experiments results lock clean
 
 # The venv (mostly downloads) and the agent's build (compiling) side by
 # side: on a fresh clone the one hides most of the other.
@@ -124,23 +124,24 @@ experiment: setup
 	$(PY) scripts/experiments/harness.py report $(NAME)
 	$(PY) scripts/experiments/harness.py headline
 
-# The learning experiments of docs/RESULTS.md (hours on 2 cores; complete runs are skipped).
+# Every experiment of scripts/experiments/defs/, cheapest of the paper's
+# tasks first (complete runs are skipped, so it resumes), then the pages and
+# RESULTS.md: days on 2 cores (each page states what its runs cost).
+EXPERIMENTS = dqn-vs-sb3 cartpole grid-world robot2d lunarlander reacher grasp-dqn grasp-ddpg bipedal overlap
 experiments: setup
-	$(PY) scripts/experiments/returns.py cartpole --seeds 0 1 2 3 4 5 6 7 8 9
-	$(PY) scripts/experiments/grid_world.py
-	$(PY) scripts/experiments/returns.py lunarlander --seeds 0 1 2 --jobs 2
-	$(PY) scripts/experiments/returns.py pendulum --jobs 2
-	$(PY) scripts/experiments/returns.py pendulum-sac --jobs 2
-	$(PY) scripts/experiments/returns.py robot2d --jobs 2
-	$(PY) scripts/experiments/returns.py reacher --jobs 2
-	$(PY) scripts/experiments/returns.py grasp-dqn --jobs 2
-	$(PY) scripts/experiments/returns.py grasp-ddpg --jobs 2
-	$(PY) scripts/experiments/returns.py grasp-state --jobs 2
-	$(PY) scripts/experiments/returns.py bipedal --jobs 2
-	$(PY) scripts/experiments/returns.py bipedal-sac --jobs 2
-	$(PY) scripts/experiments/bt_variants.py --tasks cartpole grid-world
-	$(PY) scripts/experiments/bt_variants.py --tasks robot2d --seeds 0 1 2 --jobs 2
-	$(PY) scripts/experiments/actors.py --seeds 0 1 2 --jobs 2
+	for n in $(EXPERIMENTS); do \
+	  $(PY) scripts/experiments/harness.py run $$n --jobs 2 --agent $(AGENT) --sb3-python $(SB3_VENV)/bin/python || exit 1; \
+	done
+	$(MAKE) results
+
+# Every experiment page and RESULTS.md's headline and index, from the
+# committed records alone (no run; the results-pages test checks the same).
+results:
+	for n in $$(ls scripts/experiments/defs | sed 's/\.toml$$//'); do \
+	  test -d docs/results/runs/$$n || continue; \
+	  $(PY) scripts/experiments/harness.py report $$n > /dev/null || exit 1; \
+	done
+	$(PY) scripts/experiments/harness.py headline > /dev/null
 
 # Re-pin after changing dependencies in env-server/pyproject.toml.
 lock:

@@ -4,7 +4,7 @@ against 1, with the tuned learner run per vector step (`train` as it stands:
 over the same seeds and eval protocol as `returns.py cartpole`.
 
 The K = 1 rows are `returns.py cartpole`'s BT DQN runs; run that first.
-Writes the "actors" section of docs/RESULTS.md and docs/results/actors.png.
+Writes the "actors" section of docs/EARLIER_RESULTS.md and docs/results/actors.png.
 
     .venv/bin/python scripts/experiments/actors.py [--seeds 0 1 2] [--jobs 2]
     .venv/bin/python scripts/experiments/actors.py --no-run

@@ -6,7 +6,7 @@ return at 50,000 steps), over the same seeds as the main experiments.
 
 The default rows and the reference rows (DQN, DDPG) are the runs of
 `returns.py cartpole`, `grid_world.py` (tuned config) and `returns.py
-robot2d`; run those first. Writes the "bt-variants" section of docs/RESULTS.md.
+robot2d`; run those first. Writes the "bt-variants" section of docs/EARLIER_RESULTS.md.
 
     .venv/bin/python scripts/experiments/bt_variants.py [--tasks cartpole grid-world robot2d] [--jobs 2]
     .venv/bin/python scripts/experiments/bt_variants.py --no-run

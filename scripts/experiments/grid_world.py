@@ -5,7 +5,7 @@ budget, for two configs: the paper's preset (Table III) and the tuned defaults.
 
 Writes
 
-    docs/RESULTS.md                               (the "RobotGridWorld-v0" section)
+    docs/EARLIER_RESULTS.md                               (the "RobotGridWorld-v0" section)
     docs/results/grid-world-<config>.png          (four panels, mean +- std over seeds)
     docs/results/grid-world-<config>-<algo>.toml  (one resolved config per run kind)
 

@@ -45,12 +45,13 @@ IQM sample-efficiency curve with its band, and performance profiles of
 the final score; where every task has the same seeds for all arms, an
 aggregate table across tasks. It prints the Markdown and writes it to
 docs/results/NAME.md (or --out, the figures beside it).
-`headline` rewrites the block between the headline markers at the top of
-docs/RESULTS.md: BT against its base on the paper's eight tasks listed in
-scripts/experiments/headline.toml (the normalised AUC's IQM of each, the
-relative improvement and the probability of improvement with their
-intervals, and per family the aggregate beside the paper's figure), from
-the records alone. `random` measures a uniform-action policy's mean return
+`headline` rewrites the two generated blocks of docs/RESULTS.md, from the
+records alone: at the top, BT against its base on the paper's eight tasks
+listed in scripts/experiments/headline.toml (the normalised AUC's IQM of
+each, the relative improvement and the probability of improvement with
+their intervals, and per family the aggregate beside the paper's figure);
+below it, the index of every experiment file with how many of its runs
+have records. `random` measures a uniform-action policy's mean return
 on a gymnasium env.
 
 Tuning apart from evaluation: an optional `[tuning]` table names a config
@@ -93,6 +94,7 @@ SB3_RUNNER = ROOT / "scripts" / "sb3" / "run.py"
 HEADLINE = Path(__file__).resolve().parent / "headline.toml"
 RESULTS_MD = ROOT / "docs" / "RESULTS.md"
 MARKERS = ("<!-- headline:begin -->", "<!-- headline:end -->")
+INDEX_MARKERS = ("<!-- experiments:begin -->", "<!-- experiments:end -->")
 BOOTSTRAP_REPS = 2_000
 #: Seconds between samples of a run's process-tree RSS.
 RSS_EVERY = 0.5
@@ -905,16 +907,46 @@ def headline_lines() -> list[str]:
     return lines
 
 
+def index_lines() -> list[str]:
+    """Every experiment file with how far its runs are, linking its page."""
+    lines = [
+        "## Experiments",
+        "",
+        "Every experiment of scripts/experiments/defs/, with how many of its runs have committed records "
+        "(evaluation seeds; tuning seeds apart) and what those took on their own clocks. Each page holds "
+        "its metric, seeds, commits, tables and figures; `make experiment NAME=...` runs what is missing.",
+        "",
+        "| experiment | what | evaluation runs | tuning runs | wall time | commits |",
+        "|---|---|---:|---:|---:|---|",
+    ]
+    for d in sorted(DEFS.glob("*.toml")):
+        name, exp = d.stem, load(d.stem)
+        evals = [record_path(name, *r) for r in runs(exp)]
+        tuning = [tuning_path(name, exp, *r) for r in tuning_runs(exp)] if "tuning" in exp else []
+        recs = [json.loads(p.read_text()) for p in evals + tuning if p.exists()]
+        page = ROOT / "docs" / "results" / f"{name}.md"
+        label = f"[{name}](results/{name}.md)" if page.exists() and recs else name
+        done = lambda paths: f"{sum(p.exists() for p in paths)} of {len(paths)}" if paths else "none"  # noqa: E731
+        wall = f"{sum(r['wall_s'] for r in recs) / 3600:.1f} h" if recs else ""
+        commits = ", ".join(sorted({provenance(r) for r in recs}))
+        about = exp["about"].replace("|", "\\|")
+        lines.append(f"| {label} | {about} | {done(evals)} | {done(tuning)} | {wall} | {commits} |")
+    return lines
+
+
 def headline_cmd(args: argparse.Namespace) -> int:
-    """Rewrite the block between MARKERS in docs/RESULTS.md (or --file)."""
+    """Rewrite the blocks between MARKERS (the headline) and INDEX_MARKERS
+    (the experiments' index) in docs/RESULTS.md (or --file)."""
     path = args.file or RESULTS_MD
     text = path.read_text()
-    begin, end = (text.find(m) for m in MARKERS)
-    if begin < 0 or end < begin:
-        raise SystemExit(f"{path}: no {MARKERS[0]} ... {MARKERS[1]} block")
-    block = "\n".join([MARKERS[0], *headline_lines(), MARKERS[1]])
-    path.write_text(text[:begin] + block + text[end + len(MARKERS[1]) :])
-    print(block)
+    for markers, lines in ((MARKERS, headline_lines()), (INDEX_MARKERS, index_lines())):
+        begin, end = (text.find(m) for m in markers)
+        if begin < 0 or end < begin:
+            raise SystemExit(f"{path}: no {markers[0]} ... {markers[1]} block")
+        block = "\n".join([markers[0], *lines, markers[1]])
+        text = text[:begin] + block + text[end + len(markers[1]) :]
+        print(block)
+    path.write_text(text)
     return 0
 
 
@@ -962,7 +994,7 @@ def main() -> int:
     p.add_argument("name")
     p.add_argument("--out", type=Path, help="default docs/results/NAME.md")
     p.set_defaults(fn=report_cmd)
-    h = sub.add_parser("headline", help="the headline block of docs/RESULTS.md, from the records")
+    h = sub.add_parser("headline", help="the headline and the index of docs/RESULTS.md, from the records")
     h.add_argument("--file", type=Path, help="default docs/RESULTS.md")
     h.set_defaults(fn=headline_cmd)
     q = sub.add_parser("random", help="a uniform-action policy's mean return")

@@ -10,7 +10,7 @@ CartPole-v1 (the tuned defaults), 50,000 steps (the main job), per seed
 
 Writes docs/results/resume-buffer.json (every run's eval records), the plot
 docs/results/resume-buffer.png and the "Resume with the replay buffer"
-section of docs/RESULTS.md.
+section of docs/EARLIER_RESULTS.md.
 
 Usage (from the repository root; at most two runs at once):
 

@@ -9,7 +9,7 @@ task from pixels, and DDPG, BT DDPG, TD3 and BT TD3 on it from the state (the
 Runs `agent train` for every algorithm x seed (complete runs are skipped, so an
 interrupted sweep resumes), then aggregates the eval curves and writes
 
-    docs/RESULTS.md                     (the task's section)
+    docs/EARLIER_RESULTS.md                     (the task's section)
     docs/results/<task>.png             (mean +- std over seeds, and steps to the threshold)
     docs/results/<task>-<algo>.toml     (one resolved config per algorithm)
 

@@ -41,7 +41,7 @@ import machine  # noqa: E402  (scripts/machine.py)
 #: work tree mid-sweep does not change the runs still to come).
 AGENT = Path(os.environ.get("AGENT_BIN", ROOT / "target" / "release" / "agent"))
 DOCS = ROOT / "docs"
-RESULTS_MD = DOCS / "RESULTS.md"
+RESULTS_MD = DOCS / "EARLIER_RESULTS.md"
 RESULTS_DIR = DOCS / "results"
 DONE_MARKER = "experiment-done.json"
 
@@ -253,7 +253,7 @@ def git_commit() -> str:
             ["git", "status", "--porcelain"], cwd=ROOT, capture_output=True, text=True
         ).stdout.splitlines()
         # The experiment scripts' own outputs do not count.
-        dirty = [ln[3:] for ln in status if not ln[3:].startswith(("docs/RESULTS.md", "docs/results"))]
+        dirty = [ln[3:] for ln in status if not ln[3:].startswith(("docs/EARLIER_RESULTS.md", "docs/results"))]
         if not dirty:
             return f"`{c}`"
         more = f", and {len(dirty) - 6} more" if len(dirty) > 6 else ""
@@ -293,7 +293,7 @@ def run_dates(markers: list[dict]) -> str:
 
 
 def write_section(name: str, script: str, body: list[str]) -> None:
-    """Replace (or append) the section of docs/RESULTS.md that `script` owns."""
+    """Replace (or append) the section of docs/EARLIER_RESULTS.md that `script` owns."""
     doc_sections.write_section(
         RESULTS_MD,
         name,
