@@ -1,0 +1,238 @@
+"""Benchmark: what one CartPole-v1 step costs the Python server, one http_protocol.py
+against another, side by side in one run.
+
+Three servers of this tree run at once: "old" with env_server/http_protocol.py as it
+is at --old (the rest of the package as here), "new" as it is here, and "off" as here
+with the header and body timeouts turned off, the floor that the read deadlines cost
+against. Each round steps each server --steps times over one keep-alive connection from
+a raw-socket client, the servers in a rotating order. The figure that matters is the
+server process's CPU time per request (utime + stime of /proc/PID/stat before and after),
+which the client and the machine's other work disturb less than the wall clock; ratios
+are taken within a round, then the median. Writes docs/results/bench-step-cpu.json and
+its section of docs/BENCHMARKS.md.
+
+    .venv/bin/python scripts/bench_step_cpu.py [--old main] [--rounds 32] [--steps 3000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import doc_sections
+import machine
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+PROTOCOL = "env-server/env_server/http_protocol.py"
+OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
+OUT_JSON = ROOT / "docs" / "results" / "bench-step-cpu.json"
+SECTION = "step-cpu"
+TIMEOUTS_OFF = ["--header-timeout", "0", "--body-timeout", "0"]
+
+
+def git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=ROOT, check=True, capture_output=True, text=True).stdout.strip()
+
+
+def old_tree(rev: str, into: Path) -> Path:
+    """This tree's env_server package with http_protocol.py as it is at rev."""
+    package = ROOT / "env-server" / "env_server"
+    shutil.copytree(package, into / "env_server", ignore=shutil.ignore_patterns("__pycache__"))
+    (into / "env_server" / "http_protocol.py").write_text(git("show", f"{rev}:{PROTOCOL}") + "\n")
+    return into
+
+
+def start(path: Path | None, args: list[str]) -> tuple[subprocess.Popen, int]:
+    env = dict(os.environ)
+    if path is not None:
+        env["PYTHONPATH"] = str(path)
+        where = subprocess.run(
+            [sys.executable, "-c", "import env_server.http_protocol as h; print(h.__file__)"],
+            env=env,
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+        assert where.startswith(str(path)), where  # the old protocol, not this tree's
+    cmd = [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent", "--log-level", "warning"]
+    proc = subprocess.Popen([*cmd, *args], stdout=subprocess.PIPE, text=True, env=env)
+    return proc, int(proc.stdout.readline().strip().rsplit(":", 1)[1])
+
+
+def cpu_s(pid: int) -> float:
+    """utime + stime of the whole process, every thread."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class Conn:
+    """One keep-alive connection, requests written as a plain client writes them."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.create_connection(("127.0.0.1", port))
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.buf = b""
+
+    @staticmethod
+    def request(path: str, body: dict) -> bytes:
+        data = json.dumps(body).encode()
+        head = (
+            f"POST {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nAccept: */*\r\n"
+            f"Content-Type: application/json\r\nContent-Length: {len(data)}\r\n\r\n"
+        )
+        return head.encode() + data
+
+    def call(self, raw: bytes) -> dict:
+        self.sock.sendall(raw)
+        while b"\r\n\r\n" not in self.buf:
+            self._recv()
+        head, self.buf = self.buf.split(b"\r\n\r\n", 1)
+        length = next(int(line[15:]) for line in head.lower().split(b"\r\n") if line.startswith(b"content-length:"))
+        while len(self.buf) < length:
+            self._recv()
+        body, self.buf = self.buf[:length], self.buf[length:]
+        assert head.startswith((b"HTTP/1.1 200", b"HTTP/1.1 201")), head + body
+        return json.loads(body)
+
+    def _recv(self) -> None:
+        chunk = self.sock.recv(65536)
+        if not chunk:
+            raise ConnectionError("the server closed the connection")
+        self.buf += chunk
+
+
+class Arm:
+    def __init__(self, name: str, path: Path | None, args: list[str]) -> None:
+        self.name = name
+        self.proc, port = start(path, args)
+        self.conn = Conn(port)
+        iid = self.conn.call(Conn.request("/v1/instances", {"env_id": "CartPole-v1", "seed": 0}))["instance_id"]
+        self.reset = Conn.request(f"/v1/instances/{iid}/reset", {"seed": 0})
+        self.steps = [Conn.request(f"/v1/instances/{iid}/step", {"action": a}) for a in (0, 1)]
+        self.conn.call(self.reset)
+
+    def run(self, n: int) -> dict:
+        """n steps (resets between episodes, not counted); server CPU and wall time per step."""
+        cpu0, t0 = cpu_s(self.proc.pid), time.perf_counter()
+        for i in range(n):
+            r = self.conn.call(self.steps[i % 2])
+            if r["terminated"] or r["truncated"]:
+                self.conn.call(self.reset)
+        t1, cpu1 = time.perf_counter(), cpu_s(self.proc.pid)
+        return {"cpu_us": (cpu1 - cpu0) / n * 1e6, "steps_per_s": n / (t1 - t0)}
+
+
+def spread(values: list[float]) -> dict:
+    q1, m, q3 = np.percentile(values, [25, 50, 75])
+    return {"median": float(m), "iqr": [float(q1), float(q3)]}
+
+
+def summarize(rounds: list[dict]) -> dict:
+    out = {name: {k: spread([r[name][k] for r in rounds]) for k in ("cpu_us", "steps_per_s")} for name in rounds[0]}
+    for num, den in (("new", "old"), ("off", "old"), ("new", "off")):
+        cpu = [r[num]["cpu_us"] / r[den]["cpu_us"] for r in rounds]
+        rate = [r[num]["steps_per_s"] / r[den]["steps_per_s"] for r in rounds]
+        out[f"{num}/{den}"] = {
+            "cpu": spread(cpu),
+            "rate": spread(rate),
+            "rounds_less_cpu": sum(x < 1 for x in cpu),
+            "rounds_faster": sum(x > 1 for x in rate),
+        }
+    return out
+
+
+def write_markdown(r: dict) -> None:
+    s, m = r["summary"], r["machine"]
+    link = os.path.relpath(OUT_JSON, OUT_MD.parent)
+
+    def iqr(d: dict, nd: int) -> str:
+        return f"{d['median']:.{nd}f} ({d['iqr'][0]:.{nd}f}-{d['iqr'][1]:.{nd}f})"
+
+    lines = [
+        "## Python server: what the read deadlines cost a step",
+        "",
+        f"`{r['command']}`, {m['date']}, on {m['cpu']} ({m['nproc']} CPUs, load average "
+        f"{m['loadavg']}, git {m['git']}); {r['rounds']} rounds of {r['steps']} CartPole-v1 "
+        f"steps on each server, interleaved; raw results in [{link}]({link}).",
+        "",
+        f"old: `http_protocol.py` at {r['old']}; new: this tree's; off: this tree's with "
+        "`--header-timeout 0 --body-timeout 0`. Medians over the rounds (IQR).",
+        "",
+        "| server | CPU per step (us) | steps/s |",
+        "|---|---:|---:|",
+    ]
+    for name in ("old", "new", "off"):
+        lines.append(f"| {name} | {iqr(s[name]['cpu_us'], 1)} | {iqr(s[name]['steps_per_s'], 0)} |")
+    lines += ["", "| ratio, within a round | CPU per step | steps/s | rounds with less CPU | rounds faster |"]
+    lines.append("|---|---:|---:|---:|---:|")
+    for key in ("new/old", "off/old", "new/off"):
+        d = s[key]
+        lines.append(
+            f"| {key} | {iqr(d['cpu'], 3)} | {iqr(d['rate'], 3)} | "
+            f"{d['rounds_less_cpu']} of {r['rounds']} | {d['rounds_faster']} of {r['rounds']} |"
+        )
+    doc_sections.write_section(OUT_MD, SECTION, "scripts/bench_step_cpu.py", lines, "# Benchmarks")
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--old", default="main", help="the revision whose http_protocol.py is 'old' (default: %(default)s)")
+    ap.add_argument("--rounds", type=int, default=32)
+    ap.add_argument("--steps", type=int, default=3000, help="measured steps per server per round")
+    ap.add_argument("--warmup", type=int, default=500, help="steps per server before the rounds")
+    ap.add_argument("--no-write", action="store_true", help="print the results only")
+    args = ap.parse_args(argv)
+    with tempfile.TemporaryDirectory() as tmp:
+        arms = [
+            Arm("old", old_tree(args.old, Path(tmp)), []),
+            Arm("new", None, []),
+            Arm("off", None, TIMEOUTS_OFF),
+        ]
+        try:
+            for arm in arms:
+                arm.run(args.warmup)
+            rounds = []
+            for i in range(args.rounds):
+                order = arms[i % len(arms) :] + arms[: i % len(arms)]
+                rounds.append({arm.name: arm.run(args.steps) for arm in order})
+                print(f"round {i + 1}: " + json.dumps(rounds[-1]), file=sys.stderr, flush=True)
+        finally:
+            for arm in arms:
+                arm.proc.terminate()
+                arm.proc.wait(30)
+    result = {
+        "command": "scripts/bench_step_cpu.py " + " ".join(argv if argv is not None else sys.argv[1:]),
+        "old": git("rev-parse", "--short", args.old),
+        # the two files measured, as git names their contents
+        "protocol_blobs": {"old": git("rev-parse", f"{args.old}:{PROTOCOL}"), "new": git("hash-object", PROTOCOL)},
+        "rounds": args.rounds,
+        "steps": args.steps,
+        "machine": {
+            "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
+            "cpu": machine.cpu_model(),
+            "nproc": os.cpu_count(),
+            "loadavg": machine.loadavg(),
+            "git": git("rev-parse", "--short", "HEAD") + ("+" if git("status", "--porcelain", "env-server") else ""),
+        },
+        "summary": summarize(rounds),
+        "rounds_raw": rounds,
+    }
+    print(json.dumps(result["summary"], indent=1))
+    if not args.no_write:
+        OUT_JSON.write_text(json.dumps(result, indent=1) + "\n")
+        write_markdown(result)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
