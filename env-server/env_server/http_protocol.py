@@ -17,6 +17,7 @@ before a whole request head has arrived gets no answer at all.
 from __future__ import annotations
 
 import logging
+import math
 import sys
 
 import httptools
@@ -28,6 +29,7 @@ from . import errors
 PROBLEM = b"application/problem+json"
 MAX_HEAD_BYTES = 64 * 1024  # request line and headers; llhttp itself has no cap
 LINGER_S = 1.0  # after an answer of our own, input is read and dropped this long
+HEAD, BODY = "head", "body"  # what a connection waits for while a read deadline runs
 log = logging.getLogger("env_server")
 
 
@@ -39,6 +41,9 @@ class ProblemProtocol(HttpToolsProtocol):
 
     def connection_made(self, transport) -> None:
         self._timer = None
+        self._alarm_at = math.inf  # when _timer fires
+        self._waiting = None  # HEAD or BODY while its deadline runs
+        self._deadline = 0.0
         self._head_bytes = 0
         self._discard = False
         super().connection_made(transport)
@@ -52,10 +57,10 @@ class ProblemProtocol(HttpToolsProtocol):
                 linger=False,
             )
             return
-        self._arm(self.header_timeout_s, self._head_timed_out)
+        self._expect(HEAD, self.header_timeout_s)
 
     def connection_lost(self, exc) -> None:
-        self._disarm()
+        self._stop_timer()
         super().connection_lost(exc)
 
     def data_received(self, data: bytes) -> None:
@@ -65,8 +70,8 @@ class ProblemProtocol(HttpToolsProtocol):
     def on_message_begin(self) -> None:
         super().on_message_begin()
         self._head_bytes = 0
-        if self._timer is None:
-            self._arm(self.header_timeout_s, self._head_timed_out)
+        if self._waiting != HEAD:  # the first head's deadline runs from the connection
+            self._expect(HEAD, self.header_timeout_s)
 
     def on_url(self, url: bytes) -> None:
         self._count_head(len(url))
@@ -77,12 +82,11 @@ class ProblemProtocol(HttpToolsProtocol):
         super().on_header(name, value)
 
     def on_headers_complete(self) -> None:
-        self._disarm()
         super().on_headers_complete()
-        self._arm(self.body_timeout_s, self._body_timed_out)
+        self._expect(BODY, self.body_timeout_s)
 
     def on_message_complete(self) -> None:
-        self._disarm()
+        self._waiting = None
         super().on_message_complete()
 
     def _count_head(self, size: int) -> None:
@@ -90,21 +94,46 @@ class ProblemProtocol(HttpToolsProtocol):
         if self._head_bytes > MAX_HEAD_BYTES:  # raised through httptools: send_400_response
             raise ValueError(f"its head is over {MAX_HEAD_BYTES} bytes")
 
-    def _arm(self, delay: float, callback) -> None:
-        if delay > 0:
-            self._timer = self.loop.call_later(delay, callback)
+    # One timer per connection, moved lazily: a request only stores its deadline, and a
+    # timer that fires before the deadline sleeps again until it. A call_later and a cancel
+    # for each head and each body cost a step 5% more server CPU than no deadlines (15% in
+    # issue 25); this costs nothing measurable (docs/BENCHMARKS.md, step-cpu). A periodic
+    # sweep over the connections would cost a request no less, a stored deadline too, and
+    # would answer up to a sweep late; this timer fires on the deadline.
+    def _expect(self, what: str, timeout: float) -> None:
+        if timeout <= 0:
+            self._waiting = None
+            return
+        self._waiting = what
+        self._deadline = self.loop.time() + timeout
+        if self._deadline < self._alarm_at:  # only a sooner deadline moves the timer
+            self._stop_timer()
+            self._start_timer()
 
-    def _disarm(self) -> None:
+    def _start_timer(self) -> None:
+        self._alarm_at = self._deadline
+        self._timer = self.loop.call_at(self._deadline, self._alarm)
+
+    def _stop_timer(self) -> None:
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
+        self._alarm_at = math.inf
 
-    def _head_timed_out(self) -> None:
+    def _alarm(self) -> None:
+        set_for = self._alarm_at
         self._timer = None
-        self._answer(errors.RequestTimeout(f"no whole request head within {self.header_timeout_s:g} s"))
+        self._alarm_at = math.inf
+        if self._waiting is None:
+            return  # between requests: the next head starts the timer again
+        if self._deadline > set_for:
+            self._start_timer()
+        elif self._waiting == HEAD:
+            self._answer(errors.RequestTimeout(f"no whole request head within {self.header_timeout_s:g} s"))
+        else:
+            self._body_timed_out()
 
     def _body_timed_out(self) -> None:
-        self._timer = None
         cycle = self.cycle
         if cycle is not None and not cycle.response_complete:
             # The app is waiting for the body: it reads a disconnect and answers nothing.
@@ -126,7 +155,7 @@ class ProblemProtocol(HttpToolsProtocol):
 
     def _answer(self, problem: errors.Problem, linger: bool = True) -> None:
         """Answer a problem outside any request cycle, and close the connection."""
-        self._disarm()
+        self._stop_timer()
         if self.transport.is_closing():
             return
         body = orjson.dumps(problem.body())

@@ -6,6 +6,7 @@ deadline to pass by the clock: each checks the order in which things happen.
 
 import json
 import os
+import select
 import signal
 import socket
 import threading
@@ -17,6 +18,12 @@ from env_server import budget
 from procs import rss_kib
 
 CARTPOLE_PIXELS = {"mode": "pixels", "width": 64, "height": 64}
+# A request whose body stops short of its Content-Length.
+SHORT_BODY = (
+    b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+    b"Content-Type: application/json\r\nContent-Length: 100\r\n\r\n"
+    b'{"env_id": '
+)
 
 
 def _workers(pid: int) -> set[int]:
@@ -137,11 +144,7 @@ def test_stalled_requests_are_answered_408_and_closed(start_server):
     head_only = socket.create_connection(("127.0.0.1", server.port))
     head_only.sendall(b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n")
     short_body = socket.create_connection(("127.0.0.1", server.port))
-    short_body.sendall(
-        b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n"
-        b"Content-Type: application/json\r\nContent-Length: 100\r\n\r\n"
-        b'{"env_id": '
-    )
+    short_body.sendall(SHORT_BODY)
     # While those stall, another client is served in full.
     c = server.client()
     iid = c.create("CartPole-v1")
@@ -153,6 +156,90 @@ def test_stalled_requests_are_answered_408_and_closed(start_server):
         sock.close()
     # The stalled create made nothing; the served client's connection is still open.
     assert [i["instance_id"] for i in c.ok("GET", "/v1/instances")["instances"]] == [iid]
+    c.close()
+
+
+def _half_head(port: int) -> socket.socket:
+    """A connection that stalls in its request head: its 408 says a header timeout has passed."""
+    sock = socket.create_connection(("127.0.0.1", port))
+    sock.sendall(b"GET /v1/health HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+    return sock
+
+
+def _readable(sock: socket.socket) -> bool:
+    return bool(select.select([sock], [], [], 0)[0])
+
+
+# The read deadlines share one timer per connection, which requests move lazily
+# (http_protocol.py): the tests below pin what that must not change.
+
+
+def test_a_kept_alive_connection_is_served_across_deadlines_and_still_times_out(start_server):
+    server = start_server("--header-timeout", "1", "--body-timeout", "1")
+    c = server.client()
+    for _ in range(2):  # two header timeouts: the connection's timer fires among its requests
+        clock = _half_head(server.port)
+        while not _readable(clock):
+            assert c.ok("GET", "/v1/health") == {"status": "ok"}
+        _problem_of(_raw_answer(clock), 408, "request_timeout")
+        clock.close()
+    # The same connection, now slow in a head of its own.
+    c.conn.sock.sendall(b"GET /v1/health HTTP/1.1\r\nHost: 127.0.0.1\r\n")
+    assert "head" in _problem_of(_raw_answer(c.conn.sock), 408, "request_timeout")["detail"]
+    c.conn.close()
+
+
+def test_a_body_deadline_sooner_than_the_head_deadline_is_kept(start_server):
+    server = start_server("--header-timeout", "600", "--body-timeout", "1")
+    c = server.client()
+    assert c.ok("GET", "/v1/health") == {"status": "ok"}
+    c.conn.sock.sendall(SHORT_BODY)
+    # Answered after 1 s, not 600: _raw_answer gives up after 60.
+    assert "body" in _problem_of(_raw_answer(c.conn.sock), 408, "request_timeout")["detail"]
+    c.conn.close()
+
+
+def test_a_body_deadline_later_than_the_head_deadline_is_kept(start_server):
+    server = start_server("--header-timeout", "1", "--body-timeout", "5")
+    short_body = socket.create_connection(("127.0.0.1", server.port))
+    short_body.sendall(SHORT_BODY)  # its timer is set for the head's deadline
+    clock = _half_head(server.port)  # accepted after short_body: times out after it
+    select.select([clock], [], [], 60)
+    assert _readable(clock) and not _readable(short_body)  # the timer fired, and slept on
+    _problem_of(_raw_answer(clock), 408, "request_timeout")
+    assert "body" in _problem_of(_raw_answer(short_body), 408, "request_timeout")["detail"]
+    for sock in (clock, short_body):
+        sock.close()
+
+
+def test_an_answer_slower_than_the_read_deadlines_is_not_cut(start_server, tmp_path):
+    gate = tmp_path / "gate"
+    server = start_server(
+        "--allow",
+        "test/Slow-v0",
+        "--header-timeout",
+        "1",
+        "--body-timeout",
+        "1",
+        env={"ENV_SERVER_TEST_GATE": str(gate)},
+    )
+    c = server.client()
+    iid = c.create("test/Slow-v0")
+    c.reset(iid)
+    answers = []
+    stepping = threading.Thread(target=lambda: answers.append(c.post(f"/v1/instances/{iid}/step", {"action": 0})))
+    stepping.start()
+    deadline = time.monotonic() + 60  # only bounds the wait
+    while not (tmp_path / "gate.entered").exists():
+        assert time.monotonic() < deadline, "the slow step never began"
+        time.sleep(0.01)
+    clock = _half_head(server.port)  # opened after the step's body was read
+    _problem_of(_raw_answer(clock), 408, "request_timeout")
+    clock.close()
+    gate.touch()
+    stepping.join(60)
+    assert answers[0].status == 200, answers
+    c.step(iid, 0)  # and the connection stays open
     c.close()
 
 
