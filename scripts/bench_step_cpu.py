@@ -38,6 +38,7 @@ OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
 OUT_JSON = ROOT / "docs" / "results" / "bench-step-cpu.json"
 SECTION = "step-cpu"
 TIMEOUTS_OFF = ["--header-timeout", "0", "--body-timeout", "0"]
+MEASURES = ("cpu_us", "run_us", "steps_per_s")  # per step: utime + stime, schedstat; and the rate
 
 
 def git(*args: str) -> str:
@@ -70,9 +71,20 @@ def start(path: Path | None, args: list[str]) -> tuple[subprocess.Popen, int]:
 
 
 def cpu_s(pid: int) -> float:
-    """utime + stime of the whole process, every thread."""
+    """utime + stime of the whole process, every thread: counted in clock ticks."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_s(pid: int) -> float:
+    """Time on a CPU of the process's threads now alive, from schedstat: to the nanosecond."""
+    total = 0
+    for task in os.listdir(f"/proc/{pid}/task"):
+        try:
+            total += int(Path(f"/proc/{pid}/task/{task}/schedstat").read_text().split()[0])
+        except FileNotFoundError:
+            pass  # a thread that ended: the servers' threads here live as long as they do
+    return total / 1e9
 
 
 class Conn:
@@ -123,13 +135,14 @@ class Arm:
 
     def run(self, n: int) -> dict:
         """n steps (resets between episodes, not counted); server CPU and wall time per step."""
-        cpu0, t0 = cpu_s(self.proc.pid), time.perf_counter()
+        pid = self.proc.pid
+        cpu0, run0, t0 = cpu_s(pid), run_s(pid), time.perf_counter()
         for i in range(n):
             r = self.conn.call(self.steps[i % 2])
             if r["terminated"] or r["truncated"]:
                 self.conn.call(self.reset)
-        t1, cpu1 = time.perf_counter(), cpu_s(self.proc.pid)
-        return {"cpu_us": (cpu1 - cpu0) / n * 1e6, "steps_per_s": n / (t1 - t0)}
+        t1, run1, cpu1 = time.perf_counter(), run_s(pid), cpu_s(pid)
+        return {"cpu_us": (cpu1 - cpu0) / n * 1e6, "run_us": (run1 - run0) / n * 1e6, "steps_per_s": n / (t1 - t0)}
 
 
 def spread(values: list[float]) -> dict:
@@ -138,16 +151,11 @@ def spread(values: list[float]) -> dict:
 
 
 def summarize(rounds: list[dict]) -> dict:
-    out = {name: {k: spread([r[name][k] for r in rounds]) for k in ("cpu_us", "steps_per_s")} for name in rounds[0]}
+    out = {name: {k: spread([r[name][k] for r in rounds]) for k in MEASURES} for name in rounds[0]}
     for num, den in (("new", "old"), ("off", "old"), ("new", "off")):
-        cpu = [r[num]["cpu_us"] / r[den]["cpu_us"] for r in rounds]
-        rate = [r[num]["steps_per_s"] / r[den]["steps_per_s"] for r in rounds]
-        out[f"{num}/{den}"] = {
-            "cpu": spread(cpu),
-            "rate": spread(rate),
-            "rounds_less_cpu": sum(x < 1 for x in cpu),
-            "rounds_faster": sum(x > 1 for x in rate),
-        }
+        ratio = {k: [r[num][k] / r[den][k] for r in rounds] for k in MEASURES}
+        out[f"{num}/{den}"] = {k: spread(v) for k, v in ratio.items()}
+        out[f"{num}/{den}"]["rounds_less"] = {k: sum(x < 1 for x in v) for k, v in ratio.items()}
     return out
 
 
@@ -166,21 +174,24 @@ def write_markdown(r: dict) -> None:
         f"steps on each server, interleaved; raw results in [{link}]({link}).",
         "",
         f"old: `http_protocol.py` at {r['old']}; new: this tree's; off: this tree's with "
-        "`--header-timeout 0 --body-timeout 0`. Medians over the rounds (IQR).",
+        "`--header-timeout 0 --body-timeout 0`. Medians over the rounds (IQR); for a ratio, "
+        "in how many rounds it was below 1.",
         "",
-        "| server | CPU per step (us) | steps/s |",
-        "|---|---:|---:|",
+        "CPU per step: utime + stime of /proc/PID/stat (counted in clock ticks, "
+        f"{1e6 / os.sysconf('SC_CLK_TCK') / r['steps']:.2f} us a step here), and the threads' time on a CPU from "
+        "/proc/PID/task/*/schedstat (to the nanosecond).",
+        "",
+        "| server | CPU per step, stat (us) | CPU per step, schedstat (us) | steps/s |",
+        "|---|---:|---:|---:|",
     ]
     for name in ("old", "new", "off"):
-        lines.append(f"| {name} | {iqr(s[name]['cpu_us'], 1)} | {iqr(s[name]['steps_per_s'], 0)} |")
-    lines += ["", "| ratio, within a round | CPU per step | steps/s | rounds with less CPU | rounds faster |"]
-    lines.append("|---|---:|---:|---:|---:|")
+        d = s[name]
+        lines.append(f"| {name} | {iqr(d['cpu_us'], 1)} | {iqr(d['run_us'], 1)} | {iqr(d['steps_per_s'], 0)} |")
+    lines += ["", "| ratio, within a round | CPU, stat | CPU, schedstat | steps/s |", "|---|---:|---:|---:|"]
     for key in ("new/old", "off/old", "new/off"):
-        d = s[key]
-        lines.append(
-            f"| {key} | {iqr(d['cpu'], 3)} | {iqr(d['rate'], 3)} | "
-            f"{d['rounds_less_cpu']} of {r['rounds']} | {d['rounds_faster']} of {r['rounds']} |"
-        )
+        d, n = s[key], r["rounds"]
+        cells = [f"{iqr(d[k], 3)}, {d['rounds_less'][k]} of {n} lower" for k in MEASURES]
+        lines.append(f"| {key} | " + " | ".join(cells) + " |")
     doc_sections.write_section(OUT_MD, SECTION, "scripts/bench_step_cpu.py", lines, "# Benchmarks")
 
 
