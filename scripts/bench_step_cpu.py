@@ -8,8 +8,10 @@ against. Each round steps each server --steps times over one keep-alive connecti
 a raw-socket client, the servers in a rotating order. The figure that matters is the
 server process's CPU time per request (utime + stime of /proc/PID/stat before and after),
 which the client and the machine's other work disturb less than the wall clock; ratios
-are taken within a round, then the median. Writes docs/results/bench-step-cpu.json and
-its section of docs/BENCHMARKS.md.
+are taken within a round, then the median. Then the same three protocols alone, in this
+process, with a null transport and no env: a difference of a microsecond, which the
+servers' figures can hide in the noise of a loaded machine, shows there. Writes
+docs/results/bench-step-cpu.json and its section of docs/BENCHMARKS.md.
 
     .venv/bin/python scripts/bench_step_cpu.py [--old main] [--rounds 32] [--steps 3000]
 """
@@ -17,7 +19,9 @@ its section of docs/BENCHMARKS.md.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import datetime as dt
+import importlib.util
 import json
 import os
 import shutil
@@ -31,6 +35,11 @@ from pathlib import Path
 import doc_sections
 import machine
 import numpy as np
+import uvicorn
+import uvloop
+from env_server import http_protocol
+from env_server.config import ServerConfig
+from uvicorn.server import ServerState
 
 ROOT = Path(__file__).resolve().parents[1]
 PROTOCOL = "env-server/env_server/http_protocol.py"
@@ -145,22 +154,89 @@ class Arm:
         return {"cpu_us": (cpu1 - cpu0) / n * 1e6, "run_us": (run1 - run0) / n * 1e6, "steps_per_s": n / (t1 - t0)}
 
 
+async def _answer_at_once(scope, receive, send) -> None:
+    await receive()
+    await send({"type": "http.response.start", "status": 200, "headers": [(b"content-length", b"2")]})
+    await send({"type": "http.response.body", "body": b"{}"})
+
+
+class NullTransport:
+    """Takes what a protocol writes, and drops it."""
+
+    def write(self, data: bytes) -> None:
+        pass
+
+    def is_closing(self) -> bool:
+        return False
+
+    def get_extra_info(self, name: str, default=None):
+        return default
+
+    def pause_reading(self) -> None:
+        pass
+
+    def resume_reading(self) -> None:
+        pass
+
+
+def protocol_rounds(old: Path, rounds: int, n: int) -> list[dict]:
+    """The protocols alone, in this process: a null transport and an app that answers at once,
+    so that what is timed is the parsing, the read deadlines and uvicorn's request cycle."""
+    spec = importlib.util.spec_from_file_location(
+        "env_server.old_http_protocol", old / "env_server" / "http_protocol.py"
+    )
+    old_protocol = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(old_protocol)
+    on, off = ServerConfig(), ServerConfig(header_timeout_s=0, body_timeout_s=0)
+    classes = {
+        "old": old_protocol.configured(old_protocol.ProblemProtocol, on),
+        "new": http_protocol.configured(http_protocol.ProblemProtocol, on),
+        "off": http_protocol.configured(http_protocol.ProblemProtocol, off),
+    }
+    request = Conn.request("/v1/instances/0/step", {"action": 0})
+
+    async def run() -> list[dict]:
+        config = uvicorn.Config(
+            _answer_at_once, access_log=False, log_level="warning", timeout_keep_alive=on.keep_alive_timeout_s
+        )
+        config.load()
+        protocols = []
+        for name, cls in classes.items():
+            protocol = cls(config=config, server_state=ServerState(), app_state={})
+            protocol.connection_made(NullTransport())
+            protocols.append((name, protocol))
+        out = []
+        for i in range(rounds + 1):  # the first round warms up
+            out.append({})
+            for name, protocol in protocols[i % 3 :] + protocols[: i % 3]:
+                t = time.process_time()
+                for _ in range(n):
+                    protocol.data_received(request)
+                    while protocol.tasks:
+                        await asyncio.sleep(0)
+                out[-1][name] = {"cpu_us": (time.process_time() - t) / n * 1e6}
+        return out[1:]
+
+    return uvloop.run(run())
+
+
 def spread(values: list[float]) -> dict:
     q1, m, q3 = np.percentile(values, [25, 50, 75])
     return {"median": float(m), "iqr": [float(q1), float(q3)]}
 
 
 def summarize(rounds: list[dict]) -> dict:
-    out = {name: {k: spread([r[name][k] for r in rounds]) for k in MEASURES} for name in rounds[0]}
+    measures = list(rounds[0]["old"])
+    out = {name: {k: spread([r[name][k] for r in rounds]) for k in measures} for name in rounds[0]}
     for num, den in (("new", "old"), ("off", "old"), ("new", "off")):
-        ratio = {k: [r[num][k] / r[den][k] for r in rounds] for k in MEASURES}
+        ratio = {k: [r[num][k] / r[den][k] for r in rounds] for k in measures}
         out[f"{num}/{den}"] = {k: spread(v) for k, v in ratio.items()}
         out[f"{num}/{den}"]["rounds_less"] = {k: sum(x < 1 for x in v) for k, v in ratio.items()}
     return out
 
 
 def write_markdown(r: dict) -> None:
-    s, m = r["summary"], r["machine"]
+    s, m, n = r["summary"], r["machine"], r["rounds"]
     link = os.path.relpath(OUT_JSON, OUT_MD.parent)
 
     def iqr(d: dict, nd: int) -> str:
@@ -189,9 +265,22 @@ def write_markdown(r: dict) -> None:
         lines.append(f"| {name} | {iqr(d['cpu_us'], 1)} | {iqr(d['run_us'], 1)} | {iqr(d['steps_per_s'], 0)} |")
     lines += ["", "| ratio, within a round | CPU, stat | CPU, schedstat | steps/s |", "|---|---:|---:|---:|"]
     for key in ("new/old", "off/old", "new/off"):
-        d, n = s[key], r["rounds"]
+        d = s[key]
         cells = [f"{iqr(d[k], 3)}, {d['rounds_less'][k]} of {n} lower" for k in MEASURES]
         lines.append(f"| {key} | " + " | ".join(cells) + " |")
+    p = r["in_process"]
+    lines += [
+        "",
+        f"In process, the protocols alone ({r['requests']} requests to each a round, a null "
+        "transport, an app that answers at once: the parsing, the read deadlines and uvicorn's "
+        "request cycle), process CPU per request:",
+        "",
+        "| protocol | CPU per request (us) | ratio, within a round |",
+        "|---|---:|---:|",
+    ]
+    for name, key in (("old", ""), ("new", "new/old"), ("off", "off/old")):
+        ratio = f"{key} {iqr(p[key]['cpu_us'], 3)}, {p[key]['rounds_less']['cpu_us']} of {n} lower" if key else ""
+        lines.append(f"| {name} | {iqr(p[name]['cpu_us'], 2)} | {ratio} |")
     doc_sections.write_section(OUT_MD, SECTION, "scripts/bench_step_cpu.py", lines, "# Benchmarks")
 
 
@@ -201,6 +290,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rounds", type=int, default=32)
     ap.add_argument("--steps", type=int, default=3000, help="measured steps per server per round")
     ap.add_argument("--warmup", type=int, default=500, help="steps per server before the rounds")
+    ap.add_argument("--requests", type=int, default=5000, help="requests per protocol per round, in process")
     ap.add_argument("--no-write", action="store_true", help="print the results only")
     args = ap.parse_args(argv)
     with tempfile.TemporaryDirectory() as tmp:
@@ -221,6 +311,7 @@ def main(argv: list[str] | None = None) -> int:
             for arm in arms:
                 arm.proc.terminate()
                 arm.proc.wait(30)
+        in_process = protocol_rounds(Path(tmp), args.rounds, args.requests)
     result = {
         "command": "scripts/bench_step_cpu.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "old": git("rev-parse", "--short", args.old),
@@ -228,6 +319,7 @@ def main(argv: list[str] | None = None) -> int:
         "protocol_blobs": {"old": git("rev-parse", f"{args.old}:{PROTOCOL}"), "new": git("hash-object", PROTOCOL)},
         "rounds": args.rounds,
         "steps": args.steps,
+        "requests": args.requests,
         "machine": {
             "date": dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
             "cpu": machine.cpu_model(),
@@ -237,8 +329,10 @@ def main(argv: list[str] | None = None) -> int:
         },
         "summary": summarize(rounds),
         "rounds_raw": rounds,
+        "in_process": summarize(in_process),
+        "in_process_raw": in_process,
     }
-    print(json.dumps(result["summary"], indent=1))
+    print(json.dumps({k: result[k] for k in ("summary", "in_process")}, indent=1))
     if not args.no_write:
         OUT_JSON.write_text(json.dumps(result, indent=1) + "\n")
         write_markdown(result)
