@@ -96,10 +96,10 @@ class ProblemProtocol(HttpToolsProtocol):
 
     # One timer per connection, moved lazily: a request only stores its deadline, and a
     # timer that fires before the deadline sleeps again until it. A call_later and a cancel
-    # for each head and each body cost a step 5% more server CPU than no deadlines (15% in
-    # issue 25); this costs nothing measurable (docs/BENCHMARKS.md, step-cpu). A periodic
-    # sweep over the connections would cost a request no less, a stored deadline too, and
-    # would answer up to a sweep late; this timer fires on the deadline.
+    # for each head and each body cost a request 1 us, 8% of the protocol's own work; this
+    # costs what no deadlines at all do (docs/BENCHMARKS.md, step-cpu). A periodic sweep
+    # over the connections would cost a request no less, a stored deadline too, and would
+    # answer up to a sweep late; this timer fires on the deadline.
     def _expect(self, what: str, timeout: float) -> None:
         if timeout <= 0:
             self._waiting = None
