@@ -11,7 +11,8 @@
 
 mod common;
 
-use agent::actor_critic::{ActionBounds, ActorCritic, Variant};
+use agent::actor_critic::{ActorCritic, Variant};
+use agent::learner::ActionBounds;
 use agent::net::ImageShape;
 use agent::presets;
 use agent::replay::{ActionSpec, Actions, Batch, ObsLayout};

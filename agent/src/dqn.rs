@@ -40,27 +40,28 @@ pub const DQN: Family = Family {
     continuous: false,
     build: |s| make(s, None),
     load: |s, path| make(s, Some(path)),
-    options: None,
+    table: "dqn",
 };
 
 /// A fresh learner (`from` None, initialised from `seed`) or one restored
 /// from its checkpoint file.
 fn make(s: &Setup, from: Option<&Path>) -> Result<Box<dyn Learner>> {
-    let (n, d) = (s.n_actions()?, s.shape.obs_dim);
+    let (n, d, cfg) = (s.n_actions()?, s.shape.obs_dim, s.settings()?);
     let seed = if from.is_some() { 0 } else { s.seed };
     match s.shape.image {
-        None => restored(Dqn::new(d, n, s.td, s.dqn, seed)?, from, Dqn::restore),
+        None => restored(Dqn::new(d, n, s.td, &cfg, seed)?, from, Dqn::restore),
         Some(image) => restored(
-            Dqn::pixels(image, d, n, s.td, s.dqn, seed)?,
+            Dqn::pixels(image, d, n, s.td, &cfg, seed)?,
             from,
             Dqn::restore,
         ),
     }
 }
 
-/// The DQN learner's own settings (the config's `lr`, `hidden`,
-/// `double_dqn` and `eps_*` fields); the TD settings are [`TdConfig`].
+/// The DQN learner's own settings, the config's `[dqn]` table; the TD
+/// settings are [`TdConfig`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DqnConfig {
     /// Adam's learning rate.
     pub lr: f64,

@@ -104,7 +104,7 @@ struct TrainCli {
     resume: Option<PathBuf>,
     #[command(flatten)]
     servers: ServerFlags,
-    /// Learning rate of Adam (DQN: lr; DDPG / TD3: both actor_lr and critic_lr).
+    /// Learning rate of Adam (DQN: lr; DDPG / TD3 / SAC: both actor_lr and critic_lr).
     #[arg(long)]
     lr: Option<f64>,
     /// Discount factor.
@@ -393,8 +393,9 @@ fn resolve(t: &TrainCli) -> Result<(TrainConfig, PathBuf, bool)> {
         observation <- t.observation,
     );
     if let Some(lr) = t.lr {
-        let ac = &mut config.actor_critic;
+        let (ac, sac) = (&mut config.actor_critic, &mut config.sac);
         (config.dqn.lr, ac.actor_lr, ac.critic_lr) = (lr, lr, lr);
+        (sac.actor_lr, sac.critic_lr) = (lr, lr);
     }
     if t.double_dqn {
         config.dqn.double_dqn = true;
@@ -449,7 +450,9 @@ fn print_presets() {
         "# Presets (--preset NAME): Tables III and VIII of the paper; a \"training epoch\" is one"
     );
     println!("# episode, so total_episodes ends the run and total_steps is only a cap.");
-    println!("# Precedence: tuned env defaults < --preset < --config FILE < flags and --set.\n");
+    println!("# Precedence: tuned env defaults < --preset < --config FILE < flags and --set.");
+    println!("# A learner setting at the top (lr, actor_lr, noise, ...) goes into each learner");
+    println!("# table that has it ([dqn], [actor_critic], [sac]).\n");
     for p in presets::PRESETS {
         println!("[preset.{}]  # {}", p.name(), p.about());
         println!("{}", p.text());

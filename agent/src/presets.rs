@@ -287,9 +287,12 @@ mod tests {
             .merged(&find("sac").unwrap().table())
             .unwrap();
         assert_eq!(c.algo().to_string(), "sac");
-        assert_eq!((c.actor_critic.actor_lr, c.batch_size), (3e-4, 256));
+        assert_eq!(
+            (c.sac.actor_lr, c.sac.critic_lr, c.batch_size),
+            (3e-4, 3e-4, 256)
+        );
         assert_eq!(c.env_id, "Pendulum-v1", "any Box env");
-        assert_eq!(c.families["sac"]["ent_coef_init"].as_float(), Some(1.0));
+        assert_eq!(c.sac.ent_coef_init, 1.0);
         let text = c.to_toml().unwrap();
         assert!(text.contains("[sac]"), "{text}");
         assert_eq!(TrainConfig::from_toml(&text).unwrap(), c);

@@ -220,7 +220,7 @@ impl Checkpoint {
     /// config names the file; `config` gives the hyperparameters).
     pub fn load_learner(&self, shape: &EnvShape, config: &TrainConfig) -> Result<Box<dyn Learner>> {
         let file = self.dir.join(self.config.learner.file_name());
-        (self.config.learner.family().load)(&config.setup(shape, 0), &file)
+        (self.config.learner.family().load)(&config.setup(shape, 0)?, &file)
             .with_context(|| format!("load the learner from {}", self.dir.display()))
     }
 }

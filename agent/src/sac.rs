@@ -13,10 +13,9 @@
 //!    reparameterised `a` (critics detached);
 //! 4. the critics' targets follow their schedule.
 //!
-//! `alpha` is the value before its step throughout. The learning rates and widths are the
-//! actor-critics' (`actor_lr`, `critic_lr`, `actor_hidden`, `critic_hidden`;
-//! `alpha` uses `actor_lr`, as SB3 uses one rate for all), the TD settings
-//! the config's; SAC's own are the `[sac]` table ([`SacConfig`]).
+//! `alpha` is the value before its step throughout, and steps at `actor_lr`
+//! (SB3 uses one rate for all). SAC's settings are the config's `[sac]`
+//! table ([`SacConfig`]), the TD settings the config's.
 
 use std::path::Path;
 
@@ -24,11 +23,13 @@ use candle_core::{Device, Tensor, Var};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::actor_critic::{critic_step, ActionBounds};
+use crate::actor_critic::critic_step;
 use crate::adam::{Adam, AdamConfig};
 use crate::checkpoint::{self, Kind, Named, NetKind};
 use crate::host::read;
-use crate::learner::{self, restored, Exploration, Family, Learner, Rows, RunPoint, Setup};
+use crate::learner::{
+    self, restored, ActionBounds, Exploration, Family, Learner, Rows, RunPoint, Setup,
+};
 use crate::net::Mlp;
 use crate::noise::standard_normal;
 use crate::policy::{Critic, NetSpec, Nets};
@@ -42,58 +43,88 @@ pub const SAC: Family = Family {
     name: "sac",
     about: "SAC: tanh-Gaussian actor, twin critics, learned entropy temperature",
     continuous: true,
-    build: |s| Ok(Box::new(Sac::new(s, s.seed)?)),
-    load: |s, path| restored(Sac::new(s, 0)?, Some(path), Sac::restore),
-    options: Some(|table| {
-        let cfg: SacConfig = toml::Value::Table(table.clone())
-            .try_into()
-            .map_err(|e| Error::Config(format!("{e}")))?;
-        cfg.validate()?;
-        toml::Table::try_from(&cfg).map_err(|e| Error::Config(format!("{e}")))
-    }),
+    build: |s| Ok(Box::new(make(s, s.seed)?)),
+    load: |s, path| restored(make(s, 0)?, Some(path), Sac::restore),
+    table: "sac",
 };
+
+/// A fresh learner for the setup's env (vector observations only).
+fn make(s: &Setup, seed: u64) -> Result<Sac> {
+    if s.shape.image.is_some() {
+        return Err(Error::Config(
+            "sac learns from vector observations; use observation = \"state\"".into(),
+        ));
+    }
+    Sac::new(s.shape.obs_dim, s.bounds()?, s.td, &s.settings()?, seed)
+}
 
 /// The log std of the actor's Gaussian is clipped to this range (SB3's).
 const LOG_STD: (f32, f32) = (-20.0, 2.0);
 /// Keeps `log(1 - tanh(u)^2)` finite where the tanh saturates (SB3's).
 const SQUASH_EPS: f32 = 1e-6;
 
-/// SAC's own settings, the config's `[sac]` table.
+/// SAC's settings, the config's `[sac]` table.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct SacConfig {
+    /// Adam's learning rate for the actor and for `alpha`.
+    pub actor_lr: f64,
+    /// Adam's learning rate for the critics.
+    pub critic_lr: f64,
+    /// The actor's hidden widths.
+    pub actor_hidden: Vec<usize>,
+    /// Each critic's hidden widths; its input is [obs, action].
+    pub critic_hidden: Vec<usize>,
     /// The temperature `alpha` at the start (SB3: 1.0).
-    #[serde(default = "one")]
     pub ent_coef_init: f64,
     /// Learn `alpha` (true, SB3's `ent_coef = "auto"`); false keeps it at
     /// `ent_coef_init`.
-    #[serde(default = "yes")]
     pub learn_ent_coef: bool,
     /// The entropy `alpha` is tuned towards; absent: `-dim(A)`.
-    #[serde(default, skip_serializing_if = "Option::is_none")]
+    #[serde(skip_serializing_if = "Option::is_none")]
     pub target_entropy: Option<f64>,
 }
 
-fn one() -> f64 {
-    1.0
-}
-
-fn yes() -> bool {
-    true
+impl Default for SacConfig {
+    /// The actor-critics' rates and widths (`agent/presets/sac.toml` has
+    /// SB3's), SB3's temperature.
+    fn default() -> Self {
+        SacConfig {
+            actor_lr: 1e-3,
+            critic_lr: 1e-3,
+            actor_hidden: vec![256, 256],
+            critic_hidden: vec![256, 256],
+            ent_coef_init: 1.0,
+            learn_ent_coef: true,
+            target_entropy: None,
+        }
+    }
 }
 
 impl SacConfig {
-    fn validate(&self) -> Result<()> {
+    pub fn validate(&self) -> Result<()> {
+        let bad = |m: String| Err(Error::Config(m));
+        for (name, lr) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr)] {
+            if !(lr.is_finite() && lr > 0.0) {
+                return bad(format!("{name} must be > 0, got {lr}"));
+            }
+        }
+        for (name, widths) in [
+            ("actor_hidden", &self.actor_hidden),
+            ("critic_hidden", &self.critic_hidden),
+        ] {
+            if widths.is_empty() || widths.contains(&0) {
+                return bad(format!("{name} must list at least one non-zero width"));
+            }
+        }
         if !(self.ent_coef_init > 0.0 && self.ent_coef_init.is_finite()) {
-            return Err(Error::Config(format!(
+            return bad(format!(
                 "ent_coef_init must be > 0, got {}",
                 self.ent_coef_init
-            )));
+            ));
         }
         match self.target_entropy {
-            Some(h) if !h.is_finite() => Err(Error::Config(format!(
-                "target_entropy must be finite, got {h}"
-            ))),
+            Some(h) if !h.is_finite() => bad(format!("target_entropy must be finite, got {h}")),
             _ => Ok(()),
         }
     }
@@ -136,39 +167,26 @@ struct Draw {
 }
 
 impl Sac {
-    /// A fresh learner for the setup's env (vector observations): the actor
-    /// from `seed`, critic `i` from `seed + 1 + i`.
-    pub fn new(s: &Setup, seed: u64) -> Result<Sac> {
-        if s.shape.image.is_some() {
-            return Err(Error::Config(
-                "sac learns from vector observations; use observation = \"state\"".into(),
-            ));
-        }
-        let (td, ac) = (s.td, s.actor_critic);
+    /// A fresh learner: the actor from `seed`, critic `i` from `seed + 1 + i`.
+    pub fn new(
+        obs_dim: usize,
+        bounds: ActionBounds,
+        td: &TdConfig,
+        cfg: &SacConfig,
+        seed: u64,
+    ) -> Result<Sac> {
         td.validate()?;
-        ac.validate()?;
-        let cfg: SacConfig = match s.options {
-            Some(t) => toml::Value::Table(t.clone())
-                .try_into()
-                .map_err(|e| Error::Config(format!("[sac]: {e}")))?,
-            None => SacConfig {
-                ent_coef_init: one(),
-                learn_ent_coef: true,
-                target_entropy: None,
-            },
-        };
         cfg.validate()?;
-        let bounds = s.bounds()?;
         let dim = bounds.dim();
         let spec = NetSpec {
-            obs_dim: s.shape.obs_dim,
+            obs_dim,
             action_dim: dim,
             actor_out: 2 * dim,
             critics: 2,
-            actor_hidden: &ac.actor_hidden,
-            critic_hidden: &ac.critic_hidden,
-            actor_lr: ac.actor_lr,
-            critic_lr: ac.critic_lr,
+            actor_hidden: &cfg.actor_hidden,
+            critic_hidden: &cfg.critic_hidden,
+            actor_lr: cfg.actor_lr,
+            critic_lr: cfg.critic_lr,
             max_grad_norm: td.max_grad_norm,
             shared_encoder: false,
             head_norm: false,
@@ -181,7 +199,7 @@ impl Sac {
             .learn_ent_coef
             .then(|| {
                 let adam = AdamConfig {
-                    lr: ac.actor_lr,
+                    lr: cfg.actor_lr,
                     max_grad_norm: None,
                     ..AdamConfig::default()
                 };
@@ -192,7 +210,7 @@ impl Sac {
             td: td.clone(),
             target: td.target(),
             target_entropy: cfg.target_entropy.unwrap_or(-(dim as f64)),
-            obs_dim: s.shape.obs_dim,
+            obs_dim,
             bounds,
             actor: actor.online,
             actor_adam: actor.adam,

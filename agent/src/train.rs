@@ -881,7 +881,7 @@ fn build_learner(cfg: &TrainConfig, shape: &EnvShape) -> Result<Box<dyn Learner>
             shape.action
         );
     }
-    (family.build)(&cfg.setup(shape, cfg.seed)).context("build the learner")
+    (family.build)(&cfg.setup(shape, cfg.seed)?).context("build the learner")
 }
 
 /// Makes `dst` a copy of `src`, reusing `dst`'s allocation.

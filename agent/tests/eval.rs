@@ -184,7 +184,8 @@ fn lockstep_episodes_return_what_sequential_ones_do() {
         .unwrap()
         .set("pixel_size=36")
         .unwrap();
-    let fresh = |shape: &_| (pixels.learner.family().build)(&pixels.setup(shape, 0)).unwrap();
+    let fresh =
+        |shape: &_| (pixels.learner.family().build)(&pixels.setup(shape, 0).unwrap()).unwrap();
     both_ways(&pixels, fresh, None, urls, 4, 0);
 }
 

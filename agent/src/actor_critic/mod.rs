@@ -18,7 +18,6 @@
 //! target values and the critic inside the actor's loss run in evaluation
 //! mode.
 
-mod bounds;
 mod update;
 
 pub(crate) use update::critic_step;
@@ -28,11 +27,11 @@ use std::path::Path;
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-pub use bounds::ActionBounds;
-
 use crate::checkpoint::{self, Kind, Named, NetKind};
 use crate::host::read;
-use crate::learner::{self, restored, Exploration, Family, Learner, Rows, RunPoint, Setup};
+use crate::learner::{
+    self, restored, ActionBounds, Exploration, Family, Learner, Rows, RunPoint, Setup,
+};
 use crate::net::{ConvNet, Mlp};
 use crate::noise::{Noise, NoiseConfig};
 use crate::policy::{Critic, NetSpec, Nets};
@@ -60,14 +59,15 @@ const fn family(name: &'static str, about: &'static str) -> Family {
         continuous: true,
         build: |s| make(Variant::of(s.learner), s, None),
         load: |s, path| make(Variant::of(s.learner), s, Some(path)),
-        options: None,
+        table: "actor_critic",
     }
 }
 
 /// A fresh learner (`from` None, initialised from `seed`) or one restored
 /// from its checkpoint file.
 fn make(variant: Variant, s: &Setup, from: Option<&Path>) -> Result<Box<dyn Learner>> {
-    let (bounds, dim, td, cfg) = (s.bounds()?, s.shape.obs_dim, s.td, s.actor_critic);
+    let (bounds, dim, td) = (s.bounds()?, s.shape.obs_dim, s.td);
+    let cfg = &s.settings()?;
     let seed = if from.is_some() { 0 } else { s.seed };
     match s.shape.image {
         None => {
@@ -129,9 +129,8 @@ impl Variant {
     }
 }
 
-/// The actor-critics' own settings (the config's `actor_*`, `critic_*`,
-/// noise, TD3 and pixel-head fields); the TD settings are [`TdConfig`].
-/// SAC reads the learning rates and widths too.
+/// The actor-critics' own settings, the config's `[actor_critic]` table
+/// (DDPG's and TD3's); the TD settings are [`TdConfig`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActorCriticConfig {
     /// Adam's learning rate for the actor (`--lr` sets it too).

@@ -1,9 +1,11 @@
 //! The one training config of a run (CleanRL style: every hyperparameter is
-//! a visible field of one flat TOML table). The run's own fields live here;
-//! each module's settings are that module's serde type, laid flat into the
-//! same table (`td`, `dqn`, `actor_critic`) or as a table of its own
-//! (`[per]`, `[backtrack]`). The layering (defaults < preset < file < flags
-//! < `--set`) is `layers.rs`; algorithm names are `algo.rs`.
+//! a visible field of one TOML file). The run's own fields and the TD
+//! settings every learner shares (`td`) sit at the top; each learner
+//! family's settings are its serde type in a table of its own (`[dqn]`,
+//! `[actor_critic]`, `[sac]`), as are the samplers' (`[per]`,
+//! `[backtrack]`). The layering (defaults < preset < file < flags <
+//! `--set`), with the older flat names, is `layers.rs`; algorithm names are
+//! `algo.rs`.
 
 mod algo;
 mod layers;
@@ -18,6 +20,7 @@ use crate::actor_critic::ActorCriticConfig;
 use crate::dqn::DqnConfig;
 use crate::learner::{LearnerKind, Setup};
 use crate::replay::{BacktrackConfig, PerConfig, SamplerKind};
+use crate::sac::SacConfig;
 use crate::td::TdConfig;
 
 /// What the env-server sends as the observation (`CreateInstance.observation.mode`).
@@ -130,20 +133,17 @@ pub struct TrainConfig {
     /// Every learner's TD settings: gamma, loss, target schedule, gradient clip.
     #[serde(flatten)]
     pub td: TdConfig,
-    /// DQN: lr, hidden, double_dqn, the epsilon schedule.
-    #[serde(flatten)]
+    /// `[dqn]`: lr, hidden, double_dqn, the epsilon schedule.
     pub dqn: DqnConfig,
-    /// DDPG / TD3 (and SAC's rates and widths): the `actor_*`, `critic_*`,
-    /// noise, TD3 and pixel-head fields.
-    #[serde(flatten)]
+    /// `[actor_critic]`, DDPG's and TD3's: the `actor_*`, `critic_*`, noise,
+    /// TD3 and pixel-head fields.
     pub actor_critic: ActorCriticConfig,
+    /// `[sac]`: its rates, widths and temperature. Configs written before
+    /// SAC existed have none.
+    #[serde(default)]
+    pub sac: SacConfig,
     pub per: PerConfig,
     pub backtrack: BacktrackConfig,
-    /// The learner families' own tables (`[sac]`), by family name: every
-    /// key the fields above do not take lands here, and `layers.rs` checks
-    /// that it names a family with a table and fills in its defaults.
-    #[serde(flatten)]
-    pub families: toml::Table,
 }
 
 impl Default for TrainConfig {
@@ -182,9 +182,9 @@ impl Default for TrainConfig {
             td: TdConfig::default(),
             dqn: DqnConfig::default(),
             actor_critic: ActorCriticConfig::default(),
+            sac: SacConfig::default(),
             per: PerConfig::default(),
             backtrack: BacktrackConfig::default(),
-            families: toml::Table::new(),
         }
     }
 }
@@ -215,8 +215,8 @@ impl TrainConfig {
         }
     }
 
-    /// This config with `algo`'s learner and sampler (and the learner's
-    /// own table, its defaults filled in), as `algo = NAME` in a layer.
+    /// This config with `algo`'s learner and sampler, as `algo = NAME` in
+    /// a layer.
     pub fn with_algo(&self, algo: Algo) -> Result<TrainConfig> {
         self.merged(&toml::Table::from_iter([(
             "algo".to_string(),
@@ -282,6 +282,7 @@ impl TrainConfig {
         self.td.validate()?;
         self.dqn.validate()?;
         ac.validate()?;
+        self.sac.validate()?;
         self.per.validate()?;
         self.backtrack.validate()?;
         Ok(())
@@ -293,21 +294,20 @@ impl TrainConfig {
         self.train_freq * self.actors as u64
     }
 
-    /// What the learner families build from.
-    pub fn setup<'a>(&'a self, shape: &'a crate::env::EnvShape, seed: u64) -> Setup<'a> {
-        let options = self
-            .families
-            .get(self.learner.name())
-            .and_then(toml::Value::as_table);
-        Setup {
-            options,
-            learner: self.learner.name(),
+    /// What the learner families build from: the learner's own table.
+    pub fn setup<'a>(&'a self, shape: &'a crate::env::EnvShape, seed: u64) -> Result<Setup<'a>> {
+        let family = self.learner.family();
+        let table = match self.to_table()?.remove(family.table) {
+            Some(toml::Value::Table(t)) => t,
+            _ => bail!("the config has no table [{}]", family.table),
+        };
+        Ok(Setup {
+            learner: family.name,
             shape,
             td: &self.td,
-            dqn: &self.dqn,
-            actor_critic: &self.actor_critic,
+            table,
             seed,
-        }
+        })
     }
 
     /// What `CreateInstance.observation` asks the server for. The state mode

@@ -26,11 +26,10 @@ fn set_reaches_nested_and_typed_fields() {
     let c = c.set("backtrack.h_max=20").unwrap();
     assert_eq!(c.backtrack.h_max, Some(20.0));
     let c = c.set("sampler=bt+per").unwrap().set("learner=td3").unwrap();
-    // The learner's own table comes with it, by whichever way it is named.
     let sac = c.with_algo("sac".parse().unwrap()).unwrap();
     assert_eq!(
-        sac.set("sac.ent_coef_init=0.5").unwrap().families["sac"]["ent_coef_init"].as_float(),
-        Some(0.5)
+        sac.set("sac.ent_coef_init=0.5").unwrap().sac.ent_coef_init,
+        0.5
     );
     assert!(c.set("algo=bt-sac").unwrap().set("sac.nope=1").is_err());
     assert_eq!(c.algo().to_string(), "bt-per-td3");
@@ -101,7 +100,7 @@ fn epsilon_schedule() {
 }
 
 fn learner_for(c: &TrainConfig, env: crate::env::EnvShape) -> Box<dyn Learner> {
-    (c.learner.family().build)(&c.setup(&env, 0)).unwrap()
+    (c.learner.family().build)(&c.setup(&env, 0).unwrap()).unwrap()
 }
 
 fn pendulum() -> crate::env::EnvShape {
@@ -164,4 +163,107 @@ fn actor_critic_fields_and_exploration() {
         format!("{err:#}").contains("actor-critic settings"),
         "{err:#}"
     );
+}
+
+/// The config as a learner sees it: the other learners' tables left out.
+fn for_its_learner(c: &TrainConfig) -> toml::Table {
+    let mut table = c.to_table().unwrap();
+    for family in crate::FAMILIES {
+        if family.table != c.learner.family().table {
+            table.remove(family.table);
+        }
+    }
+    table
+}
+
+/// A `config.toml` of 8ef107e and the run's flags.
+struct Written {
+    text: &'static str,
+    env: &'static str,
+    algo: &'static str,
+    preset: Option<&'static str>,
+    sets: &'static [&'static str],
+}
+
+/// Run configs written with the learners' settings flat at the top (and
+/// `--set` with those flat names) read into the learner tables: each file
+/// is the config its flags give today
+/// (`tests/fixtures/configs-8ef107e/README.md`).
+#[test]
+fn flat_configs_of_8ef107e_load_into_the_learner_tables() {
+    use crate::presets::{defaults_for, find};
+    let quiet = [
+        "learning_starts=0",
+        "eval_interval=0",
+        "checkpoint_interval=0",
+        "eval_episodes=1",
+    ];
+    let cases = [
+        Written {
+            text: include_str!("../../tests/fixtures/configs-8ef107e/bt-dqn.toml"),
+            env: "CartPole-v1",
+            algo: "bt-dqn",
+            preset: None,
+            // `--lr 5e-4` is the first three.
+            sets: &[
+                "lr=5e-4",
+                "actor_lr=5e-4",
+                "critic_lr=5e-4",
+                "hidden=[32]",
+                "double_dqn=true",
+            ],
+        },
+        Written {
+            text: include_str!("../../tests/fixtures/configs-8ef107e/per-td3.toml"),
+            env: "Pendulum-v1",
+            algo: "per-td3",
+            preset: None,
+            sets: &["actor_hidden=[8,8]", "critic_lr=2e-3", "policy_delay=3"],
+        },
+        Written {
+            text: include_str!("../../tests/fixtures/configs-8ef107e/bt-ddpg.toml"),
+            env: "Pendulum-v1",
+            algo: "bt-ddpg",
+            preset: None,
+            sets: &["noise=ou", "noise_sigma=0.3"],
+        },
+        Written {
+            text: include_str!("../../tests/fixtures/configs-8ef107e/sac.toml"),
+            env: "Pendulum-v1",
+            algo: "sac",
+            preset: Some("sac"),
+            sets: &["sac.ent_coef_init=0.5", "critic_hidden=[64]"],
+        },
+    ];
+    for Written {
+        text,
+        env,
+        algo,
+        preset,
+        sets,
+    } in &cases
+    {
+        let old = TrainConfig::from_toml(text).unwrap();
+        let mut want = defaults_for(env).unwrap();
+        if let Some(p) = *preset {
+            want = want.merged(&find(p).unwrap().table()).unwrap();
+        }
+        want = want.with_algo(algo.parse().unwrap()).unwrap();
+        want.total_steps = 1;
+        for s in sets.iter().chain(&quiet) {
+            want = want.set(s).unwrap();
+        }
+        assert_eq!(for_its_learner(&old), for_its_learner(&want), "{algo}");
+        let text = old.to_toml().unwrap();
+        assert_eq!(TrainConfig::from_toml(&text).unwrap(), old, "{algo}");
+        let top = text.split("\n[").next().unwrap();
+        assert!(!top.contains("lr = "), "{algo}: {text}");
+    }
+    let sac = TrainConfig::from_toml(cases[3].text).unwrap().sac;
+    assert_eq!(
+        (sac.actor_lr, sac.critic_hidden, sac.ent_coef_init),
+        (3e-4, vec![64], 0.5)
+    );
+    let dqn = TrainConfig::from_toml(cases[0].text).unwrap().dqn;
+    assert_eq!((dqn.lr, dqn.hidden, dqn.double_dqn), (5e-4, vec![32], true));
 }

@@ -12,15 +12,17 @@
 //! method of an enum. Each family is still generic over its nets
 //! (`Dqn<Mlp>`, `Dqn<ConvNet>`), so the update itself is monomorphic.
 
+mod bounds;
 pub mod registry;
 
 use std::path::Path;
 
 use rand::Rng;
+use serde::de::DeserializeOwned;
 
-use crate::actor_critic::{ActionBounds, ActorCriticConfig};
+pub use bounds::ActionBounds;
+
 use crate::checkpoint::Named;
-use crate::dqn::DqnConfig;
 use crate::env::{ActionSpace, EnvShape};
 use crate::replay::{ActionSpec, Actions, Batch};
 use crate::td::{TdConfig, UpdateStats};
@@ -118,23 +120,28 @@ pub enum Exploration {
     Policy,
 }
 
-/// What a family's `build` and `load` get: the env's shape and the
-/// config's learner sections.
+/// What a family's `build` and `load` get: the env's shape, the TD
+/// settings and the family's own table of the config.
 pub struct Setup<'a> {
     /// The family's registry name.
     pub learner: &'static str,
     pub shape: &'a EnvShape,
     pub td: &'a TdConfig,
-    pub dqn: &'a DqnConfig,
-    pub actor_critic: &'a ActorCriticConfig,
-    /// The family's own table, its defaults filled in (`None` for a family
-    /// without one).
-    pub options: Option<&'a toml::Table>,
+    /// The config's `[TABLE]` of the family ([`Family::table`]), every
+    /// default filled in; the family reads it as its own type.
+    pub table: toml::Table,
     /// Initialisation seed.
     pub seed: u64,
 }
 
 impl Setup<'_> {
+    /// The family's table as its settings type.
+    pub fn settings<T: DeserializeOwned>(&self) -> Result<T> {
+        toml::Value::Table(self.table.clone())
+            .try_into()
+            .map_err(|e| Error::Config(format!("[{}]: {e}", self.learner)))
+    }
+
     /// The env's action box; an error for a discrete env.
     pub fn bounds(&self) -> Result<ActionBounds> {
         match &self.shape.action {

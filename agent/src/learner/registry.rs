@@ -1,8 +1,8 @@
 //! What a learner family is, and the config's name for one. A family is
-//! its own file (its update, checkpoint and any settings of its own, the
-//! config's `[NAME]` table) plus one line in the crate's [`FAMILIES`] list;
-//! the algorithm names (`config::algo`), the checkpoint's file name, the
-//! config's family tables and the CLI's help all read that list.
+//! its own file (its update, checkpoint and settings, the config's
+//! `[TABLE]`) plus one line in the crate's [`FAMILIES`] list; the algorithm
+//! names (`config::algo`), the checkpoint's file name and the CLI's help
+//! read that list.
 
 use std::fmt;
 use std::path::Path;
@@ -26,10 +26,9 @@ pub struct Family {
     pub build: fn(&Setup) -> Result<Box<dyn Learner>>,
     /// A learner restored from its checkpoint file.
     pub load: fn(&Setup, &Path) -> Result<Box<dyn Learner>>,
-    /// The family's own settings, the config's `[NAME]` table: the table
-    /// with every default filled in, or an error for a wrong or unknown
-    /// key. `None`: the family has no table of its own.
-    pub options: Option<fn(&toml::Table) -> Result<toml::Table>>,
+    /// The config's table of the family's settings (`[dqn]`; DDPG and TD3
+    /// share `[actor_critic]`).
+    pub table: &'static str,
 }
 
 /// A config's `learner`: one of [`FAMILIES`], by name.

@@ -6,39 +6,25 @@ use rand_pcg::Pcg64;
 
 use super::*;
 use crate::actor_critic::ActorCriticConfig;
-use crate::dqn::DqnConfig;
-use crate::env::{ActionSpace, EnvShape};
 
 const OBS: usize = 3;
 
-fn shape() -> EnvShape {
-    EnvShape {
-        obs_dim: OBS,
-        image: None,
-        action: ActionSpace::Box {
-            low: vec![-2.0, 0.0],
-            high: vec![2.0, 1.0],
-        },
-    }
+fn bounds() -> ActionBounds {
+    ActionBounds::new(vec![-2.0, 0.0], vec![2.0, 1.0]).unwrap()
 }
 
-fn sac(options: Option<&toml::Table>, seed: u64) -> Sac {
-    let (shape, td, dqn) = (shape(), TdConfig::default(), DqnConfig::default());
-    let ac = ActorCriticConfig {
+/// Narrow nets; `cfg` changes the rest.
+fn sac_with(cfg: SacConfig, seed: u64) -> Sac {
+    let cfg = SacConfig {
         actor_hidden: vec![16],
         critic_hidden: vec![16],
-        ..ActorCriticConfig::default()
+        ..cfg
     };
-    let s = Setup {
-        learner: "sac",
-        shape: &shape,
-        td: &td,
-        dqn: &dqn,
-        actor_critic: &ac,
-        options,
-        seed,
-    };
-    Sac::new(&s, seed).unwrap()
+    Sac::new(OBS, bounds(), &TdConfig::default(), &cfg, seed).unwrap()
+}
+
+fn sac(seed: u64) -> Sac {
+    sac_with(SacConfig::default(), seed)
 }
 
 fn batch(rows: usize, seed: u64) -> Batch {
@@ -65,7 +51,7 @@ fn batch(rows: usize, seed: u64) -> Batch {
 /// from the mean, the log std and `u` alone.
 #[test]
 fn log_prob_is_the_squashed_gaussian_density() {
-    let s = sac(None, 1);
+    let s = sac(1);
     let b = batch(5, 2);
     let out = s
         .actor
@@ -92,14 +78,16 @@ fn log_prob_is_the_squashed_gaussian_density() {
 #[test]
 fn alpha_is_learned_unless_fixed() {
     let mut rng = Pcg64::seed_from_u64(4);
-    let mut learned = sac(None, 5);
+    let mut learned = sac(5);
     assert!((learned.alpha().unwrap() - 1.0).abs() < 1e-6);
     learned.update(&batch(16, 6), &mut rng).unwrap();
     assert_ne!(learned.alpha().unwrap(), 1.0);
-    let fixed: toml::Table = "ent_coef_init = 0.2\nlearn_ent_coef = false"
-        .parse()
-        .unwrap();
-    let mut fixed = sac(Some(&fixed), 5);
+    let fixed = SacConfig {
+        ent_coef_init: 0.2,
+        learn_ent_coef: false,
+        ..SacConfig::default()
+    };
+    let mut fixed = sac_with(fixed, 5);
     for k in 0..3 {
         fixed.update(&batch(16, 7 + k), &mut rng).unwrap();
     }
@@ -109,7 +97,7 @@ fn alpha_is_learned_unless_fixed() {
 
 #[test]
 fn actions_stay_in_the_box() {
-    let mut s = sac(None, 8);
+    let mut s = sac(8);
     let mut rng = Pcg64::seed_from_u64(9);
     let b = batch(32, 10);
     let rows = Rows {
@@ -136,7 +124,7 @@ fn actions_stay_in_the_box() {
 /// same draws, bit for bit (actor, both critics, targets, alpha, Adams).
 #[test]
 fn checkpoint_round_trip_is_bit_identical() {
-    let mut a = sac(None, 11);
+    let mut a = sac(11);
     let mut rng = Pcg64::seed_from_u64(12);
     for k in 0..4 {
         a.update(&batch(16, 20 + k), &mut rng).unwrap();
@@ -144,7 +132,7 @@ fn checkpoint_round_trip_is_bit_identical() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("sac.safetensors");
     a.save(&path).unwrap();
-    let mut b = sac(None, 99).restore(&path).unwrap();
+    let mut b = sac(99).restore(&path).unwrap();
     assert_eq!(b.updates(), 4);
     let probe = batch(8, 40);
     let rows = Rows {
@@ -165,7 +153,7 @@ fn checkpoint_round_trip_is_bit_identical() {
     crate::actor_critic::ActorCritic::new(
         crate::actor_critic::Variant::Td3,
         OBS,
-        ActionBounds::new(vec![-2.0, 0.0], vec![2.0, 1.0]).unwrap(),
+        bounds(),
         &TdConfig::default(),
         &ac,
         0,
@@ -173,16 +161,16 @@ fn checkpoint_round_trip_is_bit_identical() {
     .unwrap()
     .save(&other)
     .unwrap();
-    let err = sac(None, 0).restore(&other).err().expect("a TD3 file");
+    let err = sac(0).restore(&other).err().expect("a TD3 file");
     assert!(err.to_string().contains("td3"), "{err}");
 }
 
 #[test]
-fn options_fill_their_defaults_and_refuse_unknown_keys() {
-    let resolve = SAC.options.unwrap();
-    let t = resolve(&toml::Table::new()).unwrap();
-    assert_eq!(t["ent_coef_init"].as_float(), Some(1.0));
-    assert_eq!(t["learn_ent_coef"].as_bool(), Some(true));
-    assert!(resolve(&"nope = 1".parse().unwrap()).is_err());
-    assert!(resolve(&"ent_coef_init = 0.0".parse().unwrap()).is_err());
+fn settings_fill_their_defaults_and_refuse_unknown_keys() {
+    let read = |text: &str| toml::from_str::<SacConfig>(text);
+    assert_eq!(read("").unwrap(), SacConfig::default());
+    assert_eq!(read("ent_coef_init = 0.5").unwrap().ent_coef_init, 0.5);
+    assert!(read("nope = 1").is_err());
+    let zero = read("ent_coef_init = 0.0").unwrap();
+    assert!(zero.validate().is_err());
 }
