@@ -14,8 +14,8 @@
 
 mod common;
 
-use agent::adam::{Adam, AdamConfig};
-use agent::net::{images, ConvKernel, ConvNet, ImageShape, Mode};
+use agent::nets::adam::{Adam, AdamConfig};
+use agent::nets::{images, ConvKernel, ConvNet, ImageShape, Mode};
 use candle_core::{Device, Tensor};
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;

@@ -11,9 +11,9 @@ mod common;
 
 use std::time::Instant;
 
-use agent::dqn::{Dqn, DqnConfig};
+use agent::algo::dqn::{Dqn, DqnConfig};
+use agent::algo::td::TdConfig;
 use agent::replay::{ActionSpec, Actions, Batch};
-use agent::td::TdConfig;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 

@@ -11,11 +11,11 @@
 
 mod common;
 
-use agent::actor_critic::{ActorCritic, Variant};
-use agent::learner::ActionBounds;
-use agent::net::ImageShape;
-use agent::presets;
+use agent::algo::actor_critic::{ActorCritic, Variant};
+use agent::algo::learner::ActionBounds;
+use agent::nets::ImageShape;
 use agent::replay::{ActionSpec, Actions, Batch, ObsLayout};
+use agent::run::presets;
 use rand::{RngExt, SeedableRng};
 use rand_pcg::Pcg64;
 

@@ -16,9 +16,9 @@
 use std::collections::HashMap;
 use std::path::PathBuf;
 
-use agent::dqn::{Dqn, DqnConfig};
+use agent::algo::dqn::{Dqn, DqnConfig};
+use agent::algo::td::{Loss, TargetKind, TdConfig};
 use agent::replay::{ActionSpec, Actions, Batch};
-use agent::td::{Loss, TargetKind, TdConfig};
 use candle_core::{DType, Device, Tensor};
 use clap::Parser;
 

@@ -10,8 +10,9 @@ use std::process::ExitCode;
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 
-use agent::config::{Algo, Overlap, TrainConfig};
-use agent::{env, eval, presets, progress, run_dir::RunDir, train};
+use agent::env;
+use agent::run::config::{Algo, Overlap, TrainConfig};
+use agent::run::{eval, presets, progress, run_dir::RunDir, train};
 
 #[global_allocator]
 static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
@@ -130,7 +131,7 @@ struct TrainCli {
     /// through the conv nets (DQN: Table II; DDPG / TD3: Table VI); frame
     /// options: --set pixel_size=84, grayscale=true, frame_stack=4.
     #[arg(long, value_enum)]
-    observation: Option<agent::config::ObservationKind>,
+    observation: Option<agent::run::config::ObservationKind>,
     /// Set any config field: key=value, dotted for nested tables
     /// (backtrack.rho=0.1, hidden=[64,64], target_update=hard, max_grad_norm=none,
     /// noise=ou, noise_sigma=0.2, policy_delay=2, critic_hidden=[400,300],
@@ -463,7 +464,7 @@ fn print_presets() {
         println!("{}", presets::env_defaults(env));
     }
     println!("# Learners (--algo [bt-][per-]LEARNER; the sampler is the prefix):\n");
-    for family in agent::FAMILIES {
+    for family in agent::algo::FAMILIES {
         println!("#   {:<6} {}", family.name, family.about);
     }
     println!("\n# Generic defaults (every field of the config):\n");

@@ -6,7 +6,7 @@ mod common;
 
 use std::path::Path;
 
-use agent::config::{Algo, TrainConfig};
+use agent::run::config::{Algo, TrainConfig};
 use common::{agent, run_ok, sets};
 use serde_json::Value;
 

@@ -10,7 +10,7 @@ use std::path::Path;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use agent::config::TrainConfig;
+use agent::run::config::TrainConfig;
 use common::*;
 use serde_json::Value;
 
@@ -762,7 +762,10 @@ const PIXELS_SETS: &[&str] = &[
 fn check_pixel_run(run: &Path, stderr: &[u8], learner_file: &str) {
     let config =
         TrainConfig::from_toml(&std::fs::read_to_string(run.join("config.toml")).unwrap()).unwrap();
-    assert_eq!(config.observation, agent::config::ObservationKind::Both);
+    assert_eq!(
+        config.observation,
+        agent::run::config::ObservationKind::Both
+    );
     assert_eq!((config.pixel_size, config.frame_stack), (42, 1));
     let lines = metrics(run);
     for kind in ["episode", "interval", "eval"] {

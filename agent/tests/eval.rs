@@ -7,12 +7,12 @@ mod common;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use agent::config::TrainConfig;
+use agent::algo::learner::{Learner, Rows};
 use agent::env::{rows, ActionSpace};
-use agent::learner::{Learner, Rows};
-use agent::obs_norm::ObsNorm;
 use agent::replay::Action;
-use agent::run_dir::Checkpoint;
+use agent::run::config::TrainConfig;
+use agent::run::obs_norm::ObsNorm;
+use agent::run::run_dir::Checkpoint;
 use common::{agent, run_ok, temp_dir};
 use protocol::local::LocalServer;
 use protocol::{Client, CreateInstance, DType, Reset, Tensor, Value};
@@ -121,7 +121,7 @@ fn both_ways(
         let create = |c: Client| {
             let (kwargs, observation) = (kwargs.clone(), observation.clone());
             async move {
-                agent::eval::create(&[c], &cfg.env_id, &kwargs, &observation, episodes, seed)
+                agent::run::eval::create(&[c], &cfg.env_id, &kwargs, &observation, episodes, seed)
                     .await
                     .unwrap()
             }
@@ -129,8 +129,9 @@ fn both_ways(
         let env = create(client.clone()).await;
         assert_eq!(env.actors, episodes, "one copy per episode");
         let learner = learner(&env.shape);
-        let play =
-            |env| agent::eval::greedy_episodes(env, learner.as_ref(), norm, episodes, seed, None);
+        let play = |env| {
+            agent::run::eval::greedy_episodes(env, learner.as_ref(), norm, episodes, seed, None)
+        };
         let lockstep = play(&env).await.unwrap().returns();
         env.close().await;
         let rounds_env = create(chunked).await;

@@ -4,7 +4,7 @@
 
 use std::time::Instant;
 
-use agent::net::ImageShape;
+use agent::nets::ImageShape;
 
 /// A `side` x `side` RGB frame.
 pub const fn rgb(side: usize) -> ImageShape {

@@ -4,7 +4,7 @@
 use anyhow::{bail, ensure, Result};
 use protocol::{DType, ObservationConfig, ObservationMode, Tensor, Value};
 
-use crate::net::conv::ImageShape;
+use crate::nets::conv::ImageShape;
 
 /// Observations of some rows, row-major: f32 vectors and, when the env
 /// sends an image, its uint8 bytes (HWC, frame stack in the channels).

@@ -4,7 +4,7 @@
 use anyhow::{bail, ensure, Result};
 use protocol::{Tensor, Value};
 
-use crate::net::conv::ImageShape;
+use crate::nets::conv::ImageShape;
 use crate::replay::{ActionSpec, Actions, ObsLayout};
 
 /// What the learner needs to know of an env: flat observation width, the

@@ -176,7 +176,7 @@ impl VecEnv {
         fresh_seed: u64,
     ) -> Result<VecStep> {
         let mut out = VecStep::default();
-        let http = crate::timing::span(crate::timing::Part::EnvHttp);
+        let http = crate::run::timing::span(crate::run::timing::Part::EnvHttp);
         let results = self.send(actions).await?;
         drop(http);
         for (s, result) in results.into_iter().enumerate() {

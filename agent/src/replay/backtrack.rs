@@ -43,7 +43,7 @@ use super::{
     check_lengths, ActionSpec, Batch, EndKind, ObsLayout, Progress, Replay, ReplayError,
     SamplerKind, TdPriority, Transition,
 };
-use crate::array_file::ArrayFile;
+use crate::replay::array_file::ArrayFile;
 
 /// Where a stored transition stands in its episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

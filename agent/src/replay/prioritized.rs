@@ -15,7 +15,7 @@ use super::{
     check_lengths, ActionSpec, Batch, ObsLayout, Progress, Replay, ReplayError, SamplerKind,
     Transition,
 };
-use crate::array_file::{Array, ArrayFile};
+use crate::replay::array_file::{Array, ArrayFile};
 
 /// How a TD error becomes a sampling priority: `q = (|delta| + epsilon)^alpha`.
 /// Shared by PER and the BT + PER variant.

@@ -2,7 +2,7 @@
 //! rows, its write position and each actor's running episode, and the
 //! sampler's state (PER's priorities and largest priority; backtrack's
 //! groups, distances and, with PER, their priorities), as one safetensors
-//! file of plain arrays ([`crate::array_file`]). A restored buffer samples
+//! file of plain arrays ([`crate::replay::array_file`]). A restored buffer samples
 //! exactly the batches the saved one would have, given the same RNG.
 
 use std::path::Path;
@@ -10,7 +10,7 @@ use std::path::Path;
 use serde::{Deserialize, Serialize};
 
 use super::Replay;
-use crate::array_file::{self, Array, ArrayFile};
+use crate::replay::array_file::{self, Array, ArrayFile};
 use crate::{Error, Result};
 
 /// The buffer's file in a checkpoint directory.

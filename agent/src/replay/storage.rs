@@ -13,7 +13,7 @@ use std::collections::VecDeque;
 use super::frames::Frames;
 use super::snapshot::{Meta, Shape, Snapshot};
 use super::{ActionSpec, Actions, Batch, ObsLayout, ReplayError, SamplerKind, Transition};
-use crate::array_file::{Array, ArrayFile};
+use crate::replay::array_file::{Array, ArrayFile};
 use crate::Result;
 
 /// How an episode ended. Termination wins when both flags are set: the

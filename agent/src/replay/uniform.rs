@@ -8,7 +8,7 @@ use super::{
     check_lengths, ActionSpec, Batch, ObsLayout, Progress, Replay, ReplayError, SamplerKind,
     Transition,
 };
-use crate::array_file::ArrayFile;
+use crate::replay::array_file::ArrayFile;
 
 #[derive(Debug)]
 pub struct UniformReplay {

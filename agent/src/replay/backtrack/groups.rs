@@ -7,7 +7,7 @@
 //! PER mode each group also keeps a sum tree over its members' priorities
 //! (indexed by position), making those operations O(log n).
 
-use crate::array_file::{Array, ArrayFile};
+use crate::replay::array_file::{Array, ArrayFile};
 use crate::replay::sum_tree::SumTree;
 use crate::replay::EndKind;
 use crate::Result;
