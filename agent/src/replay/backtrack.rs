@@ -313,10 +313,7 @@ impl Replay for BacktrackReplay {
         self.storage.restore(file, meta)?;
         self.groups.restore(file, self.storage.len())?;
         if self.per.is_some() {
-            self.max_raw = meta
-                .max_raw_bits
-                .map(f64::from_bits)
-                .ok_or_else(|| file.corrupt("no largest TD priority"))?;
+            self.max_raw = meta.max_raw(file, "TD")?;
         }
         Ok(())
     }

@@ -208,10 +208,7 @@ impl Replay for PrioritizedReplay {
         self.tree = SumTree::from_leaves(&leaves)
             .filter(|t| t.capacity() == self.storage.capacity())
             .ok_or_else(|| file.corrupt("the PER priorities do not fit the buffer"))?;
-        self.max_raw = meta
-            .max_raw_bits
-            .map(f64::from_bits)
-            .ok_or_else(|| file.corrupt("no largest PER priority"))?;
+        self.max_raw = meta.max_raw(file, "PER")?;
         Ok(())
     }
 

@@ -45,6 +45,16 @@ pub struct Meta {
     pub max_raw_bits: Option<u64>,
 }
 
+impl Meta {
+    /// The largest raw TD priority of a PER buffer's file (`what` names it
+    /// in the error where the file has none).
+    pub fn max_raw(&self, file: &ArrayFile, what: &str) -> Result<f64> {
+        self.max_raw_bits
+            .map(f64::from_bits)
+            .ok_or_else(|| file.corrupt(&format!("no largest {what} priority")))
+    }
+}
+
 /// A buffer's whole state, borrowed from it.
 pub struct Snapshot<'a> {
     pub meta: Meta,

@@ -34,7 +34,7 @@ use crate::algo::noise::{Noise, NoiseConfig};
 use crate::algo::td::{check_columns, TargetUpdate, TdConfig, UpdateStats};
 use crate::nets::checkpoint::{self, Kind, Named, NetKind};
 use crate::nets::host::read;
-use crate::nets::policy::{Critic, NetSpec, Nets};
+use crate::nets::policy::{check_rates_and_widths, Critic, NetSpec, Nets};
 use crate::nets::target_net::TargetNet;
 use crate::nets::{ConvNet, Mlp};
 use crate::replay::{ActionSpec, Actions, Batch};
@@ -187,19 +187,8 @@ impl Default for ActorCriticConfig {
 impl ActorCriticConfig {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config(m));
-        for (name, lr) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr)] {
-            if !(lr.is_finite() && lr > 0.0) {
-                return bad(format!("{name} must be > 0, got {lr}"));
-            }
-        }
-        for (name, widths) in [
-            ("actor_hidden", &self.actor_hidden),
-            ("critic_hidden", &self.critic_hidden),
-        ] {
-            if widths.is_empty() || widths.contains(&0) {
-                return bad(format!("{name} must list at least one non-zero width"));
-            }
-        }
+        let (actor, critic) = (&self.actor_hidden, &self.critic_hidden);
+        check_rates_and_widths(self.actor_lr, self.critic_lr, actor, critic)?;
         if self.policy_delay == 0 {
             return bad("policy_delay must be at least 1".into());
         }

@@ -32,7 +32,7 @@ use crate::algo::td::{self, check_columns, TargetUpdate, TdConfig, UpdateStats};
 use crate::nets::adam::{Adam, AdamConfig};
 use crate::nets::checkpoint::{self, Kind, Named, NetKind};
 use crate::nets::host::read;
-use crate::nets::policy::{Critic, NetSpec, Nets};
+use crate::nets::policy::{check_rates_and_widths, Critic, NetSpec, Nets};
 use crate::nets::target_net::{name_adam, name_net, Net, TargetNet};
 use crate::nets::Mlp;
 use crate::replay::{ActionSpec, Actions, Batch};
@@ -104,19 +104,8 @@ impl Default for SacConfig {
 impl SacConfig {
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::Config(m));
-        for (name, lr) in [("actor_lr", self.actor_lr), ("critic_lr", self.critic_lr)] {
-            if !(lr.is_finite() && lr > 0.0) {
-                return bad(format!("{name} must be > 0, got {lr}"));
-            }
-        }
-        for (name, widths) in [
-            ("actor_hidden", &self.actor_hidden),
-            ("critic_hidden", &self.critic_hidden),
-        ] {
-            if widths.is_empty() || widths.contains(&0) {
-                return bad(format!("{name} must list at least one non-zero width"));
-            }
-        }
+        let (actor, critic) = (&self.actor_hidden, &self.critic_hidden);
+        check_rates_and_widths(self.actor_lr, self.critic_lr, actor, critic)?;
         if !(self.ent_coef_init > 0.0 && self.ent_coef_init.is_finite()) {
             return bad(format!(
                 "ent_coef_init must be > 0, got {}",

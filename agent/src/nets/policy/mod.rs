@@ -9,7 +9,33 @@ pub use critic::Critic;
 
 use crate::nets::target_net::{layer_sizes, TargetNet};
 use crate::nets::{ConvNet, FirstHidden, HeadShape, ImageShape, Mlp, Output, TABLE_VII};
-use crate::Result;
+use crate::{Error, Result};
+
+/// Checks an actor-critic config's rates (> 0) and hidden widths (at least
+/// one, none zero), by the config's names for them.
+pub fn check_rates_and_widths(
+    actor_lr: f64,
+    critic_lr: f64,
+    actor_hidden: &[usize],
+    critic_hidden: &[usize],
+) -> Result<()> {
+    for (name, lr) in [("actor_lr", actor_lr), ("critic_lr", critic_lr)] {
+        if !(lr.is_finite() && lr > 0.0) {
+            return Err(Error::Config(format!("{name} must be > 0, got {lr}")));
+        }
+    }
+    for (name, widths) in [
+        ("actor_hidden", actor_hidden),
+        ("critic_hidden", critic_hidden),
+    ] {
+        if widths.is_empty() || widths.contains(&0) {
+            return Err(Error::Config(format!(
+                "{name} must list at least one non-zero width"
+            )));
+        }
+    }
+    Ok(())
+}
 
 /// What the nets of an actor-critic are: sizes, optimizers, seeds.
 #[derive(Debug, Clone)]
