@@ -1,10 +1,11 @@
 //! What every learner's TD step shares: its config (discount, loss, target
 //! schedule, gradient clip), the bootstrapped targets, the per-sample loss
-//! and its IS-weighted mean over a batch, and the target network schedule.
+//! and its IS-weighted mean over a batch, and the target network schedule
+//! it sets ([`TargetUpdate`], which the nets follow).
 
-use candle_core::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
+use crate::nets::target_net::TargetUpdate;
 use crate::replay::Batch;
 use crate::{Error, Result};
 
@@ -68,17 +69,6 @@ pub fn weighted(loss_fn: Loss, weights: &[f32], y: &[f32], q: &[f32]) -> Weighte
         td_errors,
         dq,
     }
-}
-
-/// `rows` row-major observations of `obs_dim` values as a `[rows, obs_dim]` tensor.
-pub fn obs_tensor(obs: &[f32], rows: usize, obs_dim: usize) -> Result<Tensor> {
-    if rows == 0 || obs.len() != rows * obs_dim {
-        return Err(Error::Shape(format!(
-            "{} observation values for {rows} rows of {obs_dim}",
-            obs.len()
-        )));
-    }
-    Ok(Tensor::from_slice(obs, (rows, obs_dim), &Device::Cpu)?)
 }
 
 /// Checks that a batch has rows of the learner's observation width and that
@@ -212,28 +202,6 @@ pub enum TargetKind {
     Soft,
     /// Copy every `target_every` updates.
     Hard,
-}
-
-/// How a target network follows its online one.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum TargetUpdate {
-    /// `theta_target <- eta theta + (1 - eta) theta_target` every `every` updates
-    /// (Algorithm 1, lines 13-14: `every` is its `value_update_interval`).
-    Soft { eta: f64, every: u64 },
-    /// Copy every `every` updates.
-    Hard { every: u64 },
-}
-
-impl TargetUpdate {
-    /// The blend rate to apply after the `count`-th update (1 = copy), or
-    /// `None` when this update is not on the schedule.
-    pub fn due(&self, count: u64) -> Option<f32> {
-        match *self {
-            TargetUpdate::Soft { eta, every } if count.is_multiple_of(every) => Some(eta as f32),
-            TargetUpdate::Hard { every } if count.is_multiple_of(every) => Some(1.0),
-            _ => None,
-        }
-    }
 }
 
 #[cfg(test)]

@@ -1,15 +1,47 @@
 //! A trained network with its target copy and its optimizer: DQN's Q net
 //! (an MLP, or Table II's conv net on pixels), DDPG's and TD3's actor and
-//! critics.
+//! critics; and how the target follows (`TargetUpdate`).
 
-use candle_core::{Tensor, Var};
+use candle_core::{Device, Tensor, Var};
 
-use crate::algo::td::TargetUpdate;
 use crate::nets::adam::{Adam, AdamConfig};
 use crate::nets::checkpoint::Named;
 use crate::nets::conv::{self, ConvNet};
 use crate::nets::{Mlp, Mode};
-use crate::Result;
+use crate::{Error, Result};
+
+/// How a target network follows its online one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TargetUpdate {
+    /// `theta_target <- eta theta + (1 - eta) theta_target` every `every` updates
+    /// (Algorithm 1, lines 13-14: `every` is its `value_update_interval`).
+    Soft { eta: f64, every: u64 },
+    /// Copy every `every` updates.
+    Hard { every: u64 },
+}
+
+impl TargetUpdate {
+    /// The blend rate to apply after the `count`-th update (1 = copy), or
+    /// `None` when this update is not on the schedule.
+    pub fn due(&self, count: u64) -> Option<f32> {
+        match *self {
+            TargetUpdate::Soft { eta, every } if count.is_multiple_of(every) => Some(eta as f32),
+            TargetUpdate::Hard { every } if count.is_multiple_of(every) => Some(1.0),
+            _ => None,
+        }
+    }
+}
+
+/// `rows` row-major observations of `obs_dim` values as a `[rows, obs_dim]` tensor.
+pub fn obs_tensor(obs: &[f32], rows: usize, obs_dim: usize) -> Result<Tensor> {
+    if rows == 0 || obs.len() != rows * obs_dim {
+        return Err(Error::Shape(format!(
+            "{} observation values for {rows} rows of {obs_dim}",
+            obs.len()
+        )));
+    }
+    Ok(Tensor::from_slice(obs, (rows, obs_dim), &Device::Cpu)?)
+}
 
 /// `[input, hidden..., output]`.
 pub fn layer_sizes(input: usize, hidden: &[usize], output: usize) -> Vec<usize> {
@@ -56,7 +88,7 @@ impl Net for Mlp {
     type Input = Tensor;
 
     fn input(&self, vector: &[f32], _pixels: &[u8], rows: usize) -> Result<Tensor> {
-        crate::algo::td::obs_tensor(vector, rows, self.in_dim())
+        obs_tensor(vector, rows, self.in_dim())
     }
 
     fn forward_t(&self, x: &Tensor) -> Result<Tensor> {
@@ -111,7 +143,7 @@ impl Net for ConvNet {
     fn input(&self, vector: &[f32], pixels: &[u8], rows: usize) -> Result<ConvInput> {
         let extra = match self.extra_dim() {
             0 => None,
-            d => Some(crate::algo::td::obs_tensor(vector, rows, d)?),
+            d => Some(obs_tensor(vector, rows, d)?),
         };
         let images = conv::images(pixels, rows, self.conv().input())?;
         let features = if self.borrows_encoder() {

@@ -31,11 +31,11 @@ use crate::algo::learner::{
     self, restored, ActionBounds, Exploration, Family, Learner, Rows, RunPoint, Setup,
 };
 use crate::algo::noise::{Noise, NoiseConfig};
-use crate::algo::td::{check_columns, TargetUpdate, TdConfig, UpdateStats};
+use crate::algo::td::{check_columns, TdConfig, UpdateStats};
 use crate::nets::checkpoint::{self, Kind, Named, NetKind};
 use crate::nets::host::read;
 use crate::nets::policy::{check_rates_and_widths, Critic, NetSpec, Nets};
-use crate::nets::target_net::TargetNet;
+use crate::nets::target_net::{TargetNet, TargetUpdate};
 use crate::nets::{ConvNet, Mlp};
 use crate::replay::{ActionSpec, Actions, Batch};
 use crate::{Error, Result};

@@ -23,11 +23,11 @@ use serde::{Deserialize, Serialize};
 
 use crate::algo::learner::{self, restored, Exploration, Family, Learner, Rows, RunPoint, Setup};
 use crate::algo::schedule::linear;
-use crate::algo::td::{self, check_columns, TargetUpdate, TdConfig, UpdateStats};
+use crate::algo::td::{self, check_columns, TdConfig, UpdateStats};
 use crate::nets::adam::Adam;
 use crate::nets::checkpoint::{self, Kind, Named, NetKind};
 use crate::nets::host::read_into;
-use crate::nets::target_net::{Net, TargetNet};
+use crate::nets::target_net::{Net, TargetNet, TargetUpdate};
 use crate::nets::{ConvNet, ImageShape, Mlp};
 use crate::replay::{ActionSpec, Actions, Batch};
 use crate::{Error, Result};

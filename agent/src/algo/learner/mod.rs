@@ -1,7 +1,7 @@
 //! The seam between the training loop and the learners: a [`Learner`] acts
 //! (greedy or exploring), updates on a batch, and saves itself; the loop
 //! never knows which family it drives. The families are listed once, in
-//! [`FAMILIES`] (`algo/mod.rs`) ([`registry`] says what a family is); the
+//! `algo::FAMILIES` ([`registry`] says what a family is); the
 //! sampler half of an algorithm is the replay buffer's business
 //! (`replay::build`).
 //!
@@ -28,7 +28,7 @@ use crate::nets::checkpoint::Named;
 use crate::replay::{ActionSpec, Actions, Batch};
 use crate::{Error, Result};
 
-pub use registry::{Family, LearnerKind, FAMILIES};
+pub use registry::Family;
 
 /// One trainable agent: its nets, optimizers and counters.
 pub trait Learner: Send {

@@ -28,12 +28,12 @@ use crate::algo::learner::{
     self, restored, ActionBounds, Exploration, Family, Learner, Rows, RunPoint, Setup,
 };
 use crate::algo::noise::standard_normal;
-use crate::algo::td::{self, check_columns, TargetUpdate, TdConfig, UpdateStats};
+use crate::algo::td::{self, check_columns, TdConfig, UpdateStats};
 use crate::nets::adam::{Adam, AdamConfig};
 use crate::nets::checkpoint::{self, Kind, Named, NetKind};
 use crate::nets::host::read;
 use crate::nets::policy::{check_rates_and_widths, Critic, NetSpec, Nets};
-use crate::nets::target_net::{name_adam, name_net, Net, TargetNet};
+use crate::nets::target_net::{name_adam, name_net, Net, TargetNet, TargetUpdate};
 use crate::nets::Mlp;
 use crate::replay::{ActionSpec, Actions, Batch};
 use crate::{Error, Result};

@@ -1,13 +1,19 @@
 //! Algorithm names: a learner times a sampler, named `[bt-][per-]LEARNER`
 //! as the paper and the CLI name them (`dqn`, `per-dqn`, `bt-dqn`,
 //! `bt-per-dqn`, `ddpg`, ..., `bt-per-td3`). A config holds the two halves
-//! apart (`learner`, `sampler`); `algo = NAME` is an alias for both.
+//! apart (`learner`, `sampler`); `algo = NAME` is an alias for both. A
+//! `learner` names one of the learner families ([`LearnerKind`]).
 
 use std::fmt;
 use std::str::FromStr;
 
-use crate::algo::learner::{LearnerKind, FAMILIES};
+use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+use crate::algo::learner::Family;
+use crate::algo::FAMILIES;
+use crate::env::ActionSpace;
 use crate::replay::SamplerKind;
+use crate::{Error, Result};
 
 /// One learner with one sampler.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -48,7 +54,7 @@ impl fmt::Display for Algo {
 impl FromStr for Algo {
     type Err = crate::Error;
 
-    fn from_str(name: &str) -> crate::Result<Algo> {
+    fn from_str(name: &str) -> Result<Algo> {
         // The longest prefix first: `bt-per-` before `bt-`.
         let mut samplers = SamplerKind::ALL;
         samplers.sort_by_key(|s| std::cmp::Reverse(Algo::prefix(*s).len()));
@@ -64,6 +70,71 @@ impl FromStr for Algo {
             "no algorithm {name:?}; there are {}",
             names.join(", ")
         )))
+    }
+}
+
+/// A config's `learner`: one of [`FAMILIES`], by name.
+#[derive(Clone, Copy)]
+pub struct LearnerKind(&'static Family);
+
+impl LearnerKind {
+    pub fn find(name: &str) -> Result<LearnerKind> {
+        FAMILIES
+            .iter()
+            .find(|f| f.name == name)
+            .map(|f| LearnerKind(f))
+            .ok_or_else(|| {
+                let names: Vec<_> = FAMILIES.iter().map(|f| f.name).collect();
+                Error::Config(format!(
+                    "no learner {name:?}; there are {}",
+                    names.join(", ")
+                ))
+            })
+    }
+
+    pub fn name(self) -> &'static str {
+        self.0.name
+    }
+
+    pub fn family(self) -> &'static Family {
+        self.0
+    }
+
+    /// The checkpoint file a learner of this family writes.
+    pub fn file_name(self) -> String {
+        format!("{}.safetensors", self.0.name)
+    }
+
+    /// Whether this family can act in `space`.
+    pub fn fits(self, space: &ActionSpace) -> bool {
+        self.0.continuous == matches!(space, ActionSpace::Box { .. })
+    }
+}
+
+impl PartialEq for LearnerKind {
+    fn eq(&self, other: &Self) -> bool {
+        self.name() == other.name()
+    }
+}
+
+impl Eq for LearnerKind {}
+
+impl fmt::Debug for LearnerKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl Serialize for LearnerKind {
+    fn serialize<S: Serializer>(&self, s: S) -> std::result::Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl<'de> Deserialize<'de> for LearnerKind {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        let name = String::deserialize(d)?;
+        LearnerKind::find(&name).map_err(serde::de::Error::custom)
     }
 }
 

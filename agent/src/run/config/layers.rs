@@ -9,7 +9,7 @@
 use anyhow::{bail, Context, Result};
 
 use super::{Algo, TrainConfig};
-use crate::algo::learner::FAMILIES;
+use crate::algo::FAMILIES;
 
 impl TrainConfig {
     /// Reads a full table back (a run's `config.toml`, or a merge), checking

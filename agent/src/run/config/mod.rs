@@ -13,12 +13,12 @@ mod layers;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
-pub use algo::Algo;
+pub use algo::{Algo, LearnerKind};
 pub use layers::merge;
 
 use crate::algo::actor_critic::ActorCriticConfig;
 use crate::algo::dqn::DqnConfig;
-use crate::algo::learner::{LearnerKind, Setup};
+use crate::algo::learner::Setup;
 use crate::algo::sac::SacConfig;
 use crate::algo::td::TdConfig;
 use crate::replay::{BacktrackConfig, PerConfig, SamplerKind};
