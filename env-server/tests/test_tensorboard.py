@@ -1,5 +1,5 @@
-"""The agent's TensorBoard event files (agent/src/tensorboard.rs, written through
-agent/src/metrics.rs): a short real training run, then a resumed one, read back with
+"""The agent's TensorBoard event files (agent/src/run/tensorboard.rs, written through
+agent/src/run/metrics.rs): a short real training run, then a resumed one, read back with
 TensorBoard's own readers and checked against the run's metrics.jsonl."""
 
 from __future__ import annotations
