@@ -507,6 +507,18 @@ METRIC = (
 )
 
 
+def estimate(scores, fn) -> tuple:
+    """rliable's point estimate and 95% stratified bootstrap interval of `fn` over `scores`
+    (a runs x tasks array, or a tuple of them for a comparison), drawn the same wherever the
+    same scores are asked: rliable's StratifiedBootstrap draws from numpy's global state
+    and arch's bootstraps from random_state, so both start from seed 0 here."""
+    from rliable import library as rly
+
+    np.random.seed(0)
+    est, ci = rly.get_interval_estimates({"x": scores}, fn, reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0))
+    return est["x"], ci["x"]
+
+
 def fmt_ci(est, ci, form: str = "{:.3f}") -> str:
     """A point estimate and its interval, as rliable returns them."""
     x, lo, hi = (form.format(float(np.ravel(v)[0])) for v in (est, ci[0], ci[1]))
@@ -634,7 +646,6 @@ def shared(exp: dict, name: str) -> tuple[list[str], list[str], list[int], bool]
 def across_tasks_lines(exp: dict, name: str, figures: Path | None) -> list[str]:
     """Performance profiles of the final score over the tasks and seeds every arm has, and where every task
     has the same seeds for all arms, the aggregate table across tasks."""
-    from rliable import library as rly
     from rliable import metrics
 
     arms, tasks, seeds, everything = shared(exp, name)
@@ -676,22 +687,14 @@ def across_tasks_lines(exp: dict, name: str, figures: Path | None) -> list[str]:
         cells = []
         for i in (0, 1):
             for fn in (iqm, mean):
-                est, ci = rly.get_interval_estimates(
-                    {"x": matrix(arm, i)}, fn, reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0)
-                )
-                cells.append(fmt_ci(est["x"], ci["x"]))
+                cells.append(fmt_ci(*estimate(matrix(arm, i), fn)))
         lines.append(f"| {arm} | " + " | ".join(cells) + " |")
     lines.append("")
     for cand, base in comparisons(exp):
         if cand in arms and base in arms:
             for i, what in enumerate(("final", "AUC")):
-                est, ci = rly.get_interval_estimates(
-                    {"p": (matrix(cand, i), matrix(base, i))},
-                    metrics.probability_of_improvement,
-                    reps=BOOTSTRAP_REPS,
-                    random_state=np.random.RandomState(0),
-                )
-                lines.append(f"- P({cand} > {base}) across tasks, {what}: {fmt_ci(est['p'], ci['p'], '{:.2f}')}")
+                p = estimate((matrix(cand, i), matrix(base, i)), metrics.probability_of_improvement)
+                lines.append(f"- P({cand} > {base}) across tasks, {what}: {fmt_ci(*p, '{:.2f}')}")
     return [*lines, ""]
 
 
@@ -700,11 +703,10 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
-    from rliable import library as rly
     from rliable import metrics
 
     exp = load(name)
-    np.random.seed(0)  # arch's bootstrap also draws from numpy's global state
+    np.random.seed(0)  # the figures' bootstraps: rliable draws from numpy's global state
     iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
     lines = [
         f"# Experiment `{name}`",
@@ -753,18 +755,13 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
             recs = [json.loads(record_path(name, task, arm, s).read_text()) for s in seeds]
             if tuned(exp, task, arm):
                 check_tuned(exp, name, task, arm, dict(zip(seeds, recs, strict=True)))
-            est, ci = rly.get_interval_estimates(
-                {"f": final[:, None], "a": auc[:, None]},
-                iqm,
-                reps=BOOTSTRAP_REPS,
-                random_state=np.random.RandomState(0),
-            )
             raw = ", ".join(
                 f"{points(t, r)[-1][1]:.3g}" if t.get("metric") else f"{points(t, r)[-1][1]:.0f}" for r in recs
             )
             commits = ", ".join(sorted({provenance(r) for r in recs}))
             lines.append(
-                f"| {arm} | {len(seeds)} | {fmt_ci(est['f'], ci['f'])} | {fmt_ci(est['a'], ci['a'])} | "
+                f"| {arm} | {len(seeds)} | {fmt_ci(*estimate(final[:, None], iqm))} | "
+                f"{fmt_ci(*estimate(auc[:, None], iqm))} | "
                 f"{raw} | {median_of(recs, 'wall_s')} | {median_of(recs, 'env_steps_per_s')} | "
                 f"{median_of(recs, 'peak_rss_mib')} | {commits} |"
             )
@@ -773,13 +770,8 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
             if cand in per_arm and base in per_arm:
                 for i, what in enumerate(("final", "AUC")):
                     x, y = per_arm[cand][i], per_arm[base][i]
-                    est, ci = rly.get_interval_estimates(
-                        {"p": (x[:, None], y[:, None])},
-                        metrics.probability_of_improvement,
-                        reps=BOOTSTRAP_REPS,
-                        random_state=np.random.RandomState(0),
-                    )
-                    lines.append(f"- P({cand} > {base}), {what}: {fmt_ci(est['p'], ci['p'], '{:.2f}')}")
+                    p = estimate((x[:, None], y[:, None]), metrics.probability_of_improvement)
+                    lines.append(f"- P({cand} > {base}), {what}: {fmt_ci(*p, '{:.2f}')}")
         if lines[-1]:
             lines.append("")
         if per_arm:
@@ -837,7 +829,6 @@ def headline_pair(entry: dict) -> tuple[np.ndarray, np.ndarray, list[int], list[
 
 def headline_cells(bt: np.ndarray, base: np.ndarray) -> list[str]:
     """base IQM, BT IQM, (IQM_bt - IQM_base) / |IQM_base| and P(BT > base), each with its 95% interval."""
-    from rliable import library as rly
     from rliable import metrics
 
     iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
@@ -849,10 +840,7 @@ def headline_cells(bt: np.ndarray, base: np.ndarray) -> list[str]:
         ((bt, base), relative, "{:+.0%}"),
         ((bt, base), metrics.probability_of_improvement, "{:.2f}"),
     ):
-        est, ci = rly.get_interval_estimates(
-            {"x": what}, fn, reps=BOOTSTRAP_REPS, random_state=np.random.RandomState(0)
-        )
-        cells.append(fmt_ci(est["x"], ci["x"], form))
+        cells.append(fmt_ci(*estimate(what, fn), form))
     return cells
 
 
