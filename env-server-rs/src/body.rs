@@ -92,18 +92,3 @@ pub(crate) async fn json_object(
         ))),
     }
 }
-
-/// Refuses members not in `allowed` (`prefix` names the enclosing object).
-pub(crate) fn no_unknown_fields(
-    object: &Map<String, Json>,
-    allowed: &[&str],
-    prefix: &str,
-) -> Result<(), ApiProblem> {
-    match object.keys().find(|k| !allowed.contains(&k.as_str())) {
-        Some(name) => Err(ApiProblem::field(
-            &format!("{prefix}{name}"),
-            format!("unknown field {prefix}{name}"),
-        )),
-        None => Ok(()),
-    }
-}

@@ -17,7 +17,7 @@ use super::kwargs::Kwargs;
 use super::problem::ApiProblem;
 use super::vector::Envs;
 use protocol::types::{
-    Info, Instance as InstanceBody, InstanceStatus, TensorEncoding, Vectorization,
+    Info, Instance as InstanceBody, InstanceStatus, Seed, TensorEncoding, Vectorization,
 };
 use protocol::Lenient;
 use protocol::ProblemCode;
@@ -59,12 +59,6 @@ struct Flags {
     broken: bool,
     closed: bool,
     episode_steps: u64,
-}
-
-/// The seed of a reset body: one for every copy (`s + i`), or one per copy.
-pub(crate) enum SeedArg {
-    One(u64),
-    PerCopy(Vec<Option<u64>>),
 }
 
 pub(crate) struct Instance {
@@ -209,34 +203,34 @@ impl Instance {
 
     pub async fn reset(
         &self,
-        seed: Option<SeedArg>,
+        seed: Option<Seed>,
         options: Option<Json>,
     ) -> Result<Vec<u8>, ApiProblem> {
         let guard = self.envs.clone().lock_owned().await;
         self.check_usable()?;
         let n = self.setup.num_envs;
         let seed = match (seed, n) {
-            (Some(SeedArg::PerCopy(_)), None) => {
+            (Some(Seed::PerCopy(_)), None) => {
                 return Err(ApiProblem::field(
                     "seed",
                     "seed must be an integer for a single env",
                 ))
             }
-            (Some(SeedArg::PerCopy(seeds)), Some(n)) if seeds.len() != n => {
+            (Some(Seed::PerCopy(seeds)), Some(n)) if seeds.len() != n => {
                 return Err(ApiProblem::field(
                     "seed",
                     format!("seed lists {} seeds for {n} copies", seeds.len()),
                 ))
             }
-            (None, _) if !self.flags().was_reset => self.setup.seed.map(SeedArg::One),
+            (None, _) if !self.flags().was_reset => self.setup.seed.map(Seed::One),
             (seed, _) => seed,
         };
         let seeds: Vec<Option<u64>> = match seed {
             None => vec![None; n.unwrap_or(1)],
-            Some(SeedArg::One(s)) => (0..n.unwrap_or(1) as u64)
+            Some(Seed::One(s)) => (0..n.unwrap_or(1) as u64)
                 .map(|i| Some(s.wrapping_add(i)))
                 .collect(),
-            Some(SeedArg::PerCopy(seeds)) => seeds,
+            Some(Seed::PerCopy(seeds)) => seeds,
         };
         let shown = options.clone();
         let (_guard, result) = self

@@ -7,24 +7,14 @@ use std::sync::{Arc, Mutex};
 use super::budget::{space_bytes, Budget};
 use super::instance::{Instance, Setup};
 use super::kwargs::Kwargs;
-use super::observation::{self, Config, Mode};
+use super::observation;
 use super::problem::ApiProblem;
 use super::registry::EnvEntry;
 use super::rng::entropy;
 use super::time_limit::TimeLimit;
 use super::vector::{Envs, VectorEnv};
-use protocol::types::{Limits, TensorEncoding, Vectorization};
+use protocol::types::{CreateInstance, Limits, ObservationConfig, ObservationMode, Vectorization};
 use protocol::ProblemCode;
-
-/// A validated `CreateInstance`.
-pub(crate) struct Create {
-    pub seed: Option<u64>,
-    pub kwargs: Kwargs,
-    pub num_envs: Option<usize>,
-    pub vectorization: Vectorization,
-    pub encoding: TensorEncoding,
-    pub observation: Config,
-}
 
 pub(crate) struct Instances {
     map: Mutex<HashMap<String, Arc<Instance>>>,
@@ -54,10 +44,11 @@ impl Instances {
         self.map.lock().unwrap_or_else(|e| e.into_inner())
     }
 
+    /// `request` validated, its kwargs resolved (kwargs.rs).
     pub async fn create(
         &self,
         entry: &EnvEntry,
-        request: Create,
+        request: CreateInstance,
     ) -> Result<Arc<Instance>, ApiProblem> {
         let limit = self.limits.max_instances;
         {
@@ -96,7 +87,7 @@ impl Instances {
             num_envs: request.num_envs,
             vectorization,
             seed: request.seed,
-            encoding: request.encoding,
+            encoding: request.tensor_encoding,
             observation_space,
             action_space,
             reward_range: entry.reward_range,
@@ -176,7 +167,7 @@ async fn build(
     kwargs: Kwargs,
     num_envs: Option<usize>,
     vectorization: Vectorization,
-    config: Config,
+    config: ObservationConfig,
 ) -> Result<Built, ApiProblem> {
     let heavy = entry.heavy;
     let make = move || -> Result<Built, ApiProblem> {
@@ -190,7 +181,7 @@ async fn build(
                 );
                 ApiProblem::new(ProblemCode::InvalidKwargs, detail).with("field", "kwargs")
             })?;
-            observation::wrap(Box::new(TimeLimit::new(env, limit)), config).map_err(|why| {
+            observation::wrap(Box::new(TimeLimit::new(env, limit)), &config).map_err(|why| {
                 ApiProblem::internal(format!(
                     "wrapping {} for its observation: {why}",
                     entry.id()
@@ -237,10 +228,11 @@ async fn build(
 
 /// The frames a create asks for (a state part is not known before the env
 /// exists); the built observation space is costed again.
-fn requested_bytes(config: &Config) -> u64 {
-    if config.mode == Mode::State {
+fn requested_bytes(config: &ObservationConfig) -> u64 {
+    if config.mode == ObservationMode::State {
         return 0;
     }
     let channels = if config.grayscale { 1 } else { 3 };
-    (config.height * config.width * channels * config.frame_stack.max(1)) as u64
+    let frames = u64::from(config.frame_stack.max(1));
+    u64::from(config.height) * u64::from(config.width) * channels * frames
 }

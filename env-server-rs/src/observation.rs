@@ -9,52 +9,40 @@ use indexmap::IndexMap;
 use super::batch::batch;
 use super::env::{Env, EnvError, Transition, Wrapper};
 use super::pixels::{resize_area, rgb_to_gray, Image};
-use protocol::types::Info;
+use protocol::types::{Info, ObservationConfig, ObservationMode};
 use protocol::Space;
 use protocol::Value;
 use protocol::{DType, Tensor};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum Mode {
-    State,
-    Pixels,
-    Both,
-}
-
-/// A validated `CreateInstance.observation`.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Config {
-    pub mode: Mode,
-    pub height: usize,
-    pub width: usize,
-    pub grayscale: bool,
-    pub frame_stack: usize,
-}
-
-pub(crate) fn wrap(env: Box<dyn Env>, config: Config) -> Result<Box<dyn Env>, String> {
+/// `config` validated (routes.rs): frames at most 1024 x 1024, stacks at most 16.
+pub(crate) fn wrap(env: Box<dyn Env>, config: &ObservationConfig) -> Result<Box<dyn Env>, String> {
     let env = match config.mode {
-        Mode::State => env,
+        ObservationMode::State => env,
         _ => Box::new(Rendered::new(env, config)?),
     };
     Ok(match config.frame_stack {
         0 | 1 => env,
-        k => Box::new(FrameStack::new(env, k)?),
+        k => Box::new(FrameStack::new(env, k as usize)?),
     })
 }
 
 /// The env's frame resized (and grayed) as the observation, or beside it.
 struct Rendered {
     env: Box<dyn Env>,
-    config: Config,
+    mode: ObservationMode,
+    grayscale: bool,
+    height: usize,
+    width: usize,
     space: Space,
 }
 
 impl Rendered {
-    fn new(env: Box<dyn Env>, config: Config) -> Result<Self, String> {
+    fn new(env: Box<dyn Env>, config: &ObservationConfig) -> Result<Self, String> {
+        let (height, width) = (config.height as usize, config.width as usize);
         let shape = if config.grayscale {
-            vec![config.height, config.width]
+            vec![height, width]
         } else {
-            vec![config.height, config.width, 3]
+            vec![height, width, 3]
         };
         let n = protocol::numel(&shape);
         let bound = |v: u8| Tensor::from_slice(&shape, &vec![v; n]).map_err(|e| e.to_string());
@@ -65,7 +53,7 @@ impl Rendered {
             dtype: DType::Uint8,
         };
         let space = match config.mode {
-            Mode::Both => Space::Dict {
+            ObservationMode::Both => Space::Dict {
                 spaces: IndexMap::from([
                     ("state".to_owned(), env.observation_space()),
                     ("pixels".to_owned(), image),
@@ -73,7 +61,14 @@ impl Rendered {
             },
             _ => image,
         };
-        Ok(Rendered { env, config, space })
+        Ok(Rendered {
+            env,
+            mode: config.mode,
+            grayscale: config.grayscale,
+            height,
+            width,
+            space,
+        })
     }
 
     fn observe(&mut self, state: Value) -> Result<Value, EnvError> {
@@ -84,7 +79,7 @@ impl Rendered {
                 frame.shape()
             )));
         };
-        let c = &self.config;
+        let c = &*self;
         let mut pixels = frame.into_bytes();
         if (height, width) != (c.height, c.width) {
             let image = Image {
@@ -106,7 +101,7 @@ impl Rendered {
                 .map_err(|e| EnvError::Failed(e.to_string()))?,
         );
         Ok(match c.mode {
-            Mode::Both => Value::Dict(IndexMap::from([
+            ObservationMode::Both => Value::Dict(IndexMap::from([
                 ("state".to_owned(), state),
                 ("pixels".to_owned(), image),
             ])),

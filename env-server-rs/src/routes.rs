@@ -1,46 +1,25 @@
-//! The `/v1` routes of PROTOCOL.md and their request checks, which follow the
-//! Python server's (env-server/env_server/app.py) field by field.
+//! The `/v1` routes of PROTOCOL.md; their bodies are read by extract.rs.
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use axum::body::Body;
-use axum::extract::rejection::PathRejection;
-use axum::extract::{Path, RawQuery, State};
-use axum::http::{header, HeaderMap, HeaderValue, Method, StatusCode, Uri};
+use axum::extract::{RawQuery, State};
+use axum::http::{header, HeaderValue, Method, StatusCode, Uri};
 use axum::response::{IntoResponse, Response};
 use axum::routing::{get, post, MethodRouter};
 use axum::Router;
 use serde_json::{Map, Value as Json};
 
-use super::body::{json_object, no_unknown_fields};
 use super::budget::Budget;
-use super::instance::{to_json, SeedArg};
-use super::instances::{Create, Instances};
-use super::observation::{Config, Mode};
+use super::extract::{Body, Id};
+use super::instance::to_json;
+use super::instances::Instances;
 use super::problem::ApiProblem;
 use super::registry::Registry;
-use protocol::types::{EnvSpec, Limits, TensorEncoding, Vectorization};
+use super::requests::Action;
+use protocol::types::{CreateInstance, EnvSpec, Limits, ObservationMode, Reset};
 use protocol::ProblemCode;
-
-const CREATE_FIELDS: [&str; 7] = [
-    "env_id",
-    "seed",
-    "kwargs",
-    "num_envs",
-    "vectorization",
-    "observation",
-    "tensor_encoding",
-];
-const OBSERVATION_FIELDS: [&str; 6] = [
-    "mode",
-    "width",
-    "height",
-    "grayscale",
-    "frame_stack",
-    "flatten",
-];
 
 pub(crate) struct App {
     pub registry: Registry,
@@ -54,17 +33,6 @@ pub(crate) struct App {
 }
 
 impl App {
-    /// A request's JSON object body within this server's size and time limits.
-    async fn json_body(
-        &self,
-        headers: &HeaderMap,
-        body: Body,
-        allow_empty: bool,
-    ) -> Result<Map<String, Json>, ApiProblem> {
-        let limit = self.limits.max_body_bytes;
-        json_object(headers, body, limit, self.body_timeout, allow_empty).await
-    }
-
     pub fn new(
         registry: Registry,
         limits: Limits,
@@ -162,11 +130,6 @@ pub(crate) fn router(app: Arc<App>) -> Router {
         .with_state(app)
 }
 
-fn path(p: Result<Path<String>, PathRejection>) -> Result<String, ApiProblem> {
-    p.map(|Path(s)| s)
-        .map_err(|e| ApiProblem::invalid_request(format!("bad path: {e}")))
-}
-
 async fn list_envs(State(app): Shared) -> Answer {
     let envs: Vec<_> = app.registry.entries().map(|e| &e.summary).collect();
     ok(to_json(&serde_json::json!({ "envs": envs }))?)
@@ -180,8 +143,7 @@ fn unknown_env(env_id: &str) -> ApiProblem {
     .with("env_id", env_id)
 }
 
-async fn env_spec(State(app): Shared, env_id: Result<Path<String>, PathRejection>) -> Answer {
-    let env_id = path(env_id)?;
+async fn env_spec(State(app): Shared, Id(env_id): Id) -> Answer {
     let entry = app
         .registry
         .get(&env_id)
@@ -222,228 +184,41 @@ async fn list_instances(State(app): Shared) -> Answer {
     ok(to_json(&serde_json::json!({ "instances": listed }))?)
 }
 
-/// An integer in range, `None` when absent; `null` is refused (the field has a
-/// default of its own: use [`nullable_int_field`] where `null` means "none").
-fn int_field(
-    body: &Map<String, Json>,
-    name: &str,
-    low: u64,
-    high: Option<u64>,
-    prefix: &str,
-) -> Result<Option<u64>, ApiProblem> {
-    match body.get(name) {
-        None => Ok(None),
-        Some(v) => match v
-            .as_u64()
-            .filter(|x| v.is_u64() && *x >= low && high.is_none_or(|h| *x <= h))
-        {
-            Some(x) => Ok(Some(x)),
-            None => {
-                let range = high.map_or(format!(">= {low}"), |h| format!("[{low}, {h}]"));
-                Err(ApiProblem::field(
-                    &format!("{prefix}{name}"),
-                    format!("{prefix}{name} must be an integer {range}"),
-                ))
-            }
-        },
-    }
-}
-
-/// As [`int_field`], with `null` the same as absent (`seed`, `num_envs`).
-fn nullable_int_field(
-    body: &Map<String, Json>,
-    name: &str,
-    low: u64,
-    high: Option<u64>,
-    prefix: &str,
-) -> Result<Option<u64>, ApiProblem> {
-    match body.get(name) {
-        Some(Json::Null) => Ok(None),
-        _ => int_field(body, name, low, high, prefix),
-    }
-}
-
-fn choice_field<'a>(
-    body: &'a Map<String, Json>,
-    name: &str,
-    choices: &[&'a str],
-    prefix: &str,
-) -> Result<&'a str, ApiProblem> {
-    match body.get(name) {
-        None => Ok(choices[0]),
-        Some(Json::String(s)) if choices.contains(&s.as_str()) => Ok(s),
-        Some(_) => Err(ApiProblem::field(
-            &format!("{prefix}{name}"),
-            format!("{prefix}{name} must be one of {}", choices.join(", ")),
-        )),
-    }
-}
-
-fn bool_field(body: &Map<String, Json>, name: &str, prefix: &str) -> Result<bool, ApiProblem> {
-    match body.get(name) {
-        None => Ok(false),
-        Some(Json::Bool(b)) => Ok(*b),
-        Some(_) => Err(ApiProblem::field(
-            &format!("{prefix}{name}"),
-            format!("{prefix}{name} must be a boolean"),
-        )),
-    }
-}
-
-/// `CreateInstance.observation`, with the Python server's defaults.
-fn observation(body: &Map<String, Json>) -> Result<Config, ApiProblem> {
-    let empty = Map::new();
-    let obs = match body.get("observation") {
-        None => &empty,
-        Some(Json::Object(o)) => o,
-        Some(_) => {
-            return Err(ApiProblem::field(
-                "observation",
-                "observation must be an object",
-            ))
-        }
-    };
-    let prefix = "observation.";
-    no_unknown_fields(obs, &OBSERVATION_FIELDS, prefix)?;
-    let width = int_field(obs, "width", 1, Some(1024), prefix)?.unwrap_or(84);
-    let height = int_field(obs, "height", 1, Some(1024), prefix)?.unwrap_or(84);
-    let frame_stack = int_field(obs, "frame_stack", 1, Some(16), prefix)?.unwrap_or(1);
-    let mode = match choice_field(obs, "mode", &["state", "pixels", "both"], prefix)? {
-        "pixels" => Mode::Pixels,
-        "both" => Mode::Both,
-        _ => Mode::State,
-    };
-    let grayscale = bool_field(obs, "grayscale", prefix)?;
-    bool_field(obs, "flatten", prefix)?;
-    Ok(Config {
-        mode,
-        height: height as usize,
-        width: width as usize,
-        grayscale,
-        frame_stack: frame_stack as usize,
-    })
-}
-
-async fn create(State(app): Shared, headers: HeaderMap, body: Body) -> Answer {
-    let body = app.json_body(&headers, body, false).await?;
-    no_unknown_fields(&body, &CREATE_FIELDS, "")?;
-    let Some(Json::String(env_id)) = body.get("env_id") else {
-        return Err(ApiProblem::field("env_id", "env_id is required, a string"));
-    };
-    let kwargs = match body.get("kwargs") {
-        None => Map::new(),
-        Some(Json::Object(k)) => k.clone(),
-        Some(_) => return Err(ApiProblem::field("kwargs", "kwargs must be an object")),
-    };
-    let seed = nullable_int_field(&body, "seed", 0, None, "")?;
-    let num_envs = nullable_int_field(
-        &body,
-        "num_envs",
-        1,
-        Some(app.limits.max_num_envs as u64),
-        "",
-    )?
-    .map(|n| n as usize);
-    let vectorization = match choice_field(&body, "vectorization", &["auto", "sync", "async"], "")?
-    {
-        "sync" => Vectorization::Sync,
-        "async" => Vectorization::Async,
-        _ => Vectorization::Auto,
-    };
-    let observation = observation(&body)?;
-    let encoding = match choice_field(&body, "tensor_encoding", &["auto", "json", "base64"], "")? {
-        "json" => TensorEncoding::Json,
-        "base64" => TensorEncoding::Base64,
-        _ => TensorEncoding::Auto,
-    };
+async fn create(State(app): Shared, Body(request): Body<CreateInstance>) -> Answer {
+    let env_id = &request.env_id;
     let entry = app
         .registry
         .get(env_id)
         .ok_or_else(|| unknown_env(env_id))?;
-    let kwargs = super::kwargs::resolve(env_id, &entry.summary.kwargs, &kwargs)?;
-    if observation.mode != Mode::State && !entry.summary.supports_pixels {
+    let kwargs = super::kwargs::resolve(env_id, &entry.summary.kwargs, &request.kwargs)?;
+    if request.observation.mode != ObservationMode::State && !entry.summary.supports_pixels {
         let detail = format!("{env_id} cannot render rgb_array frames");
         return Err(
             ApiProblem::new(ProblemCode::PixelsUnsupported, detail).with("env_id", env_id.clone())
         );
     }
-    let request = Create {
-        seed,
-        kwargs,
-        num_envs,
-        vectorization,
-        encoding,
-        observation,
-    };
+    let request = CreateInstance { kwargs, ..request };
     let instance = app.instances.create(entry, request).await?;
     Ok(json(StatusCode::CREATED, to_json(&instance.to_body())?))
 }
 
-async fn get_instance(State(app): Shared, id: Result<Path<String>, PathRejection>) -> Answer {
-    ok(to_json(&app.instances.get(&path(id)?)?.to_body())?)
+async fn get_instance(State(app): Shared, Id(id): Id) -> Answer {
+    ok(to_json(&app.instances.get(&id)?.to_body())?)
 }
 
-async fn delete(State(app): Shared, id: Result<Path<String>, PathRejection>) -> Answer {
-    app.instances.delete(&path(id)?).await?;
+async fn delete(State(app): Shared, Id(id): Id) -> Answer {
+    app.instances.delete(&id).await?;
     Ok(StatusCode::NO_CONTENT.into_response())
 }
 
-fn reset_seed(body: &Map<String, Json>) -> Result<Option<SeedArg>, ApiProblem> {
-    let bad = || {
-        ApiProblem::field(
-            "seed",
-            "seed must be a non-negative integer, null, or a list of those",
-        )
-    };
-    match body.get("seed") {
-        None | Some(Json::Null) => Ok(None),
-        Some(v) if v.is_u64() => Ok(v.as_u64().map(SeedArg::One)),
-        Some(Json::Array(items)) => items
-            .iter()
-            .map(|s| match s {
-                Json::Null => Ok(None),
-                s if s.is_u64() => Ok(s.as_u64()),
-                _ => Err(bad()),
-            })
-            .collect::<Result<_, _>>()
-            .map(|seeds| Some(SeedArg::PerCopy(seeds))),
-        Some(_) => Err(bad()),
-    }
+async fn reset(State(app): Shared, Id(id): Id, Body(reset): Body<Reset>) -> Answer {
+    let instance = app.instances.get(&id)?;
+    ok(instance.reset(reset.seed, reset.options).await?)
 }
 
-async fn reset(
-    State(app): Shared,
-    id: Result<Path<String>, PathRejection>,
-    headers: HeaderMap,
-    body: Body,
-) -> Answer {
-    let id = path(id)?;
-    let body = app.json_body(&headers, body, true).await?;
-    no_unknown_fields(&body, &["seed", "options"], "")?;
-    let seed = reset_seed(&body)?;
-    let options = match body.get("options") {
-        None | Some(Json::Null) => None,
-        Some(o @ Json::Object(_)) => Some(o.clone()),
-        Some(_) => return Err(ApiProblem::field("options", "options must be an object")),
-    };
+async fn step(State(app): Shared, Id(id): Id, Body(Action(action)): Body<Action>) -> Answer {
     let instance = app.instances.get(&id)?;
-    ok(instance.reset(seed, options).await?)
-}
-
-async fn step(
-    State(app): Shared,
-    id: Result<Path<String>, PathRejection>,
-    headers: HeaderMap,
-    body: Body,
-) -> Answer {
-    let id = path(id)?;
-    let body = app.json_body(&headers, body, false).await?;
-    let Some(action) = body.get("action").filter(|_| body.len() == 1) else {
-        no_unknown_fields(&body, &["action"], "")?;
-        return Err(ApiProblem::field("action", "action is required"));
-    };
-    let instance = app.instances.get(&id)?;
-    ok(instance.step(action).await?)
+    ok(instance.step(&action).await?)
 }
 
 /// The query's parameters, each at most once and each in `allowed`.
@@ -466,12 +241,7 @@ fn query(raw: Option<String>, allowed: &[&str]) -> Result<HashMap<String, String
     Ok(found)
 }
 
-async fn render(
-    State(app): Shared,
-    id: Result<Path<String>, PathRejection>,
-    RawQuery(raw): RawQuery,
-) -> Answer {
-    let id = path(id)?;
+async fn render(State(app): Shared, Id(id): Id, RawQuery(raw): RawQuery) -> Answer {
     let text = query(raw, &["index"])?
         .remove("index")
         .unwrap_or_else(|| "0".into());
@@ -483,12 +253,7 @@ async fn render(
     ok(instance.render(index).await?)
 }
 
-async fn q_star(
-    State(app): Shared,
-    id: Result<Path<String>, PathRejection>,
-    RawQuery(raw): RawQuery,
-) -> Answer {
-    let id = path(id)?;
+async fn q_star(State(app): Shared, Id(id): Id, RawQuery(raw): RawQuery) -> Answer {
     let gamma = query(raw, &["gamma"])?
         .get("gamma")
         .and_then(|g| g.trim().parse::<f64>().ok())
