@@ -15,6 +15,7 @@ mod batch;
 mod body;
 mod budget;
 mod connections;
+mod deadlines;
 mod encode;
 mod env;
 pub mod envs;
@@ -41,6 +42,7 @@ use std::time::Duration;
 
 use tokio::net::TcpListener;
 
+pub use connections::default_max_connections;
 pub use env::{Env, EnvError, Transition};
 pub use kwargs::Kwargs;
 pub use problem::ApiProblem;
@@ -69,13 +71,16 @@ pub struct Server {
     max_observation_bytes: u64,
     max_response_bytes: u64,
     header_timeout: Duration,
+    keep_alive_timeout: Duration,
+    max_connections: usize,
     body_timeout: Duration,
 }
 
 impl Server {
     /// The Python server's default limits: 64 instances, 256 copies, 8 MiB
     /// bodies, 600 s idle, a budget of 256 MiB of observations and 64 MiB
-    /// answers, request heads within 75 s and bodies within 30 s.
+    /// answers, request heads within 10 s, bodies within 30 s, idle
+    /// connections closed after 75 s, connections below the open-file limit.
     pub fn new(registry: Registry) -> Self {
         Server {
             registry,
@@ -89,7 +94,9 @@ impl Server {
             allow_hosts: Vec::new(),
             max_observation_bytes: budget::DEFAULT_MAX_OBSERVATION_BYTES,
             max_response_bytes: budget::DEFAULT_MAX_RESPONSE_BYTES,
-            header_timeout: Duration::from_secs(75),
+            header_timeout: Duration::from_secs(10),
+            keep_alive_timeout: Duration::from_secs(75),
+            max_connections: connections::default_max_connections(),
             body_timeout: Duration::from_secs(30),
         }
     }
@@ -130,12 +137,24 @@ impl Server {
         self
     }
 
-    /// A request head must be complete within this of the connection or of
-    /// the last answer, else the connection is closed: the deadline of a
-    /// slow head and of an idle keep-alive connection both (hyper times
-    /// them as one); zero: no deadline.
+    /// A request head must be whole within this of its first byte (of the
+    /// connection, for its first request), else the connection is closed;
+    /// zero: no deadline.
     pub fn header_timeout(mut self, timeout: Duration) -> Self {
         self.header_timeout = timeout;
+        self
+    }
+
+    /// A connection idle this long between requests is closed; zero: never.
+    pub fn keep_alive_timeout(mut self, timeout: Duration) -> Self {
+        self.keep_alive_timeout = timeout;
+        self
+    }
+
+    /// The most open connections; one more is answered
+    /// `too_many_connections` (503) and closed. At least 1.
+    pub fn max_connections(mut self, n: usize) -> Self {
+        self.max_connections = n.max(1);
         self
     }
 
@@ -183,10 +202,11 @@ impl Server {
             "auth_required": access.auth_required(),
             "autoreset_mode": AUTORESET_MODE,
         });
-        let head = self.header_timeout.as_secs_f64();
-        info["limits"]["header_timeout_s"] = head.into();
-        info["limits"]["keep_alive_timeout_s"] = head.into();
-        info["limits"]["body_timeout_s"] = self.body_timeout.as_secs_f64().into();
+        let limits = &mut info["limits"];
+        limits["max_connections"] = self.max_connections.into();
+        limits["header_timeout_s"] = self.header_timeout.as_secs_f64().into();
+        limits["body_timeout_s"] = self.body_timeout.as_secs_f64().into();
+        limits["keep_alive_timeout_s"] = self.keep_alive_timeout.as_secs_f64().into();
         let openapi = openapi::document().map_err(std::io::Error::other)?;
         let budget = budget::Budget::new(
             self.max_observation_bytes,
@@ -206,7 +226,11 @@ impl Server {
             auth::guard,
         ));
         let reaper = tokio::spawn(reap_forever(app.clone(), self.limits.idle_timeout_s));
-        connections::serve(listener, router, self.header_timeout, shutdown).await;
+        let deadlines = deadlines::Deadlines {
+            header: self.header_timeout,
+            keep_alive: self.keep_alive_timeout,
+        };
+        connections::serve(listener, router, deadlines, self.max_connections, shutdown).await;
         reaper.abort();
         Ok(())
     }

@@ -61,15 +61,27 @@ struct Serve {
     /// Seconds an unused instance lives; 0 never closes one (the Python server's flag).
     #[arg(long = "idle-timeout", value_name = "SECONDS", default_value_t = 600.0)]
     idle_timeout_s: f64,
-    /// A request head must be complete within this of the connection or of the
-    /// last answer, else the connection is closed: idle keep-alive connections
-    /// too, so keep it above clients' pool idle timeouts (0: never).
+    /// A request head must be whole within this of its first byte (of the
+    /// connection, for its first request), else the connection is closed (0: never).
     #[arg(
         long = "header-timeout",
         value_name = "SECONDS",
-        default_value_t = 75.0
+        default_value_t = 10.0
     )]
     header_timeout_s: f64,
+    /// Close a connection idle between requests this long; keep it above
+    /// clients' pool idle timeouts (0: never).
+    #[arg(
+        long = "keep-alive-timeout",
+        value_name = "SECONDS",
+        default_value_t = 75.0
+    )]
+    keep_alive_timeout_s: f64,
+    /// Most open connections; one more is answered too_many_connections (503)
+    /// and closed (default: below the open-file limit).
+    #[arg(long, value_name = "N", default_value_t = env_server_rs::default_max_connections() as u64,
+          value_parser = clap::value_parser!(u64).range(1..))]
+    max_connections: u64,
     /// A request body must arrive within this of its head, else 408 (0: never).
     #[arg(long = "body-timeout", value_name = "SECONDS", default_value_t = 30.0)]
     body_timeout_s: f64,
@@ -114,6 +126,8 @@ fn main() -> anyhow::Result<()> {
         .max_observation_bytes(args.max_observation_bytes)
         .max_response_bytes(args.max_response_bytes)
         .header_timeout(seconds(args.header_timeout_s, "--header-timeout")?)
+        .keep_alive_timeout(seconds(args.keep_alive_timeout_s, "--keep-alive-timeout")?)
+        .max_connections(usize::try_from(args.max_connections)?)
         .body_timeout(seconds(args.body_timeout_s, "--body-timeout")?)
         .idle_timeout_s(args.idle_timeout_s)
         .token(token);

@@ -1,0 +1,161 @@
+//! A connection's two deadlines, kept apart (hyper's one header timeout runs
+//! from the last answer, so it is the keep-alive timeout too): a request head
+//! must be whole within `header` of its first byte (of the connection, for the
+//! first), and a connection idle between requests is closed after
+//! `keep_alive`. The socket and the service mark the phases; one timer per
+//! connection looks at them, and is not re-armed per request.
+
+use std::io;
+use std::pin::Pin;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::task::{Context, Poll};
+use std::time::Duration;
+
+use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
+use tokio::net::TcpStream;
+use tokio::time::Instant;
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Phase {
+    /// Between an answer and the next request's first byte.
+    Idle = 0,
+    /// A request's first bytes came (or, for the first, the connection);
+    /// its head is not whole yet.
+    Head = 1,
+    /// A request is being served (its body has a deadline of its own).
+    Busy = 2,
+}
+
+/// The phase and the millisecond it began, in one word.
+pub(crate) struct Activity {
+    base: Instant,
+    state: AtomicU64,
+}
+
+impl Activity {
+    /// The first request's head is timed from the connection.
+    pub fn new() -> Self {
+        Activity {
+            base: Instant::now(),
+            state: AtomicU64::new(Phase::Head as u64),
+        }
+    }
+
+    fn set(&self, phase: Phase) {
+        let ms = self.base.elapsed().as_millis() as u64;
+        self.state.store(ms << 2 | phase as u64, Ordering::Relaxed);
+    }
+
+    fn get(&self) -> (Phase, u64) {
+        let state = self.state.load(Ordering::Relaxed);
+        let phase = match state & 3 {
+            0 => Phase::Idle,
+            1 => Phase::Head,
+            _ => Phase::Busy,
+        };
+        (phase, state >> 2)
+    }
+
+    pub fn busy(&self) {
+        self.set(Phase::Busy);
+    }
+
+    pub fn idle(&self) {
+        self.set(Phase::Idle);
+    }
+
+    fn bytes_arrived(&self) {
+        if self.get().0 == Phase::Idle {
+            self.set(Phase::Head);
+        }
+    }
+}
+
+/// Zero: no deadline.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Deadlines {
+    pub header: Duration,
+    pub keep_alive: Duration,
+}
+
+impl Deadlines {
+    /// Completes with the phase (`Head` or `Idle`) that outlived its deadline.
+    pub async fn passed(&self, activity: &Activity) -> Phase {
+        // While busy, or in a phase without a deadline, look again this often.
+        let recheck = [self.header, self.keep_alive]
+            .into_iter()
+            .filter(|d| !d.is_zero())
+            .min();
+        loop {
+            let (phase, since) = activity.get();
+            let limit = match phase {
+                Phase::Idle => self.keep_alive,
+                Phase::Head => self.header,
+                Phase::Busy => Duration::ZERO,
+            };
+            if limit.is_zero() {
+                match recheck {
+                    Some(period) => tokio::time::sleep(period).await,
+                    None => std::future::pending().await,
+                }
+                continue;
+            }
+            tokio::time::sleep_until(activity.base + Duration::from_millis(since) + limit).await;
+            if activity.get() == (phase, since) {
+                return phase;
+            }
+        }
+    }
+}
+
+/// The socket, marking a request's first bytes.
+pub(crate) struct Watched {
+    pub tcp: TcpStream,
+    pub activity: std::sync::Arc<Activity>,
+}
+
+impl AsyncRead for Watched {
+    fn poll_read(
+        self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &mut ReadBuf<'_>,
+    ) -> Poll<io::Result<()>> {
+        let this = self.get_mut();
+        let before = buf.filled().len();
+        let polled = Pin::new(&mut this.tcp).poll_read(cx, buf);
+        if buf.filled().len() > before {
+            this.activity.bytes_arrived();
+        }
+        polled
+    }
+}
+
+impl AsyncWrite for Watched {
+    fn poll_write(
+        self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        buf: &[u8],
+    ) -> Poll<io::Result<usize>> {
+        Pin::new(&mut self.get_mut().tcp).poll_write(cx, buf)
+    }
+
+    fn poll_write_vectored(
+        self: Pin<&mut Self>,
+        cx: &mut Context<'_>,
+        bufs: &[io::IoSlice<'_>],
+    ) -> Poll<io::Result<usize>> {
+        Pin::new(&mut self.get_mut().tcp).poll_write_vectored(cx, bufs)
+    }
+
+    fn is_write_vectored(&self) -> bool {
+        self.tcp.is_write_vectored()
+    }
+
+    fn poll_flush(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.get_mut().tcp).poll_flush(cx)
+    }
+
+    fn poll_shutdown(self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<io::Result<()>> {
+        Pin::new(&mut self.get_mut().tcp).poll_shutdown(cx)
+    }
+}
