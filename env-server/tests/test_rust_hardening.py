@@ -96,10 +96,11 @@ def test_an_idle_connection_is_closed_at_the_keep_alive_deadline(start_rust):
 
 def test_connections_over_the_cap_are_answered_503_and_closed(start_rust):
     server = start_rust("--max-connections", "4", "--header-timeout", "0")
-    assert server.client().ok("GET", "/v1/info")["limits"]["max_connections"] == 4
+    # No other client: its connection would count, and could close at any time.
     held = [_connect(server) for _ in range(4)]
-    held[0].sendall(HEALTH)
-    assert _answer(held[0]).startswith(b"HTTP/1.1 200 ")  # all four are accepted by now
+    held[0].sendall(b"GET /v1/info HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n")
+    info = json.loads(_answer(held[0]).partition(b"\r\n\r\n")[2])
+    assert info["limits"]["max_connections"] == 4
     late = _connect(server)
     answer, _ = _until_closed(late)
     problem = _problem_of(answer, 503, "too_many_connections")
