@@ -26,6 +26,10 @@ use protocol::ProblemCode;
 /// Python server's default `--shutdown-timeout`).
 const SHUTDOWN_GRACE: Duration = Duration::from_secs(10);
 
+/// The most bytes of a request head (PROTOCOL.md): hyper's read buffer, which
+/// a head must fit whole (its default, about 400 KiB, let larger ones in).
+const MAX_HEAD_BYTES: usize = 64 * 1024;
+
 /// Below the open-file limit, with room for the listener and env files: a
 /// server out of descriptors cannot even accept a connection to refuse it
 /// (the Python server's rule, env_server/config.py).
@@ -55,7 +59,9 @@ pub(crate) async fn serve(
 ) {
     let refusal: Arc<[u8]> = too_many_connections(max_connections).into();
     let mut http = http1::Builder::new();
-    http.timer(TokioTimer::new()).header_read_timeout(None);
+    http.timer(TokioTimer::new())
+        .header_read_timeout(None)
+        .max_buf_size(MAX_HEAD_BYTES);
     // Each connection holds a receiver: their count is the open connections,
     // and the value turns true on the shutdown signal.
     let (open, _) = watch::channel(false);

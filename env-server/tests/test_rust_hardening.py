@@ -175,3 +175,22 @@ def test_head_is_get_without_the_body_and_405_where_get_is_not_allowed(start_rus
     head, get = _head_and_get(server, "/v1/instances/x/step")
     assert head.startswith(b"HTTP/1.1 405 ") and _headers(head)[b"allow"] == b"POST", head
     assert get.startswith(b"HTTP/1.1 405 ")
+
+
+def test_an_oversize_head_and_a_malformed_one_are_refused_and_closed(start_rust):
+    server = start_rust()
+    # 100 x 1 KiB headers, never ended: over the 64 KiB cap on a request head.
+    oversize = _connect(server)
+    oversize.sendall(HEALTH[:-2] + b"".join(b"X-Pad-%d: %s\r\n" % (i, b"a" * 1024) for i in range(100)))
+    malformed = _connect(server)
+    malformed.sendall(b"GARBAGE\r\n\r\n")
+    # hyper's own answers, without a problem body (docs/RUST_SERVER.md).
+    for sock, status in ((oversize, 431), (malformed, 400)):
+        answer, waited = _until_closed(sock)
+        assert answer.startswith(f"HTTP/1.1 {status} ".encode()) and waited < 30, answer
+        sock.close()
+    # A head just under the cap is served.
+    sock = _connect(server)
+    sock.sendall(HEALTH[:-2] + b"".join(b"X-Pad-%d: %s\r\n" % (i, b"a" * 1024) for i in range(60)) + b"\r\n")
+    assert _answer(sock).startswith(b"HTTP/1.1 200 ")
+    sock.close()
