@@ -177,6 +177,42 @@ def test_head_is_get_without_the_body_and_405_where_get_is_not_allowed(start_rus
     assert get.startswith(b"HTTP/1.1 405 ")
 
 
+def _instances(server) -> list[str]:
+    return [i["instance_id"] for i in server.client().ok("GET", "/v1/instances")["instances"]]
+
+
+def test_a_half_sent_body_is_answered_408_creates_nothing_and_stalls_no_one(start_rust):
+    server = start_rust("--body-timeout", "1")
+    stalled = _connect(server)
+    stalled.sendall(
+        b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+        b"Content-Type: application/json\r\nContent-Length: 100\r\n\r\n"
+        b'{"env_id": '
+    )
+    # While it stalls, another client is served in full.
+    c = server.client()
+    iid = c.create("CartPole-v1")
+    c.reset(iid)
+    c.step(iid, 0)
+    answer, waited = _until_closed(stalled)
+    assert "body" in _problem_of(answer, 408, "request_timeout")["detail"] and waited < 30
+    stalled.close()
+    assert _instances(server) == [iid]
+
+
+def test_a_body_over_the_limit_is_refused_from_its_head(start_rust):
+    server = start_rust("--max-body-bytes", "1000")
+    sock = _connect(server)
+    # The head alone: the answer cannot wait for a body that is never sent.
+    sock.sendall(
+        b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+        b"Content-Type: application/json\r\nContent-Length: 1000000\r\n\r\n"
+    )
+    assert _problem_of(_answer(sock), 413, "body_too_large")["limit"] == 1000
+    sock.close()
+    assert _instances(server) == []
+
+
 def test_an_oversize_head_and_a_malformed_one_are_refused_and_closed(start_rust):
     server = start_rust()
     # 100 x 1 KiB headers, never ended: over the 64 KiB cap on a request head.
@@ -194,3 +230,43 @@ def test_an_oversize_head_and_a_malformed_one_are_refused_and_closed(start_rust)
     sock.sendall(HEALTH[:-2] + b"".join(b"X-Pad-%d: %s\r\n" % (i, b"a" * 1024) for i in range(60)) + b"\r\n")
     assert _answer(sock).startswith(b"HTTP/1.1 200 ")
     sock.close()
+
+
+@pytest.mark.parametrize(
+    ("hosts", "status", "code"),
+    [
+        ([b"rebound.example"], 421, "host_not_allowed"),
+        ([b"127.0.0.1:1", b"localhost"], 400, "invalid_request"),
+        ([], 400, "invalid_request"),
+    ],
+)
+def test_a_request_not_named_to_this_server_is_refused_before_anything(start_rust, hosts, status, code):
+    server = start_rust()
+    sock = _connect(server)
+    head = b"".join(b"Host: %s\r\n" % h for h in hosts)
+    body = b'{"env_id": "CartPole-v1"}'
+    sock.sendall(
+        b"POST /v1/instances HTTP/1.1\r\n" + head + b"Content-Type: application/json\r\n"
+        b"Content-Length: %d\r\nConnection: close\r\n\r\n" % len(body) + body
+    )
+    answer, _ = _until_closed(sock)
+    sock.close()
+    problem = _problem_of(answer, status, code)
+    if hosts == [b"rebound.example"]:
+        assert problem["host"] == "rebound.example"
+    assert _instances(server) == []
+
+
+def test_a_browser_simple_request_creates_nothing_and_gets_no_cors(start_rust):
+    server = start_rust()
+    # A client each: the server may close a connection whose body it did not read.
+    r = server.client().post(
+        "/v1/instances",
+        raw=b'{"env_id": "CartPole-v1"}',
+        headers={"Content-Type": "text/plain", "Origin": "http://evil.example"},
+    )
+    assert r.status == 415 and r.json["code"] == "unsupported_media_type", r
+    assert not any(name.startswith("access-control-") for name in r.headers)
+    assert _instances(server) == []
+    r = server.client().get("/v1/info", headers={"Origin": "http://evil.example"})
+    assert r.status == 200 and not any(name.startswith("access-control-") for name in r.headers)
