@@ -18,7 +18,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::watch;
 use tower_service::Service as _;
 
-use super::deadlines::{Activity, Deadlines, Phase, Watched};
+use super::deadlines::{Activity, Deadlines, Expiry, Phase, Watched};
 use super::problem::ApiProblem;
 use protocol::ProblemCode;
 
@@ -141,16 +141,19 @@ async fn watch_over<C>(
     C::Error: std::fmt::Display,
 {
     tokio::pin!(connection);
+    let mut expiry = Expiry::new(deadlines, activity);
     let mut winding_down = false;
     loop {
         tokio::select! {
+            // The connection first: it changes the phases `expiry` follows.
+            biased;
             done = connection.as_mut() => {
                 if let Err(e) = done {
                     tracing::debug!("connection closed: {e}");
                 }
                 return;
             }
-            phase = deadlines.passed(&activity), if !winding_down => {
+            phase = &mut expiry, if !winding_down => {
                 if phase == Phase::Head {
                     tracing::debug!("no whole request head within {:?}: closed", deadlines.header);
                     return;

@@ -3,17 +3,19 @@
 //! must be whole within `header` of its first byte (of the connection, for the
 //! first), and a connection idle between requests is closed after
 //! `keep_alive`. The socket and the service mark the phases; one timer per
-//! connection looks at them, and is not re-armed per request.
+//! connection follows them.
 
+use std::future::Future;
 use std::io;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Arc;
 use std::task::{Context, Poll};
 use std::time::Duration;
 
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
 use tokio::net::TcpStream;
-use tokio::time::Instant;
+use tokio::time::{Instant, Sleep};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub(crate) enum Phase {
@@ -78,40 +80,57 @@ pub(crate) struct Deadlines {
     pub keep_alive: Duration,
 }
 
-impl Deadlines {
-    /// Completes with the phase (`Head` or `Idle`) that outlived its deadline.
-    pub async fn passed(&self, activity: &Activity) -> Phase {
-        // While busy, or in a phase without a deadline, look again this often.
-        let recheck = [self.header, self.keep_alive]
-            .into_iter()
-            .filter(|d| !d.is_zero())
-            .min();
-        loop {
-            let (phase, since) = activity.get();
-            let limit = match phase {
-                Phase::Idle => self.keep_alive,
-                Phase::Head => self.header,
-                Phase::Busy => Duration::ZERO,
-            };
-            if limit.is_zero() {
-                match recheck {
-                    Some(period) => tokio::time::sleep(period).await,
-                    None => std::future::pending().await,
-                }
-                continue;
-            }
-            tokio::time::sleep_until(activity.base + Duration::from_millis(since) + limit).await;
-            if activity.get() == (phase, since) {
-                return phase;
-            }
+/// Completes with the phase (`Head` or `Idle`) that outlived its deadline.
+/// Polled after the connection on every wake of their task (a `biased`
+/// select), it sees each phase change as it happens: the socket and the
+/// service change phases only while the connection is polled.
+pub(crate) struct Expiry {
+    deadlines: Deadlines,
+    activity: Arc<Activity>,
+    seen: Option<(Phase, u64)>,
+    sleep: Pin<Box<Sleep>>,
+}
+
+impl Expiry {
+    pub fn new(deadlines: Deadlines, activity: Arc<Activity>) -> Self {
+        Expiry {
+            deadlines,
+            activity,
+            seen: None,
+            sleep: Box::pin(tokio::time::sleep(Duration::ZERO)),
         }
+    }
+}
+
+impl Future for Expiry {
+    type Output = Phase;
+
+    fn poll(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Phase> {
+        let this = &mut *self;
+        let now = this.activity.get();
+        let (phase, since) = now;
+        let limit = match phase {
+            Phase::Idle => this.deadlines.keep_alive,
+            Phase::Head => this.deadlines.header,
+            Phase::Busy => Duration::ZERO,
+        };
+        if limit.is_zero() {
+            this.seen = Some(now);
+            return Poll::Pending;
+        }
+        if this.seen != Some(now) {
+            this.seen = Some(now);
+            let deadline = this.activity.base + Duration::from_millis(since) + limit;
+            this.sleep.as_mut().reset(deadline);
+        }
+        this.sleep.as_mut().poll(cx).map(|()| phase)
     }
 }
 
 /// The socket, marking a request's first bytes.
 pub(crate) struct Watched {
     pub tcp: TcpStream,
-    pub activity: std::sync::Arc<Activity>,
+    pub activity: Arc<Activity>,
 }
 
 impl AsyncRead for Watched {
