@@ -1,12 +1,7 @@
 //! Who the server answers: the Host allowlist (421, against DNS rebinding)
 //! and the bearer token (401), both checked before routing (PROTOCOL.md).
 
-use std::sync::Arc;
-
-use axum::extract::{Request, State};
-use axum::http::{header, HeaderMap};
-use axum::middleware::Next;
-use axum::response::{IntoResponse, Response};
+use axum::http::{header, HeaderMap, Request};
 use subtle::ConstantTimeEq as _;
 
 use super::problem::ApiProblem;
@@ -50,23 +45,27 @@ impl Access {
     }
 
     fn check_host(&self, headers: &HeaderMap) -> Result<(), ApiProblem> {
-        let values: Vec<_> = headers.get_all(header::HOST).iter().collect();
-        if values.len() != 1 {
+        let mut values = headers.get_all(header::HOST).iter();
+        let (Some(value), None) = (values.next(), values.next()) else {
             // RFC 9112, 3.2: 400.
+            let count = headers.get_all(header::HOST).iter().count();
             return Err(ApiProblem::invalid_request(format!(
-                "a request needs exactly one Host header, not {}",
-                values.len()
+                "a request needs exactly one Host header, not {count}"
             )));
-        }
-        let text = String::from_utf8_lossy(values[0].as_bytes()).into_owned();
-        let allowed = parse_host(&text).is_some_and(|(host, port)| {
-            self.hosts
-                .iter()
-                .any(|(h, p)| *h == host && (p.is_none() || *p == port))
-        });
+        };
+        // Compared in place: this runs on every request.
+        let allowed = std::str::from_utf8(value.as_bytes())
+            .ok()
+            .and_then(split_host)
+            .is_some_and(|(host, port)| {
+                self.hosts
+                    .iter()
+                    .any(|(h, p)| h.eq_ignore_ascii_case(host) && (p.is_none() || *p == port))
+            });
         if allowed {
             return Ok(());
         }
+        let text = String::from_utf8_lossy(value.as_bytes()).into_owned();
         let detail =
             format!("this server does not answer to Host {text:?} (its --allow-host list)");
         Err(ApiProblem::new(ProblemCode::HostNotAllowed, detail).with("host", text))
@@ -100,8 +99,12 @@ impl Access {
 }
 
 /// `name`, `name:port`, `[v6]` or `[v6]:port` as (lower-cased host, port).
-pub(crate) fn parse_host(text: &str) -> Option<(String, Option<u16>)> {
-    let text = text.to_ascii_lowercase();
+fn parse_host(text: &str) -> Option<(String, Option<u16>)> {
+    split_host(text).map(|(host, port)| (host.to_ascii_lowercase(), port))
+}
+
+/// As [`parse_host`], the host as written.
+fn split_host(text: &str) -> Option<(&str, Option<u16>)> {
     let (host, port) = if text.starts_with('[') {
         let end = text.find(']')?;
         let (host, rest) = text.split_at(end + 1);
@@ -112,7 +115,7 @@ pub(crate) fn parse_host(text: &str) -> Option<(String, Option<u16>)> {
     } else {
         match text.split_once(':') {
             Some((host, port)) => (host, Some(port)),
-            None => (text.as_str(), None),
+            None => (text, None),
         }
     };
     if host.is_empty() || host == "[]" || host.contains(['/', '?', '#', '@', ' ', '\t']) {
@@ -123,25 +126,19 @@ pub(crate) fn parse_host(text: &str) -> Option<(String, Option<u16>)> {
         Some(p) if p.bytes().all(|b| b.is_ascii_digit()) => Some(p.parse::<u16>().ok()?),
         Some(_) => return None,
     };
-    Some((host.to_owned(), port))
+    Some((host, port))
 }
 
-/// The middleware: Host first (the health check and the token included), then
-/// the token on every route but `/v1/health`.
-pub(crate) async fn guard(
-    State(access): State<Arc<Access>>,
-    request: Request,
-    next: Next,
-) -> Response {
-    let checked = access.check_host(request.headers()).and_then(|()| {
+impl Access {
+    /// Host first (the health check and the token included), then the token
+    /// on every route but `/v1/health`. Called by the connection's service
+    /// before routing (connections.rs): a middleware layer would box and
+    /// clone the router's service per request.
+    pub fn check<B>(&self, request: &Request<B>) -> Result<(), ApiProblem> {
+        self.check_host(request.headers())?;
         if request.uri().path() == "/v1/health" {
-            Ok(())
-        } else {
-            access.authorize(request.headers())
+            return Ok(());
         }
-    });
-    match checked {
-        Ok(()) => next.run(request).await,
-        Err(problem) => problem.into_response(),
+        self.authorize(request.headers())
     }
 }

@@ -1,13 +1,16 @@
-//! The accept loop: each connection served by hyper's HTTP/1.1 under the
+//! The accept loop: each connection served by hyper's HTTP/1.1, each request
+//! checked by auth.rs then routed, under the
 //! deadlines of deadlines.rs (hyper's own header timeout is off), at most
 //! `max_connections` at once (one more is answered `too_many_connections`
 //! and closed), until the shutdown signal; then open requests finish and
 //! idle connections close.
 
+use std::convert::Infallible;
 use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
 
+use axum::response::IntoResponse as _;
 use axum::Router;
 use hyper::body::Incoming;
 use hyper::server::conn::http1;
@@ -18,6 +21,7 @@ use tokio::net::{TcpListener, TcpStream};
 use tokio::sync::watch;
 use tower_service::Service as _;
 
+use super::auth::Access;
 use super::deadlines::{Activity, Deadlines, Expiry, Phase, Watched};
 use super::problem::ApiProblem;
 use protocol::ProblemCode;
@@ -53,6 +57,7 @@ pub fn default_max_connections() -> usize {
 pub(crate) async fn serve(
     listener: TcpListener,
     router: Router,
+    access: Arc<Access>,
     deadlines: Deadlines,
     max_connections: usize,
     shutdown: impl Future<Output = ()>,
@@ -96,14 +101,20 @@ pub(crate) async fn serve(
         let service = {
             let activity = activity.clone();
             let router = router.clone();
+            let access = access.clone();
             hyper::service::service_fn(move |request: hyper::Request<Incoming>| {
                 activity.busy();
                 let answered = activity.clone();
-                let call = router.clone().call(request);
+                let call = access
+                    .check(&request)
+                    .map(|()| router.clone().call(request));
                 async move {
-                    let response = call.await;
+                    let response = match call {
+                        Ok(call) => call.await?,
+                        Err(problem) => problem.into_response(),
+                    };
                     answered.idle();
-                    response
+                    Ok::<_, Infallible>(response)
                 }
             })
         };
@@ -145,8 +156,6 @@ async fn watch_over<C>(
     let mut winding_down = false;
     loop {
         tokio::select! {
-            // The connection first: it changes the phases `expiry` follows.
-            biased;
             done = connection.as_mut() => {
                 if let Err(e) = done {
                     tracing::debug!("connection closed: {e}");

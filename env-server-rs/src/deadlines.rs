@@ -2,15 +2,15 @@
 //! from the last answer, so it is the keep-alive timeout too): a request head
 //! must be whole within `header` of its first byte (of the connection, for the
 //! first), and a connection idle between requests is closed after
-//! `keep_alive`. The socket and the service mark the phases; one timer per
-//! connection follows them.
+//! `keep_alive`. The socket and the service mark the phases (an atomic
+//! store); one timer per connection looks at them.
 
 use std::future::Future;
 use std::io;
 use std::pin::Pin;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::Arc;
-use std::task::{Context, Poll};
+use std::task::{ready, Context, Poll};
 use std::time::Duration;
 
 use tokio::io::{AsyncRead, AsyncWrite, ReadBuf};
@@ -43,9 +43,12 @@ impl Activity {
         }
     }
 
-    fn set(&self, phase: Phase) {
-        let ms = self.base.elapsed().as_millis() as u64;
+    fn set(&self, phase: Phase, ms: u64) {
         self.state.store(ms << 2 | phase as u64, Ordering::Relaxed);
+    }
+
+    fn stamp(&self, phase: Phase) {
+        self.set(phase, self.base.elapsed().as_millis() as u64);
     }
 
     fn get(&self) -> (Phase, u64) {
@@ -58,17 +61,18 @@ impl Activity {
         (phase, state >> 2)
     }
 
+    /// No deadline while busy: no clock read either.
     pub fn busy(&self) {
-        self.set(Phase::Busy);
+        self.set(Phase::Busy, 0);
     }
 
     pub fn idle(&self) {
-        self.set(Phase::Idle);
+        self.stamp(Phase::Idle);
     }
 
     fn bytes_arrived(&self) {
         if self.get().0 == Phase::Idle {
-            self.set(Phase::Head);
+            self.stamp(Phase::Head);
         }
     }
 }
@@ -81,23 +85,29 @@ pub(crate) struct Deadlines {
 }
 
 /// Completes with the phase (`Head` or `Idle`) that outlived its deadline.
-/// Polled after the connection on every wake of their task (a `biased`
-/// select), it sees each phase change as it happens: the socket and the
-/// service change phases only while the connection is polled.
+/// Its timer is never moved by a request: it fires at least once a period
+/// (the shorter deadline) and then at the current phase's deadline if that
+/// is nearer, so each deadline is met on time however the phases changed.
 pub(crate) struct Expiry {
     deadlines: Deadlines,
     activity: Arc<Activity>,
-    seen: Option<(Phase, u64)>,
+    /// `None`: no deadlines at all.
+    period: Option<Duration>,
     sleep: Pin<Box<Sleep>>,
 }
 
 impl Expiry {
     pub fn new(deadlines: Deadlines, activity: Arc<Activity>) -> Self {
+        let period = [deadlines.header, deadlines.keep_alive]
+            .into_iter()
+            .filter(|d| !d.is_zero())
+            .min();
+        let first = activity.base + period.unwrap_or_default();
         Expiry {
             deadlines,
             activity,
-            seen: None,
-            sleep: Box::pin(tokio::time::sleep(Duration::ZERO)),
+            period,
+            sleep: Box::pin(tokio::time::sleep_until(first)),
         }
     }
 }
@@ -107,23 +117,28 @@ impl Future for Expiry {
 
     fn poll(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<Phase> {
         let this = &mut *self;
-        let now = this.activity.get();
-        let (phase, since) = now;
-        let limit = match phase {
-            Phase::Idle => this.deadlines.keep_alive,
-            Phase::Head => this.deadlines.header,
-            Phase::Busy => Duration::ZERO,
-        };
-        if limit.is_zero() {
-            this.seen = Some(now);
+        let Some(period) = this.period else {
             return Poll::Pending;
+        };
+        loop {
+            ready!(this.sleep.as_mut().poll(cx));
+            let (phase, since) = this.activity.get();
+            let limit = match phase {
+                Phase::Idle => this.deadlines.keep_alive,
+                Phase::Head => this.deadlines.header,
+                Phase::Busy => Duration::ZERO,
+            };
+            let now = Instant::now();
+            let mut next = now + period;
+            if !limit.is_zero() {
+                let deadline = this.activity.base + Duration::from_millis(since) + limit;
+                if deadline <= now {
+                    return Poll::Ready(phase);
+                }
+                next = next.min(deadline);
+            }
+            this.sleep.as_mut().reset(next);
         }
-        if this.seen != Some(now) {
-            this.seen = Some(now);
-            let deadline = this.activity.base + Duration::from_millis(since) + limit;
-            this.sleep.as_mut().reset(deadline);
-        }
-        this.sleep.as_mut().poll(cx).map(|()| phase)
     }
 }
 

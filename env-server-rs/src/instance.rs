@@ -433,5 +433,9 @@ enum Stepped {
 }
 
 pub(crate) fn to_json(body: &impl Serialize) -> Result<Vec<u8>, ApiProblem> {
-    serde_json::to_vec(body).map_err(|e| ApiProblem::internal(format!("unwritable body: {e}")))
+    // Room for a single step's answer at once (serde_json starts at 128 bytes).
+    let mut out = Vec::with_capacity(512);
+    serde_json::to_writer(&mut out, body)
+        .map_err(|e| ApiProblem::internal(format!("unwritable body: {e}")))?;
+    Ok(out)
 }

@@ -221,16 +221,21 @@ impl Server {
             info,
             openapi,
         ));
-        let router = routes::router(app.clone()).layer(axum::middleware::from_fn_with_state(
-            Arc::new(access),
-            auth::guard,
-        ));
+        let router = routes::router(app.clone());
         let reaper = tokio::spawn(reap_forever(app.clone(), self.limits.idle_timeout_s));
         let deadlines = deadlines::Deadlines {
             header: self.header_timeout,
             keep_alive: self.keep_alive_timeout,
         };
-        connections::serve(listener, router, deadlines, self.max_connections, shutdown).await;
+        connections::serve(
+            listener,
+            router,
+            Arc::new(access),
+            deadlines,
+            self.max_connections,
+            shutdown,
+        )
+        .await;
         reaper.abort();
         Ok(())
     }
