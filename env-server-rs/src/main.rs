@@ -85,6 +85,13 @@ struct Serve {
     /// A request body must arrive within this of its head, else 408 (0: never).
     #[arg(long = "body-timeout", value_name = "SECONDS", default_value_t = 30.0)]
     body_timeout_s: f64,
+    /// Threads that serve connections and step light envs (heavy ones run on
+    /// tokio's blocking pool whatever this is). One serves a few clients at
+    /// least as fast: more run requests in parallel, but every request then
+    /// wakes an idle one, which costs more CPU than serving it (docs/RUST_SERVER.md).
+    #[arg(long, value_name = "N", default_value_t = 1,
+          value_parser = clap::value_parser!(u16).range(1..))]
+    worker_threads: u16,
     /// `error`, `warning`, `info` or `debug` (or a tracing filter; RUST_LOG wins).
     #[arg(long, default_value = "info")]
     log_level: String,
@@ -135,6 +142,7 @@ fn main() -> anyhow::Result<()> {
         server = server.allow_host(host);
     }
     let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(args.worker_threads.into())
         .enable_all()
         .build()?;
     runtime.block_on(async move {
