@@ -713,7 +713,18 @@ def bench_loopback_floor(n: int) -> dict:
     return {"requests": n, "p50_us": pct(lat, 50), "p99_us": pct(lat, 99)}
 
 
-RATE_KEYS = ("steps_per_s", "env_steps_per_s", "requests_per_s", "p50_us", "p90_us", "p99_us", "mean_us", "server_cpu")
+RATE_KEYS = (
+    "steps_per_s",
+    "env_steps_per_s",
+    "requests_per_s",
+    "p50_us",
+    "p90_us",
+    "p99_us",
+    "mean_us",
+    "server_cpu",
+    "server_cpu_us",
+    "server_cpu_stat_us",
+)
 
 
 def combine(rounds: list[dict]) -> dict:

@@ -1,10 +1,18 @@
-"""Benchmark: the Rust server (env-server-rs) against the Python server against a
-loopback TCP floor against in-process gymnasium, side by side in one run.
+"""Benchmark: the Rust server (env-server-rs) against the Python server against an
+HTTP floor against a loopback TCP floor against in-process gymnasium, side by side
+in one run.
 
 Single-step round trip (CartPole-v1, one instance) and 64-copy vector env-steps/s,
-both servers driven by the same Rust client (protocol/examples/bench_client.rs),
-rounds interleaved so that each ratio is taken within a round. Writes its section
-of docs/BENCHMARKS.md and the raw results to docs/results/bench-servers.json.
+the servers driven by the same Rust client (protocol/examples/bench_client.rs),
+rounds interleaved so that each ratio is taken within a round. The HTTP floor is
+env-server-rs/examples/http_floor.rs: the same axum, hyper and tokio answering with
+fixed bodies of env-server-rs's sizes, no env, no checks, in a multi-thread and a
+current-thread runtime. For each single-step run the server's CPU time per request
+is read from /proc (utime+stime of /proc/PID/stat, and the threads' schedstat run
+time, which has nanoseconds instead of 10 ms ticks). `--rust-baseline BIN` adds
+another env-server-rs binary (an older build copied aside) as a row of its own.
+Writes its section of docs/BENCHMARKS.md and the raw results to
+docs/results/bench-servers.json.
 
     make bench-servers          # = .venv/bin/python scripts/bench_servers.py
     .venv/bin/python scripts/bench_servers.py --quick       # a smoke run, seconds
@@ -28,12 +36,52 @@ import numpy as np
 
 ROOT = bench.ROOT
 RUST_SERVER = Path(os.environ.get("ENV_SERVER_RS") or ROOT / "target" / "release" / "env-server-rs")
+HTTP_FLOOR = ROOT / "target" / "release" / "examples" / "http_floor"
 OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
 OUT_JSON = ROOT / "docs" / "results" / "bench-servers.json"
 SECTION = "server-comparison"
 
 TARGET_SINGLE_FLOOR_X = 1.25  # Rust single-step p50 <= 1.25x the loopback floor's p50
-TARGET_VECTOR_VS_PYTHON_X = 2.0  # Rust 64-copy env-steps/s >= 2x the Python server's
+TARGET_SINGLE_HTTP_FLOOR_X = 1.1  # Rust single-step p50 <= 1.1x the faster HTTP floor's
+TARGET_VECTOR_VS_PYTHON_X = 10.0  # Rust 64-copy env-steps/s >= 10x the Python server's
+HTTP_FLOORS = ("floor_mt", "floor_ct")
+
+
+def server_cpu_s(pid: int) -> dict:
+    """The process's CPU seconds so far: utime+stime (clock ticks) and its live threads'
+    schedstat run time (nanoseconds)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    run_ns = 0
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            with open(f"/proc/{pid}/task/{tid}/schedstat") as f:
+                run_ns += int(f.read().split()[0])
+        except OSError:
+            pass  # a thread that just ended
+    return {"stat": (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK"), "sched": run_ns / 1e9}
+
+
+def single_with_server_cpu(pid: int, url: str, steps: int) -> dict:
+    """A single-step client run's result with the server's CPU microseconds per request
+    added: over its warmup and timed steps, their resets, the create, first reset and
+    delete (the warmup's resets, about one in 20 steps, are not counted)."""
+    warmup = max(50, steps // 20)
+    before = server_cpu_s(pid)
+    out = bench.run_client(["single", "--url", url, "--steps", str(steps), "--warmup", str(warmup)])
+    after = server_cpu_s(pid)
+    n = out["steps"] + out["resets"] + warmup + 3
+    out["server_cpu_us"] = (after["sched"] - before["sched"]) / n * 1e6
+    out["server_cpu_stat_us"] = (after["stat"] - before["stat"]) / n * 1e6
+    return out
+
+
+def faster_http_floor(series: dict) -> list[dict] | None:
+    """Round by round, the HTTP floor row with the lower single-step p50."""
+    floors = [series.get(k, []) for k in HTTP_FLOORS]
+    if not all(floors) or len({len(f) for f in floors}) != 1 or any("error" in d for f in floors for d in f):
+        return None
+    return [min(pair, key=lambda d: d["p50_us"]) for pair in zip(*floors)]
 
 
 def ratios(series: dict, num: str, den: str, key: str) -> list[float] | None:
@@ -46,9 +94,17 @@ def ratios(series: dict, num: str, den: str, key: str) -> list[float] | None:
 
 def evaluate(series: dict) -> list[dict]:
     single = ratios(series, "rust_single", "floor", "p50_us")
+    faster = faster_http_floor(series)
+    http = ratios({**series, "http_floor": faster}, "rust_single", "http_floor", "p50_us") if faster else None
     vector = ratios(series, "rust_vector", "python_vector", "env_steps_per_s")
     out = []
     for name, values, target, better in [
+        (
+            f"Rust single-step p50 <= {TARGET_SINGLE_HTTP_FLOOR_X}x the faster HTTP floor's",
+            http,
+            TARGET_SINGLE_HTTP_FLOOR_X,
+            "low",
+        ),
         (f"Rust single-step p50 <= {TARGET_SINGLE_FLOOR_X}x the TCP floor", single, TARGET_SINGLE_FLOOR_X, "low"),
         (
             f"Rust 64-copy env-steps/s >= {TARGET_VECTOR_VS_PYTHON_X}x the Python server's",
@@ -85,23 +141,39 @@ def write_markdown(r: dict, path: Path, json_path: Path) -> None:
         f"[{link}]({link})."
     )
     L.append("")
-    L.append("| row | what | single step p50 (us) | p99 (us) | x floor | 64-copy env-steps/s | x Python server |")
-    L.append("|---|---|---:|---:|---:|---:|---:|")
+    L.append(
+        "| row | what | single step p50 (us) | p99 (us) | x TCP floor | server CPU per request (us) "
+        "| 64-copy env-steps/s | x Python server |"
+    )
+    L.append("|---|---|---:|---:|---:|---:|---:|---:|")
     floor = c["floor"].get("p50_us")
     py_vec = c["python_vector"].get("env_steps_per_s")
     rows = [
-        ("floor", "1-byte TCP loopback ping-pong, 2 processes (no HTTP, no env)", "floor", None),
+        ("TCP floor", "1-byte TCP loopback ping-pong, 2 processes (no HTTP, no env)", "floor", None),
+        (
+            "HTTP floor, multi-thread",
+            "http_floor: axum, fixed bodies of env-server-rs's sizes, no env or checks; tokio multi-thread",
+            "floor_mt",
+            None,
+        ),
+        ("HTTP floor, current-thread", "the same on a current-thread runtime", "floor_ct", None),
         ("in-process", "gymnasium CartPole-v1 / SyncVectorEnv, no wire", "inproc_single", "inproc_vector"),
         ("Python server", "env_server (uvicorn), Rust client", "python_single", "python_vector"),
         ("Rust server", "env-server-rs (axum), Rust client", "rust_single", "rust_vector"),
     ]
+    if c.get("rust_before_single"):
+        what = f"env-server-rs as of {r.get('rust_baseline', 'an older build')}, same client"
+        rows.append(("Rust server, before", what, "rust_before_single", "rust_before_vector"))
     for name, what, s, v in rows:
         sd, vd = c.get(s, {}), c.get(v, {}) if v else {}
         p50 = sd.get("p50_us")
         x_floor = f"{p50 / floor:.2f}" if p50 and floor and s != "inproc_single" else ""
         eps = vd.get("env_steps_per_s")
         x_py = f"{eps / py_vec:.2f}" if eps and py_vec else ""
-        L.append(f"| {name} | {what} | {f(p50, 1)} | {f(sd.get('p99_us'), 1)} | {x_floor} | {f(eps)} | {x_py} |")
+        cpu = f(sd.get("server_cpu_us"), 1)
+        L.append(
+            f"| {name} | {what} | {f(p50, 1)} | {f(sd.get('p99_us'), 1)} | {x_floor} | {cpu} | {f(eps)} | {x_py} |"
+        )
     L.append("")
     L.append("| target | measured | met |")
     L.append("|---|---|---|")
@@ -113,9 +185,13 @@ def write_markdown(r: dict, path: Path, json_path: Path) -> None:
     L.append(
         "Both servers serve CartPole-v1 on one instance (single) and one 64-copy vector instance "
         "(`sync`, next-step autoreset) to the same client; the Rust one steps its native port of "
-        "gymnasium's CartPole. The ratios are per round, then the median."
+        "gymnasium's CartPole. The ratios are per round, then the median. Server CPU per request: "
+        "the server's threads' run time over a single-step run (its warmup, steps and resets, "
+        "create and delete included) divided by its requests, the median over the rounds "
+        "(from /proc/PID/task/*/schedstat; utime+stime of /proc/PID/stat, in 10 ms ticks, is "
+        "in the JSON as `server_cpu_stat_us`)."
     )
-    single_met = next((t["met"] for t in r["targets"] if "single-step" in t["target"]), None)
+    single_met = next((t["met"] for t in r["targets"] if "HTTP floor" in t["target"]), None)
     if single_met is False:
         L.append("")
         L.append(
@@ -144,6 +220,14 @@ def main(argv=None) -> int:
         help="measure nothing: rewrite the page's section from these saved results",
     )
     ap.add_argument("--log-dir", type=Path, default=ROOT / "target" / "bench-logs")
+    ap.add_argument(
+        "--rust-baseline",
+        type=Path,
+        default=None,
+        metavar="BIN",
+        help="another env-server-rs binary (e.g. the previous build copied aside) to run as a row",
+    )
+    ap.add_argument("--rust-baseline-name", default=None, help="what the baseline is, for the page")
     a = ap.parse_args(argv)
     if a.from_json:
         r = json.loads(a.from_json.read_text())
@@ -152,8 +236,11 @@ def main(argv=None) -> int:
     if a.quick:
         a.single_steps, a.vector_steps, a.rounds = 1_000, 100, 2
     if not a.no_build:
-        for target in (["--example", "bench_client"], ["--features", "server", "--bin", "env-server-rs"]):
-            subprocess.run(["cargo", "build", "--release", "-q", "-p", "protocol", *target], cwd=ROOT, check=True)
+        for target in (
+            ["-p", "protocol", "--example", "bench_client"],
+            ["-p", "env-server-rs", "--bin", "env-server-rs", "--example", "http_floor"],
+        ):
+            subprocess.run(["cargo", "build", "--release", "-q", *target], cwd=ROOT, check=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     py = sys.executable
     servers = {
@@ -182,22 +269,28 @@ def main(argv=None) -> int:
             "--exit-with-parent",
         ],
     }
+    if a.rust_baseline:
+        servers["rust_before"] = [str(a.rust_baseline), *servers["rust"][1:]]
+    # Single steps only: the floor's fixed step answer is a single env's.
+    floors = {
+        "floor_mt": [str(HTTP_FLOOR), "--runtime", "multi-thread"],
+        "floor_ct": [str(HTTP_FLOOR), "--runtime", "current-thread"],
+    }
     procs, urls = {}, {}
     series: dict[str, list] = {
         k: []
         for k in (
             "floor",
+            *floors,
             "inproc_single",
-            "python_single",
-            "rust_single",
+            *(f"{name}_single" for name in servers),
             "inproc_vector",
-            "python_vector",
-            "rust_vector",
+            *(f"{name}_vector" for name in servers),
         )
     }
     t_start = time.monotonic()
     try:
-        for name, cmd in servers.items():
+        for name, cmd in {**servers, **floors}.items():
             procs[name], urls[name] = bench.start_server(cmd, f"{name}-server", a.log_dir, env=env)
             bench.log(f"{name} server at {urls[name]}")
         k = a.rounds
@@ -209,10 +302,10 @@ def main(argv=None) -> int:
             series["inproc_vector"].append(
                 bench.bench_inprocess_vector(a.num_envs, vsteps, warmup=max(20, vsteps // 20))
             )
+            for name in floors:
+                series[name].append(single_with_server_cpu(procs[name].pid, urls[name], steps))
             for name in servers:
-                series[f"{name}_single"].append(
-                    bench.run_client(["single", "--url", urls[name], "--steps", str(steps)])
-                )
+                series[f"{name}_single"].append(single_with_server_cpu(procs[name].pid, urls[name], steps))
                 series[f"{name}_vector"].append(
                     bench.run_client(
                         ["vector", "--url", urls[name], "--num-envs", str(a.num_envs), "--steps", str(vsteps)]
@@ -227,6 +320,7 @@ def main(argv=None) -> int:
         "command": " ".join(["scripts/bench_servers.py", *argv]) or "scripts/bench_servers.py",
         "machine": {**bench.machine_info(), "loadavg_end": machine.loadavg()},
         "rounds": a.rounds,
+        **({"rust_baseline": a.rust_baseline_name or str(a.rust_baseline)} if a.rust_baseline else {}),
         "series": series,
         "combined": {key: bench.combine(rounds) for key, rounds in series.items()},
         "targets": evaluate(series),
