@@ -140,8 +140,9 @@ pub(crate) async fn serve(
 }
 
 /// Serves one connection until it ends, a deadline passes or the shutdown
-/// signal: a slow head is dropped, an idle or shutting connection closed
-/// once its answer in flight (if any) is sent.
+/// signal: a slow head is dropped, an idle connection closed once its
+/// answer in flight (if any) is sent; so is each connection on the signal,
+/// but one whose head is still coming, dropped.
 async fn watch_over<C>(
     connection: C,
     activity: Arc<Activity>,
@@ -152,7 +153,7 @@ async fn watch_over<C>(
     C::Error: std::fmt::Display,
 {
     tokio::pin!(connection);
-    let mut expiry = Expiry::new(deadlines, activity);
+    let mut expiry = Expiry::new(deadlines, activity.clone());
     let mut winding_down = false;
     loop {
         tokio::select! {
@@ -171,6 +172,12 @@ async fn watch_over<C>(
                 winding_down = true;
             }
             _ = closing.changed(), if !winding_down => {
+                // A head still coming is no request in flight: not waited
+                // for. An idle connection closes at once, after the answer
+                // it may still be writing.
+                if activity.phase() == Phase::Head {
+                    return;
+                }
                 connection.as_mut().graceful_shutdown();
                 winding_down = true;
             }

@@ -61,6 +61,10 @@ impl Activity {
         (phase, state >> 2)
     }
 
+    pub fn phase(&self) -> Phase {
+        self.get().0
+    }
+
     /// No deadline while busy: no clock read either.
     pub fn busy(&self) {
         self.set(Phase::Busy, 0);

@@ -270,3 +270,29 @@ def test_a_browser_simple_request_creates_nothing_and_gets_no_cors(start_rust):
     assert _instances(server) == []
     r = server.client().get("/v1/info", headers={"Origin": "http://evil.example"})
     assert r.status == 200 and not any(name.startswith("access-control-") for name in r.headers)
+
+
+def test_shutdown_finishes_the_request_in_flight_and_waits_for_nothing_else(start_rust):
+    # The grace for requests in flight is 10 s; a head still coming (its deadline 60 s)
+    # and an idle connection are not waited for, the half-sent body is (its deadline 1 s).
+    server = start_rust("--header-timeout", "60", "--body-timeout", "1")
+    idle = _connect(server)
+    idle.sendall(HEALTH)
+    assert _answer(idle).startswith(b"HTTP/1.1 200 ")
+    half_head = _connect(server)
+    half_head.sendall(b"GET /v1/health HTTP/1.1\r\n")
+    in_flight = _connect(server)
+    in_flight.sendall(
+        b"POST /v1/instances HTTP/1.1\r\nHost: 127.0.0.1\r\n"
+        b"Content-Type: application/json\r\nContent-Length: 100\r\n\r\n"
+        b'{"env_id": '
+    )
+    time.sleep(0.2)  # lets the server read the heads
+    start = time.monotonic()
+    server.proc.terminate()
+    assert server.proc.wait(30) == 0
+    assert time.monotonic() - start < 8, "it waited out the grace"
+    assert _until_closed(idle)[0] == b"" and _until_closed(half_head)[0] == b""
+    _problem_of(_until_closed(in_flight)[0], 408, "request_timeout")
+    for sock in (idle, half_head, in_flight):
+        sock.close()
