@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shlex
 import subprocess
 import sys
 import time
@@ -317,7 +318,7 @@ def main(argv=None) -> int:
         for p in procs.values():
             bench.stop(p)
     r = {
-        "command": " ".join(["scripts/bench_servers.py", *argv]) or "scripts/bench_servers.py",
+        "command": shlex.join(["scripts/bench_servers.py", *argv]),
         "machine": {**bench.machine_info(), "loadavg_end": machine.loadavg()},
         "rounds": a.rounds,
         **({"rust_baseline": a.rust_baseline_name or str(a.rust_baseline)} if a.rust_baseline else {}),
