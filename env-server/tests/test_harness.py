@@ -315,12 +315,18 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
     )
     monkeypatch.setattr(harness, "HEADLINE", spec)
     results = tmp_path / "RESULTS.md"
-    results.write_text("# Results\n\n<!-- headline:begin -->\nstale\n<!-- headline:end -->\n\nThe rest.\n")
+    results.write_text(
+        "# Results\n\n<!-- headline:begin -->\nstale\n<!-- headline:end -->\n\n"
+        "<!-- experiments:begin -->\nan old index\n<!-- experiments:end -->\n\nThe rest.\n"
+    )
 
     assert harness.headline_cmd(argparse.Namespace(file=results)) == 0
     text = results.read_text()
     assert text.startswith("# Results\n\n<!-- headline:begin -->\n## Headline") and "stale" not in text
-    assert text.endswith("<!-- headline:end -->\n\nThe rest.\n")
+    assert "<!-- headline:end -->\n\n<!-- experiments:begin -->\n## Experiments" in text and "an old index" not in text
+    assert text.endswith("<!-- experiments:end -->\n\nThe rest.\n")
+    # The index: every experiment file, its runs with records (2 arms x 2 seeds) and their wall time.
+    assert "| e | e | 4 of 4 | none | 0.0 h | abc1234 |" in text.splitlines()
     rows = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
     # IQM of AUC: dqn 0.205, bt 0.405 (two seeds: the plain mean); (0.405 - 0.205) / 0.205 = +98%.
     assert rows["CartPole-v1"].startswith(
