@@ -26,18 +26,60 @@ pub(crate) fn wrap(env: Box<dyn Env>, config: &ObservationConfig) -> Result<Box<
     })
 }
 
+/// gymnasium's `ObservationWrapper`: the env with each observation remade
+/// by `remake`, on the space `remake` gives.
+struct Observed<R> {
+    env: Box<dyn Env>,
+    space: Space,
+    remake: R,
+}
+
+/// How an [`Observed`] env remakes the observation of a reset and a step.
+trait Remake: Send + 'static {
+    fn reset(&mut self, env: &mut dyn Env, observation: Value) -> Result<Value, EnvError>;
+    fn step(&mut self, env: &mut dyn Env, observation: Value) -> Result<Value, EnvError>;
+}
+
+impl<R: Remake> Wrapper for Observed<R> {
+    fn inner(&self) -> &dyn Env {
+        self.env.as_ref()
+    }
+
+    fn inner_mut(&mut self) -> &mut dyn Env {
+        self.env.as_mut()
+    }
+
+    fn observation_space(&self) -> Space {
+        self.space.clone()
+    }
+
+    fn reset(
+        &mut self,
+        seed: Option<u64>,
+        options: Option<&serde_json::Value>,
+    ) -> Result<(Value, Info), EnvError> {
+        let (observation, info) = self.env.reset(seed, options)?;
+        Ok((self.remake.reset(self.env.as_mut(), observation)?, info))
+    }
+
+    fn step(&mut self, action: &Value) -> Result<Transition, EnvError> {
+        let mut t = self.env.step(action)?;
+        let observation = std::mem::replace(&mut t.observation, Value::Int(0));
+        t.observation = self.remake.step(self.env.as_mut(), observation)?;
+        Ok(t)
+    }
+}
+
 /// The env's frame resized (and grayed) as the observation, or beside it.
 struct Rendered {
-    env: Box<dyn Env>,
     mode: ObservationMode,
     grayscale: bool,
     height: usize,
     width: usize,
-    space: Space,
 }
 
 impl Rendered {
-    fn new(env: Box<dyn Env>, config: &ObservationConfig) -> Result<Self, String> {
+    fn new(env: Box<dyn Env>, config: &ObservationConfig) -> Result<Observed<Self>, String> {
         let (height, width) = (config.height as usize, config.width as usize);
         let shape = if config.grayscale {
             vec![height, width]
@@ -61,46 +103,44 @@ impl Rendered {
             },
             _ => image,
         };
-        Ok(Rendered {
-            env,
+        let remake = Rendered {
             mode: config.mode,
             grayscale: config.grayscale,
             height,
             width,
-            space,
-        })
+        };
+        Ok(Observed { env, space, remake })
     }
 
-    fn observe(&mut self, state: Value) -> Result<Value, EnvError> {
-        let frame = self.env.render()?;
+    fn observe(&self, env: &mut dyn Env, state: Value) -> Result<Value, EnvError> {
+        let frame = env.render()?;
         let &[height, width, 3] = frame.shape() else {
             return Err(EnvError::Failed(format!(
                 "render gave a frame of shape {:?}, not [H, W, 3]",
                 frame.shape()
             )));
         };
-        let c = &*self;
         let mut pixels = frame.into_bytes();
-        if (height, width) != (c.height, c.width) {
+        if (height, width) != (self.height, self.width) {
             let image = Image {
                 data: &pixels,
                 height,
                 width,
                 channels: 3,
             };
-            pixels = resize_area(&image, c.height, c.width);
+            pixels = resize_area(&image, self.height, self.width);
         }
-        let shape = if c.grayscale {
+        let shape = if self.grayscale {
             pixels = rgb_to_gray(&pixels);
-            vec![c.height, c.width]
+            vec![self.height, self.width]
         } else {
-            vec![c.height, c.width, 3]
+            vec![self.height, self.width, 3]
         };
         let image = Value::Tensor(
             Tensor::new(DType::Uint8, shape, pixels)
                 .map_err(|e| EnvError::Failed(e.to_string()))?,
         );
-        Ok(match c.mode {
+        Ok(match self.mode {
             ObservationMode::Both => Value::Dict(IndexMap::from([
                 ("state".to_owned(), state),
                 ("pixels".to_owned(), image),
@@ -112,24 +152,21 @@ impl Rendered {
 
 /// The last `k` observations on a new leading axis; a reset fills all `k`.
 struct FrameStack {
-    env: Box<dyn Env>,
     frames: VecDeque<Value>,
     k: usize,
     inner: Space,
-    space: Space,
 }
 
 impl FrameStack {
-    fn new(env: Box<dyn Env>, k: usize) -> Result<Self, String> {
+    fn new(env: Box<dyn Env>, k: usize) -> Result<Observed<Self>, String> {
         let inner = env.observation_space();
         let space = inner.batch(k).map_err(|e| e.to_string())?;
-        Ok(FrameStack {
-            env,
+        let remake = FrameStack {
             frames: VecDeque::with_capacity(k),
             k,
             inner,
-            space,
-        })
+        };
+        Ok(Observed { env, space, remake })
     }
 
     fn stacked(&self) -> Result<Value, EnvError> {
@@ -138,65 +175,26 @@ impl FrameStack {
     }
 }
 
-impl Wrapper for Rendered {
-    fn inner(&self) -> &dyn Env {
-        self.env.as_ref()
+impl Remake for Rendered {
+    fn reset(&mut self, env: &mut dyn Env, observation: Value) -> Result<Value, EnvError> {
+        self.observe(env, observation)
     }
 
-    fn inner_mut(&mut self) -> &mut dyn Env {
-        self.env.as_mut()
-    }
-
-    fn observation_space(&self) -> Space {
-        self.space.clone()
-    }
-
-    fn reset(
-        &mut self,
-        seed: Option<u64>,
-        options: Option<&serde_json::Value>,
-    ) -> Result<(Value, Info), EnvError> {
-        let (observation, info) = self.env.reset(seed, options)?;
-        Ok((self.observe(observation)?, info))
-    }
-
-    fn step(&mut self, action: &Value) -> Result<Transition, EnvError> {
-        let mut t = self.env.step(action)?;
-        t.observation = self.observe(t.observation)?;
-        Ok(t)
+    fn step(&mut self, env: &mut dyn Env, observation: Value) -> Result<Value, EnvError> {
+        self.observe(env, observation)
     }
 }
 
-impl Wrapper for FrameStack {
-    fn inner(&self) -> &dyn Env {
-        self.env.as_ref()
-    }
-
-    fn inner_mut(&mut self) -> &mut dyn Env {
-        self.env.as_mut()
-    }
-
-    fn observation_space(&self) -> Space {
-        self.space.clone()
-    }
-
-    fn reset(
-        &mut self,
-        seed: Option<u64>,
-        options: Option<&serde_json::Value>,
-    ) -> Result<(Value, Info), EnvError> {
-        let (observation, info) = self.env.reset(seed, options)?;
+impl Remake for FrameStack {
+    fn reset(&mut self, _env: &mut dyn Env, observation: Value) -> Result<Value, EnvError> {
         self.frames.clear();
         self.frames.extend(std::iter::repeat_n(observation, self.k));
-        Ok((self.stacked()?, info))
+        self.stacked()
     }
 
-    fn step(&mut self, action: &Value) -> Result<Transition, EnvError> {
-        let mut t = self.env.step(action)?;
+    fn step(&mut self, _env: &mut dyn Env, observation: Value) -> Result<Value, EnvError> {
         self.frames.pop_front();
-        self.frames
-            .push_back(std::mem::replace(&mut t.observation, Value::Int(0)));
-        t.observation = self.stacked()?;
-        Ok(t)
+        self.frames.push_back(observation);
+        self.stacked()
     }
 }
