@@ -1,6 +1,6 @@
 //! CartPole-v1 as gymnasium's `CartPoleEnv` (euler integrator, float64 state).
 
-use super::{discrete_action, f32_box, f32_value, kwarg, native, reset_bounds};
+use super::{discrete_action, f32_box, f32_value, kwarg, native, reset_bounds, started};
 use crate::env::{Env, EnvError, Transition};
 use crate::registry::EnvEntry;
 use crate::EnvRng;
@@ -122,9 +122,7 @@ impl Env for CartPole {
     }
 
     fn step(&mut self, action: &Value) -> Result<Transition, EnvError> {
-        let state = self
-            .state
-            .ok_or_else(|| EnvError::Failed("Call reset before using step method.".into()))?;
+        let state = started(self.state)?;
         let (next, terminated) = Self::dynamics(state, discrete_action(action)?);
         self.state = Some(next);
         let reward = if !terminated {

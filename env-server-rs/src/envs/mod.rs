@@ -102,3 +102,8 @@ fn discrete_action(action: &Value) -> Result<i64, EnvError> {
         .as_int()
         .ok_or_else(|| EnvError::Failed(format!("{action:?} is no discrete action")))
 }
+
+/// The state `reset` set, or gymnasium's error for a step before any reset.
+fn started<S: Copy>(state: Option<S>) -> Result<S, EnvError> {
+    state.ok_or_else(|| EnvError::Failed("Call reset before using step method.".into()))
+}

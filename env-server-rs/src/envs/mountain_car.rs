@@ -1,6 +1,6 @@
 //! MountainCar-v0 as gymnasium's `MountainCarEnv` (float64 state).
 
-use super::{discrete_action, f32_box, f32_value, native, reset_bounds};
+use super::{discrete_action, f32_box, f32_value, native, reset_bounds, started};
 use crate::env::{Env, EnvError, Transition};
 use crate::registry::EnvEntry;
 use crate::EnvRng;
@@ -85,9 +85,7 @@ impl Env for MountainCar {
     }
 
     fn step(&mut self, action: &Value) -> Result<Transition, EnvError> {
-        let state = self
-            .state
-            .ok_or_else(|| EnvError::Failed("Call reset before using step method.".into()))?;
+        let state = started(self.state)?;
         let (next, terminated) = Self::dynamics(state, discrete_action(action)?);
         self.state = Some(next);
         Ok(Transition {

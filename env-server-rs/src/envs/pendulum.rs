@@ -3,7 +3,7 @@
 
 use std::f64::consts::PI;
 
-use super::{f32_box, f32_value, kwarg, native, option_float};
+use super::{f32_box, f32_value, kwarg, native, option_float, started};
 use crate::env::{Env, EnvError, Transition};
 use crate::registry::EnvEntry;
 use crate::EnvRng;
@@ -98,9 +98,7 @@ impl Env for Pendulum {
     }
 
     fn step(&mut self, action: &Value) -> Result<Transition, EnvError> {
-        let state = self
-            .state
-            .ok_or_else(|| EnvError::Failed("Call reset before using step method.".into()))?;
+        let state = started(self.state)?;
         let torque = action
             .as_tensor()
             .and_then(|t| t.to_f32().first().copied())
