@@ -10,24 +10,8 @@ against the protocol.
 
 __version__ = "0.1.0"
 
-from .client import (  # noqa: E402
-    PROTOCOL_VERSION,
-    IncompatibleServer,
-    RemoteEnv,
-    RemoteError,
-    RemoteVectorEnv,
-    Session,
-    error_class,
-    same_major,
-)
+from . import client  # noqa: E402
+from .client import *  # noqa: E402, F403
 
-__all__ = [
-    "PROTOCOL_VERSION",
-    "IncompatibleServer",
-    "RemoteEnv",
-    "RemoteError",
-    "RemoteVectorEnv",
-    "Session",
-    "error_class",
-    "same_major",
-]
+# The client module's public names are the package's.
+__all__ = client.__all__
