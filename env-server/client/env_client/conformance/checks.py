@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import tensors
 from .values import (
     Actions,
     Failed,
@@ -35,20 +36,7 @@ from .wire import Answer, Wire, env_path, instance_path
 
 LEVELS = ("1.0", "1.1")  # the protocol versions the suite checks against, oldest first
 SPACE_KINDS = ("discrete", "box", "multi_discrete", "multi_binary", "dict", "tuple")
-DTYPES = (
-    "bool",
-    "int8",
-    "int16",
-    "int32",
-    "int64",
-    "uint8",
-    "uint16",
-    "uint32",
-    "uint64",
-    "float16",
-    "float32",
-    "float64",
-)
+DTYPES = tuple(tensors.DTYPES)  # the protocol's dtype names, in its order
 SEED = 12345
 EPISODE_CAP = 1000  # steps of one episode the checks play at most
 
