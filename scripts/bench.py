@@ -39,6 +39,7 @@ from pathlib import Path
 import doc_sections  # scripts/doc_sections.py
 import machine  # scripts/machine.py
 import numpy as np
+from procs import python_server  # scripts/procs.py
 
 ROOT = Path(__file__).resolve().parent.parent
 CLIENT = ROOT / "target" / "release" / "examples" / "bench_client"
@@ -819,23 +820,7 @@ def main(argv=None) -> int:
     # Both servers stay up for the whole run (an idle one costs nothing), so that each
     # round measures in-process, env-server and Flask back to back.
     url = furl = None
-    server_argv = (
-        shlex.split(a.server_cmd)
-        if a.server_cmd
-        else [
-            py,
-            "-m",
-            "env_server",
-            "serve",
-            "--host",
-            "127.0.0.1",
-            "--port",
-            "0",
-            "--log-level",
-            "warning",
-            "--exit-with-parent",
-        ]
-    )
+    server_argv = shlex.split(a.server_cmd) if a.server_cmd else [*python_server("warning"), "--host", "127.0.0.1"]
     try:
         srv, url = start_server(server_argv, "env-server", a.log_dir, env=env)
         log(f"env-server at {url}")

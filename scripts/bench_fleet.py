@@ -39,6 +39,7 @@ from pathlib import Path
 import bench  # scripts/bench.py: server start/stop, CPU time, medians over rounds, the page
 import doc_sections  # scripts/doc_sections.py
 import machine  # scripts/machine.py
+from procs import python_server  # scripts/procs.py
 
 ROOT = bench.ROOT
 OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
@@ -188,7 +189,7 @@ def measure(fleet: Fleet, a: argparse.Namespace, r: dict) -> None:
     """Fill `r["rounds"]`: each round (a) then (b), then the fleet, every env and replica count."""
     host_env = {**os.environ, "PYTHONPATH": str(ROOT / "env-server"), "PYTHONUNBUFFERED": "1"}
     srv, url = bench.start_server(
-        [sys.executable, "-m", "env_server", "serve", "--port", "0", "--log-level", "warning", "--exit-with-parent"],
+        python_server("warning"),
         "host-env-server",
         a.log_dir,
         env=host_env,

@@ -34,6 +34,7 @@ import bench  # scripts/bench.py: servers, client runs, in-process loops, the fl
 import doc_sections
 import machine
 import numpy as np
+from procs import python_server  # scripts/procs.py
 
 ROOT = bench.ROOT
 RUST_SERVER = Path(os.environ.get("ENV_SERVER_RS") or ROOT / "target" / "release" / "env-server-rs")
@@ -243,21 +244,8 @@ def main(argv=None) -> int:
         ):
             subprocess.run(["cargo", "build", "--release", "-q", *target], cwd=ROOT, check=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
-    py = sys.executable
     servers = {
-        "python": [
-            py,
-            "-m",
-            "env_server",
-            "serve",
-            "--host",
-            "127.0.0.1",
-            "--port",
-            "0",
-            "--log-level",
-            "warning",
-            "--exit-with-parent",
-        ],
+        "python": [*python_server("warning"), "--host", "127.0.0.1"],
         "rust": [
             str(RUST_SERVER),
             "serve",

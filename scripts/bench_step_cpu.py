@@ -39,6 +39,7 @@ import uvicorn
 import uvloop
 from env_server import http_protocol
 from env_server.config import ServerConfig
+from procs import python_server  # scripts/procs.py
 from uvicorn.server import ServerState
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,8 +75,7 @@ def start(path: Path | None, args: list[str]) -> tuple[subprocess.Popen, int]:
             text=True,
         ).stdout.strip()
         assert where.startswith(str(path)), where  # the old protocol, not this tree's
-    cmd = [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent", "--log-level", "warning"]
-    proc = subprocess.Popen([*cmd, *args], stdout=subprocess.PIPE, text=True, env=env)
+    proc = subprocess.Popen([*python_server("warning"), *args], stdout=subprocess.PIPE, text=True, env=env)
     return proc, int(proc.stdout.readline().strip().rsplit(":", 1)[1])
 
 

@@ -1,9 +1,16 @@
-"""Process trees read from /proc, for the tests and the scripts that watch a server and
-its worker processes."""
+"""The env-server's command line, and process trees read from /proc, for the tests and
+the scripts that start and watch a server and its worker processes."""
 
 from __future__ import annotations
 
 import os
+import sys
+
+
+def python_server(log_level: str) -> list[str]:
+    """This Python's env-server on a free port (its first line of output says which),
+    exiting when its parent does."""
+    return [sys.executable, "-m", "env_server", "serve", "--port", "0", "--exit-with-parent", "--log-level", log_level]
 
 
 def descendants(pid: int) -> set[int]:

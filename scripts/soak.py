@@ -25,7 +25,7 @@ import threading
 import time
 from pathlib import Path
 
-from procs import rss_kib
+from procs import python_server, rss_kib
 
 ROOT = Path(__file__).resolve().parents[1]
 HEADERS = {"Content-Type": "application/json"}
@@ -198,20 +198,7 @@ def main() -> None:
     a = ap.parse_args()
 
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(ROOT / d) for d in ("env-server", "env-server/client")))
-    cmd = [
-        sys.executable,
-        "-m",
-        "env_server",
-        "serve",
-        "--port",
-        "0",
-        "--exit-with-parent",
-        "--log-level",
-        "error",
-        "--max-instances",
-        str(a.clients + 16),
-        *a.server_arg,
-    ]
+    cmd = [*python_server("error"), "--max-instances", str(a.clients + 16), *a.server_arg]
     server = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=env)
     line = server.stdout.readline().strip()
     port = int(line.rsplit(":", 1)[1])

@@ -16,10 +16,11 @@ import json
 import os
 import socket
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
+
+from procs import python_server  # scripts/procs.py
 
 ROOT = Path(__file__).resolve().parents[1]
 # The serpentine 9 x 20 grid: walls every other column, a gap at alternate ends.
@@ -37,19 +38,7 @@ def start(tree: Path, *args: str, prefix: tuple[str, ...] = ()) -> tuple[subproc
     # The tree's server and its client distribution (the codecs and problem codes).
     env = dict(os.environ, PYTHONPATH=os.pathsep.join(str(tree / d) for d in ("env-server", "env-server/client")))
     proc = subprocess.Popen(
-        [
-            *prefix,
-            sys.executable,
-            "-m",
-            "env_server",
-            "serve",
-            "--port",
-            "0",
-            "--exit-with-parent",
-            "--log-level",
-            "error",
-            *args,
-        ],
+        [*prefix, *python_server("error"), *args],
         stdout=subprocess.PIPE,
         text=True,
         env=env,

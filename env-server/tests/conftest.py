@@ -18,7 +18,7 @@ from env_client.conformance import CHECKS
 PLUGINS_DIR = Path(__file__).parent / "plugins"
 sys.path.insert(0, str(PLUGINS_DIR))  # the tests build the plugin envs locally too
 sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
-from procs import descendants  # noqa: E402, F401  (re-exported to the tests)
+from procs import descendants, python_server  # noqa: E402, F401  (descendants: re-exported to the tests)
 
 TEST_ENVS = ["test/Raising-v0", "test/Spaces-v0", "test/Slow-v0", "test/BrokenBuild-v0"]
 
@@ -124,17 +124,7 @@ def alive(pid: int) -> bool:
         return False
 
 
-PYTHON_SERVER = [
-    sys.executable,
-    "-m",
-    "env_server",
-    "serve",
-    "--port",
-    "0",
-    "--exit-with-parent",
-    "--log-level",
-    "warning",
-]
+PYTHON_SERVER = python_server("warning")
 # The Rust server (env-server-rs/src/main.rs), which the Makefile builds before pytest.
 RUST_SERVER_BIN = Path(
     os.environ.get("ENV_SERVER_RS") or Path(__file__).resolve().parents[2] / "target" / "release" / "env-server-rs"

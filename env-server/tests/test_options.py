@@ -11,7 +11,7 @@ import threading
 import time
 
 import pytest
-from conftest import Server, alive, descendants, env_path
+from conftest import PYTHON_SERVER, Server, alive, descendants, env_path
 
 
 def test_token_from_the_environment_and_small_limits(start_server):
@@ -151,18 +151,7 @@ def _serve(*args: str, token: str | None = None, env: dict[str, str] | None = No
     if token:
         env["ENV_SERVER_TOKEN"] = token
     return subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "env_server",
-            "serve",
-            "--port",
-            "0",
-            "--exit-with-parent",
-            "--log-level",
-            "warning",
-            *args,
-        ],
+        [*PYTHON_SERVER, *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
