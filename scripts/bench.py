@@ -384,16 +384,9 @@ def fmt(x, nd=0):
     return f"{x:,.{nd}f}"
 
 
-def write_results(r: dict, path: Path) -> None:
-    """The raw results (the machine included, so that the section can be
-    rewritten from this file alone: `--from-json`)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(r, indent=1) + "\n")
-
-
 def write_markdown(r: dict, path: Path, argv: list[str], json_path: Path = OUT_JSON) -> None:
     """Rewrite the section in `path` from the results `r`, linking the raw
-    results at `json_path` (written by `write_results`)."""
+    results at `json_path` (written by `doc_sections.write_results`)."""
     m = r["machine"]
     ip1, ipv, ipp = r["inproc_single"], r["inproc_vector"], r.get("inproc_pixels")
     s1, sv, sp, fl = r.get("server_single"), r.get("server_vector"), r.get("server_pixels"), r.get("flask_single")
@@ -772,13 +765,7 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--json", type=Path, default=OUT_JSON, help="the raw results, linked from the page (default: %(default)s)"
     )
-    ap.add_argument(
-        "--from-json",
-        type=Path,
-        default=None,
-        metavar="RESULTS",
-        help="measure nothing: rewrite the page's section from these saved results",
-    )
+    doc_sections.add_from_json(ap)
     ap.add_argument("--log-dir", type=Path, default=ROOT / "target" / "bench-logs")
     ap.add_argument(
         "--server-cmd", default=None, help="command to start env-server (default: this python -m env_server serve)"
@@ -789,9 +776,7 @@ def main(argv=None) -> int:
         a.vector_steps, a.pixel_steps, a.encode_reps, a.rounds = 100, 50, 200, 2
     a.rounds = max(1, a.rounds)
     if a.from_json:
-        r = json.loads(a.from_json.read_text())
-        if a.from_json.resolve() != a.json.resolve():
-            write_results(r, a.json)
+        r = doc_sections.read_results(a.from_json, a.json)
         write_markdown(r, a.out, r.get("argv", []), a.json)
         log(f"wrote {a.out} from {a.from_json}")
         return 0
@@ -915,7 +900,7 @@ def main(argv=None) -> int:
     r["elapsed_s"] = round(time.monotonic() - t_start, 1)
     if a.quick:
         r["notes"].append("--quick run: too few steps for meaningful numbers.")
-    write_results(r, a.json)
+    doc_sections.write_results(r, a.json)
     write_markdown(r, a.out, argv, a.json)
     print(json.dumps(r, indent=1))
     log(f"wrote {a.out} and {a.json} in {r['elapsed_s']} s")

@@ -229,12 +229,6 @@ def machine_info(rounds: int, torch_ver: str | None, load: tuple) -> dict:
     }
 
 
-def write_results(results: dict, path: Path) -> None:
-    """`{"machine", "learner", "actors"}`: enough to rewrite the section (`--from-json`)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(results, indent=1) + "\n")
-
-
 def write(results: dict, out: Path = OUT_MD, json_path: Path = OUT_JSON) -> None:
     """Rewrite the section in `out` from `results`, linking the raw results at `json_path`."""
     m, lr, ac = results["machine"], results["learner"], results["actors"]
@@ -351,18 +345,10 @@ def main() -> int:
     ap.add_argument(
         "--json", type=Path, default=OUT_JSON, help="the raw results, linked from the page (default: %(default)s)"
     )
-    ap.add_argument(
-        "--from-json",
-        type=Path,
-        default=None,
-        metavar="RESULTS",
-        help="measure nothing: rewrite the page's section from these saved results",
-    )
+    doc_sections.add_from_json(ap)
     args = ap.parse_args()
     if args.from_json:
-        results = json.loads(args.from_json.read_text())
-        if args.from_json.resolve() != args.json.resolve():
-            write_results(results, args.json)
+        results = doc_sections.read_results(args.from_json, args.json)
         write(results, args.out, args.json)
         return 0
     if args.torch_python and not shutil.which(args.torch_python) and not Path(args.torch_python).exists():
@@ -376,7 +362,7 @@ def main() -> int:
     load1 = " ".join(f"{x:.2f}" for x in os.getloadavg())
     torch_ver = torch_version(args.torch_python) if args.torch_python else None
     results = {"machine": machine_info(args.rounds, torch_ver, (load0, load1)), "learner": lr, "actors": ac}
-    write_results(results, args.json)
+    doc_sections.write_results(results, args.json)
     write(results, args.out, args.json)
     log(f"wrote {args.json}")
     return 0

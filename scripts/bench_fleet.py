@@ -412,19 +412,11 @@ def main(argv=None) -> int:
     ap.add_argument("--no-build", action="store_true", help="do not run cargo build (expect the example built)")
     ap.add_argument("--out", type=Path, default=OUT_MD)
     ap.add_argument("--json", type=Path, default=OUT_JSON)
-    ap.add_argument(
-        "--from-json",
-        type=Path,
-        default=None,
-        metavar="RESULTS",
-        help="measure nothing: rewrite the section from these saved results",
-    )
+    doc_sections.add_from_json(ap)
     ap.add_argument("--log-dir", type=Path, default=ROOT / "target" / "bench-logs" / "fleet")
     a = ap.parse_args(argv)
     if a.from_json:
-        r = json.loads(a.from_json.read_text())
-        if a.from_json.resolve() != a.json.resolve():
-            bench.write_results(r, a.json)
+        r = doc_sections.read_results(a.from_json, a.json)
         write_markdown(r, a.out, a.json)
         log(f"wrote {a.out} from {a.from_json}")
         return 0
@@ -467,7 +459,7 @@ def main(argv=None) -> int:
     r["elapsed_s"] = round(time.monotonic() - t_start, 1)
     if a.quick:
         r["notes"].append("--quick run: too few steps for meaningful numbers.")
-    bench.write_results(r, a.json)
+    doc_sections.write_results(r, a.json)
     write_markdown(r, a.out, a.json)
     log(f"wrote {a.out} and {a.json} in {r['elapsed_s']} s")
     return 0

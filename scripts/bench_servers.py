@@ -214,13 +214,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-build", action="store_true", help="expect the client and the server built")
     ap.add_argument("--out", type=Path, default=OUT_MD)
     ap.add_argument("--json", type=Path, default=OUT_JSON)
-    ap.add_argument(
-        "--from-json",
-        type=Path,
-        default=None,
-        metavar="RESULTS",
-        help="measure nothing: rewrite the page's section from these saved results",
-    )
+    doc_sections.add_from_json(ap)
     ap.add_argument("--log-dir", type=Path, default=ROOT / "target" / "bench-logs")
     ap.add_argument(
         "--rust-baseline",
