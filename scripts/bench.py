@@ -46,11 +46,6 @@ CLIENT = ROOT / "target" / "release" / "examples" / "bench_client"
 OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
 #: The raw results; the page links them instead of holding them.
 OUT_JSON = ROOT / "docs" / "results" / "bench-env-server.json"
-#: The top of docs/BENCHMARKS.md; each section below it is written by its own script.
-PAGE_INTRO = (
-    "# Benchmarks\n\nEach section is written by the script it names; rerun that script to "
-    "refresh it. The machine is shared and noisy: compare ratios taken in one run."
-)
 READY = re.compile(r"listening on (http://\S+)")
 
 # Targets (see the table in BENCHMARKS.md).
@@ -567,7 +562,7 @@ def write_markdown(r: dict, path: Path, argv: list[str], json_path: Path = OUT_J
     link = Path(os.path.relpath(json_path, path.parent)).as_posix()
     L.append(f"Raw results (every round, every measurement, the machine): [{link}]({link}).")
     L.append("")
-    doc_sections.write_section(path, "env-server-bench", "scripts/bench.py", L, PAGE_INTRO)
+    doc_sections.write_section(path, "env-server-bench", "scripts/bench.py", L, doc_sections.BENCHMARKS_INTRO)
 
 
 def _busy_poll_notes(r: dict) -> list[str]:

@@ -50,10 +50,6 @@ PYTHON = ROOT / ".venv" / "bin" / "python"
 OUT_MD = ROOT / "docs" / "BENCHMARKS.md"
 #: The raw results; the page links them instead of holding them.
 OUT_JSON = ROOT / "docs" / "results" / "bench-agent.json"
-PAGE_INTRO = (
-    "# Benchmarks\n\nEach section is written by the script it names; rerun that script to "
-    "refresh it. The machine is shared and noisy: compare ratios taken in one run."
-)
 LINE = re.compile(r"^(update \(batch 64\)|greedy \(batch 1\))\s+p50\s+([\d.]+) us\s+mean\s+([\d.]+) us")
 ACTORS = (1, 4, 16)
 #: Env steps per train run, per K (more copies step faster).
@@ -329,7 +325,7 @@ def write(results: dict, out: Path = OUT_MD, json_path: Path = OUT_JSON) -> None
     ]
     link = Path(os.path.relpath(json_path, out.parent)).as_posix()
     L += [f"Raw results (every round of every run): [{link}]({link}).", ""]
-    doc_sections.write_section(out, "agent-bench", "scripts/bench_agent.py", L, PAGE_INTRO)
+    doc_sections.write_section(out, "agent-bench", "scripts/bench_agent.py", L, doc_sections.BENCHMARKS_INTRO)
     log(f"wrote {out}")
 
 

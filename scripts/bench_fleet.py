@@ -375,7 +375,7 @@ def write_markdown(r: dict, path: Path, json_path: Path) -> None:
         L += ["### Notes", "", *[f"- {n}" for n in notes], ""]
     link = Path(os.path.relpath(json_path, path.parent)).as_posix()
     L += [f"Raw results (every round, every measurement, the machine): [{link}]({link}).", ""]
-    doc_sections.write_section(path, SECTION, "scripts/bench_fleet.py", L, bench.PAGE_INTRO)
+    doc_sections.write_section(path, SECTION, "scripts/bench_fleet.py", L, doc_sections.BENCHMARKS_INTRO)
 
 
 def machine_info(a: argparse.Namespace) -> dict:

@@ -200,7 +200,7 @@ def write_markdown(r: dict, path: Path, json_path: Path) -> None:
             "Where the single step's time goes, and what was tried against it: "
             "[notes/rust-server-latency.md](notes/rust-server-latency.md)."
         )
-    doc_sections.write_section(path, SECTION, "scripts/bench_servers.py", L, bench.PAGE_INTRO)
+    doc_sections.write_section(path, SECTION, "scripts/bench_servers.py", L, doc_sections.BENCHMARKS_INTRO)
 
 
 def main(argv=None) -> int:

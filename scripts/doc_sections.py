@@ -8,6 +8,12 @@ import argparse
 import json
 from pathlib import Path
 
+#: The top of docs/BENCHMARKS.md; each section below it is written by its own script.
+BENCHMARKS_INTRO = (
+    "# Benchmarks\n\nEach section is written by the script it names; rerun that script to "
+    "refresh it. The machine is shared and noisy: compare ratios taken in one run."
+)
+
 
 def add_from_json(ap: argparse.ArgumentParser) -> None:
     ap.add_argument(
