@@ -237,6 +237,12 @@ def _encode_seed(seed: Any) -> Any:
 class _Remote:
     """What RemoteEnv and RemoteVectorEnv share: one instance on one server."""
 
+    def _set_env(self, env_id: str, render_mode: str | None) -> None:
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.env_id = env_id
+        self.render_mode = render_mode
+
     def _create(self, env_id: str, url: str, token: str | None, timeout: float, body: dict[str, Any]) -> dict:
         self.session = Session(url, token=token, timeout=timeout)
         try:
@@ -330,10 +336,7 @@ class RemoteEnv(_Remote, gymnasium.Env):
         render_mode: str | None = None,
         tensor_encoding: str = "auto",
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.env_id = env_id
-        self.render_mode = render_mode
+        self._set_env(env_id, render_mode)
         instance = self._create(
             env_id, url, token, timeout, _observation_body(observation, kwargs, seed, tensor_encoding)
         )
@@ -416,10 +419,7 @@ class RemoteVectorEnv(_Remote, VectorEnv):
         render_mode: str | None = None,
         tensor_encoding: str = "auto",
     ) -> None:
-        if render_mode not in (None, "rgb_array"):
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
-        self.env_id = env_id
-        self.render_mode = render_mode
+        self._set_env(env_id, render_mode)
         body = _observation_body(observation, kwargs, seed, tensor_encoding)
         body.update(num_envs=int(num_envs), vectorization=vectorization)
         instance = self._create(env_id, url, token, timeout, body)
