@@ -505,6 +505,13 @@ METRIC = (
     "**P(X > Y)**: the probability of improvement, the chance that a run of X scores above a run of Y (ties "
     "count half), with its interval. The statistics and figures are rliable's."
 )
+#: Added to METRIC where a task scores the Q error instead of the return.
+Q_ERROR_METRIC = (
+    '**Q error** (tasks with `metric = "q_error"`): in place of the greedy evaluation\'s return, the mean '
+    "|Q - Q*| over the action classes against the exact Q* (value iteration on the server) at every log "
+    "interval; *final* is its last value and *AUC* the mean of all its values, normalised as above with "
+    "*random* the untrained nets' error and *reference* 0 (exact Q*), so here too higher is better."
+)
 
 
 def estimate(scores, fn) -> tuple:
@@ -715,6 +722,7 @@ def report_lines(name: str, figures: Path | None = None) -> list[str]:
         "",
         METRIC.format(reps=BOOTSTRAP_REPS),
         "",
+        *([Q_ERROR_METRIC, ""] if any(t.get("metric") == "q_error" for t in exp["tasks"].values()) else []),
         f"Records: `{rel(RECORDS / name)}/`, one JSON file per run (every evaluation's returns, the config or "
         f"hyperparameters, the cost); regenerate this page and its figures with "
         f"`scripts/experiments/harness.py report {name}`.",
