@@ -338,6 +338,15 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
     assert rows["**continuous: 0 of 0 tasks**"].endswith("| not run yet | | | | | | +78% |")
     assert "Our BT formula is a reconstruction ([BACKTRACK.md](BACKTRACK.md))" in text
 
+    # One more evaluation seed planned: the task waits for it, and leaves the aggregate.
+    (tmp_exp / "e.toml").write_text('about = "e"\neval_seeds = [0, 1, 2]\n' + task + "arms = { dqn = [], bt = [] }\n")
+    assert harness.headline_cmd(argparse.Namespace(file=results)) == 0
+    rows = {
+        line.split(" | ")[0].lstrip("| "): line for line in results.read_text().splitlines() if line.startswith("| ")
+    }
+    assert rows["CartPole-v1"] == "| CartPole-v1 | dqn | bt | 2 of 3 seeds so far | | | | | | |"
+    assert rows["**discrete: 0 of 2 tasks**"].endswith("| not run yet | | | | | | +28% |")
+
 
 def test_what_an_arm_sets() -> None:
     assert harness.sets(["--algo", "dqn", "--set", "lr=0.1"], "lr")

@@ -835,6 +835,12 @@ def headline_pair(entry: dict) -> tuple[np.ndarray, np.ndarray, list[int], list[
     return bt, base, seeds, commits
 
 
+def planned_seeds(entry: dict) -> list[int]:
+    """The evaluation seeds the headline entry's task is to run, sorted."""
+    exp = load(entry["experiment"])
+    return sorted(exp["tasks"][entry["task"]].get("seeds", exp["eval_seeds"]))
+
+
 def headline_cells(bt: np.ndarray, base: np.ndarray) -> list[str]:
     """base IQM, BT IQM, (IQM_bt - IQM_base) / |IQM_base| and P(BT > base), each with its 95% interval."""
     from rliable import metrics
@@ -861,8 +867,9 @@ def headline_lines() -> list[str]:
         "(x - random) / (reference - random) per task (each experiment's page defines them). Per task, on "
         "the seeds both arms have: the IQM over seeds of the base and of BT with 95% stratified bootstrap "
         "intervals; *BT vs base*, (IQM_BT - IQM_base) / |IQM_base|, with its bootstrap interval; "
-        "P(BT > base), the probability of improvement. A family's row aggregates its tasks that have "
-        "records, on the seeds they all share, beside the improvement the paper reports for the family. "
+        "P(BT > base), the probability of improvement. A task counts once both arms have all its evaluation "
+        "seeds (until then its row says how many are in); a family's row aggregates the tasks that count, "
+        "on the seeds they all share, beside the improvement the paper reports for the family. "
         f"Written by `scripts/experiments/harness.py headline` from the committed records and "
         f"scripts/experiments/headline.toml (rliable, {BOOTSTRAP_REPS} resamples from a fixed seed).",
         "",
@@ -882,6 +889,10 @@ def headline_lines() -> list[str]:
             head = f"| {label} | {entry['base']} | {entry['bt']} |"
             if pair is None:
                 lines.append(f"{head} not run yet | | | | | | |")
+                continue
+            planned = planned_seeds(entry)
+            if pair[2] != planned:  # a task counts once both arms have every evaluation seed
+                lines.append(f"{head} {len(pair[2])} of {len(planned)} seeds so far | | | | | | |")
                 continue
             done.append(pair)
             bt, base, seeds, commits = pair
