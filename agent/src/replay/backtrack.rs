@@ -26,16 +26,20 @@
 //!   priority seen. A batch draws a group by `w_g * sum q`, then a member by
 //!   `q` from that group's sum tree, so it is exact in `q` and bucketed in
 //!   `w` like the pure sampler, at O(groups + M log N) per batch.
+//! - The variant search's keys (`success_only`, `is_norm`, `horizon_by`,
+//!   `sweep`) change one step each, in `variants`.
 
 mod config;
 mod groups;
 #[cfg(test)]
 mod tests;
+mod variants;
 
 use rand::{Rng, RngExt};
 
-pub use self::config::BacktrackConfig;
+pub use self::config::{BacktrackConfig, HorizonBy, IsNorm};
 use self::groups::{kind_of, Buckets, Groups, RUNNING};
+use self::variants::{is_success, Sweep, TdFall};
 use super::alias::AliasTable;
 use super::snapshot::{Meta, Snapshot};
 use super::storage::{EndedEpisode, Storage};
@@ -43,7 +47,7 @@ use super::{
     check_lengths, ActionSpec, Batch, EndKind, ObsLayout, Progress, Replay, ReplayError,
     SamplerKind, TdPriority, Transition,
 };
-use crate::replay::array_file::ArrayFile;
+use crate::replay::array_file::{Array, ArrayFile};
 
 /// Where a stored transition stands in its episode.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -64,6 +68,10 @@ pub struct BacktrackReplay {
     max_raw: f64,
     alias: AliasTable,
     masses: Vec<f64>,
+    /// `horizon_by = "td_error"`'s clock.
+    td_fall: TdFall,
+    /// `sweep`'s queue.
+    sweep: Sweep,
 }
 
 /// One batch's view of the distribution: per-member weights and totals.
@@ -113,6 +121,8 @@ impl BacktrackReplay {
             max_raw: 1.0,
             alias: AliasTable::default(),
             masses: Vec::new(),
+            td_fall: TdFall::default(),
+            sweep: Sweep::default(),
         })
     }
 
@@ -122,8 +132,11 @@ impl BacktrackReplay {
 
     /// `h(l)` at this point of training.
     pub fn horizon(&self, progress: Progress) -> f64 {
-        self.config
-            .horizon(progress, self.storage.longest_episode())
+        let longest = self.storage.longest_episode();
+        match self.config.horizon_by {
+            HorizonBy::Steps => self.config.horizon(progress, longest),
+            HorizonBy::TdError => self.config.horizon_at(self.td_fall.fraction(), longest),
+        }
     }
 
     /// Length of the longest episode that has ended (the default `h_max`).
@@ -187,7 +200,18 @@ impl BacktrackReplay {
     }
 
     /// Gives an ended episode's stored transitions their distances. O(T), O(T log N) with PER.
+    /// With `success_only`, any other episode stays weighted as a running one.
     fn close(&mut self, end: EndedEpisode) {
+        if self.config.success_only {
+            let rewards: Vec<f32> = end.slots.iter().map(|&s| self.storage.reward(s)).collect();
+            if !is_success(end.kind, &rewards) {
+                return;
+            }
+        }
+        if self.config.sweep {
+            self.sweep
+                .add(end.slots.iter().map(|&s| self.storage.id_of(s)));
+        }
         let last = end.slots.len().saturating_sub(1);
         for (k, &slot) in end.slots.iter().enumerate() {
             let d = u32::try_from(last - k).unwrap_or(u32::MAX);
@@ -204,6 +228,28 @@ impl BacktrackReplay {
             .map(|g| mix.probability(mix.weights[g], self.groups.min_priority(g)))
             .filter(|&p| p > 0.0)
             .fold(f64::INFINITY, f64::min)
+    }
+
+    /// `sweep`: each draw the next queued transition (uniform with
+    /// probability `rho`, or once the queue is empty), IS weight 1.
+    fn sweep_into(&mut self, batch_size: usize, rng: &mut dyn Rng, n: usize, out: &mut Batch) {
+        for _ in 0..batch_size {
+            let swept = if rng.random::<f64>() < self.config.rho {
+                None
+            } else {
+                self.sweep.next(&self.storage)
+            };
+            let slot = swept.unwrap_or_else(|| rng.random_range(0..n));
+            self.storage.gather(slot, 1.0, out);
+        }
+    }
+}
+
+/// `is_norm = "batch_mean"`: the batch's weights over their mean.
+fn divide_by_mean(weights: &mut [f32]) {
+    let mean = weights.iter().map(|&w| f64::from(w)).sum::<f64>() / weights.len() as f64;
+    for w in weights {
+        *w = (f64::from(*w) / mean) as f32;
     }
 }
 
@@ -241,6 +287,10 @@ impl Replay for BacktrackReplay {
         out: &mut Batch,
     ) -> Result<(), ReplayError> {
         let n = self.storage.prepare(out)?;
+        if self.config.sweep {
+            self.sweep_into(batch_size, rng, n, out);
+            return Ok(());
+        }
         let mix = self.mixture(self.horizon(progress));
         let beta = progress.beta(self.config.beta0);
         let p_min = self.min_probability(&mix);
@@ -276,11 +326,18 @@ impl Replay for BacktrackReplay {
             let weight = (p / p_min).powf(-beta);
             self.storage.gather(slot, weight as f32, out);
         }
+        if self.config.is_norm == IsNorm::BatchMean {
+            divide_by_mean(&mut out.weights);
+        }
         Ok(())
     }
 
     /// BT + PER: O(k log N) for k ids. Pure backtrack: checks lengths only.
     fn update_priorities(&mut self, indices: &[u64], td_errors: &[f32]) -> Result<(), ReplayError> {
+        if self.config.horizon_by == HorizonBy::TdError {
+            check_lengths(indices, td_errors)?;
+            self.td_fall.add(td_errors);
+        }
         let Some(per) = self.per else {
             return check_lengths(indices, td_errors);
         };
@@ -305,7 +362,11 @@ impl Replay for BacktrackReplay {
         shape.buckets = Some([self.buckets.exact, self.buckets.per_octave]);
         let mut s = self.storage.snapshot(shape);
         s.meta.max_raw_bits = self.per.map(|_| self.max_raw.to_bits());
+        s.meta.td_fall_bits = self.td_fall.bits();
         self.groups.snapshot(&mut s.arrays);
+        if self.config.sweep {
+            s.arrays.push(("bt.sweep", Array::owned(self.sweep.ids())));
+        }
         s
     }
 
@@ -314,6 +375,10 @@ impl Replay for BacktrackReplay {
         self.groups.restore(file, self.storage.len())?;
         if self.per.is_some() {
             self.max_raw = meta.max_raw(file, "TD")?;
+        }
+        self.td_fall = TdFall::from_bits(meta.td_fall_bits);
+        if self.config.sweep && file.contains("bt.sweep") {
+            self.sweep.restore(file.read("bt.sweep")?);
         }
         Ok(())
     }

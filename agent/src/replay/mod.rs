@@ -66,7 +66,7 @@ mod stats;
 use rand::Rng;
 
 use crate::replay::array_file::ArrayFile;
-pub use backtrack::{BacktrackConfig, BacktrackReplay};
+pub use backtrack::{BacktrackConfig, BacktrackReplay, HorizonBy, IsNorm};
 use data::check_lengths;
 pub use data::{Action, ActionSpec, Actions, Batch, ObsLayout, Progress, ReplayError, Transition};
 pub use prioritized::{PerConfig, PrioritizedReplay, TdPriority};

@@ -43,6 +43,9 @@ pub struct Meta {
     /// serde_json does not read every f64 back to the same bits, and a
     /// restored buffer must prioritise exactly as the saved one.
     pub max_raw_bits: Option<u64>,
+    /// `horizon_by = "td_error"`'s first and recent mean |TD error|, as bits.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub td_fall_bits: Option<[u64; 2]>,
 }
 
 impl Meta {
@@ -107,8 +110,8 @@ mod tests {
     use super::*;
     use crate::replay::storage::tests::Envs;
     use crate::replay::{
-        build, ActionSpec, BacktrackConfig, Batch, ObsLayout, PerConfig, Progress, SamplerKind,
-        Transition,
+        build, ActionSpec, BacktrackConfig, Batch, HorizonBy, ObsLayout, PerConfig, Progress,
+        SamplerKind, Transition,
     };
 
     const LAYOUTS: [(ObsLayout, ActionSpec); 2] = [
@@ -129,12 +132,40 @@ mod tests {
     ];
 
     fn buffer(kind: SamplerKind, layout: ObsLayout, spec: ActionSpec) -> Box<dyn Replay + Send> {
-        let bt = BacktrackConfig {
+        buffer_with(kind, layout, spec, &small_groups())
+    }
+
+    fn buffer_with(
+        kind: SamplerKind,
+        layout: ObsLayout,
+        spec: ActionSpec,
+        bt: &BacktrackConfig,
+    ) -> Box<dyn Replay + Send> {
+        build(40, layout, spec, kind, &PerConfig::default(), bt).unwrap()
+    }
+
+    fn small_groups() -> BacktrackConfig {
+        BacktrackConfig {
             exact_distances: 4,
             buckets_per_octave: 2,
             ..BacktrackConfig::default()
-        };
-        build(40, layout, spec, kind, &PerConfig::default(), &bt).unwrap()
+        }
+    }
+
+    /// The variant search's keys that keep state between batches.
+    fn variants() -> [BacktrackConfig; 2] {
+        [
+            BacktrackConfig {
+                horizon_by: HorizonBy::TdError,
+                ..small_groups()
+            },
+            // Mostly uniform, so that the queue still holds some at the save.
+            BacktrackConfig {
+                sweep: true,
+                rho: 0.9,
+                ..small_groups()
+            },
+        ]
     }
 
     /// Three actors' interleaved episodes of random lengths and ends, with
@@ -171,13 +202,23 @@ mod tests {
     /// Every sampler, vector and pixel rows: the restored buffer writes the
     /// same file, draws the same batches (rows, ids, IS weights) from the same
     /// RNG and takes the same priority updates, before and after more pushes.
+    /// Backtrack with the variants' state (the TD clock, the sweep's queue)
+    /// too.
     #[test]
     fn a_restored_buffer_samples_what_the_saved_one_would() {
         let dir = tempfile::tempdir().unwrap();
-        for kind in SamplerKind::ALL {
+        let cases = SamplerKind::ALL
+            .map(|kind| (kind, small_groups()))
+            .into_iter()
+            .chain(
+                [SamplerKind::Bt, SamplerKind::BtPer]
+                    .into_iter()
+                    .flat_map(|kind| variants().map(|bt| (kind, bt))),
+            );
+        for (kind, bt) in cases {
             for (layout, spec) in LAYOUTS {
                 let mut rng = Pcg64::seed_from_u64(5);
-                let mut saved = buffer(kind, layout, spec);
+                let mut saved = buffer_with(kind, layout, spec, &bt);
                 fill(saved.as_mut(), 97, &mut rng);
                 learn(saved.as_mut(), &mut rng, 5);
                 let path =
@@ -186,7 +227,7 @@ mod tests {
                 let written = save(saved.as_ref(), &path).unwrap();
                 assert_eq!(written.transitions, 40);
 
-                let mut restored = buffer(kind, layout, spec);
+                let mut restored = buffer_with(kind, layout, spec, &bt);
                 assert_eq!(load(restored.as_mut(), &path).unwrap(), 40);
                 let again = dir.path().join("again.safetensors");
                 save(restored.as_ref(), &again).unwrap();

@@ -349,6 +349,7 @@ impl Storage {
                 next_id: self.next_id,
                 longest_episode: self.longest_episode,
                 max_raw_bits: None,
+                td_fall_bits: None,
             },
             arrays,
         }
@@ -494,6 +495,16 @@ impl Storage {
         (0..self.episodes.len())
             .filter_map(|actor| self.truncate(actor))
             .collect()
+    }
+
+    /// The reward of the transition in `slot`.
+    pub fn reward(&self, slot: usize) -> f32 {
+        self.rows.rewards[slot]
+    }
+
+    /// The id of the transition in `slot`.
+    pub fn id_of(&self, slot: usize) -> u64 {
+        self.rows.indices[slot]
     }
 
     /// Appends the transition in `slot` to `out`, with IS weight `weight`.

@@ -37,6 +37,43 @@ pub struct BacktrackConfig {
     /// distance; measured error against the exact P: total variation
     /// about 0.06 / S (0.4%), worst single transition about 1.3-1.5 / S (8%).
     pub buckets_per_octave: u32,
+    /// The variant search's changes (docs/notes/bt-variant-search.md), each
+    /// off by default: backtrack only episodes that end in a success.
+    #[serde(default)]
+    pub success_only: bool,
+    /// What the IS weights are divided by. Default `max`.
+    #[serde(default)]
+    pub is_norm: IsNorm,
+    /// What moves the horizon from `h0` to `h_max`. Default `steps`.
+    #[serde(default)]
+    pub horizon_by: HorizonBy,
+    /// Replace the backtrack draws by a backward sweep over each ended
+    /// episode (Episodic Backward Update). Default false.
+    #[serde(default)]
+    pub sweep: bool,
+}
+
+/// The divisor of the IS weights `(N P(i))^-beta`.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum IsNorm {
+    /// Their largest over the transitions that can be drawn (PER's rule).
+    #[default]
+    Max,
+    /// Their mean over the batch: weights average 1, rare draws weigh more.
+    BatchMean,
+}
+
+/// The horizon's clock.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HorizonBy {
+    /// The run's progress, over the first `kappa` of it.
+    #[default]
+    Steps,
+    /// The fall of the batches' mean |TD error| (an average over about the
+    /// last 100 batches) from its first batch's value: `1 - now / first`.
+    TdError,
 }
 
 impl Default for BacktrackConfig {
@@ -50,6 +87,10 @@ impl Default for BacktrackConfig {
             beta0: 0.4,
             exact_distances: 64,
             buckets_per_octave: 16,
+            success_only: false,
+            is_norm: IsNorm::Max,
+            horizon_by: HorizonBy::Steps,
+            sweep: false,
         }
     }
 }
@@ -88,9 +129,14 @@ impl BacktrackConfig {
     /// `h(l) = h0 + (h_max - h0) * min(1, l / (kappa L))`, with `longest`
     /// (the longest episode seen, 0 if none) standing in for `h_max = None`.
     pub fn horizon(&self, progress: Progress, longest: u64) -> f64 {
+        self.horizon_at(progress.fraction_of(self.kappa), longest)
+    }
+
+    /// `h0 + (h_max - h0) * fraction`, `h_max` as in [`Self::horizon`].
+    pub fn horizon_at(&self, fraction: f64, longest: u64) -> f64 {
         let h_max = self
             .h_max
             .unwrap_or(if longest > 0 { longest as f64 } else { self.h0 });
-        self.h0 + (h_max - self.h0) * progress.fraction_of(self.kappa)
+        self.h0 + (h_max - self.h0) * fraction
     }
 }

@@ -667,3 +667,115 @@ fn cut_episodes_end_the_running_ones_as_truncations() {
     );
     r.groups.check(5);
 }
+
+/// `success_only`: an episode that terminates on its best reward backtracks;
+/// one that ends lower (a fall) or truncates stays weighted as running.
+#[test]
+fn success_only_backtracks_successes_alone() {
+    let cfg = BacktrackConfig {
+        success_only: true,
+        ..config(2.0, 0.2, 0.5)
+    };
+    let mut r = replay(64, cfg);
+    let success = episode(&mut r, 0, 4, EndKind::Terminated); // rewards 0, 1, 2, 3
+    let truncated = episode(&mut r, 1, 4, EndKind::Truncated);
+    let fall: Vec<u64> = (0..4)
+        .map(|t| {
+            let mut s = step(2, t, t == 3, false);
+            s.reward = if t == 3 { -10.0 } else { 1.0 };
+            r.push(2, &s).unwrap()
+        })
+        .collect();
+    let mut expected = HashMap::new();
+    for (k, &id) in success.iter().enumerate() {
+        expected.insert(id, ended(3 - k as u32, EndKind::Terminated));
+    }
+    assert_states(&r, &expected);
+    let progress = Progress::new(0, 10);
+    for id in truncated.into_iter().chain(fall) {
+        assert_eq!(r.probability(id, progress), Some(0.2 / 12.0));
+    }
+}
+
+/// `is_norm = "batch_mean"`: the same draws as the default, the weights
+/// rescaled to average 1.
+#[test]
+fn batch_mean_weights_average_one() {
+    let fill = |cfg: BacktrackConfig| {
+        let mut r = replay(64, cfg);
+        episode(&mut r, 0, 9, EndKind::Terminated);
+        running(&mut r, 1, 5);
+        r
+    };
+    let mut by_max = fill(config(2.0, 0.2, 0.5));
+    let mut by_mean = fill(BacktrackConfig {
+        is_norm: IsNorm::BatchMean,
+        ..config(2.0, 0.2, 0.5)
+    });
+    let (_, a) = tally(&mut by_max, Progress::new(3, 10), 1, 4);
+    let (_, b) = tally(&mut by_mean, Progress::new(3, 10), 1, 4);
+    assert_eq!(a.indices, b.indices);
+    let mean = a.weights.iter().map(|&w| f64::from(w)).sum::<f64>() / 64.0;
+    assert!(a.weights.iter().any(|&w| w < 1.0));
+    for (wa, wb) in a.weights.iter().zip(&b.weights) {
+        assert!((f64::from(*wa) / mean - f64::from(*wb)).abs() < 1e-6);
+    }
+    let mean_b = b.weights.iter().map(|&w| f64::from(w)).sum::<f64>() / 64.0;
+    assert!((mean_b - 1.0).abs() < 1e-6);
+}
+
+/// `horizon_by = "td_error"`: the horizon stays at h0 whatever the step
+/// count and moves to h_max as the TD error falls from its first batch's.
+#[test]
+fn the_td_clock_moves_the_horizon() {
+    let cfg = BacktrackConfig {
+        h_max: Some(10.0),
+        horizon_by: HorizonBy::TdError,
+        ..config(2.0, 0.2, 0.5)
+    };
+    let mut r = replay(64, cfg);
+    let ids = episode(&mut r, 0, 4, EndKind::Terminated);
+    assert_eq!(r.horizon(Progress::new(100, 100)), 2.0);
+    r.update_priorities(&ids, &[4.0; 4]).unwrap();
+    assert_eq!(r.horizon(Progress::new(100, 100)), 2.0);
+    for _ in 0..3000 {
+        r.update_priorities(&ids, &[-1.0; 4]).unwrap();
+    }
+    // 1 - 1/4 of the way: 2 + 8 * 0.75.
+    assert!((r.horizon(Progress::new(0, 100)) - 8.0).abs() < 1e-6);
+    assert!(r.update_priorities(&ids, &[1.0; 3]).is_err());
+}
+
+/// `sweep`: each ended episode is drawn once, from its last step back, then
+/// draws fall back to uniform; evicted transitions are skipped.
+#[test]
+fn the_sweep_replays_each_episode_backwards_once() {
+    let cfg = BacktrackConfig {
+        sweep: true,
+        ..config(2.0, 0.0, 0.5)
+    };
+    let mut r = replay(8, cfg);
+    let mut rng = Pcg64::seed_from_u64(7);
+    let mut batch = Batch::new(2, ActionSpec::Discrete);
+    let first = episode(&mut r, 0, 3, EndKind::Terminated);
+    running(&mut r, 1, 2);
+    let second = episode(&mut r, 0, 2, EndKind::Truncated);
+    r.sample_into(4, &mut rng, Progress::new(0, 1), &mut batch)
+        .unwrap();
+    assert_eq!(batch.indices, [first[2], first[1], first[0], second[1]]);
+    assert!(batch.weights.iter().all(|&w| w == 1.0));
+    r.sample_into(1, &mut rng, Progress::new(0, 1), &mut batch)
+        .unwrap();
+    assert_eq!(batch.indices, [second[0]]);
+    // The queue is empty: uniform draws over the 7 stored.
+    let (t, _) = tally(&mut r, Progress::new(0, 1), 500, 8);
+    chi_square_ok(&t.counts, &[1.0 / 7.0; 7], 500 * 64);
+
+    // Queued transitions evicted before their turn are skipped.
+    let late = episode(&mut r, 0, 3, EndKind::Terminated);
+    running(&mut r, 1, 6);
+    assert_eq!(r.storage.slot_of(late[0]), None);
+    r.sample_into(3, &mut rng, Progress::new(0, 1), &mut batch)
+        .unwrap();
+    assert_eq!(batch.indices[..2], [late[2], late[1]]);
+}
