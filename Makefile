@@ -127,7 +127,7 @@ experiment: setup
 # Every experiment of scripts/experiments/defs/, cheapest of the paper's
 # tasks first (complete runs are skipped, so it resumes), then the pages and
 # RESULTS.md: days on 2 cores (each page states what its runs cost).
-EXPERIMENTS = dqn-vs-sb3 cartpole grid-world robot2d pendulum lunarlander reacher grasp-dqn grasp-ddpg bipedal overlap
+EXPERIMENTS = dqn-vs-sb3 cartpole grid-world robot2d pendulum lunarlander reacher grasp-dqn grasp-ddpg bipedal overlap bt-variants
 experiments: setup
 	for n in $(EXPERIMENTS); do \
 	  $(PY) scripts/experiments/harness.py run $$n --jobs 2 --agent $(AGENT) --sb3-python $(SB3_VENV)/bin/python || exit 1; \
