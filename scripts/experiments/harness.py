@@ -349,7 +349,10 @@ def train(
         **run,
     }
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(json.dumps(record, indent=1) + "\n")
+    # Written aside, then renamed: a harness stopped mid-write leaves no half record to skip on resume.
+    part = path.with_name(path.name + ".part")
+    part.write_text(json.dumps(record, indent=1) + "\n")
+    part.replace(path)
     return path
 
 
