@@ -312,7 +312,11 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
         'base = "dqn"\nbt = "bt"\n'
         '[[tasks]]\nlabel = "LunarLander-v3"\nfamily = "discrete"\nexperiment = "nothing-yet"\n'
         'task = "lunarlander"\nbase = "dqn"\nbt = "bt"\n'
+        '[[tasks]]\nlabel = "Acrobot-v1"\nfamily = "discrete"\nexperiment = "no-records"\n'
+        'task = "cartpole"\nbase = "dqn"\nbt = "bt"\n'
     )
+    no_records = 'about = "n"\neval_seeds = [0, 1]\n' + task + "arms = { dqn = [], bt = [] }\n"
+    (tmp_exp / "no-records.toml").write_text(no_records)
     monkeypatch.setattr(harness, "HEADLINE", spec)
     results = tmp_path / "RESULTS.md"
     results.write_text(
@@ -334,7 +338,8 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
     )
     assert rows["CartPole-v1"].endswith("| 1.00 [1.00, 1.00] | 0, 1 | abc1234 | |")
     assert rows["LunarLander-v3"] == "| LunarLander-v3 | dqn | bt | not run yet | | | | | | |"
-    assert rows["**discrete: 1 of 2 tasks**"].endswith("| 0, 1 | abc1234 | +28% |")
+    assert rows["Acrobot-v1"] == "| Acrobot-v1 | dqn | bt | 0 of 2 seeds so far | | | | | | |"
+    assert rows["**discrete: 1 of 3 tasks**"].endswith("| 0, 1 | abc1234 | +28% |")
     assert rows["**continuous: 0 of 0 tasks**"].endswith("| not run yet | | | | | | +78% |")
     assert "Our BT formula is a reconstruction ([BACKTRACK.md](BACKTRACK.md))" in text
 
@@ -345,7 +350,7 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
         line.split(" | ")[0].lstrip("| "): line for line in results.read_text().splitlines() if line.startswith("| ")
     }
     assert rows["CartPole-v1"] == "| CartPole-v1 | dqn | bt | 2 of 3 seeds so far | | | | | | |"
-    assert rows["**discrete: 0 of 2 tasks**"].endswith("| not run yet | | | | | | +28% |")
+    assert rows["**discrete: 0 of 3 tasks**"].endswith("| not run yet | | | | | | +28% |")
 
 
 def test_what_an_arm_sets() -> None:

@@ -816,8 +816,8 @@ def seed_list(seeds: list[int]) -> str:
 
 
 def headline_pair(entry: dict) -> tuple[np.ndarray, np.ndarray, list[int], list[str]] | None:
-    """BT's and its base's normalised AUC (seeds x 1) on the seeds both have, those seeds and the commits;
-    None where the experiment, its task or the records are not there yet."""
+    """BT's and its base's normalised AUC (seeds x 1) on the seeds both have, those seeds and the commits
+    (no seeds before both arms have a record of one); None where the experiment or its task is not there."""
     if not (DEFS / f"{entry['experiment']}.toml").exists():
         return None
     exp = load(entry["experiment"])
@@ -825,9 +825,10 @@ def headline_pair(entry: dict) -> tuple[np.ndarray, np.ndarray, list[int], list[
         return None
     have = {arm: scores(exp, entry["experiment"], entry["task"], arm) for arm in (entry["bt"], entry["base"])}
     seeds = sorted(set(have[entry["bt"]][2]) & set(have[entry["base"]][2]))
-    if not seeds:
-        return None
-    bt, base = (np.array([[have[a][1][have[a][2].index(s)]] for s in seeds]) for a in (entry["bt"], entry["base"]))
+    bt, base = (
+        np.array([[have[a][1][have[a][2].index(s)]] for s in seeds]).reshape(len(seeds), 1)
+        for a in (entry["bt"], entry["base"])
+    )
     commits = sorted(
         {
             provenance(json.loads(record_path(entry["experiment"], entry["task"], a, s).read_text()))
@@ -888,7 +889,7 @@ def headline_lines() -> list[str]:
         for entry in (e for e in spec["tasks"] if e["family"] == family):
             pair = headline_pair(entry)
             page = ROOT / "docs" / "results" / f"{entry['experiment']}.md"
-            label = f"[{entry['label']}](results/{page.name})" if pair and page.exists() else entry["label"]
+            label = f"[{entry['label']}](results/{page.name})" if pair and pair[2] and page.exists() else entry["label"]
             head = f"| {label} | {entry['base']} | {entry['bt']} |"
             if pair is None:
                 lines.append(f"{head} not run yet | | | | | | |")
