@@ -334,12 +334,12 @@ impl Replay for BacktrackReplay {
 
     /// BT + PER: O(k log N) for k ids. Pure backtrack: checks lengths only.
     fn update_priorities(&mut self, indices: &[u64], td_errors: &[f32]) -> Result<(), ReplayError> {
+        check_lengths(indices, td_errors)?;
         if self.config.horizon_by == HorizonBy::TdError {
-            check_lengths(indices, td_errors)?;
             self.td_fall.add(td_errors);
         }
         let Some(per) = self.per else {
-            return check_lengths(indices, td_errors);
+            return Ok(());
         };
         per.check(indices, td_errors)?;
         for (&id, &td) in indices.iter().zip(td_errors) {

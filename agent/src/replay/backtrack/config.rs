@@ -48,7 +48,8 @@ pub struct BacktrackConfig {
     #[serde(default)]
     pub horizon_by: HorizonBy,
     /// Replace the backtrack draws by a backward sweep over each ended
-    /// episode (Episodic Backward Update). Default false.
+    /// episode (each success, with `success_only`), as Episodic Backward
+    /// Update. Default false.
     #[serde(default)]
     pub sweep: bool,
 }
