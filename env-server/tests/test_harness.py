@@ -131,6 +131,42 @@ def test_sb3_arms_are_skipped_without_their_interpreter(
     assert not (tmp_path / "runs" / "x").exists()
 
 
+def test_an_sb3_arm_may_run_fewer_seeds_than_its_task(tmp_exp: Path) -> None:
+    task = TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
+    (tmp_exp / "x.toml").write_text(
+        'about = "x"\neval_seeds = [0, 1, 2, 3]\n[compare]\nsb3 = "a"\n'
+        + task
+        + 'arms = { a = [], sb3 = { sb3 = "dqn", seeds = [0, 1] } }\n'
+    )
+    exp = harness.load("x")
+    assert harness.runs(exp) == [
+        ("cartpole", "a", 0),
+        ("cartpole", "sb3", 0),
+        ("cartpole", "a", 1),
+        ("cartpole", "sb3", 1),
+        ("cartpole", "a", 2),
+        ("cartpole", "a", 3),
+    ]
+    for task_, arm, seed in harness.runs(exp):
+        path = harness.record_path("x", task_, arm, seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        mean = {"a": 20.0, "sb3": 60.0}[arm] + seed
+        path.write_text(json.dumps({"evals": [{"step": 1000, "mean": mean}], "wall_s": 2.0, "agent": "x (commit t)"}))
+    page = harness.report_lines("x")
+    assert any(line.startswith("| a | 4 |") for line in page)
+    assert any(line.startswith("| sb3 | 2 |") for line in page)
+    assert "- P(sb3 > a), AUC: 1.00 [1.00, 1.00]" in page  # two runs against four
+    assert "## Aggregate across tasks" not in page
+
+    (tmp_exp / "x.toml").write_text(
+        'about = "x"\neval_seeds = [0]\ntuning_seeds = [100]\n'
+        + task
+        + 'arms = { a = [], sb3 = { sb3 = "dqn", seeds = [0, 100] } }\n'
+    )
+    with pytest.raises(SystemExit, match=r"seeds \[100\] are both tuning and evaluation seeds"):
+        harness.load("x")
+
+
 TUNED = (
     """about = "x"
 eval_seeds = [0, 1]

@@ -9,9 +9,10 @@ random's; `metric = "q_error"` scores the grid world's mean |Q - Q*| at
 each log interval instead of the evaluation returns), each with arms, the evaluation seeds and any tuning seeds
 (never the same), and `[compare]`: which arm is a candidate against which
 base (or bases, a list). An arm is a list of `agent train` flags, or a
-table `{ sb3 = "dqn" }` (optionally `threads = N`): Stable-Baselines3's
-algorithm with rl-baselines3-zoo's hyperparameters for the env
-(scripts/sb3/run.py, run with $SB3_PYTHON or --sb3-python, default
+table `{ sb3 = "dqn" }` (optionally `threads = N`, and `seeds = [...]`,
+fewer evaluation seeds than the task's where SB3's runs cost more):
+Stable-Baselines3's algorithm with rl-baselines3-zoo's hyperparameters for
+the env (scripts/sb3/run.py, run with $SB3_PYTHON or --sb3-python, default
 .venv-sb3/bin/python; without it SB3 arms are skipped, saying so).
 
     .venv/bin/python scripts/experiments/harness.py run NAME [--jobs 2] [--agent PATH] [--sb3-python PATH]
@@ -102,7 +103,8 @@ RSS_EVERY = 0.5
 
 def load(name: str) -> dict:
     exp = tomllib.loads((DEFS / f"{name}.toml").read_text())
-    overlap = set(exp.get("tuning_seeds", [])) & set(exp["eval_seeds"])
+    evaluated = {s for task, t in exp["tasks"].items() for arm in t["arms"] for s in arm_seeds(exp, task, arm)}
+    overlap = set(exp.get("tuning_seeds", [])) & (set(exp["eval_seeds"]) | evaluated)
     if overlap:
         raise SystemExit(f"{name}: seeds {sorted(overlap)} are both tuning and evaluation seeds")
     if "tuning" in exp:
@@ -186,13 +188,20 @@ def tuning_runs(exp: dict) -> list[tuple[str, str, object, int]]:
     ]
 
 
+def arm_seeds(exp: dict, task: str, arm: str) -> list[int]:
+    """An arm's evaluation seeds: an SB3 arm's own `seeds`, else its task's, else the experiment's."""
+    t = exp["tasks"][task]
+    spec = t["arms"][arm]
+    return spec["seeds"] if is_sb3(spec) and "seeds" in spec else t.get("seeds", exp["eval_seeds"])
+
+
 def runs(exp: dict) -> list[tuple[str, str, int]]:
     """Seed by seed, every arm of a seed together: a cut-short experiment
     still compares its arms on the seeds it reached."""
     out = []
     for task, t in exp["tasks"].items():
-        for s in t.get("seeds", exp["eval_seeds"]):
-            out += [(task, arm, s) for arm in t["arms"]]
+        for s in sorted({s for arm in t["arms"] for s in arm_seeds(exp, task, arm)}):
+            out += [(task, arm, s) for arm in t["arms"] if s in arm_seeds(exp, task, arm)]
     return out
 
 
@@ -419,7 +428,7 @@ def scores(exp: dict, name: str, task: str, arm: str, value=None) -> tuple[np.nd
     t = exp["tasks"][task]
     lo, hi = t["random"], t["reference"]
     final, auc, seeds = [], [], []
-    for s in t.get("seeds", exp["eval_seeds"]) if value is None else exp["tuning_seeds"]:
+    for s in arm_seeds(exp, task, arm) if value is None else exp["tuning_seeds"]:
         path = record_path(name, task, arm, s) if value is None else tuning_path(name, exp, task, arm, value, s)
         if not path.exists():
             continue
@@ -840,9 +849,9 @@ def headline_pair(entry: dict) -> tuple[np.ndarray, np.ndarray, list[int], list[
 
 
 def planned_seeds(entry: dict) -> list[int]:
-    """The evaluation seeds the headline entry's task is to run, sorted."""
+    """The evaluation seeds both arms of the headline entry are to run, sorted."""
     exp = load(entry["experiment"])
-    return sorted(exp["tasks"][entry["task"]].get("seeds", exp["eval_seeds"]))
+    return sorted(set.intersection(*(set(arm_seeds(exp, entry["task"], entry[a])) for a in ("bt", "base"))))
 
 
 def headline_cells(bt: np.ndarray, base: np.ndarray) -> list[str]:
