@@ -378,6 +378,16 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
     assert rows["**discrete: 1 of 3 tasks**"].endswith("| 0, 1 | abc1234 | +28% |")
     assert rows["**continuous: 0 of 0 tasks**"].endswith("| not run yet | | | | | | +78% |")
     assert "Our BT formula is a reconstruction ([BACKTRACK.md](BACKTRACK.md))" in text
+    # The reading: the family's verdict from its interval, then the paper's figure against it.
+    (discrete,) = [line for line in text.splitlines() if line.startswith("- **discrete**")]
+    assert discrete.startswith(
+        "- **discrete**, 1 of 3 tasks (LunarLander-v3, Acrobot-v1: not in yet): BT above its base, +98% ["
+    )
+    assert (
+        "the paper's +28% lies outside the interval: not reproduced on these tasks. Per task: CartPole-v1: BT above"
+        in discrete
+    )
+    assert "- **continuous**, 0 of 0 tasks: nothing to read yet." in text
 
     # One more evaluation seed planned: the task waits for it, and leaves the aggregate.
     (tmp_exp / "e.toml").write_text('about = "e"\neval_seeds = [0, 1, 2]\n' + task + "arms = { dqn = [], bt = [] }\n")
@@ -387,6 +397,17 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
     }
     assert rows["CartPole-v1"] == "| CartPole-v1 | dqn | bt | 2 of 3 seeds so far | | | | | | |"
     assert rows["**discrete: 0 of 3 tasks**"].endswith("| not run yet | | | | | | +28% |")
+
+
+def test_the_reading_claims_no_more_than_the_interval() -> None:
+    assert harness.verdict((-0.14, -0.28, -0.07)) == "BT below its base, -14% [-28%, -7%]"
+    assert harness.verdict((0.3, 0.1, 0.5)) == "BT above its base, +30% [+10%, +50%]"
+    assert harness.verdict((-0.08, -0.37, 0.2)) == "no difference shown, -8% [-37%, +20%] (the interval holds 0)"
+    assert harness.against_paper((-0.14, -0.28, -0.07), 0.28).endswith(
+        "outside the interval: not reproduced on these tasks"
+    )
+    assert harness.against_paper((0.3, 0.1, 0.5), 0.28).endswith("which excludes 0: consistent with it on these tasks")
+    assert harness.against_paper((0.1, -0.2, 0.9), 0.78).endswith("but so does 0: neither reproduced nor ruled out")
 
 
 def test_what_an_arm_sets() -> None:

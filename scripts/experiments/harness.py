@@ -50,7 +50,8 @@ docs/results/NAME.md (or --out, the figures beside it).
 records alone: at the top, BT against its base on the paper's eight tasks
 listed in scripts/experiments/headline.toml (the normalised AUC's IQM of
 each, the relative improvement and the probability of improvement with
-their intervals, and per family the aggregate beside the paper's figure);
+their intervals, per family the aggregate beside the paper's figure, and
+a reading of what each interval shows, no more);
 below it, the index of every experiment file with how many of its runs
 have records. `random` measures a uniform-action policy's mean return
 on a gymnasium env.
@@ -854,21 +855,44 @@ def planned_seeds(entry: dict) -> list[int]:
     return sorted(set.intersection(*(set(arm_seeds(exp, entry["task"], entry[a])) for a in ("bt", "base"))))
 
 
-def headline_cells(bt: np.ndarray, base: np.ndarray) -> list[str]:
-    """base IQM, BT IQM, (IQM_bt - IQM_base) / |IQM_base| and P(BT > base), each with its 95% interval."""
+def headline_cells(bt: np.ndarray, base: np.ndarray) -> tuple[list[str], tuple[float, float, float]]:
+    """base IQM, BT IQM, (IQM_bt - IQM_base) / |IQM_base| and P(BT > base), each with its 95% interval;
+    and the relative improvement as numbers (estimate, low, high)."""
     from rliable import metrics
 
     iqm = lambda x: np.array([metrics.aggregate_iqm(x)])  # noqa: E731
     relative = lambda x, y: (iqm(x) - iqm(y)) / np.abs(iqm(y))  # noqa: E731
-    cells = []
-    for what, fn, form in (
+    asked = (
         (base, iqm, "{:.3f}"),
         (bt, iqm, "{:.3f}"),
         ((bt, base), relative, "{:+.0%}"),
         ((bt, base), metrics.probability_of_improvement, "{:.2f}"),
-    ):
-        cells.append(fmt_ci(*estimate(what, fn), form))
-    return cells
+    )
+    found = [estimate(what, fn) for what, fn, _ in asked]
+    est, ci = found[2]
+    cells = [fmt_ci(*f, form) for f, (*_, form) in zip(found, asked, strict=True)]
+    return cells, tuple(float(np.ravel(v)[0]) for v in (est, ci[0], ci[1]))
+
+
+def verdict(rel: tuple[float, float, float]) -> str:
+    """What the 95% interval of BT vs base says: a difference only where it excludes 0."""
+    x, lo, hi = rel
+    said = f"{x:+.0%} [{lo:+.0%}, {hi:+.0%}]"
+    if lo > 0:
+        return f"BT above its base, {said}"
+    if hi < 0:
+        return f"BT below its base, {said}"
+    return f"no difference shown, {said} (the interval holds 0)"
+
+
+def against_paper(rel: tuple[float, float, float], paper: float) -> str:
+    """Whether the family's interval holds the paper's figure, and whether that reproduces it."""
+    _, lo, hi = rel
+    if not lo <= paper <= hi:
+        return f"the paper's {paper:+.0%} lies outside the interval: not reproduced on these tasks"
+    if lo > 0:
+        return f"the paper's {paper:+.0%} lies inside the interval, which excludes 0: consistent with it on these tasks"
+    return f"the paper's {paper:+.0%} lies inside the interval, but so does 0: neither reproduced nor ruled out"
 
 
 def headline_lines() -> list[str]:
@@ -893,8 +917,15 @@ def headline_lines() -> list[str]:
         "| P(BT > base) [95% CI] | seeds | commits | the paper |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
+    reading = [
+        "",
+        "**What it shows**, read off the intervals of *BT vs base* above (a difference only where the 95% "
+        "interval excludes 0; the paper's figure reproduced only where the family's interval holds it and "
+        "excludes 0):",
+        "",
+    ]
     for family in ("discrete", "continuous"):
-        done = []
+        done, waiting, tasks = [], [], []
         for entry in (e for e in spec["tasks"] if e["family"] == family):
             pair = headline_pair(entry)
             page = ROOT / "docs" / "results" / f"{entry['experiment']}.md"
@@ -902,29 +933,36 @@ def headline_lines() -> list[str]:
             head = f"| {label} | {entry['base']} | {entry['bt']} |"
             if pair is None:
                 lines.append(f"{head} not run yet | | | | | | |")
+                waiting.append(entry["label"])
                 continue
             planned = planned_seeds(entry)
             if pair[2] != planned:  # a task counts once both arms have every evaluation seed
                 lines.append(f"{head} {len(pair[2])} of {len(planned)} seeds so far | | | | | | |")
+                waiting.append(entry["label"])
                 continue
             done.append(pair)
             bt, base, seeds, commits = pair
-            lines.append(
-                f"{head} {' | '.join(headline_cells(bt, base))} | {seed_list(seeds)} | {', '.join(commits)} | |"
-            )
+            cells, rel = headline_cells(bt, base)
+            tasks.append(f"{entry['label']}: {verdict(rel)}")
+            lines.append(f"{head} {' | '.join(cells)} | {seed_list(seeds)} | {', '.join(commits)} | |")
         n = sum(e["family"] == family for e in spec["tasks"])
         head = f"| **{family}: {len(done)} of {n} tasks** | | |"
         paper = f"{spec['paper'][family]:+.0%}"
         seeds = sorted(set.intersection(*(set(p[2]) for p in done))) if done else []
+        missing = f" ({', '.join(waiting)}: not in yet)" if waiting else ""
         if not seeds:
             lines.append(f"{head} {'not run yet' if not done else 'no seeds in common'} | | | | | | {paper} |")
+            reading.append(f"- **{family}**, {len(done)} of {n} tasks{missing}: nothing to read yet.")
             continue
         bt, base = (np.hstack([p[i][[p[2].index(s) for s in seeds]] for p in done]) for i in (0, 1))
         commits = sorted({c for p in done for c in p[3]})
-        lines.append(
-            f"{head} {' | '.join(headline_cells(bt, base))} | {seed_list(seeds)} | {', '.join(commits)} | {paper} |"
+        cells, rel = headline_cells(bt, base)
+        lines.append(f"{head} {' | '.join(cells)} | {seed_list(seeds)} | {', '.join(commits)} | {paper} |")
+        reading.append(
+            f"- **{family}**, {len(done)} of {n} tasks{missing}: {verdict(rel)}; "
+            f"{against_paper(rel, spec['paper'][family])}. Per task: {'; '.join(tasks)}."
         )
-    return lines
+    return lines + reading
 
 
 def index_lines() -> list[str]:
