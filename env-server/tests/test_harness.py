@@ -51,6 +51,17 @@ eval_episodes = 3
 random = 23.4
 reference = 500.0
 """
+#: TASK scored from 0 to 100, so a normalised score is the evaluation mean / 100.
+UNIT_TASK = TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
+
+
+def write_records(name: str, level: dict[str, float]) -> None:
+    """A record for every run experiment `name` schedules: one evaluation, at level[arm] + seed."""
+    for task, arm, seed in harness.runs(harness.load(name)):
+        path = harness.record_path(name, task, arm, seed)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        rec = {"evals": [{"step": 1000, "mean": level[arm] + seed}], "wall_s": 2.0, "agent": "agent (commit t123)"}
+        path.write_text(json.dumps(rec))
 
 
 @pytest.fixture
@@ -132,10 +143,9 @@ def test_sb3_arms_are_skipped_without_their_interpreter(
 
 
 def test_an_sb3_arm_may_run_fewer_seeds_than_its_task(tmp_exp: Path) -> None:
-    task = TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
     (tmp_exp / "x.toml").write_text(
         'about = "x"\neval_seeds = [0, 1, 2, 3]\n[compare]\nsb3 = "a"\n'
-        + task
+        + UNIT_TASK
         + 'arms = { a = [], sb3 = { sb3 = "dqn", seeds = [0, 1] } }\n'
     )
     exp = harness.load("x")
@@ -147,11 +157,7 @@ def test_an_sb3_arm_may_run_fewer_seeds_than_its_task(tmp_exp: Path) -> None:
         ("cartpole", "a", 2),
         ("cartpole", "a", 3),
     ]
-    for task_, arm, seed in harness.runs(exp):
-        path = harness.record_path("x", task_, arm, seed)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        mean = {"a": 20.0, "sb3": 60.0}[arm] + seed
-        path.write_text(json.dumps({"evals": [{"step": 1000, "mean": mean}], "wall_s": 2.0, "agent": "x (commit t)"}))
+    write_records("x", {"a": 20.0, "sb3": 60.0})
     page = harness.report_lines("x")
     assert any(line.startswith("| a | 4 |") for line in page)
     assert any(line.startswith("| sb3 | 2 |") for line in page)
@@ -160,7 +166,7 @@ def test_an_sb3_arm_may_run_fewer_seeds_than_its_task(tmp_exp: Path) -> None:
 
     (tmp_exp / "x.toml").write_text(
         'about = "x"\neval_seeds = [0]\ntuning_seeds = [100]\n'
-        + task
+        + UNIT_TASK
         + 'arms = { a = [], sb3 = { sb3 = "dqn", seeds = [0, 100] } }\n'
     )
     with pytest.raises(SystemExit, match=r"seeds \[100\] are both tuning and evaluation seeds"):
@@ -176,7 +182,7 @@ key = "lr"
 values = [1e-4, 3e-4, 1e-3]
 arms = ["a", "b"]
 """
-    + TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
+    + UNIT_TASK
     + """\
 arms = { a = ["--algo", "dqn"], b = ["--algo", "bt-dqn"], c = ["--algo", "per-dqn"] }
 """
@@ -289,23 +295,14 @@ def test_a_tuning_key_an_arm_sets_is_refused(tmp_exp: Path, arm: str, key: str, 
 
 
 def test_the_aggregate_across_tasks_needs_the_same_seeds_everywhere(tmp_exp: Path) -> None:
-    task = TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
     (tmp_exp / "x.toml").write_text(
         'about = "x"\neval_seeds = [0, 1]\n[compare]\nb = "a"\n'
-        + task
+        + UNIT_TASK
         + "arms = { a = [], b = [] }\n"
-        + task.replace("cartpole", "other")
+        + UNIT_TASK.replace("cartpole", "other")
         + "arms = { a = [], b = [] }\n"
     )
-    for task, arm, seed in harness.runs(harness.load("x")):
-        path = harness.record_path("x", task, arm, seed)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        mean = {"a": 20.0, "b": 60.0}[arm] + seed
-        path.write_text(
-            json.dumps(
-                {"evals": [{"step": 1000, "mean": mean}], "wall_s": 2.0, "agent": "agent 0.0.0 (commit test123)"}
-            )
-        )
+    write_records("x", {"a": 20.0, "b": 60.0})
 
     page = harness.report_lines("x")
     assert "| b | 0.605 [0.600, 0.610] | 0.605 [0.600, 0.610] | 0.605 [0.600, 0.610] | 0.605 [0.600, 0.610] |" in page
@@ -326,21 +323,8 @@ def test_the_aggregate_across_tasks_needs_the_same_seeds_everywhere(tmp_exp: Pat
 def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
     tmp_exp: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    task = TASK.replace("random = 23.4", "random = 0.0").replace("reference = 500.0", "reference = 100.0")
-    (tmp_exp / "e.toml").write_text('about = "e"\neval_seeds = [0, 1]\n' + task + "arms = { dqn = [], bt = [] }\n")
-    for arm, level in (("dqn", 20.0), ("bt", 40.0)):
-        for seed in (0, 1):
-            path = harness.record_path("e", "cartpole", arm, seed)
-            path.parent.mkdir(parents=True, exist_ok=True)
-            path.write_text(
-                json.dumps(
-                    {
-                        "evals": [{"step": 1000, "mean": level + seed}],
-                        "wall_s": 1.0,
-                        "agent": "agent 0.0.0 (commit abc1234)",
-                    }
-                )
-            )
+    (tmp_exp / "e.toml").write_text('about = "e"\neval_seeds = [0, 1]\n' + UNIT_TASK + "arms = { dqn = [], bt = [] }\n")
+    write_records("e", {"dqn": 20.0, "bt": 40.0})
     spec = tmp_path / "headline.toml"
     spec.write_text(
         "[paper]\ndiscrete = 0.28\ncontinuous = 0.78\n"
@@ -351,7 +335,7 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
         '[[tasks]]\nlabel = "Acrobot-v1"\nfamily = "discrete"\nexperiment = "no-records"\n'
         'task = "cartpole"\nbase = "dqn"\nbt = "bt"\n'
     )
-    no_records = 'about = "n"\neval_seeds = [0, 1]\n' + task + "arms = { dqn = [], bt = [] }\n"
+    no_records = 'about = "n"\neval_seeds = [0, 1]\n' + UNIT_TASK + "arms = { dqn = [], bt = [] }\n"
     (tmp_exp / "no-records.toml").write_text(no_records)
     monkeypatch.setattr(harness, "HEADLINE", spec)
     results = tmp_path / "RESULTS.md"
@@ -366,16 +350,16 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
     assert "<!-- headline:end -->\n\n<!-- experiments:begin -->\n## Experiments" in text and "an old index" not in text
     assert text.endswith("<!-- experiments:end -->\n\nThe rest.\n")
     # The index: every experiment file, its runs with records (2 arms x 2 seeds) and their wall time.
-    assert "| e | e | 4 of 4 | none | 0.0 h | abc1234 |" in text.splitlines()
+    assert "| e | e | 4 of 4 | none | 0.0 h | t123 |" in text.splitlines()
     rows = {line.split(" | ")[0].lstrip("| "): line for line in text.splitlines() if line.startswith("| ")}
     # IQM of AUC: dqn 0.205, bt 0.405 (two seeds: the plain mean); (0.405 - 0.205) / 0.205 = +98%.
     assert rows["CartPole-v1"].startswith(
         "| CartPole-v1 | dqn | bt | 0.205 [0.200, 0.210] | 0.405 [0.400, 0.410] | +98% ["
     )
-    assert rows["CartPole-v1"].endswith("| 1.00 [1.00, 1.00] | 0, 1 | abc1234 | |")
+    assert rows["CartPole-v1"].endswith("| 1.00 [1.00, 1.00] | 0, 1 | t123 | |")
     assert rows["LunarLander-v3"] == "| LunarLander-v3 | dqn | bt | not run yet | | | | | | |"
     assert rows["Acrobot-v1"] == "| Acrobot-v1 | dqn | bt | 0 of 2 seeds so far | | | | | | |"
-    assert rows["**discrete: 1 of 3 tasks**"].endswith("| 0, 1 | abc1234 | +28% |")
+    assert rows["**discrete: 1 of 3 tasks**"].endswith("| 0, 1 | t123 | +28% |")
     assert rows["**continuous: 0 of 0 tasks**"].endswith("| not run yet | | | | | | +78% |")
     assert "Our BT formula is a reconstruction ([BACKTRACK.md](BACKTRACK.md))" in text
     # The reading: the family's verdict from its interval, then the paper's figure against it.
@@ -390,7 +374,9 @@ def test_the_headline_compares_bt_with_its_base_and_waits_for_missing_tasks(
     assert "- **continuous**, 0 of 0 tasks: nothing to read yet." in text
 
     # One more evaluation seed planned: the task waits for it, and leaves the aggregate.
-    (tmp_exp / "e.toml").write_text('about = "e"\neval_seeds = [0, 1, 2]\n' + task + "arms = { dqn = [], bt = [] }\n")
+    (tmp_exp / "e.toml").write_text(
+        'about = "e"\neval_seeds = [0, 1, 2]\n' + UNIT_TASK + "arms = { dqn = [], bt = [] }\n"
+    )
     assert harness.headline_cmd(argparse.Namespace(file=results)) == 0
     rows = {
         line.split(" | ")[0].lstrip("| "): line for line in results.read_text().splitlines() if line.startswith("| ")
