@@ -560,14 +560,14 @@ def cost_line(exp: dict, name: str) -> str:
     walls = [r["wall_s"] for r in recs]
     measured = [r for r in recs if "peak_rss_mib" in r]
     line = (
-        f"**Cost**: {len(recs)} runs ({len(set(paths) & set(tuning))} of them tuning), "
+        f"**Cost**: {len(recs)} run{'s' if len(recs) > 1 else ''} ({len(set(paths) & set(tuning))} of them tuning), "
         f"{sum(walls):,.0f} s of wall time in all ({sum(walls) / 3600:.1f} h), median "
         f"{np.median(walls):,.0f} s per run, on each run's own clock."
     )
     if not measured:
         return line + " (These records predate the harness's env steps per second and peak RSS.)"
     return (
-        f"{line} Over the {len(measured)} records that measure them, medians: "
+        f"{line} Over the {len(measured)} record{'s' if len(measured) > 1 else ''} that measure them, medians: "
         f"{median_of(measured, 'env_steps_per_s')} env steps per second, "
         f"{median_of(measured, 'peak_rss_mib')} MiB peak RSS of the run's process tree."
     )
