@@ -550,6 +550,10 @@ def median_of(recs: list[dict], key: str, digits: int = 0) -> str:
     return f"{np.median(xs):,.{digits}f}" if xs else "-"
 
 
+def plural(n: int, word: str) -> str:
+    return f"{n} {word}{'s' if n != 1 else ''}"
+
+
 def cost_line(exp: dict, name: str) -> str:
     """What the experiment's runs took, evaluation and tuning together, from their records."""
     tuning = [tuning_path(name, exp, *r) for r in tuning_runs(exp)] if "tuning" in exp else []
@@ -560,14 +564,14 @@ def cost_line(exp: dict, name: str) -> str:
     walls = [r["wall_s"] for r in recs]
     measured = [r for r in recs if "peak_rss_mib" in r]
     line = (
-        f"**Cost**: {len(recs)} run{'s' if len(recs) > 1 else ''} ({len(set(paths) & set(tuning))} of them tuning), "
+        f"**Cost**: {plural(len(recs), 'run')} ({len(set(paths) & set(tuning))} of them tuning), "
         f"{sum(walls):,.0f} s of wall time in all ({sum(walls) / 3600:.1f} h), median "
         f"{np.median(walls):,.0f} s per run, on each run's own clock."
     )
     if not measured:
         return line + " (These records predate the harness's env steps per second and peak RSS.)"
     return (
-        f"{line} Over the {len(measured)} record{'s' if len(measured) > 1 else ''} that measure them, medians: "
+        f"{line} Over the {plural(len(measured), 'record')} that measure them, medians: "
         f"{median_of(measured, 'env_steps_per_s')} env steps per second, "
         f"{median_of(measured, 'peak_rss_mib')} MiB peak RSS of the run's process tree."
     )
@@ -877,7 +881,7 @@ def headline_cells(bt: np.ndarray, base: np.ndarray) -> tuple[list[str], tuple[f
 def verdict(rel: tuple[float, float, float]) -> str:
     """What the 95% interval of BT vs base says: a difference only where it excludes 0."""
     x, lo, hi = rel
-    said = f"{x:+.0%} [{lo:+.0%}, {hi:+.0%}]"
+    said = fmt_ci(x, (lo, hi), "{:+.0%}")
     if lo > 0:
         return f"BT above its base, {said}"
     if hi < 0:
